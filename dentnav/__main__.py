@@ -1,0 +1,5 @@
+import sys
+
+from dentnav.cli import main
+
+sys.exit(main())

@@ -1,0 +1,96 @@
+"""The ``dentnav`` command line.
+
+Each command lives in its own module under ``dentnav.cli`` with two functions,
+``configure(parser)`` (add arguments) and ``run(args) -> int``.  Only the module of
+the command being run is imported, so ``dentnav --help`` stays fast and a command
+never pays for torch or PyBullet it does not use.
+
+Errors: any :class:`planning.errors.DentnavError` (and ``OSError``) is printed as a
+single line ``dentnav: error: ...`` on stderr with exit status 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from planning.errors import DentnavError
+
+#: command path → (module, one-line help).  Append new commands here.
+COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
+    ("markers", "check"): (
+        "dentnav.cli.markers_check",
+        "how well a set of marker designs is told apart",
+    ),
+    ("track",): ("dentnav.cli.track", "identify markers in a recorded stereo image pair"),
+    ("bench", "tracking"): (
+        "dentnav.cli.bench_tracking",
+        "tracking pipeline throughput and accuracy",
+    ),
+}
+
+GROUP_HELP = {
+    "markers": "marker designs",
+    "bench": "benchmarks (JSON)",
+    "calibrate": "camera calibration",
+    "case": "patient cases",
+    "plan": "implant plans",
+    "train": "train models",
+}
+
+
+def _build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dentnav",
+        description="Optical-tracking navigation and robot-held drilling for dental implant surgery.",
+    )
+    from dentnav import __version__
+
+    parser.add_argument("--version", action="version", version=f"dentnav {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    groups: dict[tuple[str, ...], argparse._SubParsersAction] = {(): sub}
+    words = [a for a in argv if not a.startswith("-")]
+    for path, (module_name, help_text) in COMMANDS.items():
+        for depth in range(1, len(path)):
+            prefix = path[:depth]
+            if prefix not in groups:
+                gp = groups[prefix[:-1]].add_parser(prefix[-1], help=GROUP_HELP.get(prefix[-1], ""))
+                groups[prefix] = gp.add_subparsers(dest=f"command_{depth}", metavar="COMMAND")
+                gp.set_defaults(_group_parser=gp)
+        p = groups[path[:-1]].add_parser(path[-1], help=help_text, description=help_text)
+        if tuple(words[: len(path)]) == path:
+            module = importlib.import_module(module_name)
+            module.configure(p)
+            p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``dentnav`` console script; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = _build_parser(argv)
+        args = parser.parse_args(argv)
+        run = getattr(args, "_run", None)
+        if run is None:
+            (getattr(args, "_group_parser", None) or parser).print_help()
+            return 2
+        return int(run(args) or 0)
+    except DentnavError as exc:
+        print(f"dentnav: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(
+            f"dentnav: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+            file=sys.stderr,
+        )
+        return 2
+    except KeyboardInterrupt:
+        print("dentnav: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

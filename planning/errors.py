@@ -137,6 +137,11 @@ class TrackingError(DentnavError):
     """The tracker cannot process a frame (bad rig, bad images)."""
 
 
+class DigitizationError(DentnavError):
+    """A digitized point cannot be trusted: a marker was not ok in the averaging window,
+    or the digitizer moved relative to the patient marker."""
+
+
 class PlanError(InputError):
     """An implant plan is malformed (sizes, sites, points)."""
 
@@ -173,19 +178,47 @@ class ModelFileError(FileFormatError):
     """A trained model file is missing, corrupt or from another model version."""
 
 
+class RecordingError(FileFormatError):
+    """A session recording is corrupted or truncated.
+
+    ``last_good`` is the sequence number of the last record that passed its CRC
+    (``None`` when not even the header is readable) and ``offset`` the byte offset
+    where the bad data starts; a replay can stop at ``last_good``.
+    """
+
+    def __init__(
+        self,
+        message: str | None = None,
+        *,
+        last_good: int | None = None,
+        offset: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.last_good = last_good
+        self.offset = offset
+        super().__init__(message, **kwargs)
+
+
+class NetworkError(DentnavError, OSError):
+    """A network address cannot be bound or reached (port in use, unknown host...)."""
+
+
 __all__ = [
     "CalibrationError",
     "CaseError",
     "DentnavError",
     "DeviceError",
+    "DigitizationError",
     "FileAccessError",
     "FileFormatError",
     "GeometryError",
     "InputError",
     "ModelFileError",
+    "NetworkError",
     "PlanError",
     "ProcedureOrderError",
     "ReachabilityError",
+    "RecordingError",
     "RegistrationError",
     "RobotModelError",
     "ShapeError",

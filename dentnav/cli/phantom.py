@@ -1,0 +1,67 @@
+"""``dentnav phantom --out DIR``: write the synthetic jaw phantom.
+
+Writes ``DIR/ct/CT0001.dcm…`` (a CT Image Storage series), ``DIR/plan.json`` (implant
+at 36, nerve canal, roots 35/37, fiducials) and ``DIR/fiducials.json``.  A non-empty
+``DIR`` is refused unless ``--force``.
+
+``--json`` keys: ``directory``, ``ct_dir``, ``slices``, ``series_uid``, ``plan``,
+``fiducials``, ``voxel_mm``, ``dims`` (columns, rows, slices), ``fiducials_mm``
+(name → [x, y, z]), ``seconds``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from dentnav.cli._io import emit_json
+from planning.errors import InputError
+from planning.phantom import PhantomSpec, write_phantom
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--force", action="store_true", help="write into a non-empty DIR")
+    parser.add_argument("--voxel-mm", type=float, default=0.5, help="voxel pitch [mm] (0.5)")
+    parser.add_argument("--fiducials", type=int, default=3, help="stent beads PLM1..n (3)")
+    parser.add_argument("--noise-hu", type=float, default=20.0, help="noise σ [HU] (20)")
+    parser.add_argument("--seed", type=int, default=0, help="noise seed (0)")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    if not (0.1 <= args.voxel_mm <= 2.0):
+        raise InputError(field="--voxel-mm", value=args.voxel_mm, expected="0.1–2 mm")
+    spec = PhantomSpec(
+        voxel=args.voxel_mm / 1000.0,
+        n_fiducials=args.fiducials,
+        noise_hu=args.noise_hu,
+        seed=args.seed,
+    )
+    t0 = time.perf_counter()
+    files = write_phantom(args.out, spec, force=args.force)
+    seconds = time.perf_counter() - t0
+    from planning.plan import ImplantPlan
+
+    fids = ImplantPlan.load(files.plan).to_dict()["fiducials_mm"]
+    if args.json:
+        emit_json(
+            {
+                "directory": str(files.directory),
+                "ct_dir": str(files.ct_dir),
+                "slices": len(files.slices),
+                "series_uid": files.series_uid,
+                "plan": str(files.plan),
+                "fiducials": str(files.fiducials),
+                "voxel_mm": args.voxel_mm,
+                "dims": [round(s / spec.voxel) for s in spec.size],
+                "fiducials_mm": fids,
+                "seconds": round(seconds, 3),
+            }
+        )
+    else:
+        print(
+            f"wrote {len(files.slices)} CT slices to {files.ct_dir} ({seconds:.2f} s), "
+            f"plan {files.plan}, fiducials {files.fiducials}"
+        )
+    return 0

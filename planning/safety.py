@@ -1,0 +1,419 @@
+"""Safety structures of an implant plan and the clearance check.
+
+Structures, in CT coordinates [m]:
+
+* :class:`NerveCanal` — the inferior alveolar nerve canal as a polyline of its
+  centre line with a radius;
+* :class:`Obstacle` — a neighbouring root (``kind="root"``) or an existing implant
+  (``kind="implant"``) as a cylinder (segment + radius) or a point (sphere of
+  ``radius``, possibly 0).
+
+Each planned implant occupies the *capsule* of its axis from the entry to the
+deeper of implant length and drilling depth with the implant radius.  A capsule
+contains the flat-ended cylinder, so the reported clearance is conservative (too
+small by at most the radius near the ends, where a real drill tip is conical
+anyway).  The clearance to a structure is the surface-to-surface distance::
+
+    clearance = d(segment_implant, segment_structure) − r_implant − r_structure
+
+with ``d`` the exact segment–segment distance (closest points, Ericson, *Real-Time
+Collision Detection* §5.1.9); negative means the volumes overlap.  Margins default
+to 2 mm to the nerve, 1.5 mm to roots and 3 mm between implants.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from planning import _fields as F
+from planning.errors import GeometryError, InputError, UnsafePlanError
+from planning.se3 import Array, as_array
+
+if TYPE_CHECKING:  # pragma: no cover
+    from planning.plan import Implant, ImplantPlan
+
+log = logging.getLogger(__name__)
+MM = F.MM
+KINDS = ("nerve", "root", "implant")
+
+
+# --- geometry ------------------------------------------------------------------------------
+
+
+class ClosestPoints(NamedTuple):
+    """Closest points of two segments: ``distance`` [m], parameters ``s``, ``t`` in [0, 1]
+    and the points ``c1 = p1 + s (q1 − p1)``, ``c2 = p2 + t (q2 − p2)``."""
+
+    distance: float
+    s: float
+    t: float
+    c1: Array
+    c2: Array
+
+
+def segment_segment(p1: ArrayLike, q1: ArrayLike, p2: ArrayLike, q2: ArrayLike) -> ClosestPoints:
+    """Exact closest points between segments ``p1q1`` and ``p2q2`` (either may be a point)."""
+    p1, q1, p2, q2 = (np.asarray(v, dtype=np.float64) for v in (p1, q1, p2, q2))
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f = float(d1 @ d1), float(d2 @ d2), float(d2 @ r)
+    tiny = 1e-24
+    if a <= tiny and e <= tiny:
+        s = t = 0.0
+    elif a <= tiny:
+        s, t = 0.0, float(np.clip(f / e, 0.0, 1.0))
+    else:
+        c = float(d1 @ r)
+        if e <= tiny:
+            s, t = float(np.clip(-c / a, 0.0, 1.0)), 0.0
+        else:
+            b = float(d1 @ d2)
+            denom = a * e - b * b
+            s = float(np.clip((b * f - c * e) / denom, 0.0, 1.0)) if denom > 1e-12 * a * e else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t, s = 0.0, float(np.clip(-c / a, 0.0, 1.0))
+            elif t > 1.0:
+                t, s = 1.0, float(np.clip((b - c) / a, 0.0, 1.0))
+    c1, c2 = p1 + s * d1, p2 + t * d2
+    return ClosestPoints(float(np.linalg.norm(c1 - c2)), s, float(t), c1, c2)
+
+
+def segment_polyline(p: ArrayLike, q: ArrayLike, polyline: ArrayLike) -> ClosestPoints:
+    """Closest points between segment ``pq`` and a polyline (``t`` indexes the polyline
+    continuously: segment ``i`` covers ``[i, i + 1]``)."""
+    pts = np.asarray(polyline, dtype=np.float64)
+    best: ClosestPoints | None = None
+    for i in range(len(pts) - 1):
+        cp = segment_segment(p, q, pts[i], pts[i + 1])
+        if best is None or cp.distance < best.distance:
+            best = cp._replace(t=i + cp.t)
+    assert best is not None  # polylines have ≥ 2 points (validated)
+    return best
+
+
+# --- structures ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Required clearances [m]: to the nerve canal, to roots, between implants."""
+
+    nerve: float = 2.0 * MM
+    root: float = 1.5 * MM
+    implant: float = 3.0 * MM
+
+    def __post_init__(self) -> None:
+        for name in KINDS:
+            F.size_m(getattr(self, name), f"margins.{name}", 0.0, 10 * MM, "a margin")
+
+    def for_kind(self, kind: str) -> float:
+        return float(getattr(self, kind))
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: F.mm(getattr(self, k)) for k in KINDS}
+
+    @staticmethod
+    def from_dict(d: Any, path: str = "safety.margins_mm") -> Margins:
+        d = F.mapping(d, path)
+        F.check_keys(d, path, (), KINDS)
+        vals = {k: F.size_mm(d[k], F.join(path, k), 0.0, 10 * MM) for k in KINDS if k in d}
+        return Margins(**vals)
+
+
+@dataclass(frozen=True)
+class NerveCanal:
+    """A nerve canal: centre-line polyline ``points`` (N ≥ 2, [m], ct) and ``radius`` [m]."""
+
+    name: str
+    points: Array
+    radius: float = 1.2 * MM
+
+    def __post_init__(self) -> None:
+        pts = as_array(self.points, (None, 3), f"nerve '{self.name}'.points")
+        if len(pts) < 2 or float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))) < 0.1 * MM:
+            raise GeometryError(
+                field=f"nerve '{self.name}'.points",
+                value=f"{len(pts)} points",
+                expected="a polyline of ≥ 2 points at least 0.1 mm long",
+            )
+        if np.max(np.abs(pts)) > 2.0:
+            raise InputError(
+                field=f"nerve '{self.name}'.points",
+                value=pts,
+                expected="CT coordinates in metres (|x| ≤ 2 m)",
+            )
+        object.__setattr__(self, "points", pts)
+        F.size_m(self.radius, f"nerve '{self.name}'.radius", 0.3 * MM, 5 * MM, "a canal radius")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "points_mm": [F.mm_list(p) for p in self.points],
+            "radius_mm": F.mm(self.radius),
+        }
+
+    @staticmethod
+    def from_dict(d: Any, path: str) -> NerveCanal:
+        d = F.mapping(d, path)
+        F.check_keys(d, path, ("points_mm", "radius_mm"), ("name",))
+        name = F.text(d.get("name", "nerve"), F.join(path, "name"), 64)
+        pts = F.points_mm(d["points_mm"], F.join(path, "points_mm"), 2)
+        radius = F.size_mm(d["radius_mm"], F.join(path, "radius_mm"), 0.3 * MM, 5 * MM)
+        return NerveCanal(name, pts, radius)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A neighbouring root (``kind="root"``) or existing implant (``kind="implant"``):
+    segment ``start``–``end`` [m] with ``radius`` [m]; ``end=None`` makes it a point."""
+
+    name: str
+    kind: str
+    start: Array
+    end: Array | None = None
+    radius: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("root", "implant"):
+            raise InputError(
+                field=f"obstacle '{self.name}'.kind",
+                value=self.kind,
+                expected="'root' or 'implant'",
+            )
+        start = as_array(self.start, (3,), f"obstacle '{self.name}'.start")
+        end = start if self.end is None else as_array(self.end, (3,), f"obstacle '{self.name}'.end")
+        if max(np.max(np.abs(start)), np.max(np.abs(end))) > 2.0:
+            raise InputError(
+                field=f"obstacle '{self.name}'",
+                value=np.stack([start, end]),
+                expected="CT coordinates in metres (|x| ≤ 2 m)",
+            )
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "end", end)
+        F.size_m(self.radius, f"obstacle '{self.name}'.radius", 0.0, 6 * MM, "a radius")
+
+    @property
+    def is_point(self) -> bool:
+        return bool(np.allclose(self.start, self.end))
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "name": self.name,
+            "kind": self.kind,
+            "start_mm": F.mm_list(self.start),
+        }
+        if not self.is_point:
+            out["end_mm"] = F.mm_list(self.end)
+        out["radius_mm"] = F.mm(self.radius)
+        return out
+
+    @staticmethod
+    def from_dict(d: Any, path: str) -> Obstacle:
+        d = F.mapping(d, path)
+        F.check_keys(d, path, ("kind", "start_mm", "radius_mm"), ("name", "end_mm"))
+        kind = d["kind"]
+        if kind not in ("root", "implant"):
+            raise InputError(field=F.join(path, "kind"), value=kind, expected="'root' or 'implant'")
+        end = F.point_mm(d["end_mm"], F.join(path, "end_mm")) if "end_mm" in d else None
+        return Obstacle(
+            F.text(d.get("name", kind), F.join(path, "name"), 64),
+            kind,
+            F.point_mm(d["start_mm"], F.join(path, "start_mm")),
+            end,
+            F.size_mm(d["radius_mm"], F.join(path, "radius_mm"), 0.0, 6 * MM),
+        )
+
+
+@dataclass(frozen=True)
+class SafetyStructures:
+    """Everything a plan must keep clear of, with the margins."""
+
+    nerves: tuple[NerveCanal, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()
+    margins: Margins = field(default_factory=Margins)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "margins_mm": self.margins.to_dict(),
+            "nerves": [n.to_dict() for n in self.nerves],
+            "obstacles": [o.to_dict() for o in self.obstacles],
+        }
+
+    @staticmethod
+    def from_dict(d: Any, path: str = "safety") -> SafetyStructures:
+        d = F.mapping(d, path)
+        F.check_keys(d, path, (), ("margins_mm", "nerves", "obstacles"))
+        margins = Margins.from_dict(d.get("margins_mm", {}), F.join(path, "margins_mm"))
+        nerves, obstacles = d.get("nerves", []), d.get("obstacles", [])
+        for key, val in (("nerves", nerves), ("obstacles", obstacles)):
+            if not isinstance(val, list):
+                raise InputError(
+                    field=F.join(path, key), value=type(val).__name__, expected="a list"
+                )
+        return SafetyStructures(
+            tuple(
+                NerveCanal.from_dict(n, F.join(F.join(path, "nerves"), i))
+                for i, n in enumerate(nerves)
+            ),
+            tuple(
+                Obstacle.from_dict(o, F.join(F.join(path, "obstacles"), i))
+                for i, o in enumerate(obstacles)
+            ),
+            margins,
+        )
+
+
+# --- the check -----------------------------------------------------------------------------
+
+
+class Clearance(NamedTuple):
+    """One clearance of one planned implant to one structure.
+
+    ``distance`` is surface to surface [m] (negative = overlap), ``margin`` the required
+    value [m]; ``point_implant``/``point_structure`` the closest points on the two axes
+    (ct, [m]); ``depth`` [m] the position of ``point_implant`` along the implant axis."""
+
+    implant: str
+    structure: str
+    kind: str
+    distance: float
+    margin: float
+    point_implant: Array
+    point_structure: Array
+    depth: float
+
+    @property
+    def ok(self) -> bool:
+        return self.distance >= self.margin
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "implant": self.implant,
+            "structure": self.structure,
+            "kind": self.kind,
+            "distance_mm": F.mm(self.distance),
+            "margin_mm": F.mm(self.margin),
+            "ok": self.ok,
+            "depth_mm": F.mm(self.depth),
+            "closest_implant_mm": F.mm_list(self.point_implant),
+            "closest_structure_mm": F.mm_list(self.point_structure),
+        }
+
+    def describe(self) -> str:
+        verdict = "ok" if self.ok else "TOO CLOSE"
+        return (
+            f"implant {self.implant} ↔ {self.kind} '{self.structure}': "
+            f"{self.distance / MM:.2f} mm (margin {self.margin / MM:.2f} mm) {verdict}"
+        )
+
+
+@dataclass(frozen=True)
+class SafetyReport:
+    """Every clearance of a plan, its verdict, and warnings about what was not checked."""
+
+    clearances: tuple[Clearance, ...]
+    margins: Margins
+    warnings: tuple[str, ...] = ()
+    overridden: bool = False
+
+    @property
+    def violations(self) -> tuple[Clearance, ...]:
+        return tuple(c for c in self.clearances if not c.ok)
+
+    @property
+    def safe(self) -> bool:
+        return not self.violations
+
+    def min_clearance(self, kind: str | None = None) -> float:
+        """Smallest clearance [m] (of one ``kind``), +inf when there is none."""
+        vals = [c.distance for c in self.clearances if kind is None or c.kind == kind]
+        return min(vals) if vals else float("inf")
+
+    def to_dict(self) -> dict[str, Any]:
+        m = self.min_clearance()
+        return {
+            "safe": self.safe,
+            "overridden": self.overridden,
+            "margins_mm": self.margins.to_dict(),
+            "min_clearance_mm": F.mm(m) if np.isfinite(m) else None,
+            "violations": len(self.violations),
+            "clearances": [c.to_dict() for c in self.clearances],
+            "warnings": list(self.warnings),
+        }
+
+
+def _capsule(implant: Implant) -> tuple[Array, Array, float]:
+    depth = max(implant.length, implant.drill_depth)
+    return implant.entry, implant.entry + depth * implant.axis, implant.diameter / 2.0
+
+
+def _clearance(
+    implant: Implant, name: str, kind: str, cp: ClosestPoints, r_other: float, margin: float
+) -> Clearance:
+    _, _, r = _capsule(implant)
+    depth = float((cp.c1 - implant.entry) @ implant.axis)
+    return Clearance(
+        str(implant.site), name, kind, cp.distance - r - r_other, margin, cp.c1, cp.c2, depth
+    )
+
+
+def check(plan: ImplantPlan, margins: Margins | None = None) -> SafetyReport:
+    """All clearances of ``plan``: each implant to each nerve canal, each obstacle and each
+    other planned implant, against ``margins`` (default: the plan's own)."""
+    structures: SafetyStructures = plan.safety
+    margins = margins or structures.margins
+    out: list[Clearance] = []
+    warnings: list[str] = []
+    implants = list(plan.implants)
+    for i, imp in enumerate(implants):
+        p, q, _ = _capsule(imp)
+        for nerve in structures.nerves:
+            cp = segment_polyline(p, q, nerve.points)
+            out.append(_clearance(imp, nerve.name, "nerve", cp, nerve.radius, margins.nerve))
+        for ob in structures.obstacles:
+            cp = segment_segment(p, q, ob.start, ob.end)
+            out.append(_clearance(imp, ob.name, ob.kind, cp, ob.radius, margins.for_kind(ob.kind)))
+        for other in implants[i + 1 :]:
+            p2, q2, r2 = _capsule(other)
+            cp = segment_segment(p, q, p2, q2)
+            out.append(_clearance(imp, f"planned {other.site}", "implant", cp, r2, margins.implant))
+        site = imp.fdi
+        if site.is_mandibular and site.is_posterior and not structures.nerves:
+            warnings.append(
+                f"implant {imp.site}: mandibular posterior site but the plan has no "
+                "nerve canal; nerve clearance not checked"
+            )
+    return SafetyReport(tuple(out), margins, tuple(warnings))
+
+
+def require_safe(
+    plan: ImplantPlan, override: bool = False, margins: Margins | None = None
+) -> SafetyReport:
+    """The safety report of ``plan``; raises :class:`UnsafePlanError` when a clearance is
+    below its margin, unless ``override`` is given explicitly (then the report is marked
+    ``overridden`` and a warning logged)."""
+    report = check(plan, margins)
+    if report.safe:
+        return report
+    worst = min(report.violations, key=lambda c: c.distance - c.margin)
+    if override:
+        log.warning(
+            "unsafe plan accepted by explicit override: %d clearance(s) below margin, worst %s",
+            len(report.violations),
+            worst.describe(),
+        )
+        return dataclasses.replace(report, overridden=True)
+    others = len(report.violations) - 1
+    raise UnsafePlanError(
+        (f"{others} more clearance(s) below margin; " if others else "")
+        + "refusing the plan without an explicit override",
+        field=f"implant {worst.implant} ↔ {worst.kind} '{worst.structure}' clearance",
+        value=f"{worst.distance / MM:.2f} mm",
+        expected=f"≥ {worst.margin / MM:.2f} mm",
+    )

@@ -1,0 +1,108 @@
+import json
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from planning.dicom import read_dicom_series
+from planning.errors import FileAccessError, InputError
+from planning.phantom import HU, PhantomSpec, default_plan, make_phantom, write_phantom
+from planning.plan import ImplantPlan
+
+MM = 1e-3
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    return make_phantom()
+
+
+def test_written_series_reads_back_with_the_same_geometry(tmp_path, phantom):
+    files = write_phantom(tmp_path / "ph")
+    assert len(files.slices) == 60
+    vol = read_dicom_series(files.ct_dir)
+    np.testing.assert_allclose(vol.A_ct_voxel, phantom.volume.A_ct_voxel, atol=1e-12)
+    assert vol.hu.shape == (60, 120, 80)
+    assert np.max(np.abs(vol.hu - phantom.volume.hu)) <= 0.5 + 1e-3  # HU rounded to integers
+    plan = ImplantPlan.load(files.plan)
+    assert plan.ct.series_uid == vol.series_uid == files.series_uid
+    assert plan.to_dict() == phantom.plan.to_dict()
+    fid = json.loads(files.fiducials.read_text())
+    assert fid["points_mm"] == plan.to_dict()["fiducials_mm"] and fid["frame"] == "ct"
+
+
+def test_anatomy_where_the_plan_says(phantom):
+    vol, plan = phantom.volume, phantom.plan
+    imp = plan.implant(36)
+    assert imp.fdi.label == "36 (lower left first molar)"
+    # beads are bright at the fiducial centres, the canal is dark inside cortical bone
+    assert np.all(vol.sample(plan.fiducial_points()) > 2000)
+    nerve = plan.safety.nerves[0]
+    inner = nerve.points[3:-3]
+    assert np.all(vol.sample(inner) < 200)
+    wall = inner + np.array([0, 0, nerve.radius + 0.25 * MM])
+    assert np.all(vol.sample(wall) > vol.sample(inner) + 300)  # thin wall, partial volume
+    # along the implant path: cortical crest, then cancellous bone
+    assert vol.sample(imp.point_at(1.0 * MM)) > 1000
+    assert abs(vol.sample(imp.point_at(6 * MM)) - HU["cancellous"]) < 100
+    assert vol.sample(imp.entry + np.array([0, 0, 0.012])) < -900  # air above the stent
+    for root in plan.safety.obstacles:
+        assert vol.sample((root.start + root.end) / 2) > 1500
+
+
+def test_bead_centroids_match_the_fiducials(phantom):
+    vol, plan = phantom.volume, phantom.plan
+    labels, n = ndimage.label(vol.hu > 2000)
+    assert n == len(plan.fiducials)
+    com = ndimage.center_of_mass(vol.hu, labels, range(1, n + 1))
+    found = vol.voxel_to_ct(np.asarray(com)[:, ::-1])
+    for p in plan.fiducial_points():
+        assert np.min(np.linalg.norm(found - p, axis=1)) < 0.1 * MM
+
+
+def test_default_plan_is_safe_with_known_margins(phantom):
+    report = phantom.plan.check()
+    assert report.safe
+    d = {c.structure: c.distance for c in report.clearances}
+    assert d["IAN left"] == pytest.approx(2.5 * MM, abs=0.1 * MM)
+    assert d["35"] == pytest.approx(8.5 * MM - 2.05 * MM - 2.3 * MM, abs=1e-6)
+    assert d["37"] == pytest.approx(9.5 * MM - 2.05 * MM - 2.8 * MM, abs=1e-6)
+
+
+def test_more_fiducials_and_seeded_noise():
+    a = make_phantom(PhantomSpec(n_fiducials=4, voxel=1 * MM, seed=3))
+    b = make_phantom(PhantomSpec(n_fiducials=4, voxel=1 * MM, seed=3))
+    assert a.plan.fiducial_names == ("PLM1", "PLM2", "PLM3", "PLM4")
+    np.testing.assert_array_equal(a.volume.hu, b.volume.hu)
+    assert a.volume.hu.shape == (30, 60, 40)
+    assert default_plan(PhantomSpec(n_fiducials=5)).fiducial_points().shape == (5, 3)
+
+
+def test_refuses_non_empty_directory_unless_forced(tmp_path):
+    out = tmp_path / "ph"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    with pytest.raises(FileAccessError, match=r"--out: got .*expected a new or empty directory"):
+        write_phantom(out)
+    write_phantom(out, PhantomSpec(voxel=0.5 * MM), force=True)
+    files = write_phantom(out, PhantomSpec(voxel=1.0 * MM), force=True)
+    assert len(list(files.ct_dir.glob("*.dcm"))) == 30  # no stale slices mixed in
+    assert read_dicom_series(files.ct_dir).spacing == pytest.approx([1 * MM] * 3)
+    assert (out / "keep.txt").exists()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(FileAccessError, match=r"--out: got .*expected a directory"):
+        write_phantom(tmp_path / "file")
+
+
+@pytest.mark.parametrize(
+    ("kw", "pattern"),
+    [
+        ({"voxel": 0.5}, r"voxel: got 0\.5 m, expected 0\.1–2 mm"),
+        ({"size": (40, 60, 30)}, r"size: got .*in metres"),
+        ({"n_fiducials": 2}, r"n_fiducials: got 2, expected 3 to 6"),
+        ({"noise_hu": -1.0}, r"noise_hu/blur_voxels"),
+    ],
+)
+def test_spec_validation(kw, pattern):
+    with pytest.raises(InputError, match=pattern):
+        PhantomSpec(**kw)

@@ -29,6 +29,30 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
         "dentnav.cli.bench_tracking",
         "tracking pipeline throughput and accuracy",
     ),
+    ("calibrate", "stereo"): (
+        "dentnav.cli.calibrate_stereo",
+        "stereo rig calibration from chessboard image pairs",
+    ),
+    ("bench", "controller"): (
+        "dentnav.cli.bench_controller",
+        "control tick of the drill-axis QP vs pink (daqp, osqp)",
+    ),
+    ("serve",): ("dentnav.cli.serve", "stream tracked poses over OpenIGTLink (3D Slicer, PLUS)"),
+    ("case", "new"): ("dentnav.cli.case_new", "create a patient case directory"),
+    ("case", "show"): ("dentnav.cli.case_show", "show a case: patient, plan, CT, step results"),
+    ("case", "status"): ("dentnav.cli.case_status", "procedure steps done / pending, next step"),
+    ("plan", "check"): ("dentnav.cli.plan_check", "clearances of an implant plan (JSON)"),
+    ("phantom",): ("dentnav.cli.phantom", "write the synthetic jaw phantom (DICOM + plan)"),
+    ("pivot",): ("dentnav.cli.pivot", "tool-tip (pivot) calibration from recorded poses"),
+    ("register",): ("dentnav.cli.register", "paired-point registration CT ↔ patient (FRE, TRE)"),
+    ("train", "recognizer"): (
+        "dentnav.cli.train_recognizer",
+        "train the neural marker recognizer (writes a weights file)",
+    ),
+    ("bench", "recognizer"): (
+        "dentnav.cli.bench_recognizer",
+        "neural vs geometric marker recognition on the same held-out frames",
+    ),
 }
 
 GROUP_HELP = {

@@ -1,0 +1,72 @@
+"""Abstract QP limits: linear inequalities on the joint velocity.
+
+A limit returns ``(G, h)`` with ``G dq ≤ h`` for the joint velocity ``dq`` [rad/s] of the
+coming control period ``dt`` [s] (pink's ``compute_qp_inequalities``, in velocity form).
+
+Limits that only bound each joint separately are :class:`BoxLimit` s: they also give
+``bounds() -> (lo, hi)`` with ``lo ≤ dq ≤ hi``; the controller intersects all boxes into the
+identity block of its constraint matrix (one row per joint, whatever the number of box
+limits), and stacks the remaining general limits as dense rows of a fixed count
+(:attr:`Limit.rows`), so the QP's sparsity pattern never changes from tick to tick.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+
+from planning.se3 import Array
+
+
+class Limit(abc.ABC):
+    """``G dq ≤ h`` (``rows`` inequalities)."""
+
+    #: Name used in fault messages.
+    name: str = "limit"
+    #: Number of inequality rows (fixed for the life of the limit).
+    rows: int = 0
+
+    @abc.abstractmethod
+    def inequalities(self, model, dt: float) -> tuple[Array, Array]:
+        """``(G, h)``: ``G`` of shape (rows, nv), ``h`` of shape (rows,)."""
+
+    def fill(self, model, dt: float, G_out: Array, h_out: Array) -> None:
+        """Write ``G`` and ``h`` into preallocated views (the controller's hot path)."""
+        G, h = self.inequalities(model, dt)
+        G_out[:] = G
+        h_out[:] = h
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(rows={self.rows})"
+
+
+class BoxLimit(Limit):
+    """Per-joint bounds ``lo ≤ dq ≤ hi`` [rad/s].
+
+    Subclasses implement :meth:`upper`, which returns both bounds as the upper bounds of
+    ``[dq; −dq]``: a (2, nv) array ``[hi; −lo]`` (so the controller intersects any number of
+    boxes with one ``np.minimum`` each).  ``constant = True`` marks bounds that do not depend
+    on the state (intersected once at setup).
+    """
+
+    constant: bool = False
+
+    def __init__(self, nv: int) -> None:
+        self.nv = int(nv)
+        self.rows = 2 * self.nv
+        self._U = np.zeros((2, self.nv))
+
+    @abc.abstractmethod
+    def upper(self, model, dt: float) -> Array:
+        """``[hi; −lo]`` (2, nv); may be an internal buffer (copy it to keep it)."""
+
+    def bounds(self, model, dt: float) -> tuple[Array, Array]:
+        """``(lo, hi)``, each of shape (nv,) (copies)."""
+        U = self.upper(model, dt)
+        return -U[1], U[0].copy()
+
+    def inequalities(self, model, dt: float) -> tuple[Array, Array]:
+        U = self.upper(model, dt)
+        eye = np.eye(self.nv)
+        return np.vstack([eye, -eye]), np.concatenate([U[0], U[1]])

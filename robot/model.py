@@ -1,0 +1,302 @@
+"""The arm's kinematic model: one Pinocchio model/data pair, updated once per control tick.
+
+:class:`RobotModel` loads a URDF with ``pin.buildModelFromUrdf`` after checking it
+(:func:`validate_urdf`): the expected frames (``flange``, ``tool``, ``tip``) must exist and
+every moving joint must carry position, velocity and effort limits, otherwise a
+:class:`~planning.errors.RobotModelError` names the frame or joint *before* anything moves.
+
+Per tick, :meth:`RobotModel.update` runs **one** kinematic pass —
+``pin.computeJointJacobians`` (which includes the forward kinematics) and
+``pin.updateFramePlacements`` — and caches the drill tip's pose and its
+``LOCAL_WORLD_ALIGNED`` Jacobian, which is all the path tasks and the depth stop read.
+Other frames are available on demand (:meth:`placement`, :meth:`jacobian`) from the same pass.
+
+Frames: the model's world is the robot ``base`` frame; poses are ``T_base_<frame>`` (4×4, m).
+Jacobians map joint velocities [rad/s] to the frame origin's linear velocity [m/s] (rows 0–2)
+and the angular velocity [rad/s] (rows 3–5), both expressed along the base axes.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike
+
+import urdf as urdf_pkg
+from planning.errors import FileAccessError, FileFormatError, RobotModelError, ShapeError
+from planning.se3 import Array
+
+#: Frames every dentnav arm URDF must define.
+EXPECTED_FRAMES: tuple[str, ...] = ("flange", "tool", "tip")
+
+#: The shipped arm.
+DEFAULT_URDF: Path = urdf_pkg.path("dentnav_arm.urdf")
+
+#: Joint acceleration limits [rad/s²] of the shipped (Panda-parameter) arm, by joint name.
+#: URDF has no acceleration field, so they live here (published Panda values).
+DEFAULT_ACCELERATION_LIMITS: dict[str, float] = {
+    "joint1": 15.0,
+    "joint2": 7.5,
+    "joint3": 10.0,
+    "joint4": 12.5,
+    "joint5": 15.0,
+    "joint6": 20.0,
+    "joint7": 20.0,
+}
+
+#: Acceleration limit [rad/s²] for joints not in :data:`DEFAULT_ACCELERATION_LIMITS`.
+FALLBACK_ACCELERATION_LIMIT = 10.0
+
+_MOVING = ("revolute", "prismatic")
+
+
+def validate_urdf(path: str | Path, frames: Sequence[str] = EXPECTED_FRAMES) -> list[str]:
+    """Check a URDF for the frames and limits the controller needs; return the moving joints.
+
+    Raises :class:`RobotModelError` naming the missing frame (link) or the joint whose
+    ``<limit>`` is missing or malformed (position, velocity and effort are all required;
+    continuous/floating/planar joints are refused: the QP needs position limits).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileAccessError(f"URDF not found: {path}")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise FileFormatError(f"not valid XML ({exc})", path=path) from None
+    if root.tag != "robot":
+        raise FileFormatError(field="root element", value=root.tag, expected="<robot>", path=path)
+    links = {link.get("name") for link in root.iter("link")}
+    for name in frames:
+        if name not in links:
+            raise RobotModelError(
+                field=f"frame '{name}'",
+                value="missing",
+                expected=f'a <link name="{name}"> in {path.name}',
+            )
+    moving: list[str] = []
+    for joint in root.iter("joint"):
+        name = joint.get("name", "?")
+        kind = joint.get("type", "?")
+        if kind == "fixed":
+            continue
+        if kind not in _MOVING:
+            raise RobotModelError(
+                field=f"joint '{name}' type",
+                value=kind,
+                expected="revolute, prismatic or fixed (position limits are required)",
+            )
+        limit = joint.find("limit")
+        if limit is None:
+            raise RobotModelError(
+                field=f"joint '{name}' <limit>",
+                value="missing",
+                expected="lower, upper, velocity and effort limits",
+            )
+        values = {}
+        for key in ("lower", "upper", "velocity", "effort"):
+            text = limit.get(key)
+            try:
+                values[key] = float(text) if text is not None else math.nan
+            except ValueError:
+                values[key] = math.nan
+            if not math.isfinite(values[key]):
+                raise RobotModelError(
+                    field=f"joint '{name}' limit {key}",
+                    value="missing" if text is None else text,
+                    expected="a finite number",
+                )
+        if not values["lower"] < values["upper"]:
+            raise RobotModelError(
+                field=f"joint '{name}' limit lower/upper",
+                value=f"[{values['lower']}, {values['upper']}]",
+                expected="lower < upper",
+            )
+        for key in ("velocity", "effort"):
+            if values[key] <= 0.0:
+                raise RobotModelError(
+                    field=f"joint '{name}' limit {key}", value=values[key], expected="> 0"
+                )
+        moving.append(name)
+    if not moving:
+        raise RobotModelError(field="joints", value="none", expected="at least one moving joint")
+    return moving
+
+
+class RobotModel:
+    """Pinocchio model + data of the arm, and the per-tick kinematic state.
+
+    Parameters
+    ----------
+    urdf_path:
+        The arm URDF (default: the shipped ``dentnav_arm.urdf``).
+    frames:
+        Frames that must exist (default ``flange``, ``tool``, ``tip``).
+    tip_frame:
+        The frame whose pose and Jacobian are cached every tick (the drill tip).
+    acceleration_limit:
+        Joint acceleration limits [rad/s²]: a scalar, an array of ``nv`` or ``None`` for the
+        defaults by joint name.
+
+    Attributes (valid after :meth:`update`)
+    ----------
+    q: the configuration [rad] of the last update.
+    T_base_tip: pose of the tip frame in ``base`` (4×4 copy).
+    p_tip: tip position [m] in ``base`` (3,);  R_tip: tip orientation (3×3) (replaced, not
+        written in place, by each update: do not keep references across ticks).
+    J_tip: tip Jacobian (6×nv), ``LOCAL_WORLD_ALIGNED``; ``J_lin = J_tip[:3]``, ``J_ang = J_tip[3:]``.
+    limit_distance: ``[q_max − q; q − q_min]`` (2×nv) [rad], negative outside a limit.
+    """
+
+    def __init__(
+        self,
+        urdf_path: str | Path | None = None,
+        *,
+        frames: Sequence[str] = EXPECTED_FRAMES,
+        tip_frame: str = "tip",
+        acceleration_limit: float | ArrayLike | None = None,
+    ) -> None:
+        self.urdf_path = Path(urdf_path) if urdf_path is not None else DEFAULT_URDF
+        frames = tuple(frames) if tip_frame in frames else (*frames, tip_frame)
+        moving = validate_urdf(self.urdf_path, frames)
+        self.model: pin.Model = pin.buildModelFromUrdf(str(self.urdf_path))
+        self.data: pin.Data = self.model.createData()
+        self.nq: int = int(self.model.nq)
+        self.nv: int = int(self.model.nv)
+        if self.nq != self.nv or self.nv != len(moving):
+            raise RobotModelError(
+                field="joints",
+                value=f"nq={self.nq}, nv={self.nv}",
+                expected=f"{len(moving)} one-DOF joints (revolute or prismatic)",
+            )
+        self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
+        self.q_min: Array = np.array(self.model.lowerPositionLimit, dtype=float)
+        self.q_max: Array = np.array(self.model.upperPositionLimit, dtype=float)
+        self.v_max: Array = np.array(self.model.velocityLimit, dtype=float)
+        self.tau_max: Array = np.array(self.model.effortLimit, dtype=float)
+        self.a_max: Array = self._acceleration_limits(acceleration_limit)
+        self._frame_ids = {name: self.frame_id(name) for name in frames}
+        self.tip_frame = tip_frame
+        self._tip_id = self._frame_ids[tip_frame]
+        self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self.q: Array = self.neutral()  # own buffer, overwritten by update()
+        self.J_tip: Array = np.zeros((6, self.nv))
+        self.J_lin: Array = self.J_tip[:3]
+        self.J_ang: Array = self.J_tip[3:]
+        self.p_tip: Array = np.zeros(3)
+        self.R_tip: Array = np.eye(3)
+        # distances to the position limits, [q_max − q; q − q_min] (2, nv), for the limits
+        self.limit_distance: Array = np.zeros((2, self.nv))
+        self._Q2 = np.vstack([self.q_max, -self.q_min])
+        self._S = np.array([[1.0], [-1.0]])
+        self.ticks = 0
+        self.update(self.neutral())
+
+    # --- construction helpers ------------------------------------------------------------
+
+    def _acceleration_limits(self, value: float | ArrayLike | None) -> Array:
+        if value is None:
+            return np.array(
+                [
+                    DEFAULT_ACCELERATION_LIMITS.get(n, FALLBACK_ACCELERATION_LIMIT)
+                    for n in self.joint_names
+                ]
+            )
+        arr = np.asarray(value, dtype=float)
+        arr = np.full(self.nv, float(arr)) if arr.ndim == 0 else arr
+        if arr.shape != (self.nv,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            raise RobotModelError(
+                field="acceleration_limit",
+                value=arr,
+                expected=f"a positive scalar or {self.nv} positive values [rad/s²]",
+            )
+        return arr
+
+    def frame_id(self, name: str) -> int:
+        """Pinocchio frame index of ``name``; :class:`RobotModelError` if it does not exist."""
+        if not self.model.existFrame(name):
+            raise RobotModelError(
+                field=f"frame '{name}'", value="missing", expected="a frame of the URDF"
+            )
+        return int(self.model.getFrameId(name))
+
+    # --- configurations ------------------------------------------------------------------
+
+    def neutral(self) -> Array:
+        """Mid-range configuration [rad] (inside every joint limit)."""
+        return 0.5 * (self.q_min + self.q_max)
+
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.05) -> Array:
+        """Uniform random configuration inside the limits, ``margin`` [rad] from each."""
+        return rng.uniform(self.q_min + margin, self.q_max - margin)
+
+    def check_configuration(self, q: ArrayLike, name: str = "q") -> Array:
+        """``q`` as a float array of shape (nq,) (finite), else :class:`ShapeError`."""
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (self.nq,) or not np.all(np.isfinite(arr)):
+            raise ShapeError(field=name, value=arr, expected=f"{self.nq} finite joint values")
+        return arr
+
+    def limit_violations(self, q: ArrayLike, tol: float = 0.0) -> list[str]:
+        """Names of the joints of ``q`` outside their position limits (by more than ``tol``)."""
+        q = np.asarray(q, dtype=float)
+        bad = (q < self.q_min - tol) | (q > self.q_max + tol)
+        return [self.joint_names[i] for i in np.flatnonzero(bad)]
+
+    # --- per-tick update -----------------------------------------------------------------
+
+    def update(self, q: Array) -> None:
+        """One kinematic pass at ``q`` [rad] (shape (nq,)): joint Jacobians + FK, frame
+        placements, and the cached tip pose / Jacobian.  Call once per control tick."""
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        oMtip = data.oMf[self._tip_id]
+        self.p_tip = oMtip.translation  # fresh (3,) and (3, 3) arrays each tick
+        self.R_tip = oMtip.rotation
+        self.J_tip[:] = pin.getFrameJacobian(model, data, self._tip_id, self._lwa)
+        self.q[:] = q
+        D = self.limit_distance
+        np.multiply(self._S, q, out=D)
+        np.subtract(self._Q2, D, out=D)
+        self.ticks += 1
+
+    @property
+    def T_base_tip(self) -> Array:
+        """Pose of the tip in ``base`` (4×4 copy) at the last :meth:`update`."""
+        return np.array(self.data.oMf[self._tip_id].homogeneous)
+
+    def placement(self, name: str) -> Array:
+        """``T_base_<name>`` (4×4 copy) from the last :meth:`update`."""
+        fid = self._frame_ids.get(name)
+        if fid is None:
+            fid = self._frame_ids[name] = self.frame_id(name)
+        return np.array(self.data.oMf[fid].homogeneous)
+
+    def jacobian(self, name: str) -> Array:
+        """Frame Jacobian (6×nv, ``LOCAL_WORLD_ALIGNED``) of ``name`` at the last update."""
+        fid = self._frame_ids.get(name)
+        if fid is None:
+            fid = self._frame_ids[name] = self.frame_id(name)
+        return np.array(pin.getFrameJacobian(self.model, self.data, fid, self._lwa))
+
+    def forward(self, q: ArrayLike, name: str = "tip") -> Array:
+        """``T_base_<name>`` at ``q`` without touching the per-tick state (uses its own data)."""
+        q = self.check_configuration(q)
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, q)
+        fid = self._frame_ids.get(name)
+        fid = self.frame_id(name) if fid is None else fid
+        return np.array(data.oMf[fid].homogeneous)
+
+    def integrate(self, q: Array, dq: Array, dt: float) -> Array:
+        """``q ⊕ dq·dt`` on the configuration manifold (``pin.integrate``)."""
+        return pin.integrate(self.model, q, dq * dt)
+
+    def __repr__(self) -> str:
+        return f"RobotModel({self.urdf_path.name}, nv={self.nv}, tip={self.tip_frame!r})"

@@ -1,0 +1,119 @@
+"""Reachability of a planned axis, checked before any motion.
+
+:func:`check_reachable` runs the drill-axis QP offline on the kinematic model (no robot, no
+simulation): from a start configuration it drives the tip to the pre-entry point
+(``standoff`` above the entry) and then to the planned depth, with the same tasks and limits
+as in the loop.  The plan is refused with a :class:`~planning.errors.ReachabilityError` naming
+the pose and the reason when
+
+- the tip does not converge onto the axis (lateral > ``tol_lateral``, angle > ``tol_angle``,
+  depth off by > ``tol_depth``) — outside the reachable workspace, or blocked by joint limits;
+- a joint ends within ``min_joint_margin`` [rad] of a limit;
+- the tip Jacobian's smallest singular value falls below ``min_sigma`` (near a singularity:
+  outside the dexterous workspace, the arm could not correct patient motion).
+
+Units: m, rad.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from planning.errors import ReachabilityError
+from planning.se3 import Array, validate_transform
+from robot.controller import make_drill_qp
+from robot.model import RobotModel
+
+
+class ReachResult(NamedTuple):
+    """Configurations at the pre-entry point and at the planned depth [rad], the smallest
+    joint margin [rad] and the smallest singular value of the tip Jacobian along the way."""
+
+    q_pre_entry: Array
+    q_final: Array
+    min_joint_margin: float
+    min_sigma: float
+
+
+def _pose_text(T: Array) -> str:
+    p = T[:3, 3] * 1e3
+    z = T[:3, 2]
+    return (
+        f"entry ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) mm, axis ({z[0]:.3f}, {z[1]:.3f}, {z[2]:.3f})"
+    )
+
+
+def check_reachable(
+    model: RobotModel,
+    T_base_path: Array,
+    planned_depth: float,
+    q_start: Array,
+    *,
+    standoff: float = 5e-3,
+    q_ref: Array | None = None,
+    max_ticks: int = 4000,
+    dt: float = 1e-3,
+    tol_lateral: float = 1e-5,
+    tol_angle: float = math.radians(0.01),
+    tol_depth: float = 1e-5,
+    min_joint_margin: float = 0.05,
+    min_sigma: float = 0.05,
+) -> ReachResult:
+    """See the module docstring.  ``model``'s per-tick state is overwritten."""
+    T = validate_transform(T_base_path, "T_base_path")
+    q = model.check_configuration(q_start, "q_start").copy()
+    qp = make_drill_qp(model, planned_depth, q if q_ref is None else q_ref, T_base_path=T, dt=dt)
+    ctrl, target = qp.controller, qp.target
+    stop_depth = qp.depth_stop.max_depth
+    margin, sigma_min = math.inf, math.inf
+    out = []
+    for goal in (-standoff, stop_depth):
+        target.set(depth_ref=goal, depth_rate=0.0)
+        dq = np.zeros(model.nv)
+        converged = False
+        for _ in range(max_ticks):
+            res = ctrl.step(q, dq)
+            if not res.ok:
+                raise ReachabilityError(
+                    f"controller fault: {res.fault}",
+                    field="plan",
+                    value=_pose_text(T),
+                    expected="a pose the controller can reach",
+                )
+            dq = res.dq
+            q = model.integrate(q, dq, dt)
+            model.update(q)
+            lateral, angle, depth = target.deviations(model.p_tip, model.R_tip[:, 2])
+            sigma_min = min(sigma_min, float(np.linalg.svd(model.J_tip, compute_uv=False)[-1]))
+            margin = min(margin, float(model.limit_distance.min()))
+            if lateral <= tol_lateral and angle <= tol_angle and abs(depth - goal) <= tol_depth:
+                converged = True
+                break
+        what = "pre-entry point" if goal < 0 else "planned depth"
+        if not converged:
+            raise ReachabilityError(
+                f"after {max_ticks} ticks: lateral {lateral * 1e3:.3f} mm, angle "
+                f"{math.degrees(angle):.3f}°, depth {depth * 1e3:.3f} mm",
+                field=f"plan ({what})",
+                value=_pose_text(T),
+                expected="a pose inside the arm's reachable workspace",
+            )
+        out.append(q.copy())
+    if margin < min_joint_margin:
+        raise ReachabilityError(
+            f"a joint comes within {margin:.3f} rad of its limit",
+            field="plan",
+            value=_pose_text(T),
+            expected=f"≥ {min_joint_margin} rad from every joint limit",
+        )
+    if sigma_min < min_sigma:
+        raise ReachabilityError(
+            f"tip Jacobian smallest singular value {sigma_min:.3f}",
+            field="plan",
+            value=_pose_text(T),
+            expected=f"σ_min ≥ {min_sigma} (dexterous workspace, away from singularities)",
+        )
+    return ReachResult(out[0], out[1], margin, sigma_min)

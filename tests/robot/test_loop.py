@@ -1,0 +1,112 @@
+"""The drilling loop in PyBullet with ground-truth poses: a full cycle on a moving jaw, and
+stale tracking frozen / held."""
+
+import math
+
+import numpy as np
+import pytest
+
+from planning.errors import InputError
+from planning.se3 import frame_from_z, from_rotvec, invert
+from robot.controller import make_drill_qp
+from robot.loop import AxisEstimate, AxisSource, DrillLoop, GroundTruthAxis, LinearFeed
+from robot.model import RobotModel
+from robot.sim.jaw_motion import Breathing, CompositeMotion, Drift
+from robot.sim.world import PyBulletBackend, World
+from robot.supervisor import State, Supervisor, SupervisorConfig
+
+PLANNED = 0.008
+
+
+def T_jaw_path():
+    z = from_rotvec((math.radians(12.0), math.radians(-5.0), 0.0))[:3, :3] @ np.array(
+        [0.0, 0.0, -1.0]
+    )
+    return frame_from_z(z, (-0.005, 0.001, 0.0))
+
+
+def make_loop(world, source, feed=5e-3):
+    model = RobotModel()
+    qp = make_drill_qp(model, PLANNED, world.layout.q_ready)
+    sup = Supervisor(SupervisorConfig(planned_depth=PLANNED, dwell_time=0.2))
+    loop = DrillLoop(PyBulletBackend(world), model, qp, sup, source, LinearFeed(feed), 0.01)
+    return loop, sup
+
+
+def test_full_cycle_on_a_moving_jaw():
+    """approach → align → drill → dwell → retract → done; the TRUE tip path, in the jaw
+    frame, stays on the planned axis and never passes the planned depth."""
+    motion = CompositeMotion(Drift((1e-4, -5e-5, 0.0)), Breathing((0.0, 0.0, 3e-4), period=3.0))
+    with World(jaw_motion=motion) as world:
+        world.reset_joints(world.layout.q_ready + np.array([0.02, -0.02, 0, 0.02, 0.03, -0.02, 0]))
+        loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
+        sup.start(0.0)
+        tips = []
+        for _ in range(9000):
+            log = loop.tick()
+            assert not (log.state is State.HOLD or log.state is State.FAULT), sup.transitions
+            T = invert(world.jaw_pose("jaw") @ T_jaw_path()) @ world.link_pose("tip")
+            tips.append(T[:3, 3])
+            if sup.state is State.DONE:
+                break
+    assert [tr.to_state for tr in sup.transitions] == [
+        State.APPROACH,
+        State.ALIGN,
+        State.DRILL,
+        State.DWELL,
+        State.RETRACT,
+        State.DONE,
+    ]
+    tips = np.array(tips)
+    in_bone = tips[tips[:, 2] > 0]
+    assert len(in_bone) > 500
+    assert np.max(np.hypot(in_bone[:, 0], in_bone[:, 1])) < 5e-5  # ≤ 0.05 mm off the axis
+    assert np.max(tips[:, 2]) <= PLANNED  # never past the plan …
+    assert np.max(tips[:, 2]) >= PLANNED - 2e-4 - 5e-5  # … but drilled to the stop
+
+
+class FlakyTracker(AxisSource):
+    """Ground truth until t_lost; then the tool marker is lost: the last pose is reported
+    with its growing age, and once stale the reported axis jumps 1 cm (garbage that the loop
+    must ignore: it keeps the axis frozen)."""
+
+    def __init__(self, world, t_lost):
+        self.truth = GroundTruthAxis(world, T_jaw_path())
+        self.t_lost = t_lost
+        self.last = None
+
+    def estimate(self, t, q):
+        if t < self.t_lost:
+            self.last = self.truth.estimate(t, q)
+            return self.last
+        T = self.last.T_base_path.copy()
+        if t - self.t_lost > 0.05:
+            T[:3, 3] += 0.01
+        return AxisEstimate(T, t - self.t_lost, 0.0)
+
+
+def test_stale_tracking_holds_then_retracts_on_a_frozen_axis():
+    with World() as world:
+        loop, sup = make_loop(world, FlakyTracker(world, t_lost=1.5))
+        sup.start(0.0)
+        logs = loop.run(3.0)
+    states = [tr.to_state for tr in sup.transitions]
+    assert State.HOLD in states and State.RETRACT in states
+    hold = next(tr for tr in sup.transitions if tr.to_state is State.HOLD)
+    assert hold.t == pytest.approx(1.5 + sup.config.stale_time, abs=2e-3)
+    retract = next(tr for tr in sup.transitions if tr.to_state is State.RETRACT)
+    assert retract.t - hold.t == pytest.approx(sup.config.retract_after, abs=2e-3)
+    held = [lg for lg in logs if lg.state is State.HOLD]
+    assert held and all(not np.any(lg.dq) for lg in held)
+    # the retraction backs out along the frozen axis: laterally still on the old axis
+    after = [lg for lg in logs if lg.t > retract.t]
+    assert after and max(lg.lateral for lg in after) < 1e-4
+
+
+def test_linear_feed():
+    feed = LinearFeed(0.002)
+    feed.start(1.0, -0.001, 0.003)
+    assert feed.sample(1.5) == pytest.approx((0.0, 0.002, False))
+    assert feed.sample(4.0) == (0.003, 0.0, True)
+    with pytest.raises(InputError, match="feed speed"):
+        LinearFeed(0.0)

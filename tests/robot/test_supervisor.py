@@ -1,0 +1,149 @@
+"""Safety supervisor: nominal sequence, stale tracking → hold within one tick → retract,
+deviations and depth stop → retract, solver/joint faults → hold → fault."""
+
+import logging
+import math
+
+import pytest
+
+from planning.errors import InputError, ProcedureOrderError
+from robot.supervisor import Observation, State, Supervisor, SupervisorConfig
+
+DT = 1e-3
+CFG = SupervisorConfig(planned_depth=0.010, depth_margin=2e-4, standoff=5e-3)
+
+
+def obs(t, lateral=1e-5, angle=1e-4, depth=-5e-3, age=0.02, **kw):
+    return Observation(t, age, age, lateral, angle, depth, **kw)
+
+
+def run_to(sup, state, t0=0.0, **kw):
+    """Feed nominal observations until ``state``; returns the time reached."""
+    t = t0
+    for _ in range(100000):
+        if sup.state is state:
+            return t
+        depth = kw.get("depth", -5e-3)
+        if sup.state is State.DRILL:
+            depth = min(CFG.planned_depth - CFG.depth_margin, -5e-3 + (t - t0) * 0.002)
+        elif sup.state in (State.DWELL,):
+            depth = CFG.planned_depth - CFG.depth_margin
+        sup.step(obs(t, depth=depth))
+        t += DT
+    raise AssertionError(f"never reached {state}")
+
+
+def test_nominal_sequence_is_logged(caplog):
+    sup = Supervisor(CFG)
+    assert sup.command().hold  # idle holds
+    with caplog.at_level(logging.INFO, logger="robot.supervisor"):
+        sup.start(0.0)
+        run_to(sup, State.DRILL)
+        assert sup.command().feed and not sup.command().hold
+        t = run_to(sup, State.RETRACT)
+        sup.step(obs(t, depth=-5e-3 + 1e-4))
+    assert sup.state is State.DONE
+    path = [tr.to_state for tr in sup.transitions]
+    assert path == [
+        State.APPROACH,
+        State.ALIGN,
+        State.DRILL,
+        State.DWELL,
+        State.RETRACT,
+        State.DONE,
+    ]
+    assert [tr.cause for tr in sup.transitions][3] == "planned depth reached"
+    assert "align -> drill (aligned)" in caplog.text
+    # align needs settle_time of continuous alignment
+    align, drill = sup.transitions[1], sup.transitions[2]
+    assert drill.t - align.t >= CFG.settle_time - 1e-9
+    with pytest.raises(ProcedureOrderError, match=r"supervisor\.start"):
+        sup.start(1.0)
+    sup.reset(10.0)
+    assert sup.state is State.IDLE
+
+
+def test_stale_tracking_holds_within_one_tick_then_resumes():
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    cmd = sup.step(obs(t, depth=0.002, age=0.049))
+    assert cmd.state is State.DRILL and cmd.feed
+    cmd = sup.step(Observation(t + DT, 0.051, 0.02, 1e-5, 1e-4, 0.002))  # tool pose too old
+    assert cmd.state is State.HOLD and cmd.hold and not cmd.feed  # the very same tick
+    assert "stale tracking" in sup.transitions[-1].cause
+    # fresh again: resume after resume_time
+    t2 = t + 2 * DT
+    while sup.state is State.HOLD:
+        sup.step(obs(t2, depth=0.002))
+        t2 += DT
+        assert t2 - t < 0.1
+    assert sup.state is State.DRILL
+    assert sup.transitions[-1].cause.startswith("resume after stale tracking")
+
+
+def test_lasting_tracking_loss_retracts_and_nan_age_is_stale():
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    t_lost = t
+    while sup.state is not State.RETRACT:
+        cmd = sup.step(Observation(t, 0.01, math.nan, 1e-5, 1e-4, 0.003))  # patient: NaN age
+        assert cmd.state in (State.HOLD, State.RETRACT)
+        t += DT
+    assert t - t_lost == pytest.approx(CFG.retract_after, abs=2 * DT)
+    assert sup.command().retract and not sup.command().hold
+    assert "tracking lost" in sup.abort_cause
+    # retraction goes on without tracking, and ends at the standoff
+    sup.step(Observation(t, math.inf, math.inf, 1e-5, 1e-4, 0.0))
+    assert sup.state is State.RETRACT
+    sup.step(Observation(t + DT, math.inf, math.inf, 1e-5, 1e-4, -CFG.standoff))
+    assert sup.state is State.DONE
+
+
+@pytest.mark.parametrize(
+    "bad, cause",
+    [
+        ({"lateral": 6e-4}, "lateral deviation"),
+        ({"angle": math.radians(2.5)}, "angle deviation"),
+        ({"depth": 0.0102}, "depth stop"),
+    ],
+)
+def test_deviation_during_drilling_retracts(bad, cause):
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    kw = {"depth": 0.003, **bad}
+    cmd = sup.step(obs(t, **kw))
+    assert cmd.state is State.RETRACT and cmd.retract
+    assert cause in sup.transitions[-1].cause
+
+
+def test_solver_and_joint_faults_hold_then_fault():
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.ALIGN)
+    cmd = sup.step(obs(t, solver_ok=False))
+    assert cmd.state is State.HOLD and cmd.hold
+    assert sup.transitions[-1].cause == "solver fault"
+    t0 = t
+    while sup.state is State.HOLD:
+        t += DT
+        sup.step(obs(t, joints_ok=False))
+    assert sup.state is State.FAULT and "joint limit" in sup.transitions[-1].cause
+    assert t - t0 == pytest.approx(CFG.fault_after, abs=2 * DT)
+    assert sup.step(obs(t + DT)).hold  # fault is terminal
+    assert sup.state is State.FAULT
+    sup.reset(t + 2 * DT)
+    assert sup.state is State.IDLE
+
+
+def test_operator_abort_and_bad_config():
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    sup.abort(0.01)
+    assert sup.state is State.RETRACT and sup.abort_cause == "operator abort"
+    with pytest.raises(InputError, match=r"SupervisorConfig\.stale_time"):
+        SupervisorConfig(planned_depth=0.01, stale_time=-1.0)
+    with pytest.raises(InputError, match="planned_depth"):
+        SupervisorConfig(planned_depth=1e-4, depth_margin=2e-4)

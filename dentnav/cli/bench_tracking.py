@@ -1,0 +1,44 @@
+"""``dentnav bench tracking --json``: tracking pipeline throughput and accuracy.
+
+Pre-renders ``--frames`` simulated stereo pairs (640×480, the T, L and Seven markers and
+3 stray spots), then times :meth:`navigation.tracker.Tracker.process` on one core.
+``--json`` keys (see :mod:`navigation.bench_tracking`): ``pairs_per_s``, ``ms_per_pair``,
+``floor_ms``, ``floor_ratio`` (time per pair ÷ a bare ``cv2.threshold`` of both images,
+same run), ``stages_ms`` (blobs, stereo, identify), ``identified_fraction``,
+``wrong_poses``, ``status_counts``, ``position_error_mm_rms``, ``rotation_error_deg_rms``,
+``scaling`` (``markers_12`` and ``stray_50``: ``time_ratio``, ``ms_per_pair``,
+``identified_fraction``, ``wrong_poses``), ``numpy_call_us`` (cost of one small numpy call
+in this run: how loaded the machine was), ``targets``, ``meets_targets``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from dentnav.cli._io import emit_json
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--frames", type=int, default=200, help="stereo pairs (default 200)")
+    parser.add_argument("--repeats", type=int, default=3, help="timing passes (best of)")
+    parser.add_argument("--seed", type=int, default=0, help="scene seed")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    from navigation.bench_tracking import run_benchmark
+
+    out = run_benchmark(args.frames, args.seed, args.repeats)
+    if args.json:
+        emit_json(out)
+    else:
+        s = out["scaling"]
+        print(
+            f"{out['pairs_per_s']:.0f} pairs/s ({out['ms_per_pair']:.3f} ms/pair, "
+            f"{out['floor_ratio']:.1f}× the threshold floor); identified "
+            f"{100 * out['identified_fraction']:.1f} %, position "
+            f"{out['position_error_mm_rms']:.3f} mm RMS, rotation "
+            f"{out['rotation_error_deg_rms']:.3f}° RMS; 12 markers "
+            f"{s['markers_12']['time_ratio']:.2f}×, 50 strays {s['stray_50']['time_ratio']:.2f}×"
+        )
+    return 0

@@ -1,0 +1,18 @@
+"""``dentnav bench tracking --json``: a tiny run, every key present."""
+
+import json
+
+from dentnav.cli import main
+
+
+def test_bench_tracking_keys(capsys):
+    assert main(["bench", "tracking", "--json", "--frames", "4", "--repeats", "1"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in ("pairs_per_s", "floor_ratio", "identified_fraction", "position_error_mm_rms",
+                "rotation_error_deg_rms", "wrong_poses", "stages_ms", "numpy_call_us"):  # fmt: skip
+        assert key in data, key
+    assert data["pairs_per_s"] > 0 and data["floor_ratio"] > 1
+    assert 0.0 <= data["identified_fraction"] <= 1.0 and data["wrong_poses"] == 0
+    for row in ("markers_12", "stray_50"):
+        assert data["scaling"][row]["time_ratio"] > 0
+    assert set(data["meets_targets"]) == {"pairs_per_s", "floor_ratio", "scaling"}

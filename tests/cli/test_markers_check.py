@@ -1,0 +1,55 @@
+"""``dentnav markers check``: the design checker on the command line."""
+
+import json
+
+from dentnav.cli import main
+from navigation.markers import MarkerGeometry, save_marker
+
+
+def test_defaults_table_says_ambiguous(capsys):
+    assert main(["markers", "check"]) == 0
+    out = capsys.readouterr().out
+    assert "T / L" in out and "Seven" in out
+    assert "Verdict: distinct when fully visible; AMBIGUOUS" in out
+    assert "T with LED(s) 2 hidden looks like L" in out
+
+
+def test_json_and_strict(capsys):
+    assert main(["markers", "check", "--json", "--hidden", "1"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["ambiguous"] is True
+    assert {d["name"] for d in data["designs"]} == {"T", "L", "Seven"}
+    assert all(len(d["views"]) == 2 for d in data["designs"])
+    assert main(["markers", "check", "--strict"]) == 1
+    capsys.readouterr()
+
+
+def test_custom_files_with_and_without_defaults(tmp_path, capsys):
+    import numpy as np
+
+    probe = MarkerGeometry(
+        "probe", np.array([[5, 50, 0], [15, 20, 0], [60, 35, 0], [55, 10, 0]]) / 1e3, None
+    )
+    path = save_marker(probe, tmp_path / "probe.json")
+    assert main(["markers", "check", str(path), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert [d["name"] for d in data["designs"]] == ["probe"] and data["pairs"] == []
+    assert data["designs"][0]["duplicate_segments"] == 0
+    assert main(["markers", "check", str(path), "--with-defaults", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert [d["name"] for d in data["designs"]] == ["T", "L", "Seven", "probe"]
+
+
+def test_bad_files_one_line_error(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "probe", "leds_mm": [[0, 0, 0], [20, 0, 0]]}))
+    assert main(["markers", "check", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("dentnav: error: probe.leds_mm: got 2 LEDs, expected 3 to 8 LEDs")
+    assert "\n" not in err
+    assert main(["markers", "check", str(tmp_path / "missing.json")]) == 2
+    assert "cannot read marker file" in capsys.readouterr().err
+    t = tmp_path / "t.json"
+    t.write_text(json.dumps({"name": "T", "leds_mm": [[0, 0, 0], [20, 0, 0], [0, 20, 0]]}))
+    assert main(["markers", "check", str(t), "--with-defaults"]) == 2
+    assert "used twice" in capsys.readouterr().err

@@ -1,0 +1,343 @@
+"""Geometric identification on triangulated points (projection + 0.1 px noise + stereo)."""
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+
+from navigation.bench_tracking import make_scenes
+from navigation.camera import bumblebee2
+from navigation.identify import (
+    Identifier,
+    IdentifyConfig,
+    NoiseModel,
+    batch_rigid_fit,
+    identify_markers,
+)
+from navigation.marker_design import DesignCheckConfig, check_designs
+from navigation.marker_pose import MarkerStatus
+from navigation.markers import MarkerGeometry, default_marker, default_markers
+from navigation.rigid import rigid_fit
+from navigation.stereo import triangulate
+from planning import se3
+from planning.errors import InputError, ShapeError
+
+RIG = bumblebee2()
+NOISE_PX = 0.1
+CONFIG = IdentifyConfig(noise=NoiseModel.from_rig(RIG, NOISE_PX))
+
+#: Three 5-LED designs (mm, z = 0) that the design checker calls distinct with one LED
+#: hidden (no 1-hidden view fits another design or pose within 4 mm RMS).
+DISTINCT_MM = {
+    "P1": [(20, 40), (55, 40), (45, 5), (20, 10), (40, 50)],
+    "P2": [(20, 30), (45, 35), (25, 50), (50, 0), (35, 5)],
+    "P3": [(60, 30), (5, 50), (5, 15), (35, 50), (55, 10)],
+}
+
+
+def distinct_markers():
+    out = []
+    for name, p in DISTINCT_MM.items():
+        leds = np.c_[np.array(p, float), np.zeros(5)] / 1000.0
+        out.append(MarkerGeometry(name, leds - leds.mean(axis=0), np.array([0, 0, 1.0])))
+    return out
+
+
+def measure(points_cam, rng, noise_px=NOISE_PX):
+    """Project into both cameras, add centroid noise, triangulate (as the tracker does)."""
+    pl, pr = RIG.project(points_cam)
+    pl = pl + rng.normal(scale=noise_px, size=pl.shape)
+    pr = pr + rng.normal(scale=noise_px, size=pr.shape)
+    return triangulate(RIG, pl, pr).points
+
+
+def leds_cam(marker, T):
+    return se3.apply(T, marker.leds)
+
+
+def run_trials(markers, n, seed, hide=0, stray=0, depth=(0.3, 0.8), tilt=60.0, sep=60.0):
+    """Identify ``n`` seeded scenes; returns (per-marker outcomes, position errors [m],
+    rotation errors [rad]).  Outcome: 'ok'/'partial' with a correct pose, 'wrong' (an
+    LED of the reported pose more than 10 mm from the truth: a wrong identification),
+    'ambiguous' or 'missing'."""
+    rng = np.random.default_rng(seed)
+    scenes = make_scenes(RIG, markers, n, seed, depth, tilt, sep)
+    ident = Identifier(markers, CONFIG)
+    outcomes, pos, rot = [], [], []
+    for poses in scenes:
+        pts = []
+        for m, T in zip(markers, poses):
+            q = leds_cam(m, T)
+            if hide:
+                q = q[np.sort(rng.permutation(m.n_leds)[hide:])]
+            pts.append(q)
+        centre = np.mean([T[:3, 3] for T in poses], axis=0)
+        pts.append(centre + rng.uniform(-0.12, 0.12, size=(stray, 3)))  # stray reflections
+        P = measure(np.vstack(pts), rng)
+        P = P[rng.permutation(len(P))]
+        res = ident.run(P)
+        for m, T, mp in zip(markers, poses, res.poses):
+            if not mp.has_pose:
+                outcomes.append(mp.status.value)
+                continue
+            e_p = np.linalg.norm(mp.T_cam_marker[:3, 3] - T[:3, 3])
+            e_r = se3.rotation_distance(mp.T_cam_marker, T)
+            e_led = np.linalg.norm(leds_cam(m, mp.T_cam_marker) - leds_cam(m, T), axis=1)
+            if e_led.max() > 10e-3:
+                outcomes.append("wrong")
+                continue
+            outcomes.append(mp.status.value)
+            pos.append(e_p)
+            rot.append(e_r)
+    return outcomes, np.array(pos), np.array(rot)
+
+
+def fraction(outcomes, statuses=("ok", "partial")):
+    return sum(o in statuses for o in outcomes) / len(outcomes)
+
+
+# --- batched fit ---------------------------------------------------------------------------
+
+
+def test_batch_fit_equals_rigid_fit():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        n = int(rng.integers(3, 9))
+        model = rng.normal(scale=0.03, size=(n, 3))
+        T = se3.random_transform(rng, max_translation=0.5)
+        pts = se3.apply(T, model) + rng.normal(scale=1e-4, size=(n, 3))
+        w = np.ones(n)
+        w[rng.permutation(n)[: max(0, n - 4)]] = 0  # some rows unused
+        ref = rigid_fit(pts[w > 0], model[w > 0])
+        got = batch_rigid_fit(model[None], pts[None], w[None])
+        Tb = np.eye(4)
+        Tb[:3, :3], Tb[:3, 3] = got.R[0], got.t[0]
+        np.testing.assert_allclose(Tb, ref.T_a_b, atol=1e-10)
+        assert got.rms[0] == pytest.approx(ref.rms, abs=1e-12)
+
+
+def test_batch_fit_planar_no_reflection():
+    m = default_marker("L")
+    mirrored = m.leds * [-1, 1, 1]  # the mirror image: a flip, never a reflection
+    fit = batch_rigid_fit(m.leds[None], mirrored[None])
+    assert np.linalg.det(fit.R[0]) == pytest.approx(1.0)
+    assert fit.rms[0] < 1e-12
+    assert (fit.R[0] @ [0, 0, 1])[2] == pytest.approx(-1.0)  # the normal flipped
+
+
+def test_noise_model_from_rig():
+    nm = NoiseModel.from_rig(RIG, 0.1)
+    assert nm.focal_px == pytest.approx(810.8, abs=0.2)
+    assert nm.baseline_m == pytest.approx(0.12, abs=1e-6)
+    np.testing.assert_allclose(nm.rig_center, (0.06, 0, 0), atol=1e-3)
+    _, var_ray, var_lat = nm.sigmas(np.array([[0.0, 0.0, 0.5]]))
+    # DESIGN.md: depth noise ≈ 0.26 mm per 0.1 px of disparity at 500 mm (×√2 here:
+    # both centroids carry 0.1 px) plus the LED tolerance
+    assert np.sqrt(var_ray[0]) == pytest.approx(np.hypot(0.26e-3 * np.sqrt(2), 1e-4), rel=0.05)
+    assert np.sqrt(var_lat[0]) < np.sqrt(var_ray[0]) / 3
+
+
+# --- accuracy and robustness -------------------------------------------------------------
+
+
+def test_full_markers_identified_with_accurate_pose():
+    markers = default_markers()
+    out, pos, rot = run_trials(markers, 200, seed=1)
+    assert out.count("wrong") == 0
+    assert fraction(out, ("ok",)) >= 0.995
+    print(f"full: ok {fraction(out, ('ok',)):.4f}, pos RMS {np.sqrt(np.mean(pos**2)) * 1e3:.3f} mm")
+    assert np.degrees(np.sqrt(np.mean(rot**2))) < 2.0
+
+
+def test_position_error_at_half_a_metre():
+    out, pos, rot = run_trials(default_markers(), 100, seed=2, depth=(0.48, 0.52))
+    rms = np.sqrt(np.mean(pos**2))
+    print(
+        f"0.5 m: position RMS {rms * 1e3:.3f} mm, rotation RMS {np.degrees(np.sqrt(np.mean(rot**2))):.3f}°"
+    )
+    assert fraction(out, ("ok",)) >= 0.995
+    assert rms <= 0.35e-3  # issue bound 0.5 mm; measured 0.24 mm (marker origin)
+
+
+def test_one_hidden_led_and_strays_distinct_designs():
+    """Designs the checker calls distinct with one LED hidden: ≥ 98 % identified."""
+    out, pos, _ = run_trials(distinct_markers(), 150, seed=3, hide=1, stray=3)
+    print(f"distinct designs, 1 hidden + 3 strays: {fraction(out):.4f}")
+    assert out.count("wrong") == 0
+    assert fraction(out, ("partial",)) >= 0.98
+    assert np.sqrt(np.mean(pos**2)) < 1.0e-3  # 4 of 5 LEDs, 0.3–0.8 m
+
+
+def test_one_hidden_led_and_strays_default_markers():
+    """The default T/L/Seven are ambiguous in some 1-hidden views (see the design check):
+    those come back ambiguous or missing, never as a wrong pose; the others are found."""
+    out, _, _ = run_trials(default_markers(), 150, seed=4, hide=1, stray=3)
+    assert out.count("wrong") == 0
+    frac = fraction(out)
+    print(
+        f"defaults, 1 hidden + 3 strays: identified {frac:.4f}; {dict(zip(*np.unique(out, return_counts=True)))}"
+    )
+    # 9 of the 15 one-hidden views are identifiable alone; with all three markers in
+    # view the global choice resolves some more
+    assert 0.6 <= frac <= 0.95
+
+
+def test_single_marker_views_agree_with_the_design_checker():
+    """For every view with one hidden LED, identification finds the marker exactly when
+    the checker calls that view identifiable, and reports ambiguity otherwise."""
+    markers = default_markers()
+    check = check_designs(markers, DesignCheckConfig(max_hidden=1))
+    confused = {(c.design, c.hidden) for r in check.designs for c in r.confusions}
+    degenerate = {(r.name, d) for r in check.designs for d in r.degenerate}
+    ident = Identifier(markers, CONFIG)
+    T = se3.make_transform(np.eye(3) @ np.diag([1, -1, -1]), (0.02, 0.01, 0.5))  # faces cam
+    for m in markers:
+        for hidden in itertools.combinations(range(m.n_leds), 1):
+            vis = [i for i in range(m.n_leds) if i not in hidden]
+            res = ident.run(leds_cam(m, T)[vis]).poses
+            mine = res[[x.name for x in markers].index(m.name)]
+            if (m.name, hidden) in degenerate:
+                assert mine.status is MarkerStatus.MISSING
+            elif (m.name, hidden) in confused:
+                assert mine.status is MarkerStatus.AMBIGUOUS, (m.name, hidden)
+            else:
+                assert mine.status is MarkerStatus.PARTIAL, (m.name, hidden)
+                np.testing.assert_allclose(mine.T_cam_marker, T, atol=1e-9)
+            # never another marker with a pose on these points
+            assert all(not p.has_pose for p in res if p.name != m.name)
+
+
+def test_stray_points_alone_never_give_a_marker():
+    rng = np.random.default_rng(5)
+    markers = default_markers()
+    ident = Identifier(markers, CONFIG)
+    false = 0
+    for _ in range(500):
+        centre = np.array([0.0, 0.0, rng.uniform(0.3, 0.8)])
+        P = measure(centre + rng.uniform(-0.1, 0.1, size=(20, 3)), rng)
+        false += sum(p.has_pose for p in ident.run(P).poses)
+    assert false == 0
+
+
+def test_why_four_leds_by_default():
+    """Three points on the markers' own 20 mm grid: with the default rule (≥ 4 LEDs) never
+    a pose; allowing 3-LED poses, some grid triangles are taken for a marker — the reason
+    3-LED poses are off by default (random strays: 44 false poses per 1000 frames of 20)."""
+    rng = np.random.default_rng(6)
+    g = np.array([(x, y, 0) for x in range(0, 100, 20) for y in range(0, 100, 20)]) / 1e3
+    triples = [list(t) for t in itertools.combinations(range(25), 3)][::7]
+    strict = Identifier(default_markers(), CONFIG)
+    loose = Identifier(default_markers(), dataclasses.replace(CONFIG, min_leds=3))
+    flip = np.diag([1.0, -1.0, -1.0])  # the grid faces the camera
+    n_strict = n_loose = 0
+    for t in triples:
+        P = measure(g[t] @ flip.T + [0, 0, 0.5], rng)
+        n_strict += sum(p.has_pose for p in strict.run(P).poses)
+        n_loose += sum(p.has_pose for p in loose.run(P).poses)
+    assert n_strict == 0
+    assert n_loose > 0
+
+
+def test_no_points_is_missing_not_an_error():
+    for P in (np.zeros((0, 3)), np.array([[0.0, 0.0, 0.5], [0.02, 0.0, 0.5]])):
+        res = identify_markers(P, default_markers(), CONFIG, timestamp=1.5)
+        assert [p.status for p in res] == [MarkerStatus.MISSING] * 3
+        assert all(p.timestamp == 1.5 and p.T_cam_marker is None for p in res)
+
+
+def test_flip_resolved_by_facing():
+    """The T has a mirror axis: the same points fit two poses, one facing away."""
+    T_mark = default_marker("T")
+    face = se3.make_transform(np.diag([1.0, -1.0, -1.0]), (0.0, 0.0, 0.5))  # z toward cam
+    res = identify_markers(leds_cam(T_mark, face), [T_mark], CONFIG)[0]
+    assert res.status is MarkerStatus.OK
+    np.testing.assert_allclose(res.T_cam_marker, face, atol=1e-9)  # not the mirror pose
+    # the L is chiral: seen from behind it is a mirrored L, which is not the L
+    L = default_marker("L")
+    away = se3.make_transform(np.eye(3), (0.0, 0.0, 0.5))  # LEDs shine away from the camera
+    assert identify_markers(leds_cam(L, away), [L], CONFIG)[0].status is MarkerStatus.MISSING
+    mirrored = MarkerGeometry("J", L.leds * [-1, 1, 1], L.normal)
+    assert identify_markers(leds_cam(mirrored, face), [L], CONFIG)[0].status is (
+        MarkerStatus.MISSING
+    )
+    omni = MarkerGeometry("T", T_mark.leds, None)  # no facing: two poses fit
+    assert identify_markers(leds_cam(omni, face), [omni], CONFIG)[0].status is (
+        MarkerStatus.AMBIGUOUS
+    )
+
+
+def test_reject_fragile_option():
+    """Poses hinging on one LED can be refused: the full L (column + foot) and the T
+    without a bar end; the T without its centre LED stays."""
+    T = se3.make_transform(np.diag([1.0, -1.0, -1.0]), (0.0, 0.0, 0.5))
+    cfg = dataclasses.replace(CONFIG, reject_fragile=True)
+    L, Tm = default_marker("L"), default_marker("T")
+    assert identify_markers(leds_cam(L, T), [L], cfg)[0].status is MarkerStatus.MISSING
+    assert identify_markers(leds_cam(L, T), [L], CONFIG)[0].status is MarkerStatus.OK
+    assert identify_markers(leds_cam(Tm, T)[1:], [Tm], cfg)[0].status is MarkerStatus.MISSING
+    assert identify_markers(leds_cam(Tm, T)[[0, 2, 3, 4]], [Tm], cfg)[0].status is (
+        MarkerStatus.PARTIAL
+    )
+
+
+def test_collinear_view_has_no_pose():
+    L = default_marker("L")
+    T = se3.make_transform(np.diag([1.0, -1.0, -1.0]), (0.0, 0.0, 0.5))
+    res = identify_markers(leds_cam(L, T)[:4], [L], CONFIG)[0]  # the column of 4
+    assert res.status is MarkerStatus.MISSING
+
+
+def test_ambiguous_view_between_markers():
+    """L without its top LED is an L-tetromino, also found in the T and the Seven."""
+    markers = default_markers()
+    L = markers[1]
+    T = se3.make_transform(np.diag([1.0, -1.0, -1.0]), (0.0, 0.0, 0.5))
+    res = identify_markers(leds_cam(L, T)[1:], markers, CONFIG)
+    assert res[1].status is MarkerStatus.AMBIGUOUS
+    assert not any(p.has_pose for p in res)
+    # with the real T and Seven also in view, the L-tetromino can only be the L
+    rng = np.random.default_rng(7)
+    scene = make_scenes(RIG, markers, 1, 7)[0]
+    pts = [
+        leds_cam(markers[0], scene[0]),
+        leds_cam(L, scene[1])[1:],
+        leds_cam(markers[2], scene[2]),
+    ]
+    res = Identifier(markers, CONFIG).run(measure(np.vstack(pts), rng))
+    assert [p.status for p in res.poses] == [
+        MarkerStatus.OK,
+        MarkerStatus.PARTIAL,
+        MarkerStatus.OK,
+    ]
+    assert res.poses[1].leds_used == (1, 2, 3, 4)
+
+
+def test_point_index_and_timestamp():
+    rng = np.random.default_rng(8)
+    markers = default_markers()
+    scene = make_scenes(RIG, markers, 1, 8)[0]
+    P = np.vstack([leds_cam(m, T) for m, T in zip(markers, scene)])
+    perm = rng.permutation(len(P))
+    res = Identifier(markers, CONFIG).run(P[perm], timestamp=2.25)
+    for j, (mp, idx) in enumerate(zip(res.poses, res.point_index)):
+        assert mp.status is MarkerStatus.OK and mp.timestamp == 2.25
+        assert mp.leds_used == (0, 1, 2, 3, 4)
+        np.testing.assert_array_equal(perm[list(idx)], 5 * j + np.arange(5))
+
+
+def test_bad_input():
+    with pytest.raises(ShapeError, match="points_cam"):
+        identify_markers(np.zeros((4, 2)), default_markers())
+    with pytest.raises(ShapeError, match="points_cam"):
+        identify_markers([[0, 0, np.nan]] * 4, default_markers())
+    with pytest.raises(InputError, match="unique marker names"):
+        Identifier([default_marker("T"), default_marker("T")])
+    with pytest.raises(InputError, match="at least one marker"):
+        Identifier([])
+    with pytest.raises(InputError, match=r"IdentifyConfig\.min_leds"):
+        IdentifyConfig(min_leds=2)
+    with pytest.raises(InputError, match=r"IdentifyConfig\.distance_tol_m"):
+        IdentifyConfig(distance_tol_m=0.0)
+    with pytest.raises(InputError, match=r"NoiseModel\.baseline_m"):
+        NoiseModel(baseline_m=-1.0)

@@ -45,6 +45,8 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("phantom",): ("dentnav.cli.phantom", "write the synthetic jaw phantom (DICOM + plan)"),
     ("pivot",): ("dentnav.cli.pivot", "tool-tip (pivot) calibration from recorded poses"),
     ("register",): ("dentnav.cli.register", "paired-point registration CT ↔ patient (FRE, TRE)"),
+    ("campaign",): ("dentnav.cli.campaign", "accuracy campaign of simulated drilling"),
+    ("demo",): ("dentnav.cli.demo", "the whole system simulated: procedure, drilling, report"),
     ("train", "recognizer"): (
         "dentnav.cli.train_recognizer",
         "train the neural marker recognizer (writes a weights file)",

@@ -1,0 +1,188 @@
+"""``dentnav campaign``: accuracy campaign of simulated drilling, freehand or robot-held.
+
+``--mode freehand`` runs :func:`navigation.campaign.run_campaign` (navigated freehand
+sessions with the tracker in the loop); ``--mode robot`` runs
+``robot.campaign.run_campaign(trials=, seed=, **options)`` (robot mode, imported only
+then).  Both measure the drilled hole the same way (:mod:`planning.outcome`).
+
+``--json`` keys (mm, degrees): ``entry_mm_mean``, ``entry_mm_sd``, ``entry_mm_p95``,
+``entry_mm_max``, the same for ``apex_mm``, ``angle_deg`` and ``depth_mm`` (|depth|),
+``depth_signed_mm_mean``, ``depth_stop_violations`` (true depth > plan + 0.1 mm), ``trials``,
+``mode``, ``seconds`` (wall time) and, in freehand mode, ``failed`` and ``budget``.
+``--out DIR`` also writes ``campaign_<mode>.json`` (with per-trial figures) and
+``campaign_<mode>_hist.png`` (histograms of the deviations), atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import io
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from dentnav.cli._io import emit_json, jsonable
+from planning.atomic import atomic_write_bytes, atomic_write_json
+from planning.errors import DentnavError, FileAccessError, InputError
+
+MAX_TRIALS = 10000
+SUMMARY = ("entry_mm", "apex_mm", "angle_deg", "depth_mm")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mode", choices=("freehand", "robot"), default="freehand")
+    parser.add_argument("--trials", default="20", metavar="N", help="number of trials (20)")
+    parser.add_argument("--seed", default="1", metavar="S", help="campaign seed (1)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--out", metavar="DIR", help="also write the JSON and a histogram PNG")
+    parser.add_argument("--no-motion", action="store_true", help="keep the patient still")
+    parser.add_argument("--jerk", action="store_true", help="add a sudden patient jerk")
+    parser.add_argument(
+        "--no-plan-perturbation", action="store_true", help="always the phantom's own plan"
+    )
+    parser.add_argument(
+        "--centroid-noise-px", type=float, default=0.1, metavar="PX",
+        help="LED centroid noise per camera (0.1 px)",
+    )  # fmt: skip
+
+
+def _int(text: str, field: str, lo: int, hi: int) -> int:
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise InputError(field=field, value=text, expected=f"an integer {lo}–{hi}") from None
+    if not lo <= value <= hi:
+        raise InputError(field=field, value=value, expected=f"an integer {lo}–{hi}")
+    return value
+
+
+def _robot(trials: int, seed: int, options: dict[str, Any]) -> dict[str, Any]:
+    """``robot.campaign.run_campaign`` with the options it accepts (``out`` included: the
+    robot campaign then writes its own files)."""
+    try:
+        from robot.campaign import run_campaign
+    except ImportError as exc:
+        raise DentnavError(f"robot campaign not available: {exc}") from None
+    params = inspect.signature(run_campaign).parameters
+    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        options = {k: v for k, v in options.items() if k in params}
+    elif "out" not in params:
+        options.pop("out", None)
+    result = dict(run_campaign(trials=trials, seed=seed, **options))
+    result["_wrote"] = "out" in options and options["out"] is not None
+    return result
+
+
+def _histogram_png(result: dict[str, Any]) -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = [r.get("deviation") for r in result.get("per_trial", []) if r.get("deviation")]
+    fig = Figure(figsize=(10, 6.5), dpi=100)
+    FigureCanvasAgg(fig)
+    labels = {
+        "entry_mm": "entry deviation [mm]",
+        "apex_mm": "apex deviation [mm]",
+        "angle_deg": "angular deviation [°]",
+        "depth_mm": "depth deviation [mm] (+ = deeper)",
+    }
+    for k, (key, label) in enumerate(labels.items()):
+        ax = fig.add_subplot(2, 2, k + 1)
+        values = [float(r[key]) for r in rows if r.get(key) is not None]
+        if values:
+            ax.hist(values, bins=max(5, min(30, len(values) // 2 + 1)), color="#3b7dd8",
+                    edgecolor="white")  # fmt: skip
+        mean = result.get(f"{key}_mean")
+        p95 = result.get(f"{key}_p95")
+        if key != "depth_mm" and mean is not None:
+            ax.axvline(mean, color="k", lw=1.2, label=f"mean {mean:.2f}")
+            ax.axvline(p95, color="#d83b3b", lw=1.2, ls="--", label=f"p95 {p95:.2f}")
+            ax.legend(fontsize=8)
+        if key == "depth_mm":
+            ax.axvline(0.1, color="#d83b3b", lw=1.2, ls="--", label="depth stop +0.1 mm")
+            ax.legend(fontsize=8)
+        ax.set_xlabel(label)
+        ax.set_ylabel("trials")
+    fig.suptitle(
+        f"dentnav campaign — {result.get('mode')} — {result.get('trials')} trials, "
+        f"{result.get('depth_stop_violations')} depth-stop violations"
+    )
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def _write(out_dir: str, result: dict[str, Any]) -> list[Path]:
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise FileAccessError(field="--out", value=str(out), expected="a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    mode = result.get("mode", "campaign")
+    png = _histogram_png(result)
+    paths = [
+        atomic_write_json(out / f"campaign_{mode}.json", jsonable(result)),
+        atomic_write_bytes(out / f"campaign_{mode}_hist.png", png),
+    ]
+    return paths
+
+
+def run(args: argparse.Namespace) -> int:
+    trials = _int(args.trials, "--trials", 1, MAX_TRIALS)
+    seed = _int(args.seed, "--seed", 0, 2**31 - 1)
+    noise = float(args.centroid_noise_px)
+    if not (0.0 <= noise <= 5.0):
+        raise InputError(field="--centroid-noise-px", value=noise, expected="0–5 px")
+    options = {
+        "motion": not args.no_motion,
+        "jerk": bool(args.jerk),
+        "perturb_plan": not args.no_plan_perturbation,
+        "centroid_noise_px": noise,
+    }
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise FileAccessError(field="--out", value=args.out, expected="a directory")
+    t0 = time.perf_counter()
+    wrote = False
+    if args.mode == "robot":
+        result = _robot(trials, seed, {**options, "out": args.out})
+        wrote = bool(result.pop("_wrote", False))
+    else:
+        from navigation.campaign import run_campaign
+
+        def progress(i: int, n: int, res: Any) -> None:
+            if args.json:
+                return
+            d = res.deviation
+            text = (
+                "no hole" if d is None else
+                f"entry {d.entry * 1e3:.2f} mm, apex {d.apex * 1e3:.2f} mm, "
+                f"angle {d.angle * 57.29578:.2f}°, depth {d.depth * 1e3:+.2f} mm"
+            )  # fmt: skip
+            print(f"trial {i + 1}/{n}: {text}", file=sys.stderr, flush=True)
+
+        result = run_campaign(trials, seed, progress=progress, **options)
+    result["mode"] = args.mode
+    result["seconds"] = time.perf_counter() - t0
+    if args.out and not wrote:
+        paths = _write(args.out, result)
+        if not args.json:
+            for p in paths:
+                print(f"wrote {p}")
+    summary = {k: v for k, v in result.items() if k != "per_trial"}
+    if args.json:
+        emit_json(summary)
+    else:
+        print(f"{args.mode} campaign: {summary.get('trials')} trials, "
+              f"{summary.get('seconds', 0.0):.1f} s")  # fmt: skip
+        for key in SUMMARY:
+            vals = [summary.get(f"{key}_{s}") for s in ("mean", "sd", "p95", "max")]
+            if all(isinstance(v, (int, float)) for v in vals):
+                print(f"  {key:10s} mean {vals[0]:6.3f}  sd {vals[1]:6.3f}  "
+                      f"p95 {vals[2]:6.3f}  max {vals[3]:6.3f}")  # fmt: skip
+        print(f"  depth-stop violations: {summary.get('depth_stop_violations')}")
+        if "budget" in summary:
+            print("  budget: " + json.dumps(jsonable(summary["budget"])))
+    return 0

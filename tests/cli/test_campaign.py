@@ -1,0 +1,99 @@
+"""``dentnav campaign``: a real 2-trial freehand campaign (keys, files), the robot mode's
+hand-off, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+
+import pytest
+
+from dentnav.cli import main
+
+KEYS = [f"{m}_{s}" for m in ("entry_mm", "apex_mm", "angle_deg", "depth_mm")
+        for s in ("mean", "sd", "p95", "max")]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    out = tmp_path_factory.mktemp("campaign")
+    capture = pytest.MonkeyPatch()
+    import io
+
+    buf = io.StringIO()
+    capture.setattr(sys, "stdout", buf)
+    try:
+        rc = main(["campaign", "--mode", "freehand", "--trials", "2", "--seed", "3", "--json",
+                   "--out", str(out)])  # fmt: skip
+    finally:
+        capture.undo()
+    return rc, json.loads(buf.getvalue()), out
+
+
+def test_two_trials_report_the_keys(campaign):
+    rc, res, _ = campaign
+    assert rc == 0
+    for key in [*KEYS, "depth_stop_violations", "trials", "mode", "seconds"]:
+        assert key in res, key
+    assert res["mode"] == "freehand" and res["trials"] == 2 and res["failed"] == 0
+    assert res["seconds"] > 0
+    for m in ("entry_mm", "apex_mm", "angle_deg", "depth_mm"):
+        assert 0.0 <= res[f"{m}_mean"] <= res[f"{m}_max"]
+        assert res[f"{m}_p95"] <= res[f"{m}_max"] + 1e-12
+    assert res["entry_mm_max"] < 3.0 and res["angle_deg_max"] < 10.0  # freehand, not chaos
+    assert 0 <= res["depth_stop_violations"] <= 2
+    assert "per_trial" not in res  # the summary only; the file has the trials
+
+
+def test_out_dir_has_the_json_and_the_histogram(campaign):
+    _, res, out = campaign
+    data = json.loads((out / "campaign_freehand.json").read_text())
+    assert data["entry_mm_mean"] == pytest.approx(res["entry_mm_mean"])
+    assert len(data["per_trial"]) == 2
+    assert data["per_trial"][0]["deviation"]["entry_mm"] >= 0.0
+    png = (out / "campaign_freehand_hist.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    assert not list(out.glob("*.tmp*"))
+
+
+@pytest.mark.parametrize("bad", ["0", "-3", "abc", "2.5", "100000"])
+def test_bad_trials_is_a_one_line_error(capsys, bad):
+    assert main(["campaign", "--trials", bad]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("dentnav: error: --trials:")
+
+
+def test_bad_seed_and_out(capsys, tmp_path):
+    assert main(["campaign", "--trials", "1", "--seed", "x"]) == 2
+    assert "--seed" in capsys.readouterr().err
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["campaign", "--trials", "1", "--out", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "a directory" in err[0]
+
+
+def test_robot_mode_without_the_robot_campaign(capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "robot.campaign", None)  # import fails
+    assert main(["campaign", "--mode", "robot", "--trials", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "robot campaign not available" in err[0]
+
+
+def test_robot_mode_hands_over_and_adds_mode_and_seconds(capsys, monkeypatch):
+    calls = {}
+
+    def run_campaign(trials, seed, motion=True):  # no **kwargs: only known options passed
+        calls.update(trials=trials, seed=seed, motion=motion)
+        return {k: 0.1 for k in KEYS} | {"depth_stop_violations": 0, "trials": trials}
+
+    fake = types.ModuleType("robot.campaign")
+    fake.run_campaign = run_campaign
+    monkeypatch.setitem(sys.modules, "robot.campaign", fake)
+    assert main(["campaign", "--mode", "robot", "--trials", "3", "--seed", "7", "--json",
+                 "--no-motion"]) == 0  # fmt: skip
+    res = json.loads(capsys.readouterr().out)
+    assert calls == {"trials": 3, "seed": 7, "motion": False}
+    assert res["mode"] == "robot" and res["trials"] == 3 and res["seconds"] >= 0
+    assert all(k in res for k in KEYS)

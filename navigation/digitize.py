@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from navigation.marker_pose import MarkerPose, MarkerStatus
+from navigation.marker_pose import MarkerPose, MarkerStatus, parse_statuses
 from planning import se3
 from planning.errors import DigitizationError, InputError, ShapeError
 from planning.se3 import Array
@@ -109,17 +109,6 @@ def digitize(
     return summarize(np.atleast_2d(pts), max_motion)
 
 
-def _statuses(accepted: Iterable[MarkerStatus | str]) -> frozenset[MarkerStatus]:
-    try:
-        return frozenset(MarkerStatus(s) for s in accepted)
-    except ValueError:
-        raise InputError(
-            field="accepted",
-            value=list(accepted),
-            expected=" / ".join(m.value for m in MarkerStatus),
-        ) from None
-
-
 class Digitizer:
     """Accumulates per-frame marker poses and digitizes the tip point (eq. 2).
 
@@ -149,7 +138,7 @@ class Digitizer:
             raise InputError(field="max_motion", value=max_motion, expected="> 0 m")
         self.window = int(window)
         self.max_motion = float(max_motion)
-        self.accepted = _statuses(accepted)
+        self.accepted = parse_statuses(accepted)
         self.max_skew = float(max_skew)
         self._frames: deque[tuple[MarkerPose, MarkerPose]] = deque(maxlen=self.window)
 

@@ -11,14 +11,14 @@ import abc
 import math
 import os
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 
 import cv2
 import numpy as np
 
+from navigation.source import Source
 from planning.errors import FileAccessError, FileFormatError, InputError, ShapeError
 
 #: Frame rate of the Bumblebee2 BB2-BW-60 at 640×480 [Hz] (paper III.B).
@@ -93,7 +93,7 @@ class StereoFrame:
         return (self.left.shape[1], self.left.shape[0])
 
 
-class FrameSource(abc.ABC):
+class FrameSource(Source[StereoFrame]):
     """A stream of :class:`StereoFrame`; ``read()`` returns ``None`` at the end.
 
     Iterating yields frames until the end; sources are context managers that ``close()``
@@ -103,27 +103,6 @@ class FrameSource(abc.ABC):
     @abc.abstractmethod
     def read(self) -> StereoFrame | None:
         """The next frame, or ``None`` when the source is exhausted."""
-
-    def close(self) -> None:  # noqa: B027 - optional hook
-        """Release the source's resources (default: nothing to release)."""
-
-    def __iter__(self) -> Iterator[StereoFrame]:
-        while True:
-            frame = self.read()
-            if frame is None:
-                return
-            yield frame
-
-    def __enter__(self) -> FrameSource:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def read_gray(path: str | os.PathLike[str], *, field: str, to_gray: bool = False) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from navigation.chain import TransformChain
-from navigation.marker_pose import MarkerPose, MarkerStatus
+from navigation.marker_pose import MarkerPose, MarkerStatus, parse_statuses
 from planning import se3
 from planning.errors import InputError
 from planning.se3 import Array
@@ -105,17 +105,6 @@ def figures(T_path_tip: ArrayLike, planned_depth: float) -> Figures:
     )
 
 
-def _statuses(accepted: Iterable[MarkerStatus | str]) -> frozenset[MarkerStatus]:
-    try:
-        return frozenset(MarkerStatus(s) for s in accepted)
-    except ValueError:
-        raise InputError(
-            field="accepted",
-            value=list(accepted),
-            expected=" / ".join(m.value for m in MarkerStatus),
-        ) from None
-
-
 class Guide:
     """Per-frame guidance: eq. 1 through ``chain``, then :func:`figures` and the status.
 
@@ -142,7 +131,7 @@ class Guide:
         self.chain = chain
         self.planned_depth = float(planned_depth)
         self.max_age = float(max_age)
-        self.accepted = _statuses(accepted)
+        self.accepted = parse_statuses(accepted)
 
     def update(self, patient: MarkerPose, tool: MarkerPose, now: float) -> Guidance:
         """Guidance at time ``now`` [s] from this frame's patient and tool marker poses."""

@@ -10,10 +10,12 @@ fresh; a missing or ambiguous marker never carries a pose.
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from planning.errors import InputError
 from planning.se3 import Array
 
 
@@ -30,6 +32,23 @@ class MarkerStatus(str, enum.Enum):
     def has_pose(self) -> bool:
         """True when a pose is reported (ok, partial or monocular)."""
         return self in (MarkerStatus.OK, MarkerStatus.PARTIAL, MarkerStatus.MONOCULAR)
+
+
+def parse_statuses(
+    accepted: Iterable[MarkerStatus | str], field: str = "accepted"
+) -> frozenset[MarkerStatus]:
+    """The set of statuses named by ``accepted`` (enum members or their values).
+
+    Raises :class:`InputError` naming ``field`` on an unknown status.
+    """
+    try:
+        return frozenset(MarkerStatus(s) for s in accepted)
+    except ValueError:
+        raise InputError(
+            field=field,
+            value=list(accepted),
+            expected=" / ".join(m.value for m in MarkerStatus),
+        ) from None
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,11 @@ seen is reported ``missing``, never with a stale pose).
 from __future__ import annotations
 
 import abc
-from collections.abc import Iterator, Mapping
-from types import TracebackType
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from navigation.marker_pose import MarkerPose
+from navigation.source import Source
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from navigation.frames import FrameSource, StereoFrame
@@ -48,7 +48,7 @@ class PoseFrame(NamedTuple):
     extra: Any = None
 
 
-class PoseSource(abc.ABC):
+class PoseSource(Source[PoseFrame]):
     """A stream of :class:`PoseFrame` objects; ``read()`` returns ``None`` at the end.
 
     Usable as an iterator and as a context manager (``close()`` on exit).
@@ -57,27 +57,6 @@ class PoseSource(abc.ABC):
     @abc.abstractmethod
     def read(self) -> PoseFrame | None:
         """The next pose frame, or ``None`` when the source is exhausted."""
-
-    def close(self) -> None:  # noqa: B027 - optional hook, default does nothing
-        """Release the device/file; calling it twice is harmless."""
-
-    def __iter__(self) -> Iterator[PoseFrame]:
-        while True:
-            item = self.read()
-            if item is None:
-                return
-            yield item
-
-    def __enter__(self) -> PoseSource:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class TrackerPoseSource(PoseSource):

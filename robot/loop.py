@@ -2,38 +2,60 @@
 
 One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
 
-1. read the joints from the :class:`~robot.backend.RobotBackend`;
-2. ask the :class:`AxisSource` for the planned axis in ``base`` and the tracking ages (the
-   ground truth in this round; in the closed loop the tracked chain — paper eq. 1 — mapped
-   into ``base`` by the hand-eye calibration, with the markers' ages and the patient's
+1. read the joints from the :class:`~robot.backend.RobotBackend`; one Pinocchio pass;
+2. ask the :class:`AxisSource` for the planned axis in ``base`` and the tracking ages — the
+   ground truth (:class:`GroundTruthAxis`, for controller tests) or the tracker in the loop
+   (:class:`robot.tracked_axis.TrackedAxis`: the tracked chain, paper eq. 1, mapped into
+   ``base`` through the hand-eye calibration, with the markers' ages and the patient's
    velocity).  While tracking is stale the last good axis is kept (frozen in ``base``);
-3. one Pinocchio pass; lateral / angle / depth of the tip against the axis → the
+3. lateral / angle / depth of the tip against that axis → the
    :class:`~robot.supervisor.Supervisor`;
-4. references by state: approach / align → depth ``−standoff``; drill → the
-   :class:`FeedProfile` from the current depth to the planned depth; dwell → hold the depth;
-   retract → back to ``−standoff`` at ``retract_speed``; hold / fault / idle / done → zero
-   velocity without solving;
+4. references by state: approach → the online ruckig approach's virtual path frame
+   (:class:`~robot.feed.TaskSpaceApproach`, re-targeted on the moving axis every tick) at
+   depth ``−standoff``; align → the axis itself; drill → the :class:`FeedProfile` (ruckig by
+   default) from the current depth to the depth stop, paused (depth held) while the axis
+   source reports an abrupt patient motion; dwell → hold the depth; retract → back
+   to ``−standoff``; hold / fault / idle / done → zero velocity without solving;
 5. one QP solve; its ``dq`` (or zero) to the backend; step.
 
-Seams: :class:`AxisSource` (ground truth, tracker), :class:`FeedProfile` (the linear ramp
-here; ruckig from ``planning`` later), :class:`~robot.backend.RobotBackend` (PyBullet, a real
-arm).  Units: m, rad, s.
+Every fault ends in hold or retract: a failed solve holds (the supervisor then faults if it
+lasts), and any exception raised inside a tick (axis source, references, supervisor) is caught,
+the arm is commanded to zero velocity and the supervisor goes to ``fault``.
+
+Seams: :class:`AxisSource` (ground truth, tracker), :class:`FeedProfile` (ruckig, linear),
+:class:`~robot.backend.RobotBackend` (PyBullet, a real arm).  Units: m, rad, s.
 """
 
 from __future__ import annotations
 
 import abc
+import logging
 import math
 from typing import NamedTuple
 
 import numpy as np
 
-from planning.errors import InputError
 from planning.se3 import Array
+from planning.trajectory import FeedLimits
 from robot.backend import RobotBackend
 from robot.controller import DrillQP
+from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
 from robot.model import RobotModel
 from robot.supervisor import Observation, State, Supervisor
+from robot.target import PathTarget
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "AxisEstimate",
+    "AxisSource",
+    "DrillLoop",
+    "FeedProfile",
+    "GroundTruthAxis",
+    "LinearFeed",
+    "RuckigFeed",
+    "TickLog",
+]
 
 
 class AxisEstimate(NamedTuple):
@@ -42,7 +64,8 @@ class AxisEstimate(NamedTuple):
     T_base_path: planned axis in ``base`` (4×4); tool_age / patient_age: age [s] of the latest
     usable pose of each marker; depth_estimate: tracked tip depth [m] for the depth stop
     (``None``: forward kinematics); velocity [m/s] / angular_velocity [rad/s]: motion of the
-    path frame in ``base`` (feed-forward), or ``None``.
+    path frame in ``base`` (feed-forward), or ``None``; moving: the patient is moving
+    abruptly (a jerk): the loop pauses the feed until it settles.
     """
 
     T_base_path: Array
@@ -51,6 +74,7 @@ class AxisEstimate(NamedTuple):
     depth_estimate: float | None = None
     velocity: Array | None = None
     angular_velocity: Array | None = None
+    moving: bool = False
 
 
 class AxisSource(abc.ABC):
@@ -98,39 +122,6 @@ def _log3(R: Array) -> Array:
     return 0.5 * w if th < 1e-9 else w * (th / (2.0 * math.sin(th)))
 
 
-class FeedProfile(abc.ABC):
-    """A 1-D motion along the axis: ``start`` then ``sample``."""
-
-    @abc.abstractmethod
-    def start(self, t: float, d_from: float, d_to: float) -> None:
-        """Plan from depth ``d_from`` to ``d_to`` [m] starting at ``t`` [s]."""
-
-    @abc.abstractmethod
-    def sample(self, t: float) -> tuple[float, float, bool]:
-        """``(depth [m], rate [m/s], done)`` at ``t``."""
-
-
-class LinearFeed(FeedProfile):
-    """Constant-speed ramp (``speed`` [m/s]) — the placeholder for a ruckig profile."""
-
-    def __init__(self, speed: float) -> None:
-        if not (math.isfinite(speed) and speed > 0):
-            raise InputError(field="feed speed", value=speed, expected="> 0 m/s")
-        self.speed = float(speed)
-        self._t0, self._d0, self._d1 = 0.0, 0.0, 0.0
-
-    def start(self, t: float, d_from: float, d_to: float) -> None:
-        self._t0, self._d0, self._d1 = t, d_from, d_to
-
-    def sample(self, t: float) -> tuple[float, float, bool]:
-        span = self._d1 - self._d0
-        dur = abs(span) / self.speed
-        if t - self._t0 >= dur:
-            return self._d1, 0.0, True
-        sign = 1.0 if span >= 0 else -1.0
-        return self._d0 + sign * self.speed * (t - self._t0), sign * self.speed, False
-
-
 class TickLog(NamedTuple):
     """One tick: time [s], state, lateral [m], angle [rad], depth [m] (estimates against the
     axis in use), the command [rad/s] and the controller's tick time [s] (0 when holding)."""
@@ -145,7 +136,14 @@ class TickLog(NamedTuple):
 
 
 class DrillLoop:
-    """See the module docstring.  ``standoff`` must match the supervisor's."""
+    """See the module docstring.  ``standoff`` must match the supervisor's.
+
+    ``feed``: the drilling profile (default :class:`~robot.feed.RuckigFeed` with the default
+    :class:`~planning.trajectory.FeedLimits`); ``retract``: the retraction profile (default a
+    ruckig profile at ``retract_speed`` [m/s]); ``approach``: the online ruckig approach
+    (:class:`~robot.feed.TaskSpaceApproach`; ``None`` = the QP tasks pull the tip onto the
+    pre-entry pose directly).
+    """
 
     def __init__(
         self,
@@ -156,44 +154,85 @@ class DrillLoop:
         axis_source: AxisSource,
         feed: FeedProfile | None = None,
         retract_speed: float = 5e-3,
+        *,
+        retract: FeedProfile | None = None,
+        approach: TaskSpaceApproach | None = None,
     ) -> None:
         self.backend, self.model, self.qp = backend, model, qp
         self.supervisor, self.axis_source = supervisor, axis_source
-        self.feed = feed or LinearFeed(1e-3)
-        self.retract = LinearFeed(retract_speed)
+        self.feed = feed or RuckigFeed()
+        self.retract = retract or RuckigFeed(
+            FeedLimits(retract_rate=retract_speed, retract_acceleration=10 * retract_speed,
+                       retract_jerk=100 * retract_speed),
+            "retract",
+        )  # fmt: skip
+        self.approach = approach
         self.standoff = supervisor.config.standoff
         self.planned_depth = qp.depth_stop.planned_depth
+        self.axis = PathTarget()  # the (estimated) planned axis the supervisor judges against
+        self._zero = np.zeros(model.nv)
+        self._v0 = (0.0, 0.0, 0.0)
+        self.faults: list[str] = []
+        self.pauses = 0  # feed pauses for patient motion
+        self._reset_phase()
+
+    def _reset_phase(self) -> None:
         self._phase: State | None = None
         self._d_ref = -self.standoff
         self._solver_ok = True
         self._feed_done = False
         self._have_axis = False
-        self._zero = np.zeros(model.nv)
+        self._paused = False
+        self._vw: tuple = (self._v0, self._v0)
+
+    def restart(self, t: float) -> None:
+        """Start the procedure again after it ended (done / fault acknowledged): approach,
+        align and drill on — the feed resumes from wherever the tip is (a retry after an
+        abort)."""
+        self.supervisor.reset(t)
+        self._reset_phase()
+        self.supervisor.start(t)
 
     def tick(self) -> TickLog:
-        """One control period (never raises on controller faults: they hold)."""
+        """One control period.  Never raises on controller, estimator or supervisor faults: a
+        solver fault holds; any exception in the axis source, the references or the supervisor
+        commands zero velocity, steps the backend and ends in ``fault`` (logged, and its text
+        kept in :attr:`faults`)."""
         js = self.backend.read_joints()
-        t, sup, target = js.t, self.supervisor, self.qp.target
-        est = self.axis_source.estimate(t, js.q)
+        try:
+            dq, log_ = self._tick(js)
+        except Exception as exc:  # never an uncaught exception with the arm moving
+            cause = f"loop exception: {type(exc).__name__}: {exc}"
+            log.exception("drill loop tick failed -> hold")
+            self.faults.append(cause)
+            self.supervisor.fault(js.t, cause)
+            dq = self._zero
+            log_ = TickLog(js.t, self.supervisor.state, math.nan, math.nan, math.nan, dq, 0.0)
+        self.backend.command_velocity(dq)
+        self.backend.step()
+        return log_
+
+    def _tick(self, js) -> tuple[Array, TickLog]:
+        t, q, sup, target, axis = js.t, js.q, self.supervisor, self.qp.target, self.axis
+        model = self.model
+        model.update(q)
+        est = self.axis_source.estimate(t, q)
         stale_limit = sup.config.stale_time
         fresh = est.tool_age <= stale_limit and est.patient_age <= stale_limit
         if fresh or not self._have_axis:
-            target.set(
-                est.T_base_path,
-                depth_estimate=est.depth_estimate,
-                velocity=est.velocity if est.velocity is not None else (0.0, 0.0, 0.0),
-                angular_velocity=(
-                    est.angular_velocity if est.angular_velocity is not None else (0.0, 0.0, 0.0)
-                ),
-                validate=False,
-            )
+            v = self._v0 if est.velocity is None else tuple(est.velocity.tolist())
+            w = self._v0 if est.angular_velocity is None else tuple(est.angular_velocity.tolist())
+            axis.set(est.T_base_path, velocity=v, angular_velocity=w, validate=False)
+            self._vw = (v, w)
             self._have_axis = True
+            depth_est = est.depth_estimate
         else:  # stale: keep the axis frozen in base, no feed-forward, FK depth
-            target.set(velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0))
-        self.model.update(js.q)
-        lateral, angle, depth = target.deviations(self.model.p_tip, self.model.R_tip[:, 2])
-        if target.depth_estimate is not None:
-            depth = target.depth_estimate
+            self._vw = (self._v0, self._v0)
+            axis.set(velocity=self._v0, angular_velocity=self._v0)
+            depth_est = None
+        lateral, angle, depth = axis.deviations(model.p_tip, model.R_tip[:, 2])
+        if depth_est is not None:
+            depth = depth_est
         cmd = sup.step(
             Observation(
                 t,
@@ -203,20 +242,29 @@ class DrillLoop:
                 angle,
                 depth,
                 solver_ok=self._solver_ok,
-                joints_ok=not self.model.limit_violations(js.q, tol=1e-3),
+                joints_ok=float(model.limit_distance.min()) >= -1e-3,
                 feed_done=self._feed_done,
             )
         )
-        self._references(t, cmd.state, depth)
+        state = cmd.state
+        v, w = self._vw
+        if state is State.APPROACH and self.approach is not None:
+            if self._phase is not State.APPROACH or not self.approach.active:
+                self.approach.start(model.T_base_tip, model.J_lin @ js.dq, axis.T_base_path)
+            T_v, v_v, w_v, _ = self.approach.step(axis.T_base_path, np.asarray(v), np.asarray(w))
+            target.set(T_v, velocity=v_v, angular_velocity=w_v, validate=False)
+        else:
+            if self.approach is not None:
+                self.approach.active = False
+            target.set(axis.T_base_path, velocity=v, angular_velocity=w, validate=False)
+        self._references(t, state, depth, depth_est, est.moving)
         if cmd.hold:
             dq, tick_time = self._zero, 0.0
         else:
             res = self.qp.controller.solve(js.dq)
             self._solver_ok = res.ok
             dq, tick_time = res.dq, res.tick_time
-        self.backend.command_velocity(dq)
-        self.backend.step()
-        return TickLog(t, cmd.state, lateral, angle, depth, dq, tick_time)
+        return dq, TickLog(t, state, lateral, angle, depth, dq, tick_time)
 
     def run(self, seconds: float, until_done: bool = True) -> list[TickLog]:
         """Tick for ``seconds`` [s] of backend time (or until done / fault)."""
@@ -227,20 +275,29 @@ class DrillLoop:
                 break
         return logs
 
-    def _references(self, t: float, state: State, depth: float) -> None:
+    def _references(
+        self, t: float, state: State, depth: float, depth_est: float | None, moving: bool = False
+    ) -> None:
         target = self.qp.target
+        if state is State.DRILL and state is self._phase and moving != self._paused:
+            self._paused = moving
+            if not moving:  # the patient settled: feed on from the held reference
+                self.feed.start(t, self._d_ref, self.qp.depth_stop.max_depth)
+            else:
+                self.pauses += 1
         if state is not self._phase:  # entering a state: (re)plan its reference
             if state is State.DRILL:
-                self.feed.start(t, max(depth, self._d_ref), self.planned_depth)
+                self.feed.start(t, max(depth, self._d_ref), self.qp.depth_stop.max_depth)
                 self._feed_done = False
+                self._paused = False
             elif state is State.RETRACT:
                 self.retract.start(t, depth, -self.standoff)
             self._phase = state
         rate = 0.0
         if state in (State.APPROACH, State.ALIGN):
             self._d_ref = -self.standoff
-        elif state is State.DRILL:
+        elif state is State.DRILL and not self._paused:
             self._d_ref, rate, self._feed_done = self.feed.sample(t)
         elif state is State.RETRACT:
             self._d_ref, rate, _ = self.retract.sample(t)
-        target.set(depth_ref=self._d_ref, depth_rate=rate, depth_estimate=target.depth_estimate)
+        target.set(depth_ref=self._d_ref, depth_rate=rate, depth_estimate=depth_est)

@@ -117,3 +117,93 @@ def check_reachable(
             expected=f"σ_min ≥ {min_sigma} (dexterous workspace, away from singularities)",
         )
     return ReachResult(out[0], out[1], margin, sigma_min)
+
+
+class IKResult(NamedTuple):
+    """Configuration [rad], final position error [m] and axis/orientation error [rad]."""
+
+    q: Array
+    position_error: float
+    angle_error: float
+    iterations: int
+
+
+def solve_ik(
+    model: RobotModel,
+    frame: str,
+    T_target: Array,
+    q0: Array,
+    *,
+    axis_only: bool = False,
+    q_ref: Array | None = None,
+    iterations: int = 200,
+    tol_position: float = 1e-7,
+    tol_angle: float = 1e-6,
+    damping: float = 1e-6,
+    posture_gain: float = 0.02,
+) -> IKResult:
+    """Damped least-squares inverse kinematics of ``frame`` onto ``T_target`` (in ``base``).
+
+    ``axis_only``: match the position and the frame's z axis only (5 DOF, roll free — a drill
+    tip); otherwise the full pose.  The redundancy is pulled toward ``q_ref`` (default ``q0``)
+    in the null space; joints are clipped to their limits.  Raises
+    :class:`ReachabilityError` naming the pose when it does not converge.  The model's
+    per-tick state is left at the solution.
+    """
+    T = validate_transform(T_target, "T_target")
+    q = model.check_configuration(q0, "q0").copy()
+    ref = q.copy() if q_ref is None else model.check_configuration(q_ref, "q_ref")
+    fid = model.frame_id(frame)
+    import pinocchio as pin
+
+    data = model.model.createData()
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    z_t = T[:3, 2]
+    pos_err = ang_err = math.inf
+    it = 0
+    for it in range(1, iterations + 1):  # noqa: B007 - reported in the result
+        pin.computeJointJacobians(model.model, data, q)
+        pin.updateFramePlacements(model.model, data)
+        M = data.oMf[fid]
+        J = pin.getFrameJacobian(model.model, data, fid, lwa)
+        e_p = T[:3, 3] - M.translation
+        if axis_only:
+            z = M.rotation[:, 2]
+            e_w = np.cross(z, z_t)
+            s = float(np.linalg.norm(e_w))
+            ang_err = math.atan2(s, float(z @ z_t))
+            if s > 1e-12:
+                e_w *= ang_err / s
+            # the rotation about the current z axis is free: project it out
+            P = np.eye(3) - np.outer(z, z)
+            A = np.vstack([J[:3], P @ J[3:]])
+        else:
+            e_w = _log_rotation(T[:3, :3] @ M.rotation.T)
+            ang_err = float(np.linalg.norm(e_w))
+            A = J
+        pos_err = float(np.linalg.norm(e_p))
+        if pos_err <= tol_position and ang_err <= tol_angle:
+            break
+        e = np.concatenate([e_p, e_w])
+        AAt = A @ A.T + damping * np.eye(6)
+        A_pinv = A.T @ np.linalg.solve(AAt, np.eye(6))
+        dq = A_pinv @ e + (np.eye(model.nv) - A_pinv @ A) @ (posture_gain * (ref - q))
+        q = np.clip(q + dq, model.q_min, model.q_max)
+    else:
+        if pos_err > 1e3 * tol_position or ang_err > 1e3 * tol_angle:
+            raise ReachabilityError(
+                f"IK of '{frame}' did not converge: {pos_err * 1e3:.3f} mm, "
+                f"{math.degrees(ang_err):.3f}° after {iterations} iterations",
+                field=f"target of '{frame}'",
+                value=_pose_text(T),
+                expected="a pose inside the arm's reachable workspace",
+            )
+    model.update(q)
+    return IKResult(q, pos_err, ang_err, it)
+
+
+def _log_rotation(R: Array) -> Array:
+    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
+    th = math.acos(c)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return 0.5 * w if th < 1e-9 else w * (th / (2.0 * math.sin(th)))

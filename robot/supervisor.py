@@ -174,6 +174,12 @@ class Supervisor:
             self.abort_cause = cause
             self._go(t, State.RETRACT, cause)
 
+    def fault(self, t: float, cause: str) -> None:
+        """An external fault (an exception in the loop, a device error): stop now."""
+        if self.state is not State.FAULT:
+            self.abort_cause = cause
+            self._go(t, State.FAULT, cause)
+
     def reset(self, t: float) -> None:
         """Acknowledge a fault or a finished run: back to idle."""
         if self.state in (State.FAULT, State.DONE):

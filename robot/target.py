@@ -89,9 +89,9 @@ class PathTarget:
         rigid-transform check in the hot loop when the caller already guarantees it."""
         self._off_key = None
         if velocity is not None:
-            self.v_f = tuple(as_array(velocity, (3,), "velocity").tolist())
+            self.v_f = _vec3(velocity, "velocity")
         if angular_velocity is not None:
-            self.w_f = tuple(as_array(angular_velocity, (3,), "angular_velocity").tolist())
+            self.w_f = _vec3(angular_velocity, "angular_velocity")
         if T_base_path is not None:
             T = validate_transform(T_base_path, "T_base_path") if validate else T_base_path
             self.T_base_path[:] = T
@@ -164,6 +164,15 @@ class PathTarget:
 def ay_bz(ay: float, az: float, by: float, bz: float) -> float:
     """One component of a cross product: ``ay·bz − az·by``."""
     return ay * bz - az * by
+
+
+def _vec3(value: ArrayLike, name: str) -> tuple[float, float, float]:
+    """A finite 3-vector as a tuple of floats (tuples of 3 floats pass through: hot path)."""
+    if type(value) is tuple and len(value) == 3:
+        x, y, z = value
+        if math.isfinite(x + y + z):
+            return value  # type: ignore[return-value]
+    return tuple(as_array(value, (3,), name).tolist())  # type: ignore[return-value]
 
 
 def _finite(value: float, name: str) -> float:

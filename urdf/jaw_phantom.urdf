@@ -14,7 +14,10 @@
              40 mm (x) × 12 mm (y) × 25 mm (z) below the origin.
     stent    the stent plate clipped on the teeth, carrying the patient marker arm.
     patient  the patient (stent) LED marker frame: marker plane = xy, LEDs shine along +z
-             (tilted 30° about x toward +y, the camera side).
+             (tilted 65° about x toward +y, the camera side: the camera sees the marker
+             plane at ≈ 37° from its normal — a slanted marker's tilt shows as lateral
+             foreshortening, which a stereo camera measures ~6× better than depth, so its
+             rotation is tracked ~3–4× better than face-on; see robot/marker_refine.py).
   Units: metres, radians, kilograms.
 -->
 <robot name="jaw_phantom">
@@ -81,7 +84,7 @@
   <joint name="patient_joint" type="fixed">
     <parent link="stent"/>
     <child link="patient"/>
-    <origin xyz="0 0.036 0.014" rpy="-0.5235987755982988 0 0"/>
+    <origin xyz="0 0.036 0.014" rpy="-1.1344640137963142 0 0"/>
   </joint>
 
   <link name="patient">

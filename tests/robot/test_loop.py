@@ -110,3 +110,48 @@ def test_linear_feed():
     assert feed.sample(4.0) == (0.003, 0.0, True)
     with pytest.raises(InputError, match="feed speed"):
         LinearFeed(0.0)
+
+
+class BrokenTracker(AxisSource):
+    """Ground truth until t_fail, then the estimator raises (a bug, a device error)."""
+
+    def __init__(self, world, t_fail):
+        self.truth = GroundTruthAxis(world, T_jaw_path())
+        self.t_fail = t_fail
+
+    def estimate(self, t, q):
+        if t >= self.t_fail:
+            raise RuntimeError("tracker thread died")
+        return self.truth.estimate(t, q)
+
+
+def test_an_exception_in_the_loop_ends_in_fault_with_the_arm_stopped():
+    with World() as world:
+        loop, sup = make_loop(world, BrokenTracker(world, t_fail=1.2))
+        sup.start(0.0)
+        logs = loop.run(1.6, until_done=False)
+    failed = [lg for lg in logs if lg.t >= 1.2]
+    assert failed and all(lg.state is State.FAULT and not np.any(lg.dq) for lg in failed)
+    assert sup.transitions[-1].to_state is State.FAULT
+    assert "tracker thread died" in sup.transitions[-1].cause
+    assert loop.faults and "RuntimeError" in loop.faults[0]
+
+
+def test_the_arm_is_at_rest_after_a_loop_exception():
+    with World() as world:
+        loop, sup = make_loop(world, BrokenTracker(world, t_fail=1.0))
+        sup.start(0.0)
+        loop.run(1.3, until_done=False)
+        assert sup.state is State.FAULT
+        assert np.abs(world.joint_state().dq).max() < 1e-3
+
+
+def test_the_default_feed_is_ruckig():
+    from robot.feed import RuckigFeed
+
+    with World() as world:
+        loop, _ = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
+        loop2 = DrillLoop(
+            PyBulletBackend(world), loop.model, loop.qp, loop.supervisor, loop.axis_source
+        )
+    assert isinstance(loop2.feed, RuckigFeed) and isinstance(loop2.retract, RuckigFeed)

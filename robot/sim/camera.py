@@ -1,0 +1,318 @@
+"""The fixed stereo IR camera of the robot simulation: renders the LEDs the arm and the jaw carry.
+
+:class:`LoopCamera` is a :class:`navigation.simcam.SimulatedStereoCamera` (same optics, LED
+emission cone, spot model, read and shot noise, 8-bit quantisation) with two changes for the
+closed loop:
+
+* **centroid noise** — every LED spot centre is displaced in each image independently by a
+  Gaussian of ``centroid_noise_px`` [px] per axis before it is drawn, the stated 0.1 px of the
+  tracking budget (the image noise alone gives ≈ 0.01 px on these bright spots; real centroid
+  errors also come from LED shape, pixel response and lens imperfections, which this lumps);
+* **speed at 60 Hz** — only the pixels of the spots are computed per frame: the dark
+  background with its read noise comes from a pool of pre-drawn noise images, picked at random
+  with a random shift (so a frame costs ≈ 0.3 ms instead of ≈ 10 ms; the background is
+  below the blob threshold either way, and the spot pixels get fresh shot noise and the pool's
+  read noise before quantisation, as in the parent).
+
+Stray reflections (``stray`` > 0) fall back to the parent's full-frame path.
+
+:class:`MarkerScene` places marker geometries (by role) at poses in ``cam`` and renders them,
+optionally occluding a role's LEDs.  Units: m, px, s.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.special import ndtr
+
+from navigation.camera import StereoRig
+from navigation.frames import StereoFrame
+from navigation.markers import MarkerGeometry
+from navigation.simcam import SimCameraConfig, SimulatedStereoCamera
+from navigation.tracker import Tracker
+from planning.errors import InputError
+from planning.se3 import Array, invert
+from robot.marker_refine import refine_tracking
+from robot.tracked_axis import PoseFeed, TrackedFrame
+
+#: Padding [px] of the noise pool images (the random shift range).
+_POOL_PAD = 32
+
+
+class LoopCamera(SimulatedStereoCamera):
+    """See the module docstring.  ``pool`` = number of pre-drawn noise images per camera."""
+
+    def __init__(
+        self,
+        rig: StereoRig,
+        config: SimCameraConfig | None = None,
+        seed: int = 0,
+        centroid_noise_px: float = 0.1,
+        pool: int = 6,
+    ) -> None:
+        super().__init__(rig, config, seed)
+        if not (math.isfinite(centroid_noise_px) and 0.0 <= centroid_noise_px <= 5.0):
+            raise InputError(field="centroid_noise_px", value=centroid_noise_px, expected="0–5 px")
+        if not (isinstance(pool, int) and pool >= 1):
+            raise InputError(field="pool", value=pool, expected="an integer ≥ 1")
+        self.centroid_noise_px = float(centroid_noise_px)
+        cfg = self.config
+        w, h = rig.left.width, rig.left.height
+        shape = (pool, h + _POOL_PAD, w + _POOL_PAD)
+        self._pools = []
+        for _ in range(2):
+            f = np.full(shape, cfg.background, dtype=np.float32)
+            if cfg.read_noise > 0:
+                f += cfg.read_noise * self.rng.standard_normal(shape, dtype=np.float32)
+            q = np.clip(np.rint(f), 0, min(cfg.saturation, 255.0)).astype(np.uint8)
+            self._pools.append((f, q))
+
+    def render(
+        self,
+        leds_cam: ArrayLike,
+        normals_cam: ArrayLike | None = None,
+        occluded: ArrayLike | None = None,
+        stray: int = 0,
+        timestamp: float = 0.0,
+        *,
+        stray_points_cam: ArrayLike | None = None,
+        index: int | None = None,
+    ) -> StereoFrame:
+        """Render one frame (parameters as :meth:`SimulatedStereoCamera.render`)."""
+        if stray or stray_points_cam is not None:
+            return super().render(
+                leds_cam, normals_cam, occluded, stray, timestamp,
+                stray_points_cam=stray_points_cam, index=index,
+            )  # fmt: skip
+        leds, normals, hidden = self._scene(leds_cam, normals_cam, occluded)
+        cfg, rng = self.config, self.rng
+        images = []
+        for k, side in enumerate(("left", "right")):
+            cam = self.rig.left if side == "left" else self.rig.right
+            px, vis, sig, flux = self._camera_view(side, leds, normals, hidden[:, k])
+            centers, sigmas, fluxes = px[vis], sig[vis], flux[vis]
+            if self.centroid_noise_px > 0 and len(centers):
+                centers = centers + rng.normal(0.0, self.centroid_noise_px, centers.shape)
+            f_pool, q_pool = self._pools[k]
+            i = int(rng.integers(len(q_pool)))
+            dy, dx = (int(v) for v in rng.integers(0, _POOL_PAD, 2))
+            H, W = cam.height, cam.width
+            img = q_pool[i, dy : dy + H, dx : dx + W].copy()
+            if len(centers):
+                flat, val = _spot_pixels(cam.width, cam.height, centers, sigmas, fluxes)
+                if cfg.shot_noise:
+                    val = val + np.sqrt(val / cfg.electrons_per_level) * rng.standard_normal(
+                        len(val)
+                    )
+                yy, xx = np.divmod(flat, W)
+                val = val + f_pool[i, yy + dy, xx + dx]
+                img.ravel()[flat] = np.clip(np.rint(val), 0.0, min(cfg.saturation, 255.0))
+            images.append(img)
+        i = self._frames if index is None else index
+        self._frames += 1
+        return StereoFrame(left=images[0], right=images[1], timestamp=timestamp, index=i)
+
+
+def _spot_pixels(
+    width: int, height: int, centers: Array, sigmas: Array, fluxes: Array
+) -> tuple[np.ndarray, Array]:
+    """Pixel-integrated Gaussian spots (separable erf, as the parent) as sparse
+    ``(flat pixel index, summed signal)`` over the spots' windows."""
+    h = int(min(math.ceil(4.0 * float(sigmas.max())), 20))
+    k = np.arange(-h, h + 1, dtype=np.float64)
+    u, v = centers[:, 0], centers[:, 1]
+    xs = np.round(u)[:, None] + k[None, :]
+    ys = np.round(v)[:, None] + k[None, :]
+    sg = sigmas[:, None]
+    gx = ndtr((xs + 0.5 - u[:, None]) / sg) - ndtr((xs - 0.5 - u[:, None]) / sg)
+    gy = ndtr((ys + 0.5 - v[:, None]) / sg) - ndtr((ys - 0.5 - v[:, None]) / sg)
+    val = fluxes[:, None, None] * gy[:, :, None] * gx[:, None, :]
+    X = np.broadcast_to(xs[:, None, :], val.shape)
+    Y = np.broadcast_to(ys[:, :, None], val.shape)
+    inside = (X >= 0) & (X < width) & (Y >= 0) & (Y < height)
+    flat = (Y[inside] * width + X[inside]).astype(np.intp)
+    uniq, inv = np.unique(flat, return_inverse=True)
+    return uniq, np.bincount(inv, weights=val[inside], minlength=len(uniq))
+
+
+class MarkerScene:
+    """Marker geometries by role (e.g. ``{"tool": T, "patient": L}``) rendered by a camera at
+    poses ``T_cam_<role>`` [m]."""
+
+    def __init__(self, camera: SimulatedStereoCamera, markers: Mapping[str, MarkerGeometry]):
+        if not markers:
+            raise InputError(field="markers", value="none", expected="at least one role")
+        self.camera = camera
+        self.markers = dict(markers)
+        self.roles = tuple(self.markers)
+        self._normals = {
+            r: (np.array([0.0, 0.0, 1.0]) if m.normal is None else np.asarray(m.normal, float))
+            for r, m in self.markers.items()
+        }
+
+    def render(
+        self,
+        T_cam: Mapping[str, Array],
+        timestamp: float,
+        occluded: Mapping[str, ArrayLike] | None = None,
+        stray: int = 0,
+    ) -> StereoFrame:
+        """One frame of the roles in ``T_cam`` (role → ``T_cam_<role>``); ``occluded``: role →
+        the LED indices hidden (all LEDs when ``True``)."""
+        leds, normals, hidden = [], [], []
+        for role, T in T_cam.items():
+            geom = self.markers.get(role)
+            if geom is None:
+                raise InputError(
+                    field="role", value=role, expected="one of " + ", ".join(self.roles)
+                )
+            R, p = T[:3, :3], T[:3, 3]
+            leds.append(geom.leds @ R.T + p)
+            normals.append(np.broadcast_to(R @ self._normals[role], geom.leds.shape))
+            mask = np.zeros(len(geom.leds), bool)
+            occ = None if occluded is None else occluded.get(role)
+            if occ is True:
+                mask[:] = True
+            elif occ is not None and occ is not False:
+                mask[np.asarray(occ, dtype=int)] = True
+            hidden.append(mask)
+        return self.camera.render(
+            np.concatenate(leds), np.concatenate(normals), np.concatenate(hidden), stray, timestamp
+        )
+
+
+class Occlusion(NamedTuple):
+    """Hide ``role``'s LEDs (``leds``: indices, ``None`` = all) for ``t_start ≤ t < t_end`` [s]."""
+
+    role: str
+    t_start: float
+    t_end: float
+    leds: tuple[int, ...] | None = None
+
+
+class SimulatedPoseFeed(PoseFeed):
+    """The camera in the loop: renders the markers at their TRUE poses in the PyBullet world at
+    ``fps`` [Hz], tracks each frame with the real :class:`~navigation.tracker.Tracker` and
+    delivers it ``latency`` [s] after its exposure.  With ``refine_sigma_px`` (the centroid
+    noise [px]) each marker pose is re-fitted with the stereo camera's anisotropic noise
+    (:func:`robot.marker_refine.refine_tracking`); ``None`` keeps the tracker's SVD poses.
+    ``worker``: a :class:`~robot.sim.camera_worker.CameraWorker` that renders and tracks in
+    another process (the same frames; ``scene`` / ``tracker`` are then unused).
+
+    ``poses``: role → a function returning ``T_base_<role>`` now (from the world's link frames);
+    ``T_base_cam``: the camera's TRUE pose (the simulation's, not the hand-eye estimate);
+    ``names``: role → marker name in the tracker's results.
+    """
+
+    def __init__(
+        self,
+        scene: MarkerScene,
+        tracker: Tracker,
+        poses: Mapping[str, Callable[[], Array]],
+        T_base_cam: Array,
+        names: Mapping[str, str],
+        *,
+        fps: float = 60.0,
+        latency: float = 0.02,
+        occlusions: Sequence[Occlusion] = (),
+        stray: int = 0,
+        refine_sigma_px: float | None = 0.1,
+        worker: Any = None,
+    ) -> None:
+        if not (math.isfinite(fps) and 1.0 <= fps <= 1000.0):
+            raise InputError(field="fps", value=fps, expected="1–1000 Hz")
+        if not (math.isfinite(latency) and 0.0 <= latency <= 1.0):
+            raise InputError(field="latency", value=latency, expected="0–1 s")
+        self.scene, self.tracker = scene, tracker
+        self.poses = dict(poses)
+        self.T_cam_base = invert(T_base_cam)
+        self.names = dict(names)
+        self.fps, self.latency = float(fps), float(latency)
+        self.occlusions = list(occlusions)
+        self.stray = stray
+        self.refine_sigma_px = refine_sigma_px
+        self.worker = worker
+        self._markers = list(tracker.markers)
+        self._next = -math.inf
+        self._queue: deque[tuple[float, TrackedFrame]] = deque()
+        self.render_time = 0.0  # wall time spent rendering / tracking [s]
+        self.track_time = 0.0
+        self.rendered = 0
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.fps
+
+    def _exposure(self, t: float) -> tuple[dict[str, Array], dict[str, object]]:
+        T_cam = {r: self.T_cam_base @ f() for r, f in self.poses.items()}
+        occ: dict[str, object] = {}
+        for o in self.occlusions:
+            if o.t_start <= t < o.t_end:
+                occ[o.role] = True if o.leds is None else o.leds
+        return T_cam, occ
+
+    def _collect(self, fid: int, t: float, q: Array) -> TrackedFrame:
+        w = self.worker
+        r0, k0 = w.render_time, w.track_time
+        poses = w.result(fid)
+        self.render_time += w.render_time - r0
+        self.track_time += w.track_time - k0
+        self.rendered += 1
+        return TrackedFrame(t, poses, np.array(q, dtype=float))
+
+    def capture(self, t: float, q: Array) -> TrackedFrame:
+        """Expose, render and track one frame now (no latency)."""
+        T_cam, occ = self._exposure(t)
+        if self.worker is not None:
+            return self._collect(self.worker.submit(T_cam, t, occ or None, self.stray), t, q)
+        t0 = time.perf_counter()
+        frame = self.scene.render(T_cam, t, occ or None, self.stray)
+        t1 = time.perf_counter()
+        res = self.tracker.process(frame)
+        markers = res.markers
+        if self.refine_sigma_px:
+            markers = refine_tracking(res, self._markers, self.tracker.rig, self.refine_sigma_px)
+        self.track_time += time.perf_counter() - t1
+        self.render_time += t1 - t0
+        self.rendered += 1
+        poses = {role: markers[name] for role, name in self.names.items()}
+        return TrackedFrame(t, poses, np.array(q, dtype=float))
+
+    def poll(self, t: float, q: Array) -> list[TrackedFrame]:
+        if t + 1e-9 >= self._next:
+            if self.worker is not None:  # rendered and tracked meanwhile; collected when due
+                T_cam, occ = self._exposure(t)
+                fid = self.worker.submit(T_cam, t, occ or None, self.stray)
+                self._queue.append((t + self.latency, (fid, t, np.array(q, dtype=float))))
+            else:
+                self._queue.append((t + self.latency, self.capture(t, q)))
+            self._next = (t if not math.isfinite(self._next) else self._next) + self.period
+            if self._next <= t:  # fell behind (a long gap between polls): resynchronise
+                self._next = t + self.period
+        out = []
+        while self._queue and self._queue[0][0] <= t + 1e-9:
+            item = self._queue.popleft()[1]
+            out.append(
+                self._collect(*item)
+                if isinstance(item, tuple) and not isinstance(item, TrackedFrame)
+                else item
+            )
+        return out
+
+    def reset_clock(self) -> None:
+        """Drop queued frames and start a new exposure at the next poll."""
+        while self._queue:
+            item = self._queue.popleft()[1]
+            if self.worker is not None and not isinstance(item, TrackedFrame):
+                self.worker.result(item[0])  # keep the worker's queue in order
+        self._next = -math.inf
+
+
+__all__ = ["LoopCamera", "MarkerScene", "Occlusion", "SimulatedPoseFeed"]

@@ -1,0 +1,230 @@
+"""The robot-held drilling scene: PyBullet world, jaw phantom with its CT and plan, fixed camera.
+
+:class:`RobotScene` assembles what a closed-loop trial needs and knows its ground truth:
+
+* the :class:`~robot.sim.world.World` (arm + jaw phantom body, 1 kHz) with the patient's
+  motion (:class:`~navigation.patient_motion.PatientMotion`, through :class:`PatientJawMotion`);
+* the synthetic CT phantom (:func:`planning.phantom.make_phantom`) placed on the jaw body:
+  ``T_jaw_ct`` puts the plan's site-36 entry on the bone block's crest (the jaw frame's
+  origin), the phantom's arch (ct y) along the jaw's x and its occlusal direction (ct z) up —
+  so ``ct`` moves with the jaw and the hole is measured in it (:mod:`planning.outcome`);
+* the fixed stereo camera at the layout's ``T_base_cam`` (:class:`~robot.sim.camera.LoopCamera`,
+  0.1 px centroid noise) watching the tool marker (``T`` on the handpiece's ``tool`` link) and
+  the patient marker (``L`` on the stent's ``patient`` link), tracked by the real
+  :class:`~navigation.tracker.Tracker` at camera rate with latency
+  (:class:`~robot.sim.camera.SimulatedPoseFeed`).
+
+The truth (``T_base_cam``, ``T_flange_tool``, ``T_ct_patient``, the jaw's pose) is for the
+simulation and the error budget only; the controller sees the camera's frames.  Units: m, s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from navigation.camera import bumblebee2
+from navigation.markers import default_markers
+from navigation.patient_motion import PatientMotion
+from navigation.sim_scene import DEFAULT_ROLES
+from navigation.tracker import Tracker, TrackerConfig
+from planning.errors import InputError
+from planning.phantom import Phantom, make_phantom
+from planning.se3 import Array, invert, make_transform
+from robot.pose_filter import exp3
+from robot.sim.camera import LoopCamera, MarkerScene, Occlusion, SimulatedPoseFeed
+from robot.sim.jaw_motion import JawMotion
+from robot.sim.world import World
+
+#: ct axes in the jaw frame: ct x (buccal) → −y, ct y (along the arch) → x, ct z (up) → z.
+R_JAW_CT = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+class PatientJawMotion(JawMotion):
+    """:class:`PatientMotion` as the world's :class:`JawMotion` (its ``T_world_jaw`` is the
+    jaw's displacement from its rest pose, in the jaw frame).
+
+    It runs at every 1 ms step, so the motion is sampled on a ``grid`` [s] (5 ms) and
+    interpolated linearly in between (translation and rotation vector): the error is below
+    ``a·grid²/8`` — 2 µm for a 1 mm jerk in 0.1 s, far less for breathing and drift."""
+
+    def __init__(self, motion: PatientMotion, grid: float = 5e-3) -> None:
+        if not isinstance(motion, PatientMotion):
+            raise InputError(field="motion", value=type(motion).__name__, expected="PatientMotion")
+        if not (math.isfinite(grid) and 0.0 < grid <= 0.02):
+            raise InputError(field="grid", value=grid, expected="in (0, 0.02] s")
+        self.grid = float(grid)
+        self.motion = motion
+
+    @property
+    def motion(self) -> PatientMotion:
+        return self._motion
+
+    @motion.setter
+    def motion(self, value: PatientMotion) -> None:
+        self._motion = value
+        self.center = np.asarray(value.center, dtype=float)
+        self.still = value.is_still
+        self._k = None
+        self._knots: tuple = ()
+
+    def _sample(self, k: int) -> tuple[Array, Array]:
+        t = k * self.grid
+        return self._motion.translation(t), self._motion.rotation(t)
+
+    def displacement(self, t: float) -> Array:
+        T = np.eye(4)
+        if self.still:
+            return T
+        k = math.floor(t / self.grid)
+        if k != self._k:
+            self._knots = (*self._sample(k), *self._sample(k + 1))
+            self._k = k
+        p0, r0, p1, r1 = self._knots
+        f = t / self.grid - k
+        p = p0 + f * (p1 - p0)
+        R = exp3(r0 + f * (r1 - r0))
+        T[:3, :3] = R
+        T[:3, 3] = self.center - R @ self.center + p
+        return T
+
+
+def phantom_on_jaw(phantom: Phantom) -> Array:
+    """``T_jaw_ct``: the phantom's ct frame on the jaw body (module docstring)."""
+    entry = phantom.plan.implant().entry
+    return make_transform(R_JAW_CT, -R_JAW_CT @ entry)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Camera and tracking of the scene: ``fps`` [Hz], ``latency`` [s], ``centroid_noise_px``,
+    ``stray`` reflections per image, the marker ``roles``, the world's joint ``mode`` and
+    ``worker``: render and track in a worker process (:mod:`robot.sim.camera_worker`)."""
+
+    fps: float = 60.0
+    latency: float = 0.02
+    centroid_noise_px: float = 0.1
+    stray: int = 0
+    roles: tuple[tuple[str, str], ...] = (
+        ("tool", DEFAULT_ROLES["tool"]),
+        ("patient", DEFAULT_ROLES["patient"]),
+    )
+    mode: str = "servo"
+    worker: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.centroid_noise_px) and 0 <= self.centroid_noise_px <= 5):
+            raise InputError(
+                field="centroid_noise_px", value=self.centroid_noise_px, expected="0–5 px"
+            )
+
+
+class RobotScene:
+    """See the module docstring.
+
+    Parameters
+    ----------
+    motion: the patient's motion (default still), rotations about ``motion.center`` in the
+        jaw frame.
+    phantom: CT + plan (default :func:`make_phantom`).
+    config: camera / tracking settings.
+    seed: seeds the camera noise.
+    occlusions: LED occlusions of the camera feed (tests, fault injection).
+    q0: the arm's initial configuration (default the layout's ready pose).
+    T_jaw_ct: where the ct frame sits on the jaw (default :func:`phantom_on_jaw`).
+    """
+
+    def __init__(
+        self,
+        motion: PatientMotion | None = None,
+        phantom: Phantom | None = None,
+        config: SceneConfig | None = None,
+        *,
+        seed: int = 0,
+        occlusions: Sequence[Occlusion] = (),
+        q0: Array | None = None,
+        T_jaw_ct: Array | None = None,
+    ) -> None:
+        self.config = config or SceneConfig()
+        c = self.config
+        self.motion = motion or PatientMotion.still()
+        self.phantom = phantom or make_phantom()
+        self.T_jaw_ct = phantom_on_jaw(self.phantom) if T_jaw_ct is None else T_jaw_ct
+        self.world = World(jaw_motion=PatientJawMotion(self.motion), mode=c.mode, q0=q0)
+        w = self.world
+        self.rig = bumblebee2()
+        self.camera = LoopCamera(self.rig, seed=seed, centroid_noise_px=c.centroid_noise_px)
+        geoms = {m.name: m for m in default_markers()}
+        self.roles = dict(c.roles)
+        for role in ("tool", "patient"):
+            if role not in self.roles:
+                raise InputError(field="roles", value=sorted(self.roles), expected=f"a {role!r}")
+        self.markers = {role: geoms[name] for role, name in self.roles.items()}
+        self.scene = MarkerScene(self.camera, self.markers)
+        tcfg = TrackerConfig(centroid_noise_px=max(c.centroid_noise_px, 0.05))
+        self.tracker = Tracker(self.rig, list(self.markers.values()), tcfg)
+        self.worker = None
+        if c.worker:
+            from robot.sim.camera_worker import CameraWorker
+
+            self.worker = CameraWorker(
+                self.rig, self.markers, self.roles, seed=seed,
+                centroid_noise_px=c.centroid_noise_px, tracker=tcfg,
+            )  # fmt: skip
+        self.feed = SimulatedPoseFeed(
+            self.scene,
+            self.tracker,
+            {"tool": lambda: w.link_pose("tool"), "patient": lambda: w.jaw_pose("patient")},
+            w.layout.T_base_cam,
+            self.roles,
+            fps=c.fps,
+            latency=c.latency,
+            occlusions=occlusions,
+            stray=c.stray,
+            worker=self.worker,
+        )
+        T_jaw = w.jaw_pose("jaw")
+        #: TRUE registration: the patient marker in ct
+        self.T_ct_patient = invert(self.T_jaw_ct) @ invert(T_jaw) @ w.jaw_pose("patient")
+        #: TRUE tool-marker pose on the flange
+        self.T_flange_tool = invert(w.link_pose("flange")) @ w.link_pose("tool")
+        #: the patient marker's LED centroid in its frame (the tracking filter's point)
+        self.patient_centroid = self.markers["patient"].leds.mean(axis=0)
+
+    # --- truth ---------------------------------------------------------------------------
+
+    @property
+    def T_base_cam(self) -> Array:
+        """TRUE camera pose in ``base``."""
+        return self.world.layout.T_base_cam
+
+    def T_base_ct(self) -> Array:
+        """TRUE ct (jaw) frame in ``base`` now."""
+        return self.world.T_base_jaw @ self.T_jaw_ct
+
+    def T_base_ct_at(self, t: float) -> Array:
+        """TRUE ct frame in ``base`` at time ``t`` [s] (from the motion model)."""
+        return self.world.layout.T_base_jaw @ self.world.jaw_motion.displacement(t) @ self.T_jaw_ct
+
+    def tip_in_ct(self) -> Array:
+        """TRUE drill-tip position [m] in ct now (PyBullet's link frame)."""
+        T = invert(self.T_base_ct()) @ self.world.link_pose("tip")
+        return T[:3, 3]
+
+    def close(self) -> None:
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+        self.world.close()
+
+    def __enter__(self) -> RobotScene:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["R_JAW_CT", "PatientJawMotion", "RobotScene", "SceneConfig", "phantom_on_jaw"]

@@ -1,0 +1,303 @@
+"""The planned axis in the robot base from the optical tracker: the closed loop's axis source.
+
+Per camera frame (tracked poses of the tool marker on the flange and the patient marker on
+the stent, available ``latency`` after exposure), with **calibrated** values only — the
+hand-eye result (``T_flange_tool``, ``T_base_cam``), the registration (``T_ct_patient``) and
+the plan (``T_ct_path``), never the simulation's truth:
+
+1. *where the camera is* — re-estimated from every tool-marker frame through the robot's
+   kinematics at the frame's exposure (the online refinement of the hand-eye result)::
+
+       T_base_cam,k = T_base_flange(q_k) · T_flange_tool · T_cam_tool,k⁻¹
+
+   and averaged (:class:`~robot.pose_filter.StaticPoseMean`, the hand-eye ``T_base_cam`` as
+   its prior).  Anchoring the camera on the tool marker, which is ~0.1 m from the site, makes
+   the chain *relative* as paper eq. 1 is: an error of the camera pose's rotation acts over the
+   tool-marker-to-site distance instead of the 0.65 m camera-to-site distance.
+2. *where the jaw is* — the patient marker's pose in ``cam``, filtered
+   (:class:`~robot.pose_filter.PoseFilter`: α-β on its LED centroid, a slow gain on its
+   orientation, manoeuvre detection for jerks) and extrapolated to the query time.
+3. the planned axis in ``base`` (paper eq. 1 with ``T_cam_tool · T_tool_tip`` replaced by the
+   robot's kinematics)::
+
+       T_base_path(t) = T_base_cam · T_cam_patient(t) · T_ct_patient⁻¹ · T_ct_path
+
+   with the path frame's velocity (feed-forward of the QP tasks).
+
+Marker ages (``now − MarkerPose.timestamp`` of the latest usable pose of each marker) go to the
+supervisor, which holds when either exceeds its stale time.  ``depth_noise`` [m] injects a
+Gaussian error, drawn per camera frame, into the tracked depth the depth stop sees (a test of
+the stop's margin).  Optional *diagnostic* chains run the same frames with some calibrated values
+replaced (e.g. by the truth, for the error budget); they never feed the controller.
+
+Seam: :class:`PoseFeed` — where the tracked frames come from (the simulated camera in
+:mod:`robot.sim.camera`, a tracker thread on a real camera).  Units: m, rad, s.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from navigation.marker_pose import MarkerPose, MarkerStatus
+from planning.errors import InputError
+from planning.se3 import Array, invert, validate_transform
+from robot.loop import AxisEstimate, AxisSource
+from robot.model import RobotModel
+from robot.pose_filter import PoseFilter, StaticPoseMean
+
+#: Marker statuses whose pose the chain uses.
+USABLE = frozenset({MarkerStatus.OK, MarkerStatus.PARTIAL})
+
+
+class TrackedFrame(NamedTuple):
+    """One tracked camera frame: exposure ``timestamp`` [s], the marker poses by role, and the
+    arm's joints [rad] at the exposure."""
+
+    timestamp: float
+    poses: Mapping[str, MarkerPose]
+    q: Array
+
+
+class PoseFeed(abc.ABC):
+    """A source of tracked frames, polled by the control loop every tick."""
+
+    @abc.abstractmethod
+    def poll(self, t: float, q: Array) -> list[TrackedFrame]:
+        """Frames that became available by time ``t`` [s] (the arm is at ``q`` now)."""
+
+    @property
+    @abc.abstractmethod
+    def period(self) -> float:
+        """Nominal frame period [s]."""
+
+
+class ChainCalibration(NamedTuple):
+    """The calibrated values of the chain [m]: hand-eye (``T_flange_tool``, ``T_base_cam``),
+    registration (``T_ct_patient``) and plan (``T_ct_path``)."""
+
+    T_flange_tool: Array
+    T_base_cam: Array
+    T_ct_patient: Array
+    T_ct_path: Array
+
+    def validated(self) -> ChainCalibration:
+        return ChainCalibration(*(validate_transform(T, n) for T, n in zip(self, self._fields)))
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Estimator settings (see :mod:`robot.pose_filter`).
+
+    alpha_translation / alpha_ray / alpha_rotation: steady gains of the patient-marker filter
+    (its LED centroid across / along the camera ray, its orientation).
+    maneuver_threshold [σ] / maneuver_alpha: jerk detection (normalised innovations; raw [m]
+    without a noise model) and the translation gain while it lasts.
+    camera_tau [s]: fading memory of the online camera estimate (``inf`` = running mean);
+    camera_prior [s]: weight of the hand-eye ``T_base_cam`` in it; online_camera: False =
+    use the hand-eye ``T_base_cam`` only.  max_gap [s]: the filter restarts after a longer
+    gap.  depth_noise [m]: injected tracked-depth noise (module docstring).
+    """
+
+    alpha_translation: float = 0.2
+    alpha_ray: float = 0.1
+    alpha_rotation: float = 0.005
+    maneuver_threshold: float = 4.0
+    maneuver_alpha: float = 0.6
+    camera_tau: float = math.inf
+    camera_prior: float = 1.0
+    online_camera: bool = True
+    max_gap: float = 0.5
+    depth_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.depth_noise) and 0.0 <= self.depth_noise <= 5e-3):
+            raise InputError(field="depth_noise", value=self.depth_noise, expected="0–5 mm [m]")
+        if not self.camera_prior >= 0:
+            raise InputError(field="camera_prior", value=self.camera_prior, expected="≥ 0 s")
+
+
+class _Chain:
+    """One set of calibrated values applied to the shared frames."""
+
+    def __init__(self, calib: ChainCalibration, config: TrackingConfig) -> None:
+        self.calib = calib.validated()
+        self.online = config.online_camera
+        self.camera = StaticPoseMean(config.camera_tau, self.calib.T_base_cam, config.camera_prior)
+        self.T_patient_path = invert(self.calib.T_ct_patient) @ self.calib.T_ct_path
+
+    def on_tool(self, T_base_flange: Array, T_cam_tool: Array, t: float, dt: float) -> None:
+        if self.online:
+            T = T_base_flange @ self.calib.T_flange_tool @ invert(T_cam_tool)
+            self.camera.update(T, t, dt)
+
+    @property
+    def T_base_cam(self) -> Array:
+        return self.camera.value if self.online else self.calib.T_base_cam
+
+    def T_base_path(self, T_cam_patient: Array) -> Array:
+        return self.T_base_cam @ T_cam_patient @ self.T_patient_path
+
+
+class TrackedAxis(AxisSource):
+    """The tracked planned axis in ``base`` (module docstring).
+
+    Parameters
+    ----------
+    feed: tracked frames.  model: the arm's kinematic model (its per-tick state gives the tip
+    for the depth estimate; a private Pinocchio data computes the flange at each frame's
+    exposure).  calibration: the chain's calibrated values.  config: estimator settings.
+    patient_point: the patient marker's LED centroid in its frame [m] (the filter's reference
+    point).  diagnostics: name → calibration of extra chains (never used for control).
+    roles: (tool role, patient role) in the frames.  seed: the injected depth noise.
+    noise: the camera's noise at a point in ``cam`` → ``(ray, (σ_lateral, σ_ray))``
+    (:class:`robot.marker_refine.RayNoise`), for the filter's ray split and jerk test.
+    """
+
+    def __init__(
+        self,
+        feed: PoseFeed,
+        model: RobotModel,
+        calibration: ChainCalibration,
+        config: TrackingConfig | None = None,
+        *,
+        patient_point: Array | Iterable[float] = (0.0, 0.0, 0.0),
+        diagnostics: Mapping[str, ChainCalibration] | None = None,
+        roles: tuple[str, str] = ("tool", "patient"),
+        seed: int = 0,
+        noise: Callable[[Array], tuple[Array, tuple[float, float]]] | None = None,
+    ) -> None:
+        self.feed, self.model = feed, model
+        self.config = config or TrackingConfig()
+        c = self.config
+        self.chain = _Chain(calibration, c)
+        self.diagnostics = {k: _Chain(v, c) for k, v in (diagnostics or {}).items()}
+        self.patient = PoseFilter(
+            c.alpha_translation, c.alpha_rotation, np.asarray(patient_point, float),
+            c.maneuver_threshold, c.maneuver_alpha, c.max_gap, c.alpha_ray,
+        )  # fmt: skip
+        self.noise = noise
+        self.tool_role, self.patient_role = roles
+        self._data = model.model.createData()
+        self._flange = model.frame_id("flange")
+        self._rng = np.random.default_rng(seed)
+        self.tool_time = -math.inf  # timestamp of the latest usable pose of each marker
+        self.patient_time = -math.inf
+        self.frames = 0
+        self.frames_with_tool = 0
+        self.frames_with_patient = 0
+        self._T: Array | None = None  # axis at _t_axis
+        self._t_axis = -math.inf
+        self._v = np.zeros(3)
+        self._w = np.zeros(3)
+        self._noise = 0.0
+        self.last_frame: TrackedFrame | None = None
+
+    def set_registration(self, T_ct_patient: Array) -> None:
+        """Replace the control chain's registration (after digitizing the fiducials)."""
+        c = self.chain.calib._replace(T_ct_patient=validate_transform(T_ct_patient, "T_ct_patient"))
+        self.chain.calib = c
+        self.chain.T_patient_path = invert(c.T_ct_patient) @ c.T_ct_path
+        self._T = None
+
+    # --- frames ------------------------------------------------------------------------
+
+    def T_base_flange_at(self, q: Array) -> Array:
+        pin.framesForwardKinematics(self.model.model, self._data, q)
+        return np.array(self._data.oMf[self._flange].homogeneous)
+
+    def process(self, frame: TrackedFrame) -> None:
+        """Fold one tracked frame into the estimates."""
+        self.frames += 1
+        self.last_frame = frame
+        t, dt = frame.timestamp, self.feed.period
+        tool = frame.poses.get(self.tool_role)
+        if tool is not None and tool.status in USABLE and tool.T_cam_marker is not None:
+            T_bf = self.T_base_flange_at(frame.q)
+            self.chain.on_tool(T_bf, tool.T_cam_marker, t, dt)
+            for ch in self.diagnostics.values():
+                ch.on_tool(T_bf, tool.T_cam_marker, t, dt)
+            self.tool_time = max(self.tool_time, tool.timestamp)
+            self.frames_with_tool += 1
+        pat = frame.poses.get(self.patient_role)
+        if pat is not None and pat.status in USABLE and pat.T_cam_marker is not None:
+            ray = sigma = None
+            if self.noise is not None:
+                T = pat.T_cam_marker
+                ray, sigma = self.noise(T[:3, :3] @ self.patient.point + T[:3, 3])
+            self.patient.update(pat.T_cam_marker, pat.timestamp, ray, sigma)
+            self.patient_time = max(self.patient_time, pat.timestamp)
+            self.frames_with_patient += 1
+        if self.config.depth_noise > 0:
+            self._noise = float(self._rng.normal(0.0, self.config.depth_noise))
+
+    def poll(self, t: float, q: Array) -> bool:
+        """Process the frames available at ``t``; True when any arrived."""
+        frames = self.feed.poll(t, q)
+        for fr in frames:
+            self.process(fr)
+        return bool(frames)
+
+    # --- estimates ---------------------------------------------------------------------
+
+    def T_cam_patient(self, t: float) -> Array | None:
+        """The filtered patient-marker pose in ``cam`` at ``t`` (None before any frame)."""
+        return self.patient.predict(t) if self.patient.initialized else None
+
+    @property
+    def T_base_cam(self) -> Array:
+        """The current estimate of the camera pose in ``base``."""
+        return self.chain.T_base_cam
+
+    def axis(self, t: float, chain: str | None = None) -> Array | None:
+        """``T_base_path`` at ``t`` from the control chain (or a diagnostic chain by name)."""
+        T = self.T_cam_patient(t)
+        if T is None:
+            return None
+        ch = self.chain if chain is None else self.diagnostics[chain]
+        return ch.T_base_path(T)
+
+    def _refresh(self, t: float) -> None:
+        T_cp = self.patient.predict(t)
+        self._T = self.chain.T_base_path(T_cp)
+        R_bc = self.chain.T_base_cam[:3, :3]
+        o_cam = T_cp @ self.chain.T_patient_path[:, 3]
+        v, w = self.patient.twist(o_cam[:3])
+        self._v, self._w = R_bc @ v, R_bc @ w
+        self._t_axis = t
+
+    def estimate(self, t: float, q: Array) -> AxisEstimate:
+        """The tracked axis at ``t`` (module docstring); call once per control tick, after the
+        model's update at ``q`` (the depth estimate uses its tip)."""
+        new = self.poll(t, q)
+        tool_age, patient_age = t - self.tool_time, t - self.patient_time
+        if not self.patient.initialized:
+            return AxisEstimate(np.eye(4), tool_age, math.inf)
+        if new or self._T is None:
+            self._refresh(t)
+        T = self._T
+        if t != self._t_axis:  # between frames: the origin moves on with the jaw's velocity
+            T = T.copy()
+            T[:3, 3] += self._v * (t - self._t_axis)
+        depth = None
+        if self.config.depth_noise > 0:
+            depth = float(T[:3, 2] @ (self.model.p_tip - T[:3, 3])) + self._noise
+        return AxisEstimate(
+            T, tool_age, patient_age, depth, self._v, self._w, self.patient.maneuvering
+        )
+
+
+__all__ = [
+    "USABLE",
+    "ChainCalibration",
+    "PoseFeed",
+    "TrackedAxis",
+    "TrackedFrame",
+    "TrackingConfig",
+]

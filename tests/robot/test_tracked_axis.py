@@ -1,0 +1,103 @@
+"""The tracked axis from rendered images: camera at 60 Hz with latency, calibrated chain, ages,
+stale on occlusion, injected depth noise; and the loop camera's centroid noise."""
+
+import math
+
+import numpy as np
+import pytest
+
+from navigation.markers import default_markers
+from planning import se3
+from planning.errors import InputError
+from robot.model import RobotModel
+from robot.sim.camera import LoopCamera, MarkerScene, Occlusion
+from robot.sim.scene import RobotScene
+from robot.tracked_axis import ChainCalibration, TrackedAxis, TrackingConfig
+
+
+def calib(scene, T_jaw_path_offset=None):
+    T_ct_path = scene.phantom.plan.implant().T_ct_path
+    return ChainCalibration(scene.T_flange_tool, scene.T_base_cam, scene.T_ct_patient, T_ct_path)
+
+
+def run(scene, tracked, model, seconds):
+    w = scene.world
+    ests = []
+    for _ in range(round(seconds / w.dt)):
+        js = w.joint_state()
+        model.update(js.q)
+        ests.append((js.t, tracked.estimate(js.t, js.q)))
+        w.step()
+    return ests
+
+
+def test_the_tracked_axis_converges_on_the_true_axis_with_fresh_ages():
+    model = RobotModel()
+    with RobotScene(seed=2) as scene:
+        tr = TrackedAxis(scene.feed, model, calib(scene), patient_point=scene.patient_centroid)
+        ests = run(scene, tr, model, 2.0)
+        T_true = scene.T_base_ct() @ scene.phantom.plan.implant().T_ct_path
+        _, est = ests[-1]
+        e = se3.invert(T_true) @ est.T_base_path
+        assert np.linalg.norm(e[:3, 3]) < 0.15e-3
+        assert se3.angle_between(e[:3, 2], (0, 0, 1)) < math.radians(0.2)
+        # 60 Hz with 20 ms latency: ages between 20 and ~37 ms once running
+        ages = np.array([[x.tool_age, x.patient_age] for _, x in ests[200:]])
+        assert ages.min() >= 0.02 - 1e-9 and ages.max() <= 0.02 + 1 / 60 + 1.5e-3
+        assert tr.frames == pytest.approx(60 * 2.0, abs=2)
+        # before the first frame arrives: no axis, infinite patient age
+        assert ests[0][1].patient_age == math.inf
+
+
+def test_an_occluded_marker_ages_and_the_estimate_freezes():
+    model = RobotModel()
+    occ = [Occlusion("patient", 1.0, 1.5)]
+    with RobotScene(seed=3, occlusions=occ) as scene:
+        tr = TrackedAxis(scene.feed, model, calib(scene), patient_point=scene.patient_centroid)
+        ests = dict(run(scene, tr, model, 1.8))
+    ages = {t: e.patient_age for t, e in ests.items()}
+    t_last = max(t for t in ests if t < 1.0 and abs((t * 60) - round(t * 60)) < 0.04)
+    at = min(ests, key=lambda t: abs(t - 1.4))
+    assert ages[at] > 0.3  # nothing new since before 1.0 s
+    assert ests[at].tool_age < 0.04  # the tool is still tracked
+    assert t_last < 1.0
+    late = min(ests, key=lambda t: abs(t - 1.75))
+    assert ages[late] < 0.04  # recovered after the occlusion
+
+
+def test_injected_depth_noise_reaches_the_depth_estimate():
+    model = RobotModel()
+    with RobotScene(seed=4) as scene:
+        tr = TrackedAxis(
+            scene.feed, model, calib(scene), TrackingConfig(depth_noise=1e-4),
+            patient_point=scene.patient_centroid, seed=1,
+        )  # fmt: skip
+        ests = run(scene, tr, model, 1.0)
+    d = np.array([e.depth_estimate for _, e in ests[100:]])
+    assert d.std() > 0.5e-4  # σ 0.1 mm, new every frame
+    with pytest.raises(InputError, match="depth_noise"):
+        TrackingConfig(depth_noise=-1.0)
+
+
+def test_loop_camera_centroid_noise_gives_the_expected_depth_noise():
+    """0.1 px per camera per LED: a marker at 0.6 m has ≈ √2·Z²·σ/(f·B)/√5 depth noise of
+    its LED centroid."""
+    from navigation.camera import bumblebee2
+    from navigation.tracker import Tracker
+
+    rig = bumblebee2()
+    m = {g.name: g for g in default_markers()}["L"]
+    cam = LoopCamera(rig, seed=0, centroid_noise_px=0.1)
+    scene = MarkerScene(cam, {"patient": m})
+    tr = Tracker(rig, [m])
+    T = se3.frame_from_z((0.0, 0.5, -0.85), (0.0, 0.0, 0.6))
+    cs = []
+    for k in range(150):
+        res = tr.process(scene.render({"patient": T}, k / 60))
+        P = res.markers["L"]
+        assert P.has_pose
+        cs.append((P.T_cam_marker[:3, :3] @ m.leds.mean(0) + P.T_cam_marker[:3, 3])[2])
+    expected = math.sqrt(2) * 0.6**2 * 0.1 / (rig.left.fx * rig.baseline) / math.sqrt(5)
+    assert np.std(cs) == pytest.approx(expected, rel=0.3)
+    with pytest.raises(InputError, match="centroid_noise_px"):
+        LoopCamera(rig, centroid_noise_px=-1)

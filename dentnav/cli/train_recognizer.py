@@ -1,0 +1,73 @@
+"""``dentnav train recognizer``: train the neural marker recognizer and write its weights file.
+
+Deterministic on CPU for a given ``--seed`` and ``--threads`` (see
+:mod:`navigation.neural.train`); a tqdm progress bar goes to stderr.  The default budget
+(``--epochs 24``) takes a few minutes on 2 cores and made the shipped
+``navigation/neural/weights/recognizer.pt``.  Custom markers (JSON files, see
+:mod:`navigation.markers`) are trained as extra classes after T, L and Seven.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dentnav.cli._io import emit_json
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, type=Path, help="weights file to write (.pt)")
+    parser.add_argument("--epochs", type=int, default=24, help="epochs (default 24)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of data and weights (default 0)")
+    parser.add_argument(
+        "--samples", type=int, default=None, metavar="N", help="random poses per epoch"
+    )
+    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    parser.add_argument(
+        "--markers", nargs="*", type=Path, default=(), metavar="FILE", help="custom marker JSON"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print the training summary as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    from navigation.camera import bumblebee2
+    from navigation.markers import default_markers, load_marker
+    from navigation.neural.modelfile import save_weights
+    from navigation.neural.train import TrainConfig, train_recognizer
+    from planning.errors import FileAccessError
+
+    parent = args.out.parent if str(args.out.parent) else Path(".")
+    if not parent.is_dir():  # before minutes of training, not after
+        raise FileAccessError(
+            field="--out", value=str(args.out), expected="a path in an existing directory"
+        )
+    markers = default_markers() + [load_marker(p) for p in args.markers]
+    kw = {"epochs": args.epochs, "seed": args.seed, "threads": args.threads}
+    if args.samples is not None:
+        kw["samples_per_epoch"] = args.samples
+    config = TrainConfig(**kw)
+    result = train_recognizer(markers, bumblebee2().left, config, progress=not args.quiet)
+    path = save_weights(args.out, result.model, markers, result.metadata)
+    val = result.metadata["validation"]
+    summary = {
+        "out": str(path),
+        "markers": [m.name for m in markers],
+        "epochs": config.epochs,
+        "seed": config.seed,
+        "parameters": result.metadata["parameters"],
+        "train_seconds": result.metadata["train_seconds"],
+        "validation": val,
+    }
+    if args.json:
+        emit_json(summary)
+    else:
+        one = val["one_led_hidden"]
+        print(
+            f"wrote {path}: {summary['parameters']} parameters, "
+            f"{summary['train_seconds']:.0f} s; held-out class accuracy: full markers "
+            f"{val['full_markers']['class_accuracy']:.4f}, one LED hidden "
+            f"{one['class_accuracy']:.4f}; stray clusters unknown "
+            f"{val['stray_clusters_4plus']['unknown_recall']:.4f}"
+        )
+    return 0

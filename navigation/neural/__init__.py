@@ -1,0 +1,20 @@
+"""Neural marker recognition (paper III.B.2.b) and the monocular fallback.
+
+The paper recognises its T, L and Seven patterns and their rotation with a rotation-invariant
+neural network trained on 2-D images of the patterns rotated in 1° steps (Fig. 9), beside the
+geometric "physical method".  Here:
+
+- :mod:`.dataset` — training data from the camera model (Fig. 9 grid + random poses, noise,
+  hidden LEDs, strays), :mod:`.features` — the view-normalised 2-D input;
+- :mod:`.model` — the set network, invariant to in-image rotation by construction;
+- :mod:`.train`, :mod:`.modelfile` — deterministic CPU training, versioned weights files;
+- :mod:`.clusters`, :mod:`.recognizer` — one camera's blobs → marker candidates with LED labels;
+- :mod:`.identify` — ``recognizer="neural"`` in stereo (network proposals, SVD check);
+- :mod:`.monocular` — one camera only: PnP pose, status ``monocular``, expected depth error;
+- :mod:`.bench` — neural vs geometric on the same held-out frames.
+
+torch is an optional dependency (``pip install 'dentnav[neural]'``); it is imported only by the
+modules that run the network, which raise :class:`planning.errors.DeviceError` without it.
+Nothing here is imported by ``navigation`` itself unless asked for (the tracker does so only with
+``recognizer="neural"`` or ``monocular=True``).
+"""

@@ -1,0 +1,455 @@
+"""The neural marker recognizer (paper III.B.2.b): one camera's blobs → marker candidates.
+
+For each cluster of blobs (:mod:`navigation.neural.clusters`) the network
+(:mod:`navigation.neural.model`) gives the marker class or "unknown", a coarse rotation and, per
+blob, which LED it is.  The per-blob LED probabilities are turned into a one-to-one
+correspondence by an assignment (Hungarian, :func:`scipy.optimize.linear_sum_assignment`): each
+LED at most once, any number of strays.  The correspondences are what the exact geometric
+refinement needs — SVD on triangulated points in stereo (:mod:`navigation.neural.identify`) or
+PnP in one camera (:mod:`navigation.neural.monocular`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from itertools import combinations
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.optimize import linear_sum_assignment
+
+from navigation.neural._torch import require_torch
+from navigation.neural.clusters import cluster_blobs, marker_gap, split_longest_edge
+from navigation.neural.congruence import congruent_partners
+from navigation.neural.features import MAX_POINTS, MIN_POINTS, rays_to_view
+from planning.errors import InputError
+from planning.se3 import Array, as_array
+
+
+class Candidate(NamedTuple):
+    """One cluster's answer.
+
+    ``name``: marker name, or ``None`` for unknown; ``class_index`` (``len(markers)`` = unknown);
+    ``confidence``: softmax probability of the class; ``indices``: blob indices (into the array
+    given to :meth:`NeuralRecognizer.recognize`); ``leds``: the LED index of each of those blobs
+    (−1 = stray); ``R_cam_marker``: the network's coarse rotation (3, 3) in the frame of the
+    camera whose blobs were given; ``R_cam_marker_flip``: the planar-flip alternative (the same
+    weak-perspective image, tilted the other way about the line of sight, see
+    :func:`navigation.neural.model.flip`); ``flip_confidence``: the network's probability that
+    ``R_cam_marker`` rather than the alternative is right; ``assignment``: mean probability of
+    the chosen LED labels; ``class_prob`` (C + 1,) all class probabilities (unknown last) and
+    ``slot_logp`` (n, S + 1) the per-blob LED log-probabilities, from which
+    :meth:`NeuralRecognizer.alternatives` decodes the other classes.
+    """
+
+    name: str | None
+    class_index: int
+    confidence: float
+    indices: Array
+    leds: Array
+    R_cam_marker: Array
+    R_cam_marker_flip: Array
+    flip_confidence: float
+    assignment: float
+    class_prob: Array
+    slot_logp: Array
+
+    @property
+    def is_marker(self) -> bool:
+        return self.name is not None
+
+    @property
+    def n_leds(self) -> int:
+        return int(np.sum(self.leds >= 0))
+
+
+class NetArrays(NamedTuple):
+    class_prob: Array  #: (M, C + 1)
+    slot_logp: Array  #: (M, P, S + 1) log-probabilities
+    R_view_marker: Array  #: (M, 3, 3) the network's rotation (flip head applied)
+    flip_prob: Array  #: (M,) probability the network gives to ``R_view_marker`` vs its flip
+
+
+def run_model(model, q: Array, mask: Array, batch: int = 2048) -> NetArrays:
+    """Evaluate ``model`` on padded clusters (M, P, 2) without gradients → numpy arrays.
+
+    Clusters are processed in order of point count, each batch trimmed to its largest count
+    (the network's cost grows with the square of the padded size)."""
+    torch = require_torch()
+    from navigation.neural.model import FLIP
+
+    M, P = mask.shape
+    C, S = model.config.n_markers, model.config.n_slots
+    probs = np.zeros((M, C + 1))
+    slots = np.zeros((M, P, S + 1))
+    rots = np.tile(np.eye(3), (M, 1, 1))
+    conf = np.ones(M)
+    counts = mask.sum(1)
+    order = np.argsort(counts, kind="stable")
+    with torch.inference_mode():
+        for s in range(0, M, batch):
+            idx = order[s : s + batch]
+            n = max(int(counts[idx].max()), 1)
+            out = model(
+                torch.from_numpy(np.asarray(q[idx, :n], dtype=np.float32)),
+                torch.from_numpy(np.asarray(mask[idx, :n], dtype=bool)),
+            )
+            probs[idx] = torch.softmax(out.class_logits, -1).double().numpy()
+            slots[idx, :n] = torch.log_softmax(out.slot_logits, -1).double().numpy()
+            R = out.R_view_marker.double().numpy()
+            p_flip = torch.sigmoid(out.flip_logit).double().numpy()
+            flipped = R * np.array(FLIP)[:, None] * np.array(FLIP)[None, :]
+            rots[idx] = np.where((p_flip > 0.5)[:, None, None], flipped, R)
+            conf[idx] = np.maximum(p_flip, 1.0 - p_flip)
+    return NetArrays(probs, slots, rots, conf)
+
+
+def assign_leds(slot_logp: Array, offset: int, n_leds: int) -> tuple[Array, float]:
+    """One-to-one LED labels of ``n`` points from their slot log-probabilities (n, S + 1),
+    restricted to one marker's slots ``offset … offset + n_leds − 1`` and the stray slot (last).
+    Returns (labels (n,), −1 = stray; mean probability of the chosen labels)."""
+    n = len(slot_logp)
+    cols = np.concatenate([slot_logp[:, offset : offset + n_leds], slot_logp[:, -1:]], 1)
+    cols = cols - np.logaddexp.reduce(cols, axis=1, keepdims=True)  # renormalise
+    cost = np.concatenate([-cols[:, :n_leds], np.repeat(-cols[:, -1:], n, axis=1)], 1)
+    rows, picks = linear_sum_assignment(cost)
+    labels = np.full(n, -1)
+    labels[rows] = np.where(picks < n_leds, picks, -1)
+    chosen = np.exp(-cost[rows, picks])
+    return labels, float(chosen.mean())
+
+
+def slot_offsets(markers: Sequence) -> Array:
+    """First global LED slot of each marker."""
+    counts = [len(m.leds) for m in markers]
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
+
+
+def _angles_deg(R_true: Array, R_est: Array) -> Array:
+    rel = np.einsum("mji,mjk->mik", R_true, R_est)
+    return np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+
+
+def _mean(x: Array) -> float:
+    return float(np.mean(x)) if np.size(x) else float("nan")
+
+
+def _pct(x: Array, q: float) -> float:
+    return float(np.percentile(x, q)) if np.size(x) else float("nan")
+
+
+def evaluate_samples(model, samples, n_markers: int) -> dict:
+    """Figures of ``model`` on labelled samples (:class:`~navigation.neural.dataset.Samples`):
+    class accuracy (marker clusters), unknown recall (unknown clusters), LED-label (slot)
+    accuracy, and on correctly classified marker clusters the raw rotation error [deg]
+    (median, p95), the error modulo the planar flip and how often the flip head is right."""
+    from navigation.neural.model import FLIP
+
+    arrays = run_model(model, samples.q, samples.mask)
+    pred = np.argmax(arrays.class_prob, 1)
+    cls = samples.cls
+    known = cls < n_markers
+    slot_pred = np.argmax(arrays.slot_logp, -1)
+    valid = samples.mask & known[:, None]
+    ang = _angles_deg(samples.R_view_marker, arrays.R_view_marker)
+    d = np.asarray(FLIP)
+    ang2 = _angles_deg(samples.R_view_marker, arrays.R_view_marker * d[:, None] * d[None, :])
+    ok = known & (pred == cls)
+    return {
+        "class_accuracy": _mean(pred[known] == cls[known]),
+        "unknown_recall": _mean(pred[~known] == n_markers),
+        "slot_accuracy": _mean(slot_pred[valid] == samples.slot[valid]),
+        "rotation_error_deg_median": _pct(ang[ok], 50),
+        "rotation_error_deg_p95": _pct(ang[ok], 95),
+        "rotation_error_modulo_flip_deg_median": _pct(np.minimum(ang, ang2)[ok], 50),
+        "flip_accuracy": _mean(ang[ok] <= ang2[ok]),
+        "samples": len(cls),
+    }
+
+
+class NeuralRecognizer:
+    """The trained network with its marker classes.
+
+    Parameters
+    ----------
+    model: a :class:`navigation.neural.model.RecognizerNet`.
+    markers: the classes, in the network's order (objects with ``name``, ``leds`` [m],
+        ``normal``) — from the weights file.
+    min_marker_prob: a cluster is a marker when the probabilities of the marker classes add
+        up to at least this (else unknown); it is then read as the most probable marker, whose
+        probability is the candidate's ``confidence`` (low when views are congruent).
+    """
+
+    def __init__(self, model, markers: Sequence, min_marker_prob: float = 0.5) -> None:
+        if not 0.0 < min_marker_prob < 1.0:
+            raise InputError(field="min_marker_prob", value=min_marker_prob, expected="in (0, 1)")
+        if model.config.n_markers != len(markers):
+            raise InputError(
+                field="markers",
+                value=f"{len(markers)} markers",
+                expected=f"{model.config.n_markers} like the network",
+            )
+        self.model = model
+        self.markers = list(markers)
+        self.names = [m.name for m in self.markers]
+        self.min_marker_prob = float(min_marker_prob)
+        self.gap_m = marker_gap(self.markers)  #: blob linking distance [m] (1 LED hidden)
+        self._partners = congruent_partners(self.markers)
+        self.near = 0.3  #: nearest working distance [m] for the linking distance in pixels
+        self.metadata: dict = {}
+        self.path: Path | None = None
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, min_marker_prob: float = 0.5) -> NeuralRecognizer:
+        """The recognizer of a weights file (default: the shipped one; see :mod:`.modelfile`)."""
+        from navigation.neural.modelfile import load_weights
+
+        loaded = load_weights(path)
+        rec = cls(loaded.model, loaded.markers, min_marker_prob)
+        rec.metadata = loaded.metadata
+        rec.path = loaded.path
+        return rec
+
+    def marker(self, name: str):
+        """The geometry of the class called ``name``."""
+        try:
+            return self.markers[self.names.index(name)]
+        except ValueError:
+            raise InputError(field="name", value=name, expected=f"one of {self.names}") from None
+
+    def congruent_with(self, name: str, leds: Sequence[int]) -> set[str]:
+        """The other markers with a view congruent to marker ``name`` showing only the LEDs
+        ``leds`` (:func:`~navigation.neural.dataset.congruent_views`): from those LEDs alone no
+        method can tell these markers apart."""
+        c = self.names.index(name)
+        bits = int(sum(1 << int(k) for k in leds))
+        return {self.names[o] for o in self._partners.get((c, bits), ())}
+
+    def is_congruent(self, name: str, leds: Sequence[int]) -> bool:
+        """True when :meth:`congruent_with` is not empty."""
+        return bool(self.congruent_with(name, leds))
+
+    def check_markers(self, markers: Sequence, tol: float = 1e-4) -> None:
+        """Raise :class:`InputError` unless every marker of ``markers`` is a class of the
+        network with the same LEDs (within ``tol`` [m])."""
+        for m in markers:
+            if m.name not in self.names:
+                raise InputError(
+                    field="markers",
+                    value=m.name,
+                    expected=f"a marker the network knows {self.names}",
+                )
+            mine = np.asarray(self.marker(m.name).leds)
+            theirs = np.asarray(m.leds, dtype=np.float64)
+            if mine.shape != theirs.shape or np.abs(mine - theirs).max() > tol:
+                raise InputError(
+                    field=f"markers[{m.name!r}].leds",
+                    value="different LED geometry",
+                    expected="the geometry the network was trained on (retrain for new designs)",
+                )
+
+    def classify(self, camera, clusters_px: Sequence[ArrayLike]) -> list[Candidate]:
+        """Classify clusters given as distorted pixel arrays (each (n, 2), 3 ≤ n ≤ 12)."""
+        pts = [as_array(c, (None, 2), f"clusters_px[{i}]") for i, c in enumerate(clusters_px)]
+        for i, c in enumerate(pts):
+            if not MIN_POINTS <= len(c) <= MAX_POINTS:
+                raise InputError(
+                    field=f"clusters_px[{i}]",
+                    value=f"{len(c)} points",
+                    expected=f"{MIN_POINTS} to {MAX_POINTS} blob centroids",
+                )
+        if not pts:
+            return []
+        xy_all = np.asarray(camera.normalize(np.concatenate(pts)), dtype=np.float64)
+        rays_list, start = [], 0
+        for c in pts:
+            xy = xy_all[start : start + len(c)]
+            start += len(c)
+            rays_list.append(np.column_stack([xy, np.ones(len(xy))]))
+        P = max(len(c) for c in pts)
+        rays = np.tile([0.0, 0.0, 1.0], (len(pts), P, 1))
+        mask = np.zeros((len(pts), P), dtype=bool)
+        for i, r in enumerate(rays_list):
+            rays[i, : len(r)] = r
+            mask[i, : len(r)] = True
+        q, R_cam_view = rays_to_view(rays, mask)
+        arrays = run_model(self.model, q, mask)
+        from navigation.neural.model import FLIP
+
+        out = []
+        D = np.diag(FLIP)
+        C = len(self.markers)
+        for i in range(len(pts)):
+            n = len(pts[i])
+            Rv = R_cam_view[i]
+            R = Rv @ arrays.R_view_marker[i]
+            R_alt = Rv @ D @ arrays.R_view_marker[i] @ D
+            base = Candidate(
+                None,
+                C,
+                float(arrays.class_prob[i, C]),
+                np.arange(n),
+                np.full(n, -1),
+                R,
+                R_alt,
+                float(arrays.flip_prob[i]),
+                0.0,
+                arrays.class_prob[i],
+                arrays.slot_logp[i, :n],
+            )
+            c = int(np.argmax(arrays.class_prob[i, :C]))
+            if 1.0 - arrays.class_prob[i, C] < self.min_marker_prob:
+                out.append(base)
+                continue
+            cand = self._decode(base, c)
+            out.append(cand if cand.n_leds >= MIN_POINTS else base)
+        return out
+
+    def _decode(self, cand: Candidate, c: int) -> Candidate:
+        """``cand`` read as marker ``c``: one-to-one LED labels by assignment."""
+        off = int(slot_offsets(self.markers)[c])
+        labels, a = assign_leds(cand.slot_logp, off, len(self.markers[c].leds))
+        return cand._replace(
+            name=self.names[c],
+            class_index=c,
+            confidence=float(cand.class_prob[c]),
+            leds=labels,
+            assignment=a,
+        )
+
+    def alternatives(self, cand: Candidate, min_prob: float = 0.02) -> list[Candidate]:
+        """``cand`` and its readings as the other markers whose class probability is at least
+        ``min_prob``, most probable first (the proposals a geometric check then verifies)."""
+        C = len(self.markers)
+        order = np.argsort(-cand.class_prob[:C])
+        out = []
+        for c in order:
+            if cand.class_prob[c] < min_prob and c != cand.class_index:
+                continue
+            alt = cand if c == cand.class_index else self._decode(cand, int(c))
+            if alt.n_leds >= MIN_POINTS:
+                out.append(alt)
+        return out
+
+    def clusters(
+        self, camera, px: Array, gap_px: float | None = None, max_drop: int = 3
+    ) -> list[Array]:
+        """Index arrays of the blob clusters of ``px`` (single linkage at ``gap_px``, default
+        :func:`~navigation.neural.clusters.default_gap_px` at 0.3 m); clusters larger than the
+        biggest marker plus ``max_drop`` strays (two markers side by side) are split at their
+        longest spanning-tree edge."""
+        if gap_px is None:
+            f = max(float(camera.K[0, 0]), float(camera.K[1, 1]))
+            gap_px = 1.05 * f * self.gap_m / self.near
+        max_leds = max(len(m.leds) for m in self.markers)
+        out = []
+        for idx in cluster_blobs(px, gap_px):
+            parts = [idx]
+            while any(len(p) > max_leds + max_drop for p in parts):
+                big = max(parts, key=len)
+                parts.remove(big)
+                parts.extend(p for p in split_longest_edge(px, big) if len(p) >= MIN_POINTS)
+            out.extend(parts)
+        return out
+
+    def proposals(
+        self,
+        camera,
+        px: ArrayLike,
+        gap_px: float | None = None,
+        max_drop: int = 3,
+        min_leds: int = 4,
+        min_prob: float = 0.05,
+        drops: Sequence[int] | None = None,
+    ) -> list[Candidate]:
+        """Every plausible marker reading of every cluster of ``px`` (N, 2) [px], to verify.
+
+        The network answers for *exact* sets (it is trained to call a marker plus strays
+        "unknown"), so each cluster is searched RANSAC-like: every subset that drops at most
+        ``max_drop`` blobs (≥ ``min_leds`` kept) is classified, in one batch, and read as each
+        marker of probability ≥ ``min_prob`` with ≥ ``min_leds`` labelled LEDs (``drops``:
+        only subsets dropping these numbers of blobs — to search level by level).  Returned most
+        probable first (then most LEDs), ``indices`` into ``px``.  A geometric check — SVD on
+        the triangulated points (:mod:`navigation.neural.identify`) or PnP reprojection
+        (:mod:`navigation.neural.monocular`) — then takes the first that fits, and drops the
+        proposals sharing its blobs.
+        """
+        px = as_array(px, (None, 2), "px")
+        drops = range(max_drop + 1) if drops is None else drops
+        subsets = []
+        for idx in self.clusters(camera, px, gap_px, max_drop):
+            n = len(idx)
+            for size in sorted({n - d for d in drops if n - d >= min_leds}, reverse=True):
+                subsets.extend(idx[list(sub)] for sub in combinations(range(n), size))
+        out = []
+        for sub, cand in zip(subsets, self.classify(camera, [px[s] for s in subsets])):
+            if not cand.is_marker:
+                continue
+            for alt in self.alternatives(cand, min_prob):
+                if alt.n_leds >= min_leds:
+                    out.append(alt._replace(indices=sub[alt.indices]))
+        out.sort(key=lambda c: (-c.confidence, -c.n_leds))
+        return out
+
+    def recognize(
+        self,
+        camera,
+        px: ArrayLike,
+        gap_px: float | None = None,
+        max_drop: int = 3,
+        min_leds: int = 4,
+        subset_confidence: float = 0.9,
+    ) -> list[Candidate]:
+        """The network's own answer: at most one marker reading per group of blobs, without a
+        geometric check.
+
+        Like :meth:`proposals`, but a reading that dropped blobs of its cluster must have
+        ``confidence ≥ subset_confidence``; per cluster the reading with the most LEDs, then
+        the highest confidence, wins, its blobs are removed and the rest searched again.
+        Highest confidence first.  (A cluster of only 3 blobs is never answered as a marker:
+        any triangle is an affine image of some LED triangle.)
+        """
+        px = as_array(px, (None, 2), "px")
+        todo = self.clusters(camera, px, gap_px, max_drop)
+        found: list[Candidate] = []
+        while todo:
+            subsets, owner = [], []
+            for k, idx in enumerate(todo):
+                n = len(idx)
+                for size in range(n, max(min_leds, n - max_drop) - 1, -1):
+                    for sub in combinations(range(n), size):
+                        subsets.append(idx[list(sub)])
+                        owner.append(k)
+            answers = self.classify(camera, [px[s] for s in subsets]) if subsets else []
+            best: dict[int, tuple[tuple[int, float], Candidate]] = {}
+            for k, sub, cand in zip(owner, subsets, answers):
+                if not cand.is_marker or cand.n_leds < min_leds:
+                    continue
+                if len(sub) < len(todo[k]) and cand.confidence < subset_confidence:
+                    continue
+                key = (cand.n_leds, cand.confidence)
+                if k not in best or key > best[k][0]:
+                    best[k] = (key, cand._replace(indices=sub[cand.indices]))
+            nxt = []
+            for k, idx in enumerate(todo):
+                if k in best:
+                    found.append(best[k][1])
+                    rest = np.setdiff1d(idx, best[k][1].indices)
+                    if len(rest) >= min_leds:
+                        nxt.append(rest)
+            todo = nxt
+        found.sort(key=lambda c: -c.confidence)
+        return found
+
+    @staticmethod
+    def best_per_marker(candidates: Sequence[Candidate]) -> dict[str, Candidate]:
+        """The most confident candidate of each marker name."""
+        best: dict[str, Candidate] = {}
+        for c in candidates:
+            if c.name is not None and (
+                c.name not in best or c.confidence > best[c.name].confidence
+            ):
+                best[c.name] = c
+        return best

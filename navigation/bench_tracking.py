@@ -20,6 +20,9 @@ Figures:
   9 generated 4-LED designs) and for 50 stray spots per image.
 * ``numpy_call_us``: cost of one small numpy call in this run — the tracker is a few
   hundred such calls per pair, so this says how loaded the machine was.
+* ``cpu``: the same throughput, floor ratio and scaling figures from the thread's CPU time
+  (``time.thread_time``) instead of the wall clock: on a shared machine the wall clock also
+  counts the time other processes held the core, the CPU time does not.
 """
 
 from __future__ import annotations
@@ -152,13 +155,20 @@ def render(
 
 
 def _time_pass(fn: Any, frames: list[StereoFrame], repeats: int) -> float:
-    best = np.inf
+    return _time_passes(fn, frames, repeats)[0]
+
+
+def _time_passes(fn: Any, frames: list[StereoFrame], repeats: int) -> tuple[float, float]:
+    """Best (wall, CPU) time per frame [s] of ``repeats`` passes over ``frames``."""
+    best_wall = best_cpu = np.inf
     for _ in range(repeats):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         for f in frames:
             fn(f)
-        best = min(best, (time.perf_counter() - t0) / len(frames))
-    return float(best)
+        best_wall = min(best_wall, (time.perf_counter() - t0) / len(frames))
+        best_cpu = min(best_cpu, (time.thread_time() - c0) / len(frames))
+    return float(best_wall), float(best_cpu)
 
 
 def _numpy_call_us() -> float:
@@ -224,13 +234,13 @@ def run_benchmark(n_frames: int = 200, seed: int = 0, repeats: int = 3) -> dict[
         frames = render(cam, base_markers, scenes, stray=3)
         tracker = Tracker(rig, base_markers)
         tracker.process(frames[0])  # warm-up
-        t_pair = _time_pass(tracker.process, frames, repeats)
+        t_pair, c_pair = _time_passes(tracker.process, frames, repeats)
 
         def floor(f: StereoFrame) -> None:
             cv2.threshold(f.left, 60, 255, cv2.THRESH_BINARY)
             cv2.threshold(f.right, 60, 255, cv2.THRESH_BINARY)
 
-        t_floor = _time_pass(floor, frames, repeats)
+        t_floor, c_floor = _time_passes(floor, frames, repeats)
         blobs = [detect_blobs_pair(f.left, f.right, tracker.config.blob) for f in frames]
         t_blobs = _time_pass(
             lambda f: detect_blobs_pair(f.left, f.right, tracker.config.blob), frames, repeats
@@ -255,11 +265,11 @@ def run_benchmark(n_frames: int = 200, seed: int = 0, repeats: int = 3) -> dict[
         frames12 = render(cam, m12, scenes12, stray=3)
         tracker12 = Tracker(rig, m12)
         tracker12.process(frames12[0])
-        t12 = _time_pass(tracker12.process, frames12, repeats)
+        t12, c12 = _time_passes(tracker12.process, frames12, repeats)
         acc12 = _accuracy(tracker12, frames12, scenes12)
         frames50 = render(cam, base_markers, scenes[:n_small], stray=50)
         tracker.process(frames50[0])
-        t50 = _time_pass(tracker.process, frames50, repeats)
+        t50, c50 = _time_passes(tracker.process, frames50, repeats)
         acc50 = _accuracy(tracker, frames50, scenes[:n_small])
     finally:
         cv2.setNumThreads(threads)
@@ -289,6 +299,13 @@ def run_benchmark(n_frames: int = 200, seed: int = 0, repeats: int = 3) -> dict[
             },
         },
         "numpy_call_us": _numpy_call_us(),
+        "cpu": {
+            "pairs_per_s": 1.0 / c_pair,
+            "ms_per_pair": c_pair * 1e3,
+            "floor_ms": c_floor * 1e3,
+            "floor_ratio": c_pair / c_floor,
+            "scaling_time_ratio": {"markers_12": c12 / c_pair, "stray_50": c50 / c_pair},
+        },
         "frames": n_frames,
         "seed": seed,
         "image_size": list(rig.left.image_size),

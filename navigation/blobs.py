@@ -23,6 +23,7 @@ per-component sums (weights, first and second moments, peak) are ``np.bincount``
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -165,6 +166,20 @@ for _f in _EMPTY:
 #: Morphology treats the pixels outside the image as dark (for erosion too).
 _DARK_BORDER = {"borderType": cv2.BORDER_CONSTANT, "borderValue": 0}
 _KERNELS: dict[int, np.ndarray] = {}
+#: Per-thread threshold buffers, by image shape: a fresh 300 kB mask per image would be
+#: mapped and page-faulted by the allocator on every frame, which costs more than the
+#: threshold itself.
+_BUFFERS = threading.local()
+
+
+def _mask_buffer(shape: tuple[int, int]) -> np.ndarray:
+    bufs = getattr(_BUFFERS, "masks", None)
+    if bufs is None:
+        bufs = _BUFFERS.masks = {}
+    buf = bufs.get(shape)
+    if buf is None:
+        buf = bufs[shape] = np.empty(shape, np.uint8)
+    return buf
 
 
 def _window(pad: int) -> np.ndarray:
@@ -239,7 +254,12 @@ def detect_blobs_pair(
 
 
 def _compact(
-    xs: np.ndarray, ys: np.ndarray, H: int, W: int, pad: int, max_rows: float
+    xs: np.ndarray,
+    ys: np.ndarray,
+    H: int,
+    W: int,
+    pad: int,
+    max_rows: float,
 ) -> tuple | None:
     """Compacted coordinates of the bright pixels of a (stacked) image, band by band.
 
@@ -249,10 +269,10 @@ def _compact(
     each band the columns with no bright pixel of the band within ``±pad`` are dropped
     too, each band starting at column 0.  Bright pixels of different bands stay
     ``≥ 2 pad`` rows apart, so 8-connectivity and any morphology of reach ``< pad``
-    give exactly the components of the full image.  ``cv2.integral`` of one-row images
-    gives the running sums.  Returns ``(cy, cx, h, w, cs)`` with ``cs[v]`` the number of
-    kept rows before virtual row ``v``, or ``None`` when more than ``max_rows`` rows are
-    kept (a crowded image: see :func:`_pack_clusters`).
+    give exactly the components of the full image (in the same raster order).
+    ``cv2.integral`` of one-row images gives the running sums.  Returns ``(cy, cx, h, w)``,
+    or ``None`` when more than ``max_rows`` rows are kept (a crowded image: see
+    :func:`_pack_clusters`).
     """
     occ = np.bincount(ys, minlength=H)
     occ8 = np.zeros(H + 4 * pad, np.uint8)
@@ -279,7 +299,7 @@ def _compact(
     ccs = cv2.integral(kept)  # (n_bands + 1, Wv + 1)
     ccs = ccs[1:] - ccs[:-1]  # per band: number of kept columns before u
     cx = ccs.take(b * (Wv + 1) + (xs + pad))
-    return cy, cx, int(cs[-1]), int(ccs[:, -1].max()), cs
+    return cy, cx, int(cs[-1]), int(ccs[:, -1].max())
 
 
 def _pack_clusters(
@@ -337,61 +357,72 @@ def _pack_clusters(
     return ys + dy.take(cl), xs + dx.take(cl), top, width, first_rows
 
 
+def _stacked_buffer(shapes: tuple[tuple[int, int], ...], pad: int, cell: int) -> tuple:
+    """The thread's threshold canvas for images of these shapes, stacked (see
+    :func:`_detect`): ``(buffer, first rows, total rows)``.  Rows and columns outside the
+    images are zero, and stay so: every call writes exactly the images' areas."""
+    key = (shapes, pad, cell)
+    bufs = getattr(_BUFFERS, "stacks", None)
+    if bufs is None:
+        bufs = _BUFFERS.stacks = {}
+    hit = bufs.get(key)
+    if hit is None:
+        starts = []
+        offset = 0
+        for H_k, _ in shapes:
+            starts.append(offset)
+            offset += -(-(H_k + 2 * pad) // cell) * cell + cell  # next image: cell-aligned
+        W = max(w for _, w in shapes)
+        hit = bufs[key] = (np.zeros((offset, W), np.uint8), starts, offset)
+    return hit
+
+
 def _detect(
     images: tuple[np.ndarray, ...], names: tuple[str, ...], config: BlobConfig | None
 ) -> list[Blobs]:
     cfg = _DEFAULT if config is None else config
     thr = int(cfg.threshold)
     pad = cfg.reach + 1
-    # Image k occupies rows offset[k] ... of one stacked image; 2 pad empty rows between
-    # images keep them apart through the morphology and the labelling.
+    # The images are thresholded (to zero below the threshold) into one stacked canvas,
+    # image k from row starts[k], cell-aligned, ≥ 2 pad empty rows apart so that the
+    # morphology and the labelling keep them apart; one findNonZero lists the bright pixels
+    # of all of them, in raster order (image by image).
     cell = max(8, 1 << max(0, (2 * cfg.reach - 1).bit_length()))  # ≥ 2 ρ, a power of 2
-    parts = []  # (k, xs, ys (own rows), vals, offset)
-    starts = []
-    offset = 0
-    W = 0
-    for k, img in enumerate(images):
+    shapes = tuple(img.shape for img in images)
+    buf, starts, offset = _stacked_buffer(shapes, pad, cell)
+    for img, s0 in zip(images, starts):
         H_k, W_k = img.shape
-        starts.append(offset)
-        _, mask = cv2.threshold(img, thr, 255, cv2.THRESH_BINARY)
-        nz = cv2.findNonZero(mask)
-        if nz is not None:
-            nz = nz.reshape(-1, 2)  # (N, 1, 2) in OpenCV 4, (N, 2) in OpenCV 5
-            if nz.shape[0] > cfg.max_foreground_fraction * H_k * W_k:
-                raise InputError(
-                    "overexposed or saturated image",
-                    field=names[k],
-                    value=f"{100.0 * nz.shape[0] / (H_k * W_k):.1f}% of the pixels above "
-                    f"threshold {thr}",
-                    expected=f"at most {100.0 * cfg.max_foreground_fraction:.3g}% "
-                    "(a dark IR image with spots)",
-                )
-            xs = nz[:, 0]
-            ys = nz[:, 1]
-            parts.append((k, xs, ys, img[ys, xs], offset))
-        offset += -(-(H_k + 2 * pad) // cell) * cell + cell  # next image: cell-aligned
-        W = max(W, W_k)
+        cv2.threshold(img, thr, 255, cv2.THRESH_TOZERO, dst=buf[s0 : s0 + H_k, :W_k])
     out = [_EMPTY] * len(images)
-    if not parts:
+    nz = cv2.findNonZero(buf)
+    if nz is None:
         return out
-    if len(parts) == 1:
-        _, xs, ys, vals, off = parts[0]
-        ys_st = ys + off if off else ys
-    else:
-        xs = np.concatenate([p[1] for p in parts])
-        ys = np.concatenate([p[2] for p in parts])
-        vals = np.concatenate([p[3] for p in parts])
-        ys_st = np.concatenate([p[2] + p[4] if p[4] else p[2] for p in parts])
+    xs, ys_st = nz.reshape(-1, 2).T.copy()  # (N, 1, 2) in OpenCV 4, (N, 2) in OpenCV 5
+    # pixels of image k: [ends[k], ends[k + 1])
+    ends = [0, *np.searchsorted(ys_st, starts[1:]).tolist(), len(ys_st)]
+    for k, img in enumerate(images):
+        n_k = ends[k + 1] - ends[k]
+        H_k, W_k = img.shape
+        if n_k > cfg.max_foreground_fraction * H_k * W_k:
+            raise InputError(
+                "overexposed or saturated image",
+                field=names[k],
+                value=f"{100.0 * n_k / (H_k * W_k):.1f}% of the pixels above threshold {thr}",
+                expected=f"at most {100.0 * cfg.max_foreground_fraction:.3g}% "
+                "(a dark IR image with spots)",
+            )
+    W = buf.shape[1]
+    vals = buf.ravel().take(ys_st * W + xs)  # (flat indexing: 2-D fancy indexing is slower)
 
     # --- compacted mask, morphology, labelling ---------------------------------------------
     banded = _compact(xs, ys_st, offset, W, pad, _CROWDED_ROWS * offset)
     if banded is not None:
-        cy, cx, h, w, row_cs = banded
-        first_rows = [int(row_cs[s0 + pad]) for s0 in starts]
+        cy, cx, h, w = banded
     if banded is None or h * w > _CROWDED:  # many spots: wide and tall bands
-        cy, cx, h, w, first_rows = _pack_clusters(xs, ys_st, offset, W, pad, cell, starts)
+        cy, cx, h, w, _ = _pack_clusters(xs, ys_st, offset, W, pad, cell, starts)
     small = np.zeros((h, w), np.uint8)
-    small[cy, cx] = 255
+    flat = cy * w + cx
+    small.ravel()[flat] = 255
     if cfg.morphology != "none" and cfg.kernel > 1:
         kern = _kernel(cfg.kernel)
         if cfg.morphology in ("open", "open-close"):
@@ -401,24 +432,28 @@ def _detect(
     n_lab, labels = cv2.connectedComponents(small, connectivity=cfg.connectivity)
     if n_lab <= 1:
         return out
-    lab = labels[cy, cx]
+    lab = labels.ravel().take(flat)
 
     # --- per-component sums over the above-threshold pixels ------------------------------
+    # (rows in the stacked canvas: the second moments do not depend on the offset, the
+    # centroid rows are shifted back per image below)
     bg = float(thr if cfg.background is None else cfg.background)
     wgt = vals - bg  # > 0 on every above-threshold pixel
+    xf = xs.astype(np.float64)
+    yf = ys_st.astype(np.float64)
     area = np.bincount(lab, minlength=n_lab)
     sw = np.bincount(lab, wgt, minlength=n_lab)
     area[0] = 0  # label 0: pixels removed by an opening
     sw[0] = 1.0
-    wx = wgt * xs
-    wy = wgt * ys
+    wx = wgt * xf
+    wy = wgt * yf
     inv = 1.0 / sw
     mx = np.bincount(lab, wx, minlength=n_lab) * inv
     my = np.bincount(lab, wy, minlength=n_lab) * inv
     # Weighted second moments about the centroid; + 1/12 for the pixel's own extent.
-    cxx = np.bincount(lab, wx * xs, minlength=n_lab) * inv - mx * mx + 1.0 / 12.0
-    cyy = np.bincount(lab, wy * ys, minlength=n_lab) * inv - my * my + 1.0 / 12.0
-    cxy = np.bincount(lab, wx * ys, minlength=n_lab) * inv - mx * my
+    cxx = np.bincount(lab, wx * xf, minlength=n_lab) * inv - mx * mx + 1.0 / 12.0
+    cyy = np.bincount(lab, wy * yf, minlength=n_lab) * inv - my * my + 1.0 / 12.0
+    cxy = np.bincount(lab, wx * yf, minlength=n_lab) * inv - mx * my
     half_tr = 0.5 * (cxx + cyy)
     disc = np.sqrt(0.25 * (cxx - cyy) ** 2 + cxy * cxy)
     elong = np.sqrt((half_tr + disc) / np.maximum(half_tr - disc, 1e-12))
@@ -431,15 +466,18 @@ def _detect(
         & (peak >= cfg.min_peak)
     )
     if cfg.reject_border:
-        start = 0
-        for k, pxs, pys, *_rest in parts:
-            H_k, W_k = images[k].shape
-            n = pxs.shape[0]
+        for k, img in enumerate(images):
+            lo, hi = ends[k], ends[k + 1]
+            if hi == lo:
+                continue
+            H_k, W_k = img.shape
+            y0, y1 = starts[k], starts[k] + H_k - 1
+            pxs = xs[lo:hi]
             # pixels come in raster order: rows 0 and H-1 show at the ends of the list
-            if pys[0] == 0 or pys[-1] == H_k - 1 or pxs.min() == 0 or pxs.max() == W_k - 1:
-                edge = (pxs == 0) | (pys == 0) | (pxs == W_k - 1) | (pys == H_k - 1)
-                ok[lab[start : start + n][edge]] = False
-            start += n
+            if ys_st[lo] == y0 or ys_st[hi - 1] == y1 or pxs.min() == 0 or pxs.max() == W_k - 1:
+                pys = ys_st[lo:hi]
+                edge = (pxs == 0) | (pys == y0) | (pxs == W_k - 1) | (pys == y1)
+                ok[lab[lo:hi][edge]] = False
     ok[0] = False
     idx = np.flatnonzero(ok)
     if idx.size == 0:
@@ -448,17 +486,20 @@ def _detect(
     cen[:, 0] = mx[idx]
     cen[:, 1] = my[idx]
     fields = (cen, area[idx], peak[idx], sw[idx], elong[idx])
-    if len(parts) == 1:
-        out[parts[0][0]] = Blobs(*fields)
-        return out
-    # Labels follow the raster order of the stacked image: image k's labels are one range,
-    # ending at the largest label in its compact rows.
-    last = [int(labels[: first_rows[p[0]]].max()) if first_rows[p[0]] else 0 for p in parts[1:]]
-    bounds = np.searchsorted(idx, [*(v + 1 for v in last), n_lab])
+    # Labels follow the raster order of the canvas, image by image: image k's labels are
+    # one range, ending at the largest label of its pixels.
+    last = [
+        int(lab[ends[k] : ends[k + 1]].max()) if ends[k + 1] > ends[k] else 0
+        for k in range(len(images))
+    ]
+    bounds = np.searchsorted(idx, [v + 1 for v in np.maximum.accumulate(last).tolist()])
     lo = 0
-    for (k, *_rest), hi in zip(parts, bounds):
+    for k, hi in enumerate(bounds.tolist()):
         if hi > lo:
-            out[k] = Blobs(*(f[lo:hi] for f in fields))
+            f = tuple(x[lo:hi] for x in fields)
+            if starts[k]:
+                f[0][:, 1] -= starts[k]
+            out[k] = Blobs(*f)
         lo = hi
     return out
 

@@ -35,15 +35,30 @@ poses in 1000 such frames, and no pose from stray points alone in the tests.  A 
 failing the residual gates is retried once without its worst LED (a centroid biased by
 a stray reflection merged with the spot).
 
-The common frame takes a shortcut (:meth:`Identifier._fast`): markers whose points are
-all visible and well separated are recognised by LED distance signatures and fitted
-directly; everything else goes through the seed-and-extend search above.
+**Exclusivity** is part of step 5: one hypothesis per marker, one marker per point, so a
+view two designs share resolves once the other marker is found elsewhere in the frame.
+With the default T/L/Seven and one random LED hidden per marker this gives at best
+≈ 77 % identified frame by frame (the bound the design checker's confusion classes
+allow; measured the same, see the tests) — the rest needs **continuity**: a
+:class:`PosePrior` per marker (its last pose and age, kept by
+:class:`navigation.tracker.Tracker`).  Among hypotheses that passed the gates, those
+within the motion bound of their marker's prior score ``prior_bonus`` more, and may use
+``prior_min_leds`` (3) LEDs; the pose is always fitted and gated on this frame's points.
+**Suspect** points (a spot merged with a stray reflection) identify but never pose.
+
+The common frame takes a shortcut before the search (:meth:`Identifier._clusters`):
+points linked by distances no longer than a marker's longest LED-to-LED link form
+clusters; an isolated cluster congruent with exactly one marker is labelled by LED
+distance signatures, fitted and gated in one batch (several link levels for marker sets
+whose links differ).  Everything left goes through the seed-and-extend search above.
+The shortcut claims only what no other interpretation contests, and agrees with the
+search (tested).
 """
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -51,62 +66,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.distance import cdist
 
+from navigation.batch_fit import BatchFit, batch_rigid_fit, is_collinear, is_fragile
+from navigation.identify_clusters import ClusterShortcut, _Verified
 from navigation.marker_pose import MarkerPose, MarkerStatus
 from navigation.markers import MarkerGeometry
 from planning.errors import InputError
 from planning.se3 import Array, as_array
-
-# --- batched rigid fit ---------------------------------------------------------------------
-
-
-class BatchFit(NamedTuple):
-    """Result of :func:`batch_rigid_fit` for B problems at once.
-
-    ``R`` (B,3,3), ``t`` (B,3): ``p ≈ R @ m + t``; ``residuals`` (B,n,3) vectors ``p − (R m + t)``
-    [m] (zero where the weight is 0); ``rms`` (B,) [m] over weighted LEDs; ``sv`` (B,3)
-    singular values of the cross-covariance (``sv[1]/sv[0]`` ≈ 0 for collinear LEDs).
-    """
-
-    R: Array
-    t: Array
-    residuals: Array
-    rms: Array
-    sv: Array
-
-
-def batch_rigid_fit(model: Array, points: Array, weights: Array | None = None) -> BatchFit:
-    """Least-squares rigid fits ``points ≈ R·model + t`` for a stack of problems.
-
-    The same math as :func:`navigation.rigid.rigid_fit` (Arun et al. 1987, Umeyama 1991;
-    determinant guard ``diag(1, 1, det(V Uᵀ))`` against reflections), vectorised over the
-    first axis: ``model`` and ``points`` are (B, n, 3), ``weights`` (B, n) with 0 for
-    unused rows (binary weights in practice).  Used by identification where hundreds of
-    small fits per frame must cost one SVD call.
-    """
-    model = np.asarray(model, dtype=np.float64)
-    points = np.asarray(points, dtype=np.float64)
-    if weights is None:
-        w = np.ones(model.shape[:2])
-    else:
-        w = np.asarray(weights, dtype=np.float64)
-    wsum = np.maximum(w.sum(axis=1), 1e-300)
-    cm = np.einsum("bn,bnk->bk", w, model) / wsum[:, None]
-    cp = np.einsum("bn,bnk->bk", w, points) / wsum[:, None]
-    qm = model - cm[:, None, :]
-    qp = points - cp[:, None, :]
-    H = np.einsum("bn,bni,bnj->bij", w, qm, qp)
-    U, sv, Vt = np.linalg.svd(H)
-    V = np.swapaxes(Vt, 1, 2)
-    Ut = np.swapaxes(U, 1, 2)
-    d = np.sign(np.linalg.det(V @ Ut))
-    d[d == 0] = 1.0
-    V[:, :, 2] *= d[:, None]
-    R = V @ Ut
-    t = cp - np.einsum("bij,bj->bi", R, cm)
-    res = (points - np.einsum("bij,bnj->bni", R, model) - t[:, None, :]) * (w[:, :, None] > 0)
-    rms = np.sqrt(np.einsum("bn,bnk,bnk->b", w, res, res) / wsum)
-    return BatchFit(R, t, res, rms, sv)
-
 
 # --- configuration -------------------------------------------------------------------------
 
@@ -186,6 +151,18 @@ class IdentifyConfig:
         LED).  Off by default: with the default designs that refuses every partial view
         and the full L (see :mod:`navigation.marker_design`, "fragile views").
     max_search_nodes: cap on the global selection search.
+    prior_translation_m, prior_speed_m_s: a hypothesis is consistent with a marker's
+        :class:`PosePrior` when its origin moved at most ``prior_translation_m +
+        prior_speed_m_s·age`` [m] ...
+    prior_rotation_rad, prior_angular_speed_rad_s: ... and it turned at most
+        ``prior_rotation_rad + prior_angular_speed_rad_s·age`` [rad].
+    prior_bonus: score bonus [LEDs] of a consistent hypothesis in the global choice.  It
+        only breaks ties between hypotheses that all passed the gates (a pose is never
+        accepted because it is near the prior); a hypothesis far from its marker's prior
+        gets no bonus and must beat its rivals by ``tie_margin`` as without a prior.
+    prior_min_leds: fewest LEDs of a hypothesis *consistent with its marker's prior*
+        (3 by default: a marker tracked through two lost LEDs, under ``max_chi_3``); an
+        inconsistent one, or one without a prior, still needs ``min_leds``.
     """
 
     noise: NoiseModel = field(default_factory=NoiseModel)
@@ -203,6 +180,12 @@ class IdentifyConfig:
     reassociate: bool = True
     reject_fragile: bool = False
     max_search_nodes: int = 20000
+    prior_translation_m: float = 5.0e-3
+    prior_speed_m_s: float = 0.5
+    prior_rotation_rad: float = float(np.radians(5.0))
+    prior_angular_speed_rad_s: float = float(np.radians(180.0))
+    prior_bonus: float = 1.0
+    prior_min_leds: int = 3
 
     def __post_init__(self) -> None:
         positive = ("distance_tol_m", "n_sigma", "max_nrms", "max_chi", "max_chi_3")
@@ -212,6 +195,10 @@ class IdentifyConfig:
                 raise InputError(field=f"IdentifyConfig.{name}", value=v, expected="> 0")
         if self.min_leds < 3:
             raise InputError(field="IdentifyConfig.min_leds", value=self.min_leds, expected="≥ 3")
+        if self.prior_min_leds < 3:
+            raise InputError(
+                field="IdentifyConfig.prior_min_leds", value=self.prior_min_leds, expected="≥ 3"
+            )
         if not -1.0 <= self.min_facing_cos < 1.0:
             raise InputError(
                 field="IdentifyConfig.min_facing_cos",
@@ -222,6 +209,16 @@ class IdentifyConfig:
             raise InputError(
                 field="IdentifyConfig.tie_margin", value=self.tie_margin, expected="≥ 0"
             )
+        for name in (
+            "prior_translation_m",
+            "prior_speed_m_s",
+            "prior_rotation_rad",
+            "prior_angular_speed_rad_s",
+            "prior_bonus",
+        ):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise InputError(field=f"IdentifyConfig.{name}", value=v, expected="≥ 0")
 
 
 class Identification(NamedTuple):
@@ -235,6 +232,27 @@ class Identification(NamedTuple):
     poses: list[MarkerPose]
     point_index: list[tuple[int, ...]]
     hypotheses: int
+
+
+class PosePrior(NamedTuple):
+    """What is known of a marker from earlier frames (continuity, see :meth:`Identifier.run`).
+
+    ``T_cam_marker``: its last reported pose [m]; ``age``: time since that pose [s] (≥ 0).
+    """
+
+    T_cam_marker: Array
+    age: float
+
+
+class _Prior(NamedTuple):
+    """Per-marker priors as arrays: valid (J,), R (J,3,3), t (J,3), bounds (J,) [m] and
+    cosines (J,) of the largest rotation."""
+
+    valid: Array
+    R: Array
+    t: Array
+    max_dt: Array
+    min_cos: Array
 
 
 # --- the identifier ------------------------------------------------------------------------
@@ -259,24 +277,15 @@ class _Tri(NamedTuple):
     tol: Array  # (T, 3)
 
 
-class _Verified(NamedTuple):
-    hj: Array
-    corr: Array
-    R: Array
-    t: Array
-    rms: Array
-    count: Array
-    score: Array
-    ok: Array
-
-
-class Identifier:
+class Identifier(ClusterShortcut):
     """Identification compiled for one marker set and one configuration.
 
     Construction builds the distance and triangle tables once; :meth:`run` then costs a
     few dozen vectorised numpy calls per frame.
 
-    Two stages keep the common frame cheap.  Stage A seeds only from each marker's
+    Frame by frame: the cluster shortcut (:meth:`_clusters`) claims the markers that stand
+    alone; the search (:meth:`_general`) takes the rest, in two stages.  Stage A seeds
+    only from each marker's
     *primary* triangles (a small set such that every view with at most
     ``max(1, n − 4)`` hidden LEDs contains one) and verifies only hypotheses that matched
     every LED; a passing full fit that no other interpretation contests is claimed.
@@ -337,66 +346,13 @@ class Identifier:
         self.segments = np.unique(np.round(segs, 7))
         self.radius = float(max(m.extent for m in markers)) + 0.01
         self._signatures()
+        self._cluster_tables()
         self._bits = (1 << np.arange(n_max)).astype(np.intp)
         self.fragile = np.zeros((J, 1 << n_max), dtype=bool)
         for j, m in enumerate(markers):
             for mask in range(1 << m.n_leds):
                 used = [i for i in range(m.n_leds) if mask >> i & 1]
                 self.fragile[j, mask] = len(used) >= 3 and is_fragile(m.leds[used])
-
-    def _signatures(self) -> None:
-        """Tables of the signature fast path: LED signatures and labelling permutations."""
-        J, n_max = len(self.markers), self.n_max
-        m1 = max(n_max - 1, 1)
-        segs = self.segments
-        # per LED and signature entry: index of its length in ``segments`` and how many
-        # neighbours at that length it needs (0 for padding entries)
-        self.sig_index = np.zeros((J, n_max, m1), dtype=np.intp)
-        self.sig_need = np.zeros((J, n_max, m1), dtype=np.intp)
-        self.fast = np.ones(J, dtype=bool)
-        # sorted LED signatures; entries past n−1 are "far" (as for a point whose other
-        # same-marker points are all listed), padded LEDs never match
-        self.sig = np.full((J, n_max, m1), _BIG)
-        self.sig[:, :, :] = _BIG
-        self.twin_rep = np.zeros((J, n_max), dtype=np.intp)
-        self.twin_members = np.full((J, n_max, n_max), -1, dtype=np.intp)
-        class_j: list[int] = []
-        class_perm: list[list[int]] = []
-        for j, m in enumerate(self.markers):
-            n = m.n_leds
-            D = m.distances
-            sig = np.sort(D, axis=1)[:, 1:]  # (n, n−1)
-            for i in range(n):
-                for k in range(n - 1):
-                    u = int(np.argmin(np.abs(segs - sig[i, k])))
-                    self.sig_index[j, i, k] = u
-                    self.sig_need[j, i, k] = int(np.sum(np.abs(sig[i] - sig[i, k]) < 1e-6))
-            self.sig_need[j, n:, :] = _NEVER  # padded LEDs never match
-            self.sig[j, n:, :] = -_BIG
-            self.sig[j, :n, : n - 1] = sig
-            classes: list[list[int]] = []
-            for i in range(n):
-                for c in classes:
-                    if np.allclose(sig[c[0]], sig[i], atol=1e-6):
-                        c.append(i)
-                        break
-                else:
-                    classes.append([i])
-            for c in classes:
-                for i in c:
-                    self.twin_rep[j, i] = c[0]
-                    self.twin_members[j, i, : len(c)] = c
-            perms = _class_permutations(n, classes)
-            if perms is None or _contained_elsewhere(j, self.markers):
-                self.fast[j] = False
-                continue
-            for perm in perms:
-                class_j.append(j)
-                class_perm.append(list(perm) + list(range(n, n_max)))
-        self.class_j = np.array(class_j, dtype=np.intp)
-        self.class_perm = np.array(class_perm, dtype=np.intp).reshape(-1, n_max)
-
-    # --- helpers ----------------------------------------------------------------------
 
     def _missing(self, timestamp: float) -> Identification:
         return Identification(
@@ -407,8 +363,28 @@ class Identifier:
 
     # --- main entry ---------------------------------------------------------------------
 
-    def run(self, points_cam: ArrayLike, timestamp: float = 0.0) -> Identification:
-        """Identify every marker among ``points_cam`` (K, 3) [m] in ``cam``."""
+    def run(
+        self,
+        points_cam: ArrayLike,
+        timestamp: float = 0.0,
+        *,
+        suspect: ArrayLike | None = None,
+        prior: Mapping[str, PosePrior] | None = None,
+    ) -> Identification:
+        """Identify every marker among ``points_cam`` (K, 3) [m] in ``cam``.
+
+        ``suspect`` (K,) bools: points whose measurement may be biased (e.g. a spot merged
+        with a stray reflection, see :class:`navigation.tracker.TrackerConfig`).  They
+        count for recognising a marker but never for its pose: a chosen marker using one is
+        refitted without it (``partial``) or, when the rest cannot fix a pose (fewer than
+        ``min_leds``, collinear, or failing the gates), reported ``ambiguous`` without a
+        pose.
+
+        ``prior`` marker name → :class:`PosePrior` (continuity): among hypotheses that all
+        passed the gates, those within the motion bound of their marker's prior (see
+        :class:`IdentifyConfig`) get ``prior_bonus`` in the global choice, which resolves
+        views that the geometry alone leaves ambiguous.
+        """
         if (
             isinstance(points_cam, np.ndarray)
             and points_cam.dtype == np.float64
@@ -422,22 +398,35 @@ class Identifier:
         K = len(P)
         if K < 3:
             return self._missing(timestamp)
-        rays, var_ray, var_lat = self.config.noise.sigmas(P)
+        bad = self._suspect_mask(suspect, K)
+        priors = self._check_prior(prior)
+        nm = self.config.noise
+        v = P - nm.rig_center
+        z2 = np.einsum("ij,ij->i", v, v)
+        # variances along / across the viewing ray (NoiseModel.sigmas, without the rays)
+        k = nm.centroid_noise_px / nm.focal_px
+        tol2 = nm.led_tolerance_m**2
+        var_lat = z2 * k**2 + tol2
+        var_ray = (z2 * z2) * (2.0 * (k / nm.baseline_m) ** 2) + tol2
         # The unweighted fit mixes the points' anisotropic errors, so fit residuals are
         # normalised by each point's total variance (trace of its error ellipsoid).
         s2 = var_ray + 2.0 * var_lat
         D = cdist(P, P)
         chosen: dict[int, tuple[_Verified, int] | None] = {}
         claimed = np.zeros(K + 1, dtype=bool)
-        if self.fast.any():
-            self._fast(P, D, rays, var_ray, var_lat, s2, chosen, claimed)
+        if self.cl_sizes:
+            self._clusters(P, D, var_ray, s2, chosen, claimed)
         free = np.nonzero(~claimed[:K])[0]
         n_hyp = len(chosen)
-        if len(chosen) < len(self.markers) and len(free) >= self.config.min_leds:
+        pri = None
+        if priors and (len(chosen) < len(self.markers) or bad is not None):
+            pri = self._prior_arrays(priors)
+        if len(chosen) < len(self.markers) and len(free) >= self._min_points(pri):
+            rays = v / np.sqrt(z2)[:, None]
             open_markers = np.ones(len(self.markers), dtype=bool)
             open_markers[list(chosen)] = False
             if len(free) == K:
-                n_hyp += self._general(P, D, rays, var_ray, var_lat, s2, open_markers, chosen)
+                n_hyp += self._general(P, D, rays, var_ray, var_lat, s2, open_markers, chosen, pri)
             else:
                 sub: dict[int, tuple[_Verified, int] | None] = {}
                 n_hyp += self._general(
@@ -449,6 +438,7 @@ class Identifier:
                     s2[free],
                     open_markers,
                     sub,
+                    pri,
                 )
                 for j, c in sub.items():
                     if c is None:
@@ -457,89 +447,104 @@ class Identifier:
                         v, h = c
                         glob = np.where(v.corr >= 0, free[np.maximum(v.corr, 0)], -1)
                         chosen[j] = (v._replace(corr=glob), h)
+        if bad is not None:
+            self._unpose_suspect(P, s2, chosen, bad, pri)
         return self._results(chosen, timestamp, n_hyp)
 
-    def _fast(
+    def _min_points(self, pri: _Prior | None) -> int:
+        cfg = self.config
+        return cfg.min_leds if pri is None else min(cfg.min_leds, cfg.prior_min_leds)
+
+    def _need(self, pri: _Prior | None, hj: Array) -> Array | int:
+        """Fewest LEDs of each hypothesis (``prior_min_leds`` for markers with a prior)."""
+        cfg = self.config
+        if pri is None:
+            return cfg.min_leds
+        return np.where(pri.valid[hj], min(cfg.min_leds, cfg.prior_min_leds), cfg.min_leds)
+
+    def _suspect_mask(self, suspect: ArrayLike | None, K: int) -> Array | None:
+        """``suspect`` as (K+1,) bools (sentinel row K never suspect), or None if none is."""
+        if suspect is None:
+            return None
+        arr = np.asarray(suspect)
+        if arr.shape != (K,) or arr.dtype != np.bool_:
+            raise InputError(
+                field="suspect",
+                value=f"shape {arr.shape}, dtype {arr.dtype}",
+                expected=f"({K},) bools",
+            )
+        if not arr.any():
+            return None
+        return np.append(arr, False)
+
+    def _check_prior(self, prior: Mapping[str, PosePrior] | None) -> dict[int, PosePrior]:
+        """Validate ``prior``; returns marker index → prior for the known markers."""
+        out: dict[int, PosePrior] = {}
+        if not prior:
+            return out
+        for j, m in enumerate(self.markers):
+            p = prior.get(m.name)
+            if p is None:
+                continue
+            if not isinstance(p, PosePrior):
+                raise InputError(
+                    field=f"prior[{m.name!r}]", value=type(p).__name__, expected="a PosePrior"
+                )
+            age = float(p.age)
+            if not (np.isfinite(age) and age >= 0):
+                raise InputError(
+                    field=f"prior[{m.name!r}].age", value=p.age, expected="a finite age ≥ 0 [s]"
+                )
+            T = p.T_cam_marker
+            if not (isinstance(T, np.ndarray) and T.shape == (4, 4) and np.isfinite(T).all()):
+                as_array(T, (4, 4), f"prior[{m.name!r}].T_cam_marker")  # raises if malformed
+            out[j] = p
+        return out
+
+    def _prior_arrays(self, priors: dict[int, PosePrior]) -> _Prior:
+        """The priors (from :meth:`_check_prior`) as arrays with their motion bounds."""
+        cfg = self.config
+        J = len(self.markers)
+        valid = np.zeros(J, dtype=bool)
+        R = np.tile(np.eye(3), (J, 1, 1))
+        t = np.zeros((J, 3))
+        max_dt = np.zeros(J)
+        min_cos = np.ones(J)
+        for j, p in priors.items():
+            T = np.asarray(p.T_cam_marker, dtype=np.float64)
+            age = float(p.age)
+            valid[j] = True
+            R[j], t[j] = T[:3, :3], T[:3, 3]
+            max_dt[j] = cfg.prior_translation_m + cfg.prior_speed_m_s * age
+            ang = cfg.prior_rotation_rad + cfg.prior_angular_speed_rad_s * age
+            min_cos[j] = np.cos(min(ang, np.pi))
+        return _Prior(valid, R, t, max_dt, min_cos)
+
+    def _consistent(self, pri: _Prior, hj: Array, R: Array, t: Array) -> Array:
+        """(H,) hypotheses whose pose is within the motion bound of their marker's prior."""
+        dt = np.linalg.norm(t - pri.t[hj], axis=1)
+        cos = (np.einsum("hij,hij->h", pri.R[hj], R) - 1.0) * 0.5
+        return pri.valid[hj] & (dt <= pri.max_dt[hj]) & (cos >= pri.min_cos[hj])
+
+    def _unpose_suspect(
         self,
         P: Array,
-        D: Array,
-        rays: Array,
-        var_ray: Array,
-        var_lat: Array,
         s2: Array,
         chosen: dict[int, tuple[_Verified, int] | None],
-        claimed: Array,
+        bad: Array,
+        pri: _Prior | None,
     ) -> None:
-        """Claim fully visible, well separated markers by LED distance signatures.
-
-        A point's signature is the sorted list of distances to its nearest neighbours;
-        an LED's is the sorted list of distances to the other LEDs of its marker.  A
-        marker is a candidate when exactly its number of points match its LEDs'
-        signatures and none of them matches another marker; LEDs with equal signatures
-        (a mirror-symmetric pattern) are assigned in point order and every symmetry of
-        the pattern is fitted, so the facing test picks the right one.  Anything less
-        clear-cut is left to the general search.
-        """
-        cfg = self.config
-        K = len(P)
-        near = D <= self.radius
-        NB = self._neighbours(near, K)  # (K, Nb), padded with K
-        ok_nb = NB < K
-        nb = np.where(ok_nb, NB, 0)
-        dn = np.where(ok_nb, D[np.arange(K)[:, None], nb], _BIG)
-        # tolerance of each neighbour distance: both points' ellipsoids on the segment
-        u = P[nb] - P[:, None, :]
-        c2 = np.square(np.einsum("kmi,ki->km", u, rays)) / np.maximum(dn * dn, 1e-12)
-        np.minimum(c2, 1.0, out=c2)
-        vr = var_ray[:, None] + var_ray[nb]
-        vl = var_lat[:, None] + var_lat[nb]
-        tol = np.sqrt(cfg.distance_tol_m**2 + cfg.n_sigma**2 * (vl + (vr - vl) * c2))
-        # how many neighbours of each point lie at each model segment length
-        cnt = (np.abs(dn[:, :, None] - self.segments[None, None, :]) <= tol[:, :, None]).sum(axis=1)
-        # an LED's signature is contained in a point's neighbourhood
-        match = np.all(cnt[:, self.sig_index] >= self.sig_need[None], axis=3)  # (K, J, n)
-        M = match.any(axis=2)  # (K, J)
-        multi = M.sum(axis=1) > 1
-        M &= ~multi[:, None]
-        good = (M.sum(axis=0) == self.n_leds) & self.fast
-        if not good.any():
+        """Refit chosen markers without their suspect points (see :meth:`run`)."""
+        rows = [(j, c) for j, c in chosen.items() if c is not None and bad[c[0].corr[c[1]]].any()]
+        if not rows:
             return
-        # label the points of each candidate marker: sorted distances to the other points
-        # of the same marker against the LED signatures; LEDs with equal signatures
-        # (twins) are dealt in point order and all class-preserving permutations of that
-        # deal are fitted (the pattern's symmetries among them; facing picks the flip)
-        lab_j = np.where(M.any(axis=1), M.argmax(axis=1), -1)
-        pts = np.nonzero((lab_j >= 0) & good[lab_j])[0]
-        jj = lab_j[pts]
-        own = ok_nb[pts] & (lab_j[nb[pts]] == jj[:, None]) & (nb[pts] != pts[:, None])
-        dd = np.sort(np.where(own, dn[pts], _BIG), axis=1)
-        m1 = self.sig.shape[2]
-        if dd.shape[1] < m1:
-            dd = np.pad(dd, ((0, 0), (0, m1 - dd.shape[1])), constant_values=_BIG)
-        cost = np.abs(dd[:, None, :m1] - self.sig[jj]).max(axis=2)
-        lab = cost.argmin(axis=1)
-        key = jj * self.n_max + self.twin_rep[jj, lab]
-        rank = np.sum((key[:, None] == key[None, :]) & (pts[None, :] < pts[:, None]), axis=1)
-        led = self.twin_members[jj, lab, np.minimum(rank, self.n_max - 1)]
-        corr = np.full((len(self.markers), self.n_max), -1, dtype=np.intp)
-        dealt = led >= 0
-        corr[jj[dealt], led[dealt]] = pts[dealt]
-        good &= (corr >= 0).sum(axis=1) == self.n_leds
-        sel = good[self.class_j]
-        if not sel.any():
-            return
-        gj = self.class_j[sel]
-        hc = np.take_along_axis(corr[gj], self.class_perm[sel], axis=1)
-        v = self._verify(P, s2, None, gj, hc, None, False)
-        passing = np.nonzero(v.ok)[0]
-        if len(passing) == 0:
-            return
-        pj = gj[passing]
-        n_pass = np.bincount(pj, minlength=len(self.markers))
-        for p in passing[n_pass[pj] == 1]:
-            chosen[int(gj[p])] = (v, int(p))
-            claimed[hc[p]] = True
-        claimed[-1] = False
+        hj = np.array([j for j, _ in rows], dtype=np.intp)
+        corr = np.array([c[0].corr[c[1]] for _, c in rows])
+        corr[bad[corr]] = -1
+        fit, chi2, w = self._fit(P, s2, hj, corr)
+        v = self._gate(P, hj, corr, fit.R, fit.t, fit.rms, fit.sv, chi2, w, pri, fit.centroid)
+        for i, (j, _) in enumerate(rows):
+            chosen[j] = (v, i) if v.ok[i] else None
 
     def _general(
         self,
@@ -551,10 +556,12 @@ class Identifier:
         s2: Array,
         open_markers: Array,
         chosen: dict[int, tuple[_Verified, int] | None],
+        pri: _Prior | None = None,
     ) -> int:
         """Seed-and-extend search (stages A and B) for the markers in ``open_markers``.
 
         Fills ``chosen`` (point indices local to ``P``); returns the number of hypotheses.
+        ``pri``: the markers' priors (the consistent hypotheses get ``prior_bonus``).
         """
         cfg = self.config
         K = len(P)
@@ -582,7 +589,7 @@ class Identifier:
                 self._claim(v, hj, corr, count0, K, chosen, claimed)
         open_markers = open_markers.copy()
         open_markers[list(chosen)] = False
-        if not open_markers.any() or int((~claimed[:K]).sum()) < cfg.min_leds:
+        if not open_markers.any() or int((~claimed[:K]).sum()) < self._min_points(pri):
             return n_hyp
         # stage B: everything else, on the unclaimed points and markers
         if claimed.any():
@@ -596,10 +603,10 @@ class Identifier:
             return n_hyp
         hj, corr, anchor = self._extend(Dx, Tx, NB, *seeds, K)
         n_hyp += len(hj)
-        keep = (corr >= 0).sum(axis=1) >= cfg.min_leds
+        keep = (corr >= 0).sum(axis=1) >= self._need(pri, hj)
         if not keep.any():
             return n_hyp
-        v = self._verify(P, s2, NB, hj[keep], corr[keep], anchor[keep], cfg.reassociate)
+        v = self._verify(P, s2, NB, hj[keep], corr[keep], anchor[keep], cfg.reassociate, pri)
         passing = [int(p) for p in np.nonzero(v.ok)[0] if not claimed[v.corr[p]].any()]
         seen: set[tuple[int, ...]] = set()
         uniq: list[int] = []
@@ -729,13 +736,16 @@ class Identifier:
         return sj[first], corr[first], sabc[first, 0]
 
     def _fit(self, P: Array, s2: Array, hj: Array, corr: Array) -> tuple[BatchFit, Array, Array]:
-        """Batched fit of hypotheses; returns the fit, χ² per LED and the LED weights."""
-        w = (corr >= 0).astype(np.float64)
-        Px = np.vstack([P, np.zeros((1, 3))])
-        fit = batch_rigid_fit(self.leds[hj], Px[corr], w)  # index −1 → the zero row
-        r = fit.residuals
-        chi2 = np.einsum("hnk,hnk->hn", r, r) / s2[np.where(corr >= 0, corr, 0)] * w
-        return fit, chi2, w
+        """Batched fit of hypotheses; returns the fit, χ² per LED and the LEDs used."""
+        valid = corr >= 0
+        Px = np.vstack([P, np.zeros((1, 3))])  # index −1 → the zero row
+        if valid.all():
+            fit = batch_rigid_fit(self.leds[hj], Px[corr])
+        else:
+            fit = batch_rigid_fit(self.leds[hj], Px[corr], valid.astype(np.float64))
+        r = fit.residuals  # zero on unused rows
+        chi2 = np.einsum("hnk,hnk->hn", r, r) / np.append(s2, 1.0)[corr]
+        return fit, chi2, valid
 
     def _verify(
         self,
@@ -746,11 +756,14 @@ class Identifier:
         corr: Array,
         anchor: Array | None,
         reassociate: bool,
+        pri: _Prior | None = None,
+        retry: bool = True,
     ) -> _Verified:
-        """Fit, optionally re-associate and refit, and gate a batch of hypotheses."""
+        """Fit, optionally re-associate and refit, and gate a batch of hypotheses; with
+        ``retry``, a failing hypothesis is refitted once without its worst LED."""
         cfg = self.config
         fit, chi2, w = self._fit(P, s2, hj, corr)
-        R, t, rms, sv = fit.R, fit.t, fit.rms, fit.sv
+        R, t, rms, sv, cen = fit.R, fit.t, fit.rms, fit.sv, fit.centroid
         if reassociate and NB is not None and anchor is not None:
             K = len(P)
             cand = NB[anchor]  # (H, Nb)
@@ -763,23 +776,32 @@ class Identifier:
             bval = c2[rows, np.arange(self.n_max)[None, :], best]
             hit = (bval <= cfg.max_chi**2) & self.valid[hj] & (cand[rows, best] < K)
             new = _resolve_duplicates(np.where(hit, cand[rows, best], -1), bval)
-            changed = np.any(new != corr, axis=1)
+            # a poor first fit (one LED far off) re-associates badly: never lose LEDs here,
+            # the outlier retry below drops the worst one instead
+            changed = np.any(new != corr, axis=1) & (
+                (new >= 0).sum(axis=1) >= (corr >= 0).sum(axis=1)
+            )
             if changed.any():
                 corr = np.where(changed[:, None], new, corr)
                 f2, c22, w2 = self._fit(P, s2, hj[changed], corr[changed])
-                R, t, rms, sv = R.copy(), t.copy(), rms.copy(), sv.copy()
+                R, t, rms, sv, cen = R.copy(), t.copy(), rms.copy(), sv.copy(), cen.copy()
                 R[changed], t[changed], rms[changed], sv[changed] = f2.R, f2.t, f2.rms, f2.sv
+                cen[changed] = f2.centroid
                 chi2, w = chi2.copy(), w.copy()
                 chi2[changed], w[changed] = c22, w2
-        v = self._gate(P, hj, corr, R, t, rms, sv, chi2, w)
+        v = self._gate(P, hj, corr, R, t, rms, sv, chi2, w, pri, cen)
         # one outlier (e.g. a centroid biased by a stray reflection merged with the spot):
         # drop the worst LED and refit, if enough LEDs remain
-        retry = np.nonzero(~v.ok & (v.count > cfg.min_leds))[0]
+        if not retry:
+            return v
+        retry = np.nonzero(~v.ok & (v.count > self._need(pri, hj)))[0]
         if len(retry):
             c2 = corr[retry].copy()
             c2[np.arange(len(retry)), chi2[retry].argmax(axis=1)] = -1
             f2, chi22, w2 = self._fit(P, s2, hj[retry], c2)
-            v2 = self._gate(P, hj[retry], c2, f2.R, f2.t, f2.rms, f2.sv, chi22, w2)
+            v2 = self._gate(
+                P, hj[retry], c2, f2.R, f2.t, f2.rms, f2.sv, chi22, w2, pri, f2.centroid
+            )
             better = v2.ok
             if better.any():
                 rows = retry[better]
@@ -799,27 +821,44 @@ class Identifier:
         sv: Array,
         chi2: Array,
         w: Array,
+        pri: _Prior | None = None,
+        centroid: Array | None = None,
     ) -> _Verified:
-        """Apply the acceptance tests to fitted hypotheses (see :class:`IdentifyConfig`)."""
+        """Apply the acceptance tests to fitted hypotheses (see :class:`IdentifyConfig`).
+
+        ``w``: (H, n) LEDs used (bools); ``centroid``: (H, 3) centroid of their points
+        (computed when not given).  With priors, a hypothesis consistent with its marker's
+        prior needs only ``prior_min_leds`` LEDs and scores ``prior_bonus`` more."""
         cfg = self.config
         count = w.sum(axis=1)
-        nrms = np.sqrt(chi2.sum(axis=1) / np.maximum(count, 1.0))
-        maxchi = np.sqrt(chi2.max(axis=1))
+        cnt = np.maximum(count, 1)
+        nrms2 = chi2.sum(axis=1) / cnt
+        maxchi2 = chi2.max(axis=1)
+        cons = None if pri is None else self._consistent(pri, hj, R, t)
         ok = count >= cfg.min_leds
+        if cons is not None:
+            ok |= cons & (count >= cfg.prior_min_leds)
         ok &= sv[:, 1] > cfg.collinear_ratio * sv[:, 0]
-        ok &= nrms <= cfg.max_nrms
-        ok &= maxchi <= np.where(count <= 3, cfg.max_chi_3, cfg.max_chi)
+        ok &= nrms2 <= cfg.max_nrms**2
+        if cfg.min_leds > 3 and cons is None:
+            ok &= maxchi2 <= cfg.max_chi**2
+        else:
+            ok &= maxchi2 <= np.where(count <= 3, cfg.max_chi_3**2, cfg.max_chi**2)
         ok &= rms <= cfg.rms_abs_max_m
         # LED facing: the marker normal must point toward the camera
-        n_cam = np.einsum("hij,hj->hi", R, self.normals[hj])
-        Px = np.vstack([P, np.zeros((1, 3))])
-        centroid = np.einsum("hn,hnk->hk", w, Px[corr]) / np.maximum(count, 1.0)[:, None]
-        facing = -np.einsum("hk,hk->h", n_cam, centroid)
-        facing /= np.maximum(np.linalg.norm(centroid, axis=1), 1e-12)
-        ok &= ~self.has_normal[hj] | (facing > cfg.min_facing_cos)
+        if self.has_normal.any():
+            if centroid is None:
+                Px = np.vstack([P, np.zeros((1, 3))])
+                centroid = (w[:, None, :].astype(np.float64) @ Px[corr])[:, 0] / cnt[:, None]
+            n_cam = (R @ self.normals[hj][:, :, None])[:, :, 0]
+            facing = -np.einsum("hk,hk->h", n_cam, centroid)
+            limit = cfg.min_facing_cos * np.sqrt(np.einsum("hk,hk->h", centroid, centroid))
+            ok &= ~self.has_normal[hj] | (facing > limit)
         if cfg.reject_fragile:
-            ok &= ~self.fragile[hj, (corr >= 0) @ self._bits]
-        score = count - cfg.rms_weight * nrms / cfg.max_nrms
+            ok &= ~self.fragile[hj, w @ self._bits]
+        score = count - (cfg.rms_weight / cfg.max_nrms) * np.sqrt(nrms2)
+        if cons is not None:
+            score = score + cfg.prior_bonus * cons
         return _Verified(hj, corr, R, t, rms, count.astype(np.intp), score, ok)
 
     def _claim(
@@ -885,7 +924,6 @@ class Identifier:
 
 
 _NOT_FOUND = object()
-_NEVER = 1 << 30  # a neighbour count no point reaches
 
 
 def _triangles(m: MarkerGeometry) -> list[tuple[int, int, int]]:
@@ -926,67 +964,6 @@ def _primary_triangles(
         chosen.append(best)
         uncovered = [v for v in uncovered if not set(best) <= v]
     return chosen
-
-
-def is_collinear(points: Array, tol: float = 2e-3) -> bool:
-    """True when all ``points`` [m] lie within ``tol`` of one line (or there are < 3)."""
-    if len(points) < 3:
-        return True
-    q = points - points.mean(axis=0)
-    _, _, vt = np.linalg.svd(q)
-    off = q - np.outer(q @ vt[0], vt[0])
-    return bool(np.sqrt(np.einsum("ij,ij->i", off, off)).max() < tol)
-
-
-def is_fragile(points: Array, tol: float = 2e-3) -> bool:
-    """True when the pose from ``points`` hinges on one of them: removing it leaves the
-    others collinear (or the points are collinear already)."""
-    if is_collinear(points, tol):
-        return True
-    return any(is_collinear(np.delete(points, i, axis=0), tol) for i in range(len(points)))
-
-
-def _class_permutations(n: int, classes: list[list[int]]) -> list[tuple[int, ...]] | None:
-    """All LED permutations that stay within classes of equal distance signature.
-
-    The fast path deals twin LEDs in point order; one of these permutations of that deal
-    is the right labelling (and the pattern's symmetries are among them, so the facing
-    test can choose).  ``None`` when there are more than 24.
-    """
-    n_cand = 1
-    for c in classes:
-        n_cand *= int(np.prod(range(1, len(c) + 1)))
-    if n_cand > 24:
-        return None
-    out = []
-    for combo in itertools.product(*(itertools.permutations(c) for c in classes)):
-        perm = list(range(n))
-        for c, image in zip(classes, combo):
-            for i, k in zip(c, image):
-                perm[i] = k
-        out.append(tuple(perm))
-    return out
-
-
-def _contained_elsewhere(j: int, markers: Sequence[MarkerGeometry]) -> bool:
-    """True when marker ``j``'s segment lengths fit inside a larger marker's (within 3 mm):
-    a partial view of that marker could then look like a full view of ``j``, which the
-    fast path would not notice."""
-    mine = markers[j].segments()
-    for k, other in enumerate(markers):
-        if k == j or other.n_leds <= markers[j].n_leds:
-            continue
-        theirs = list(other.segments())
-        ok = True
-        for d in mine:
-            close = [x for x in theirs if abs(x - d) <= 3e-3]
-            if not close:
-                ok = False
-                break
-            theirs.remove(min(close, key=lambda x: abs(x - d)))
-        if ok:
-            return True
-    return False
 
 
 def _make_table(rows: list[tuple[float, ...]]) -> _Table:
@@ -1171,6 +1148,7 @@ __all__ = [
     "Identifier",
     "IdentifyConfig",
     "NoiseModel",
+    "PosePrior",
     "batch_rigid_fit",
     "get_identifier",
     "identify_markers",

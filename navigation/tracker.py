@@ -8,9 +8,31 @@ Pipeline per :class:`~navigation.frames.StereoFrame` (paper III.B.1 then III.B.2
 3. geometric identification of the known markers and pose by SVD
    (:class:`navigation.identify.Identifier`, noise model from the rig).
 
-Every frame is processed from scratch: a :class:`~navigation.marker_pose.MarkerPose`
+Every pose is measured in its own frame: a :class:`~navigation.marker_pose.MarkerPose`
 carries the frame's timestamp, and a marker not identified in this frame is
 ``missing``/``ambiguous`` — a stale pose is never reported as ``ok``.
+
+Two safeguards and one memory:
+
+* **Merged spots.**  A stray reflection overlapping an LED's spot in one image biases its
+  centroid by up to a few pixels, hence the triangulated LED by millimetres *along the
+  viewing ray* — which a rigid fit can absorb into a rotation when that LED is the only
+  lever arm about some axis (the L's foot: a 6 mm depth error becomes an 18° turn about
+  the column with a 0.05 mm RMS fit).  No 3D residual can see that, the image can: the
+  merged spot is elongated while the same LED in the other image is round.  Points whose
+  two spots differ in elongation by more than ``suspect_elongation_delta`` (or either
+  exceeds ``suspect_elongation``) are *suspect*: they help recognise the marker but are
+  left out of its pose (``partial``; ``ambiguous`` when the rest cannot fix a pose).
+* **Exclusivity.**  Each marker appears at most once per frame: the identification's
+  global choice (:mod:`navigation.identify`) gives points and markers to one hypothesis
+  each, so a view shared by two designs resolves once the other marker is found.
+* **Continuity** (``continuity``, on by default).  The tracker remembers each marker's last
+  pose and passes it, with its age, as a :class:`~navigation.identify.PosePrior`: a
+  hypothesis within the motion bound of the prior wins ties among hypotheses that all
+  passed the gates (the pose is still fitted and verified on this frame's points only).
+  A prior older than ``prior_max_age_s``, or a frame older than the prior (time ran
+  backwards: a new sequence), drops it, and :meth:`Tracker.reset` forgets all of them; a
+  marker lost longer than that is re-identified from an unambiguous view only.
 """
 
 from __future__ import annotations
@@ -25,7 +47,7 @@ import numpy as np
 from navigation.blobs import BlobConfig, Blobs, detect_blobs_pair
 from navigation.camera import StereoRig
 from navigation.frames import StereoFrame
-from navigation.identify import Identifier, IdentifyConfig, NoiseModel
+from navigation.identify import Identifier, IdentifyConfig, NoiseModel, PosePrior
 from navigation.marker_pose import MarkerPose
 from navigation.markers import MarkerGeometry, default_markers
 from navigation.stereo import DEPTH_RANGE, StereoPoints, match_and_triangulate
@@ -43,6 +65,20 @@ class TrackerConfig:
     centroid_noise_px: expected centroid noise [px]; with the rig it sets the
         identification's triangulation noise model.
     identify: identification tolerances; its ``noise`` is replaced by the rig's.
+    recognizer: ``"geometric"`` (3-D distances, :mod:`navigation.identify`) or ``"neural"``
+        (the network on each camera's blobs, poses by SVD — :mod:`navigation.neural.identify`).
+    monocular: give markers seen by one camera only a PnP pose, status ``monocular``
+        (:mod:`navigation.neural.monocular`; needs torch).
+    recognizer_weights: weights file of the network (``None``: the shipped one).
+    suspect_elongation_delta: a point whose left and right spots differ in elongation
+        (``sqrt(λ_max/λ_min)``, see :class:`~navigation.blobs.Blobs`) by more than this is
+        suspect (a spot merged with a stray reflection; see the module docstring).  Round
+        LED spots differ by ≤ 0.03 in the simulator (99.9 %); merged spots by 0.05–1.7.
+    suspect_elongation: a point with a spot more elongated than this is suspect.
+    continuity: use each marker's last pose as a prior (see the module docstring).  The
+        age comes from the frames' timestamps: frames that all carry the same timestamp
+        keep their priors, so call :meth:`Tracker.reset` between unrelated frames.
+    prior_max_age_s: a prior older than this [s] is dropped.
     """
 
     blob: BlobConfig = field(default_factory=BlobConfig)
@@ -50,8 +86,21 @@ class TrackerConfig:
     depth_range: tuple[float, float] = DEPTH_RANGE
     centroid_noise_px: float = 0.1
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)
+    recognizer: str = "geometric"
+    monocular: bool = False
+    recognizer_weights: str | None = None
+    suspect_elongation_delta: float = 0.05
+    suspect_elongation: float = 1.6
+    continuity: bool = True
+    prior_max_age_s: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.recognizer not in ("geometric", "neural"):
+            raise InputError(
+                field="TrackerConfig.recognizer",
+                value=self.recognizer,
+                expected="'geometric' or 'neural'",
+            )
         if not (np.isfinite(self.epipolar_tol_px) and self.epipolar_tol_px > 0):
             raise InputError(
                 field="TrackerConfig.epipolar_tol_px",
@@ -63,6 +112,24 @@ class TrackerConfig:
                 field="TrackerConfig.centroid_noise_px",
                 value=self.centroid_noise_px,
                 expected="a positive noise level [px]",
+            )
+        if not (self.suspect_elongation_delta > 0):
+            raise InputError(
+                field="TrackerConfig.suspect_elongation_delta",
+                value=self.suspect_elongation_delta,
+                expected="> 0 (math.inf to disable)",
+            )
+        if not (self.suspect_elongation >= 1.0):
+            raise InputError(
+                field="TrackerConfig.suspect_elongation",
+                value=self.suspect_elongation,
+                expected="≥ 1 (math.inf to disable)",
+            )
+        if not (np.isfinite(self.prior_max_age_s) and self.prior_max_age_s >= 0):
+            raise InputError(
+                field="TrackerConfig.prior_max_age_s",
+                value=self.prior_max_age_s,
+                expected="a finite age ≥ 0 [s]",
             )
 
 
@@ -110,7 +177,43 @@ class Tracker:
         noise = NoiseModel.from_rig(rig, self.config.centroid_noise_px)
         self.identify_config = dataclasses.replace(self.config.identify, noise=noise)
         self.identifier = Identifier(self.markers, self.identify_config)
+        # --- neural recognizer hook (navigation.neural; torch is imported only when used) ---
+        self.neural = None
+        if self.config.recognizer == "neural" or self.config.monocular:
+            from navigation.neural.recognizer import NeuralRecognizer
+
+            self.neural = NeuralRecognizer.load(self.config.recognizer_weights)
+            self.neural.check_markers(self.markers)
+        # --- end of hook ---
         self.image_shape = (rig.left.image_size[1], rig.left.image_size[0])  # (H, W)
+        self._last: dict[str, tuple[np.ndarray, float]] = {}  # name → (T_cam_marker, t)
+
+    def reset(self) -> None:
+        """Forget the markers' last poses (start of a new, unrelated sequence)."""
+        self._last.clear()
+
+    def priors(self, timestamp: float) -> dict[str, PosePrior]:
+        """The priors a frame at ``timestamp`` [s] uses (see the module docstring); drops
+        the expired ones."""
+        if not self.config.continuity:
+            return {}
+        out = {}
+        for name, (T, t) in list(self._last.items()):
+            age = timestamp - t
+            if 0.0 <= age <= self.config.prior_max_age_s:
+                out[name] = PosePrior(T, age)
+            else:
+                del self._last[name]
+        return out
+
+    def suspect_points(self, left: Blobs, right: Blobs, points: StereoPoints) -> np.ndarray:
+        """(K,) bools: points whose two spots differ in shape (a merged stray reflection)."""
+        cfg = self.config
+        el = left.elongation[points.left_index]
+        er = right.elongation[points.right_index]
+        return (np.abs(el - er) > cfg.suspect_elongation_delta) | (
+            np.maximum(el, er) > cfg.suspect_elongation
+        )
 
     def process(self, frame: StereoFrame) -> TrackingResult:
         """Track one frame.  Raises :class:`ShapeError` when the images do not have the
@@ -128,8 +231,19 @@ class Tracker:
         points = match_and_triangulate(
             self.rig, left, right, cfg.epipolar_tol_px, depth_range=cfg.depth_range
         )
-        ident = self.identifier.run(points.points, frame.timestamp)
         names = [m.name for m in self.markers]
+        # --- neural recognizer hook ---
+        if self.neural is not None:
+            return self._process_neural(frame, left, right, points, names)
+        # --- end of hook ---
+        t = frame.timestamp
+        suspect = self.suspect_points(left, right, points) if points.count else None
+        prior = self.priors(t) if self._last else None
+        ident = self.identifier.run(points.points, t, suspect=suspect, prior=prior)
+        if self.config.continuity:
+            for name, mp in zip(names, ident.poses):
+                if mp.has_pose:
+                    self._last[name] = (mp.T_cam_marker, t)
         return TrackingResult(
             frame.timestamp,
             dict(zip(names, ident.poses)),
@@ -137,6 +251,39 @@ class Tracker:
             dict(zip(names, ident.point_index)),
             (left, right),
         )
+
+    # --- neural recognizer hook ---
+    def _process_neural(self, frame, left, right, points, names) -> TrackingResult:
+        """``recognizer="neural"`` and/or the ``monocular`` fallback (navigation.neural)."""
+        from navigation.neural.identify import NeuralIdentifyConfig, identify_neural
+        from navigation.neural.monocular import monocular_fallback
+
+        cfg, t = self.config, frame.timestamp
+        if cfg.recognizer == "neural":
+            ncfg = NeuralIdentifyConfig(monocular=cfg.monocular)
+            res = identify_neural(
+                self.neural, self.rig, left.centroids, right.centroids, points, t, ncfg, names
+            )
+            poses, index = res.poses, res.point_index
+        else:
+            ident = self.identifier.run(points.points, t)
+            poses = dict(zip(names, ident.poses))
+            index = dict(zip(names, ident.point_index))
+            mono = monocular_fallback(
+                self.neural, self.rig, left.centroids, right.centroids, poses, t, names=names
+            )
+            for name, est in mono.items():
+                if not poses[name].has_pose:
+                    poses[name] = est.pose
+        return TrackingResult(
+            t,
+            {n: poses[n] for n in names},
+            points,
+            {n: tuple(index.get(n, ())) for n in names},
+            (left, right),
+        )
+
+    # --- end of hook ---
 
 
 __all__ = ["Tracker", "TrackerConfig", "TrackingResult"]

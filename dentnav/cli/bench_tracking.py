@@ -8,7 +8,9 @@ same run), ``stages_ms`` (blobs, stereo, identify), ``identified_fraction``,
 ``wrong_poses``, ``status_counts``, ``position_error_mm_rms``, ``rotation_error_deg_rms``,
 ``scaling`` (``markers_12`` and ``stray_50``: ``time_ratio``, ``ms_per_pair``,
 ``identified_fraction``, ``wrong_poses``), ``numpy_call_us`` (cost of one small numpy call
-in this run: how loaded the machine was), ``targets``, ``meets_targets``.
+in this run: how loaded the machine was), ``cpu`` (``pairs_per_s``, ``ms_per_pair``,
+``floor_ms``, ``floor_ratio``, ``scaling_time_ratio`` from the thread's CPU time, which a
+shared machine's other processes do not inflate), ``targets``, ``meets_targets``.
 """
 
 from __future__ import annotations

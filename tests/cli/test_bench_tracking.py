@@ -16,3 +16,6 @@ def test_bench_tracking_keys(capsys):
     for row in ("markers_12", "stray_50"):
         assert data["scaling"][row]["time_ratio"] > 0
     assert set(data["meets_targets"]) == {"pairs_per_s", "floor_ratio", "scaling"}
+    cpu = data["cpu"]  # the same figures from the thread's CPU time
+    assert cpu["pairs_per_s"] > 0 and cpu["floor_ratio"] > 1
+    assert set(cpu["scaling_time_ratio"]) == {"markers_12", "stray_50"}

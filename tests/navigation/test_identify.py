@@ -12,7 +12,7 @@ from navigation.identify import (
     Identifier,
     IdentifyConfig,
     NoiseModel,
-    batch_rigid_fit,
+    PosePrior,
     identify_markers,
 )
 from navigation.marker_design import DesignCheckConfig, check_designs
@@ -100,32 +100,6 @@ def fraction(outcomes, statuses=("ok", "partial")):
 # --- batched fit ---------------------------------------------------------------------------
 
 
-def test_batch_fit_equals_rigid_fit():
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        n = int(rng.integers(3, 9))
-        model = rng.normal(scale=0.03, size=(n, 3))
-        T = se3.random_transform(rng, max_translation=0.5)
-        pts = se3.apply(T, model) + rng.normal(scale=1e-4, size=(n, 3))
-        w = np.ones(n)
-        w[rng.permutation(n)[: max(0, n - 4)]] = 0  # some rows unused
-        ref = rigid_fit(pts[w > 0], model[w > 0])
-        got = batch_rigid_fit(model[None], pts[None], w[None])
-        Tb = np.eye(4)
-        Tb[:3, :3], Tb[:3, 3] = got.R[0], got.t[0]
-        np.testing.assert_allclose(Tb, ref.T_a_b, atol=1e-10)
-        assert got.rms[0] == pytest.approx(ref.rms, abs=1e-12)
-
-
-def test_batch_fit_planar_no_reflection():
-    m = default_marker("L")
-    mirrored = m.leds * [-1, 1, 1]  # the mirror image: a flip, never a reflection
-    fit = batch_rigid_fit(m.leds[None], mirrored[None])
-    assert np.linalg.det(fit.R[0]) == pytest.approx(1.0)
-    assert fit.rms[0] < 1e-12
-    assert (fit.R[0] @ [0, 0, 1])[2] == pytest.approx(-1.0)  # the normal flipped
-
-
 def test_noise_model_from_rig():
     nm = NoiseModel.from_rig(RIG, 0.1)
     assert nm.focal_px == pytest.approx(810.8, abs=0.2)
@@ -169,18 +143,49 @@ def test_one_hidden_led_and_strays_distinct_designs():
     assert np.sqrt(np.mean(pos**2)) < 1.0e-3  # 4 of 5 LEDs, 0.3–0.8 m
 
 
+def exclusivity_bound(markers):
+    """Best single-frame identification rate with one random LED hidden per marker, all
+    markers in view: a view is a candidate for its own design and for every design the
+    checker finds it congruent with (facing respected); the markers are assigned to the
+    views one-to-one (each marker appears once), and a marker counts as identified when
+    every consistent assignment gives it the same view.  Degenerate views count for no one.
+    """
+    check = check_designs(markers, DesignCheckConfig(max_hidden=1))
+    names = [m.name for m in markers]
+    cand = {}
+    for r in check.designs:
+        for h in range(r.n_leds):
+            others = {c.other for c in r.confusions if c.hidden == (h,)}
+            cand[(r.name, h)] = set() if (h,) in r.degenerate else {r.name} | others
+    hits = total = 0
+    for view in itertools.product(*(range(m.n_leds) for m in markers)):
+        sets = [cand[(n, h)] for n, h in zip(names, view)]
+        sols = [
+            a
+            for a in itertools.product(*(sorted(c) or [None] for c in sets))
+            if len({x for x in a if x}) == sum(x is not None for x in a)
+        ]
+        for i, n in enumerate(names):
+            total += 1
+            hits += all(a[i] == n for a in sols)
+    return hits / total
+
+
 def test_one_hidden_led_and_strays_default_markers():
     """The default T/L/Seven are ambiguous in some 1-hidden views (see the design check):
-    those come back ambiguous or missing, never as a wrong pose; the others are found."""
+    those come back ambiguous or missing, never as a wrong pose; the others are found —
+    frame by frame as often as the designs allow (the global choice gives each marker one
+    view, which resolves a shared view once the other marker is found elsewhere)."""
     out, _, _ = run_trials(default_markers(), 150, seed=4, hide=1, stray=3)
     assert out.count("wrong") == 0
     frac = fraction(out)
+    bound = exclusivity_bound(default_markers())
     print(
-        f"defaults, 1 hidden + 3 strays: identified {frac:.4f}; {dict(zip(*np.unique(out, return_counts=True)))}"
+        f"defaults, 1 hidden + 3 strays: identified {frac:.4f} (bound {bound:.4f}); "
+        f"{dict(zip(*np.unique(out, return_counts=True)))}"
     )
-    # 9 of the 15 one-hidden views are identifiable alone; with all three markers in
-    # view the global choice resolves some more
-    assert 0.6 <= frac <= 0.95
+    assert 0.76 <= bound <= 0.78  # 9 of the 15 one-hidden views are identifiable alone
+    assert abs(frac - bound) <= 0.06  # 450 markers: ±2 % sampling σ, a few lost to strays
 
 
 def test_single_marker_views_agree_with_the_design_checker():
@@ -341,3 +346,118 @@ def test_bad_input():
         IdentifyConfig(distance_tol_m=0.0)
     with pytest.raises(InputError, match=r"NoiseModel\.baseline_m"):
         NoiseModel(baseline_m=-1.0)
+
+
+# --- continuity (priors) and suspect points ---------------------------------------------------
+
+FACE = se3.make_transform(np.diag([1.0, -1.0, -1.0]), (0.01, 0.02, 0.5))  # z toward the camera
+
+
+def _names():
+    return [m.name for m in default_markers()]
+
+
+def test_prior_resolves_a_view_shared_by_two_markers():
+    """The T without a bar end is an L-tetromino, also a Seven without its stem end: alone
+    it is ambiguous; with the T's last pose nearby it is the T (pose fitted on the points)."""
+    markers = default_markers()
+    ident = Identifier(markers, CONFIG)
+    T_mark = markers[0]
+    pts = leds_cam(T_mark, FACE)[1:]  # LED 0 hidden
+    alone = ident.run(pts).poses
+    assert alone[0].status is MarkerStatus.AMBIGUOUS and not any(p.has_pose for p in alone)
+    moved = se3.make_transform(np.eye(3), (0.004, -0.003, 0.002)) @ FACE  # last frame's pose
+    prior = {"T": PosePrior(moved, 1 / 48)}
+    res = ident.run(pts, prior=prior)
+    assert res.poses[0].status is MarkerStatus.PARTIAL
+    assert res.poses[0].leds_used == (1, 2, 3, 4)
+    np.testing.assert_allclose(res.poses[0].T_cam_marker, FACE, atol=1e-9)  # from the points
+    assert not res.poses[2].has_pose  # the Seven is not there
+    # a prior of the *Seven* at that place would make it the Seven: the prior decides only
+    # between interpretations that both fit the points
+    S = markers[2]
+    fit = rigid_fit(pts, S.leds[[2, 3, 1, 0]])  # Seven without LED 4 on the same points
+    assert fit.rms < 1e-9 and (fit.T_a_b[:3, :3] @ S.normal)[2] < 0  # fits, faces the camera
+    seven = ident.run(pts, prior={"Seven": PosePrior(fit.T_a_b, 0.0)}).poses
+    assert seven[2].status is MarkerStatus.PARTIAL and not seven[0].has_pose
+
+
+def test_prior_far_away_or_too_old_changes_nothing():
+    markers = default_markers()
+    ident = Identifier(markers, CONFIG)
+    pts = leds_cam(markers[0], FACE)[1:]
+    far = se3.make_transform(np.eye(3), (0.08, 0.0, 0.0)) @ FACE  # 80 mm away
+    turned = FACE @ se3.make_transform(se3.from_rotvec([0, 0, np.radians(40)])[:3, :3], (0, 0, 0))
+    for prior in ({"T": PosePrior(far, 0.02)}, {"T": PosePrior(turned, 0.02)}):
+        assert ident.run(pts, prior=prior).poses[0].status is MarkerStatus.AMBIGUOUS
+    # the motion bound grows with the prior's age: 80 mm in 0.2 s (0.4 m/s) is plausible
+    slow = dataclasses.replace(CONFIG, prior_speed_m_s=0.1)
+    assert Identifier(markers, slow).run(pts, prior={"T": PosePrior(far, 0.2)}).poses[0].status is (
+        MarkerStatus.AMBIGUOUS
+    )
+    assert ident.run(pts, prior={"T": PosePrior(far, 0.2)}).poses[0].status is MarkerStatus.PARTIAL
+
+
+def test_prior_never_passes_a_failing_fit():
+    """A prior gives no pose the points do not support: a displaced LED is dropped (the other
+    LEDs fit), and points that fit no marker stay unexplained."""
+    markers = default_markers()
+    ident = Identifier(markers, CONFIG)
+    pts = leds_cam(markers[0], FACE)[1:].copy()
+    pts[2] += [0.0, 0.0, 0.006]  # LED 3 of the T 6 mm off (≫ noise)
+    prior = {"T": PosePrior(FACE, 0.0)}
+    assert not ident.run(pts).poses[0].has_pose
+    res = ident.run(pts, prior=prior).poses[0]
+    assert res.status is MarkerStatus.PARTIAL and res.leds_used == (1, 2, 4)  # 3 good LEDs
+    np.testing.assert_allclose(res.T_cam_marker, FACE, atol=1e-9)
+    scrambled = pts + np.random.default_rng(9).normal(scale=0.004, size=pts.shape)
+    assert not any(p.has_pose for p in ident.run(scrambled, prior=prior).poses)
+    # three LEDs without a prior: never a pose by default
+    assert not ident.run(leds_cam(markers[0], FACE)[[1, 2, 4]]).poses[0].has_pose
+
+
+def test_suspect_points_are_left_out_of_the_pose():
+    """A suspect point (merged spot) identifies its marker but does not pose it: the T is
+    refitted without it (partial); the L without its foot has no pose (collinear)."""
+    markers = default_markers()
+    ident = Identifier(markers, CONFIG)
+    T_mark, L = markers[0], markers[1]
+    pts = leds_cam(T_mark, FACE)
+    pts[2] += FACE[:3, :3] @ [0, 0, 0.005]  # bar end 5 mm off along the marker normal
+    sus = np.zeros(5, dtype=bool)
+    sus[2] = True
+    res = ident.run(pts, suspect=sus)
+    assert res.poses[0].status is MarkerStatus.PARTIAL and res.poses[0].leds_used == (0, 1, 3, 4)
+    np.testing.assert_allclose(res.poses[0].T_cam_marker, FACE, atol=1e-9)
+    assert res.point_index[0] == (0, 1, 3, 4)
+    # the L's foot is its only lever arm about the column: a depth error of the foot turns
+    # the pose about the column with a near-perfect fit — unless the foot is suspect
+    q = leds_cam(L, FACE)
+    axis = FACE[:3, :3] @ [0, 1.0, 0]  # the column
+    turned = se3.from_rotvec(axis * np.radians(15))
+    q[4] = q[3] + turned[:3, :3] @ (q[4] - q[3])
+    plain = ident.run(q).poses[1]
+    assert plain.status is MarkerStatus.OK and plain.rms < 1e-6  # wrong, but fits perfectly
+    assert np.degrees(se3.rotation_distance(plain.T_cam_marker, FACE)) > 10
+    sus = np.array([False, False, False, False, True])
+    assert ident.run(q, suspect=sus).poses[1].status is MarkerStatus.AMBIGUOUS
+
+
+def test_prior_and_suspect_bad_input():
+    ident = Identifier(default_markers(), CONFIG)
+    pts = leds_cam(default_marker("T"), FACE)
+    with pytest.raises(InputError, match="suspect"):
+        ident.run(pts, suspect=np.zeros(4, dtype=bool))
+    with pytest.raises(InputError, match="suspect"):
+        ident.run(pts, suspect=np.zeros(5))
+    with pytest.raises(InputError, match=r"prior\['T'\]"):
+        ident.run(pts, prior={"T": FACE})
+    with pytest.raises(InputError, match=r"prior\['T'\]\.age"):
+        ident.run(pts, prior={"T": PosePrior(FACE, -1.0)})
+    with pytest.raises(ShapeError, match=r"prior\['T'\]\.T_cam_marker"):
+        ident.run(pts, prior={"T": PosePrior(np.eye(3), 0.0)})
+    for name in ("prior_speed_m_s", "prior_bonus", "prior_rotation_rad"):
+        with pytest.raises(InputError, match=rf"IdentifyConfig\.{name}"):
+            IdentifyConfig(**{name: -1.0})
+    with pytest.raises(InputError, match=r"IdentifyConfig\.prior_min_leds"):
+        IdentifyConfig(prior_min_leds=2)

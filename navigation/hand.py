@@ -44,12 +44,11 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.signal import butter, lfilter, sosfilt
-from scipy.spatial.transform import Rotation
 
 from navigation.guidance import Guidance
 from planning import se3
 from planning.errors import InputError
-from planning.se3 import Array
+from planning.se3 import Array, exp_so3, log_so3
 
 
 class Phase(str, enum.Enum):
@@ -169,27 +168,6 @@ class _Seen(NamedTuple):
     R_cam_path: Array | None
     p_hand: Array  # where the hand was at capture (proprioception), cam
     R_hand: Array
-
-
-def exp_so3(rotvec: Array) -> Array:
-    """Rodrigues' formula: rotation matrix of a rotation vector [rad]."""
-    th = math.sqrt(float(rotvec @ rotvec))
-    if th < 1e-12:
-        return np.eye(3)
-    k = rotvec / th
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
-
-
-def log_so3(R: Array) -> Array:
-    """Rotation vector [rad] of a rotation matrix (any angle)."""
-    c = (float(np.trace(R)) - 1.0) / 2.0
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if c < -0.99:  # near π the antisymmetric part vanishes: use the full algorithm
-        return Rotation.from_matrix(R).as_rotvec()
-    s = 0.5 * math.sqrt(float(v @ v))  # sin θ
-    th = math.atan2(s, c)
-    return v * (0.5 if s < 1e-12 else th / (2.0 * s))
 
 
 def _toward(z_from: Array, z_to: Array) -> Array:

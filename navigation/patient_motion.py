@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from planning.errors import InputError, ShapeError, UnitsError
-from planning.se3 import Array
+from planning.se3 import Array, exp_so3
 
 #: Plausibility limits (beyond them the value was probably given in mm or degrees).
 MAX_VELOCITY = 0.01  #: [m/s]
@@ -39,16 +39,6 @@ MAX_ANGLE = 0.3  #: [rad]
 #: Frequencies [Hz] and number of the wander components.
 WANDER_BAND = (0.03, 0.5)
 WANDER_COMPONENTS = 6
-
-
-def _rodrigues(rotvec: Array) -> Array:
-    """Rotation matrix of a rotation vector [rad]."""
-    th = math.sqrt(float(rotvec @ rotvec))
-    if th < 1e-12:
-        return np.eye(3)
-    k = rotvec / th
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
 
 
 def _vector(value: ArrayLike, name: str, limit: float, unit: str) -> Array:
@@ -216,7 +206,7 @@ class PatientMotion:
         ``center`` followed by the translation."""
         if not math.isfinite(t):
             raise InputError(field="t", value=t, expected="a finite time [s]")
-        R = _rodrigues(self.rotation(t))
+        R = exp_so3(self.rotation(t))
         T = np.eye(4)
         T[:3, :3] = R
         T[:3, 3] = self.center - R @ self.center + self.translation(t)

@@ -7,6 +7,7 @@ Convention (DESIGN.md): ``T_a_b`` is the pose of frame ``b`` expressed in frame
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 import numpy as np
@@ -58,6 +59,40 @@ def make_transform(
 def from_rotvec(rotvec: ArrayLike, translation: ArrayLike = (0, 0, 0)) -> Array:
     """Transform from an axis-angle vector [rad] and a translation [m]."""
     return make_transform(Rotation.from_rotvec(as_array(rotvec, (3,), "rotvec")), translation)
+
+
+def exp_so3(rotvec: ArrayLike) -> Array:
+    """Rotation matrix of a rotation vector [rad] (Rodrigues' formula).
+
+    Scalar arithmetic: this runs in simulation inner loops, where scipy's ``Rotation``
+    costs tens of µs per call.
+    """
+    x, y, z = (float(v) for v in np.asarray(rotvec, dtype=np.float64).ravel()[:3])
+    th = math.sqrt(x * x + y * y + z * z)
+    if th < 1e-12:
+        return np.eye(3)
+    kx, ky, kz = x / th, y / th, z / th
+    s, c = math.sin(th), math.cos(th)
+    v = 1.0 - c
+    return np.array(
+        (
+            (c + kx * kx * v, kx * ky * v - kz * s, kx * kz * v + ky * s),
+            (ky * kx * v + kz * s, c + ky * ky * v, ky * kz * v - kx * s),
+            (kz * kx * v - ky * s, kz * ky * v + kx * s, c + kz * kz * v),
+        )
+    )
+
+
+def log_so3(R: ArrayLike) -> Array:
+    """Rotation vector [rad] of a rotation matrix (any angle; inverse of :func:`exp_so3`)."""
+    R = np.asarray(R, dtype=np.float64)
+    c = (float(np.trace(R)) - 1.0) / 2.0
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if c < -0.99:  # near π the antisymmetric part vanishes: use the full algorithm
+        return Rotation.from_matrix(R).as_rotvec()
+    s = 0.5 * math.sqrt(float(v @ v))  # sin θ
+    th = math.atan2(s, c)
+    return v * (0.5 if s < 1e-12 else th / (2.0 * s))
 
 
 def invert(T: ArrayLike) -> Array:

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from planning.errors import InputError
-from planning.se3 import Array, as_array
+from planning.se3 import Array, as_array, exp_so3
 
 
 def from_rotvec(rotvec: Array, translation: Array) -> Array:
@@ -31,18 +31,7 @@ def from_rotvec(rotvec: Array, translation: Array) -> Array:
     arithmetic, since this runs every 1 ms simulation step (scipy's Rotation costs ~30 µs)."""
     T = np.eye(4)
     T[:3, 3] = translation
-    x, y, z = rotvec.tolist()
-    th = math.sqrt(x * x + y * y + z * z)
-    if th < 1e-12:
-        return T
-    kx, ky, kz = x / th, y / th, z / th
-    s, c = math.sin(th), math.cos(th)
-    v = 1.0 - c
-    T[:3, :3] = (
-        (c + kx * kx * v, kx * ky * v - kz * s, kx * kz * v + ky * s),
-        (ky * kx * v + kz * s, c + ky * ky * v, ky * kz * v - kx * s),
-        (kz * kx * v - ky * s, kz * ky * v + kx * s, c + kz * kz * v),
-    )
+    T[:3, :3] = exp_so3(rotvec)
     return T
 
 

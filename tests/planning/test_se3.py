@@ -89,3 +89,15 @@ def test_mm_roundtrip():
     T = _rand(7)
     np.testing.assert_allclose(se3.from_mm(se3.to_mm(T)), T)
     assert se3.to_mm(T)[0, 3] == pytest.approx(T[0, 3] * 1000)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_exp_log_so3_match_scipy_and_invert(seed):
+    from scipy.spatial.transform import Rotation
+
+    v = np.random.default_rng(seed).normal(size=3)
+    v *= np.random.default_rng(seed + 1).uniform(0, 3.1) / np.linalg.norm(v)
+    np.testing.assert_allclose(se3.exp_so3(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(se3.log_so3(se3.exp_so3(v)), v, atol=1e-9)
+    np.testing.assert_allclose(se3.exp_so3(np.zeros(3)), np.eye(3))

@@ -22,7 +22,10 @@ points, resolved only by facing; on a 20 mm grid many segment lengths repeat (20
 
 The search is exact up to ``safe_rms_m``: injective LED maps are grown LED by LED and
 pruned as soon as one segment length differs by more than ``√(2m)·safe_rms_m`` (for
-such a map the RMS over ``m`` LEDs exceeds ``safe_rms_m``), then fitted in batches.
+such a map the RMS over ``m`` LEDs exceeds ``safe_rms_m``), then fitted in batches
+(:mod:`navigation.marker_congruence`, re-exported here: :func:`best_match`).  The report
+and its JSON form are :mod:`navigation.marker_design_report` (re-exported here:
+:func:`format_check`, :func:`check_to_dict`).
 """
 
 from __future__ import annotations
@@ -30,11 +33,13 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
-from navigation.identify import batch_rigid_fit, is_fragile
+from navigation.batch_fit import is_fragile
+from navigation.marker_congruence import best_match, self_symmetries, signature_gap
+from navigation.marker_design_report import check_to_dict, format_check
 from navigation.markers import MarkerGeometry
 from planning.errors import InputError
 from planning.se3 import Array
@@ -166,113 +171,10 @@ class DesignCheck(NamedTuple):
     config: DesignCheckConfig
 
 
-# --- the exact subset search ---------------------------------------------------------------
-
-
-def _maps(src: Array, dst: Array, bound: float) -> Array:
-    """All injective maps src → dst (as (M, m) index arrays) whose segment lengths all
-    agree within ``bound`` [m]."""
-    ds = np.linalg.norm(src[:, None] - src[None], axis=2)
-    dd = np.linalg.norm(dst[:, None] - dst[None], axis=2)
-    m, n = len(src), len(dst)
-    maps = np.arange(n)[:, None]
-    for level in range(1, m):
-        new = np.arange(n)
-        cand = np.repeat(maps, n, axis=0)
-        nxt = np.tile(new, len(maps))
-        ok = ~np.any(cand == nxt[:, None], axis=1)
-        err = np.abs(dd[cand, nxt[:, None]] - ds[:level, level][None, :])
-        ok &= np.all(err <= bound, axis=1)
-        maps = np.column_stack([cand[ok], nxt[ok]])
-        if len(maps) == 0:
-            break
-    return maps
-
-
-def best_match(
-    src: Array,
-    src_normal: Array | None,
-    dst: Array,
-    dst_normal: Array | None,
-    config: DesignCheckConfig,
-    exclude: tuple[int, ...] | None = None,
-) -> tuple[float, float, tuple[int, ...]]:
-    """Best rigid fit of the points ``src`` (m, 3) onto any m LEDs of ``dst`` (n, 3).
-
-    Returns ``(rms, rms_any, mapping)``: the best RMS [m] among fits whose ``dst``
-    normal lands within ``max_normal_angle_deg`` of ``src_normal`` (facing), the best
-    RMS ignoring facing, and the facing-respecting mapping.  ``exclude`` removes one
-    mapping (the identity of a view onto its own design).  ``inf`` = no fit under
-    ``safe_rms_m``.
-    """
-    m = len(src)
-    if m > len(dst):
-        return _INF, _INF, ()
-    bound = np.sqrt(2.0 * m) * config.safe_rms_m
-    maps = _maps(src, dst, bound)
-    if exclude is not None and len(maps):
-        maps = maps[~np.all(maps == np.asarray(exclude)[None, :], axis=1)]
-    if len(maps) == 0:
-        return _INF, _INF, ()
-    out_rms, out_any, out_map = _INF, _INF, ()
-    for chunk in range(0, len(maps), 4096):
-        mp = maps[chunk : chunk + 4096]
-        fit = batch_rigid_fit(dst[mp], np.repeat(src[None], len(mp), axis=0))
-        rms = fit.rms
-        if len(rms) and rms.min() < out_any:
-            out_any = float(rms.min())
-        facing = np.ones(len(mp), dtype=bool)
-        if src_normal is not None and dst_normal is not None:
-            n_in_src = fit.R @ dst_normal
-            cos = n_in_src @ src_normal
-            facing = cos > np.cos(np.radians(config.max_normal_angle_deg))
-        if facing.any():
-            k = int(np.argmin(np.where(facing, rms, _INF)))
-            if rms[k] < out_rms:
-                out_rms, out_map = float(rms[k]), tuple(int(i) for i in mp[k])
-    cap = config.safe_rms_m
-    return (
-        out_rms if out_rms < cap else _INF,
-        out_any if out_any < cap else _INF,
-        out_map if out_rms < cap else (),
-    )
-
-
 def _collinear(points: Array) -> bool:
     q = points - points.mean(axis=0)
     sv = np.linalg.svd(q, compute_uv=False)
     return bool(sv[1] < 0.05 * sv[0])
-
-
-def _self_symmetries(m: MarkerGeometry) -> tuple[int, int]:
-    """(mirror poses, unresolved poses): non-identity self-congruences of ``m``."""
-    n = m.n_leds
-    perms = np.array(list(itertools.permutations(range(n)))[1:], dtype=np.intp)
-    if n > 7:  # 8! maps: use the pruned search instead
-        perms = _maps(m.leds, m.leds, 1e-6)
-        perms = perms[~np.all(perms == np.arange(n)[None], axis=1)]
-    if len(perms) == 0:
-        return 0, 0
-    fit = batch_rigid_fit(m.leds[perms], np.repeat(m.leds[None], len(perms), axis=0))
-    sym = fit.rms < 1e-7
-    if not sym.any():
-        return 0, 0
-    if m.normal is None:
-        return 0, int(sym.sum())
-    cos = (fit.R[sym] @ m.normal) @ m.normal
-    return int(np.sum(cos < 0)), int(np.sum(cos >= 0))
-
-
-def _signature_gap(a: MarkerGeometry, b: MarkerGeometry) -> float:
-    small, large = (a, b) if a.n_leds <= b.n_leds else (b, a)
-    sa = small.segments()
-    best = _INF
-    for subset in itertools.combinations(range(large.n_leds), small.n_leds):
-        sub = large.leds[list(subset)]
-        d = np.linalg.norm(sub[:, None] - sub[None], axis=2)
-        sb = np.sort(d[np.triu_indices(len(sub), 1)])
-        best = min(best, float(np.max(np.abs(sa - sb))))
-    return best
 
 
 # --- the check --------------------------------------------------------------------------
@@ -329,7 +231,7 @@ def check_designs(
                         confusions.append(Match(a.name, hidden, b.name, rms, rms_any, mapping))
                 n_ok += int(not confused)
             views.append((n_ok, n_all))
-        mirror, unresolved = _self_symmetries(a)
+        mirror, unresolved = self_symmetries(a)
         segs = a.segments()
         gaps = np.abs(segs[:, None] - segs[None, :])[np.triu_indices(len(segs), 1)]
         dup = int(np.sum(gaps < cfg.segment_gap_m))
@@ -366,7 +268,7 @@ def check_designs(
             PairReport(
                 a.name,
                 b.name,
-                _signature_gap(a, b),
+                signature_gap(a, b),
                 best[0][0],
                 best[0][1],
                 tuple(x[0] for x in best[1:]),
@@ -454,128 +356,6 @@ def _overall(reports: list[DesignReport], cfg: DesignCheckConfig) -> str:
             + " — identification reports those as ambiguous/missing, never guesses"
         )
     return f"distinct with up to {cfg.max_hidden} hidden LEDs"
-
-
-# --- output -----------------------------------------------------------------------------
-
-
-def _mm(x: float) -> str:
-    return "—" if not np.isfinite(x) else f"{x * 1e3:.2f}"
-
-
-def format_check(check: DesignCheck) -> str:
-    """Human-readable report (tables, mm)."""
-    cfg = check.config
-    out = [f"Marker designs: {len(check.designs)}"]
-    head = f"{'design':<10} {'LEDs':>4} {'planar':>6} {'seg.gap mm':>10} {'dup.seg':>7}"
-    for h in range(cfg.max_hidden + 1):
-        head += f" {f'{h} hidden':>9}"
-    out += ["", head, "-" * len(head)]
-    for r in check.designs:
-        row = (
-            f"{r.name:<10} {r.n_leds:>4} {'yes' if r.planar else 'no':>6} "
-            f"{_mm(r.min_segment_gap):>10} {r.duplicate_segments:>7}"
-        )
-        for ok, n in r.views:
-            row += f" {f'{ok}/{n}':>9}"
-        out.append(row)
-    out.append("")
-    for r in check.designs:
-        out.append(f"  {r.name}: {r.verdict}")
-    if check.pairs:
-        head = f"{'pair':<18} {'sig.gap':>8} {'full':>7} {'no-facing':>9}"
-        for h in range(1, cfg.max_hidden + 1):
-            head += f" {f'{h} hidden':>9}"
-        out += [
-            "",
-            f"Pairs (best rigid-fit RMS in mm; — = more than {cfg.safe_rms_m * 1e3:g} mm):",
-            head,
-            "-" * len(head),
-        ]
-        for p in check.pairs:
-            row = (
-                f"{p.a + ' / ' + p.b:<18} {_mm(p.signature_gap):>8} {_mm(p.full_rms):>7} "
-                f"{_mm(p.full_rms_any):>9}"
-            )
-            for x in p.hidden_rms:
-                row += f" {_mm(x):>9}"
-            out.append(row)
-        out.append("")
-        for p in check.pairs:
-            out.append(f"  {p.a} / {p.b}: {p.verdict}")
-    confusions = [c for r in check.designs for c in r.confusions]
-    if confusions:
-        out += ["", "Ambiguous views (visible LEDs fit another design or pose):"]
-        for c in confusions:
-            hidden = ",".join(str(i) for i in c.hidden) or "none"
-            what = "itself in another pose" if c.design == c.other else c.other
-            out.append(
-                f"  {c.design} with LED(s) {hidden} hidden looks like {what} (RMS {_mm(c.rms)} mm)"
-            )
-    out += [
-        "",
-        "Note: identification needs 4 LEDs for a pose by default; 3-LED views counted as",
-        "identifiable here are used only with IdentifyConfig(min_leds=3).",
-        "",
-        f"Verdict: {check.verdict}",
-    ]
-    return "\n".join(out)
-
-
-def check_to_dict(check: DesignCheck) -> dict[str, Any]:
-    """JSON-ready form (lengths in mm; ``None`` = no fit under ``safe_rms_mm``)."""
-
-    def mm(x: float) -> float | None:
-        return None if not np.isfinite(x) else round(x * 1e3, 4)
-
-    cfg = check.config
-    return {
-        "verdict": check.verdict,
-        "ambiguous": check.ambiguous,
-        "config": {
-            "confusable_rms_mm": cfg.confusable_rms_m * 1e3,
-            "safe_rms_mm": cfg.safe_rms_m * 1e3,
-            "segment_gap_mm": cfg.segment_gap_m * 1e3,
-            "max_hidden": cfg.max_hidden,
-        },
-        "designs": [
-            {
-                "name": r.name,
-                "n_leds": r.n_leds,
-                "planar": r.planar,
-                "mirror_poses": r.mirror_poses,
-                "unresolved_poses": r.unresolved_poses,
-                "segments_mm": [round(float(s) * 1e3, 4) for s in r.segments],
-                "min_segment_gap_mm": mm(r.min_segment_gap),
-                "duplicate_segments": r.duplicate_segments,
-                "views": [
-                    {"hidden": h, "identifiable": ok, "total": n}
-                    for h, (ok, n) in enumerate(r.views)
-                ],
-                "degenerate_views": [list(d) for d in r.degenerate],
-                "fragile_views": [list(d) for d in r.fragile],
-                "ambiguous_views": [
-                    {"hidden": list(c.hidden), "looks_like": c.other, "rms_mm": mm(c.rms)}
-                    for c in r.confusions
-                ],
-                "verdict": r.verdict,
-            }
-            for r in check.designs
-        ],
-        "pairs": [
-            {
-                "a": p.a,
-                "b": p.b,
-                "signature_gap_mm": mm(p.signature_gap),
-                "full_rms_mm": mm(p.full_rms),
-                "full_rms_no_facing_mm": mm(p.full_rms_any),
-                "hidden_rms_mm": [mm(x) for x in p.hidden_rms],
-                "confusable_views": list(p.confusable_views),
-                "verdict": p.verdict,
-            }
-            for p in check.pairs
-        ],
-    }
 
 
 __all__ = [

@@ -97,21 +97,6 @@ def fraction(outcomes, statuses=("ok", "partial")):
     return sum(o in statuses for o in outcomes) / len(outcomes)
 
 
-# --- batched fit ---------------------------------------------------------------------------
-
-
-def test_noise_model_from_rig():
-    nm = NoiseModel.from_rig(RIG, 0.1)
-    assert nm.focal_px == pytest.approx(810.8, abs=0.2)
-    assert nm.baseline_m == pytest.approx(0.12, abs=1e-6)
-    np.testing.assert_allclose(nm.rig_center, (0.06, 0, 0), atol=1e-3)
-    _, var_ray, var_lat = nm.sigmas(np.array([[0.0, 0.0, 0.5]]))
-    # DESIGN.md: depth noise ≈ 0.26 mm per 0.1 px of disparity at 500 mm (×√2 here:
-    # both centroids carry 0.1 px) plus the LED tolerance
-    assert np.sqrt(var_ray[0]) == pytest.approx(np.hypot(0.26e-3 * np.sqrt(2), 1e-4), rel=0.05)
-    assert np.sqrt(var_lat[0]) < np.sqrt(var_ray[0]) / 3
-
-
 # --- accuracy and robustness -------------------------------------------------------------
 
 

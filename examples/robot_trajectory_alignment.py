@@ -31,11 +31,11 @@ import time
 
 import numpy as np
 
+from navigation.patient_motion import Breathing, CompositeMotion, Drift, StaticJaw
 from planning.se3 import angle_between, frame_from_z, from_rotvec
 from robot.controller import make_drill_qp
 from robot.loop import DrillLoop, GroundTruthAxis, LinearFeed
 from robot.model import RobotModel
-from robot.sim.jaw_motion import Breathing, CompositeMotion, Drift, StaticJaw
 from robot.sim.world import PyBulletBackend, World
 from robot.supervisor import State, Supervisor, SupervisorConfig
 

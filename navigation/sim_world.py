@@ -2,7 +2,7 @@
 
 One world for the procedure, the freehand session and the robot (paper Fig. 2): the CT
 frame ``ct`` *is* the jaw frame; the jaw rests at ``T_cam_jaw0`` about 0.55 m in front of
-the simulated Bumblebee2 and moves by :class:`~navigation.patient_motion.PatientMotion`;
+the simulated Bumblebee2 and moves by a :class:`~navigation.patient_motion.JawMotion`;
 the patient marker (L) is fixed on the stent (``T_ct_patient``, ground truth of the
 registration); the handpiece marker (T) and the digitizer (Seven) carry their tips at
 ``T_tool_tip`` / ``T_digitizer_dtip`` (ground truth of the tip calibrations).
@@ -38,7 +38,7 @@ from scipy.spatial.transform import Rotation
 from navigation.camera import StereoRig, bumblebee2
 from navigation.frames import StereoFrame
 from navigation.markers import MarkerGeometry, default_markers
-from navigation.patient_motion import PatientMotion
+from navigation.patient_motion import JawMotion, PatientMotion
 from navigation.sim_scene import DEFAULT_ROLES
 from navigation.simcam import SimCameraConfig, SimulatedStereoCamera
 from navigation.tracker import Tracker, TrackerConfig
@@ -97,7 +97,7 @@ class SimWorld:
     markers: dict[str, MarkerGeometry]
     phantom: Phantom
     T_cam_jaw0: Array
-    motion: PatientMotion
+    motion: JawMotion
     T_ct_patient: Array
     T_tool_tip: Array
     T_digitizer_dtip: Array
@@ -119,9 +119,9 @@ class SimWorld:
             raise InputError(
                 field="phantom", value=type(self.phantom).__name__, expected="a Phantom"
             )
-        if not isinstance(self.motion, PatientMotion):
+        if not isinstance(self.motion, JawMotion):
             raise InputError(
-                field="motion", value=type(self.motion).__name__, expected="a PatientMotion"
+                field="motion", value=type(self.motion).__name__, expected="a JawMotion"
             )
         for role, geom in self.markers.items():
             if not isinstance(geom, MarkerGeometry):
@@ -147,7 +147,7 @@ class SimWorld:
     def default(
         cls,
         seed: int = 0,
-        motion: PatientMotion | None = None,
+        motion: JawMotion | None = None,
         centroid_noise_px: float = 0.1,
         *,
         phantom: Phantom | None = None,

@@ -106,8 +106,8 @@ class GroundTruthAxis(AxisSource):
         self._t_ff = t
         h = 5e-4
         motion, T0 = self.world.jaw_motion, self.world.layout.T_base_jaw
-        Ta = T0 @ motion.displacement(t - h) @ self.T_jaw_path
-        Tb = T0 @ motion.displacement(t + h) @ self.T_jaw_path
+        Ta = T0 @ motion.T_world_jaw(t - h) @ self.T_jaw_path
+        Tb = T0 @ motion.T_world_jaw(t + h) @ self.T_jaw_path
         v = (Tb[:3, 3] - Ta[:3, 3]) / (2 * h)
         w = _log3(Tb[:3, :3] @ Ta[:3, :3].T) / (2 * h)
         self._vw = (v, w)

@@ -3,7 +3,8 @@
 :class:`RobotScene` assembles what a closed-loop trial needs and knows its ground truth:
 
 * the :class:`~robot.sim.world.World` (arm + jaw phantom body, 1 kHz) with the patient's
-  motion (:class:`~navigation.patient_motion.PatientMotion`, through :class:`PatientJawMotion`);
+  motion (a :class:`~navigation.patient_motion.JawMotion`, default still, sampled for the
+  1 kHz world by :class:`SampledMotion`);
 * the synthetic CT phantom (:func:`planning.phantom.make_phantom`) placed on the jaw body:
   ``T_jaw_ct`` puts the plan's site-36 entry on the bone block's crest (the jaw frame's
   origin), the phantom's arch (ct y) along the jaw's x and its occlusal direction (ct z) up —
@@ -28,68 +29,77 @@ import numpy as np
 
 from navigation.camera import bumblebee2
 from navigation.markers import default_markers
-from navigation.patient_motion import PatientMotion
+from navigation.patient_motion import JawMotion, PatientMotion
 from navigation.sim_scene import DEFAULT_ROLES
 from navigation.tracker import Tracker, TrackerConfig
 from planning.errors import InputError
 from planning.phantom import Phantom, make_phantom
 from planning.se3 import Array, invert, make_transform
-from robot.pose_filter import exp3
 from robot.sim.camera import LoopCamera, MarkerScene, Occlusion, SimulatedPoseFeed
-from robot.sim.jaw_motion import JawMotion
 from robot.sim.world import World
 
 #: ct axes in the jaw frame: ct x (buccal) → −y, ct y (along the arch) → x, ct z (up) → z.
 R_JAW_CT = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
-class PatientJawMotion(JawMotion):
-    """:class:`PatientMotion` as the world's :class:`JawMotion` (its ``T_world_jaw`` is the
-    jaw's displacement from its rest pose, in the jaw frame).
+class SampledMotion(JawMotion):
+    """A :class:`JawMotion` at the world's 1 kHz: ``motion`` sampled on a ``grid`` [s]
+    (5 ms) and interpolated linearly in between (translation and rotation vector).  The error
+    is below ``a·grid²/8`` — 2 µm for a 1 mm jerk in 0.1 s, far less for breathing and drift.
 
-    It runs at every 1 ms step, so the motion is sampled on a ``grid`` [s] (5 ms) and
-    interpolated linearly in between (translation and rotation vector): the error is below
-    ``a·grid²/8`` — 2 µm for a 1 mm jerk in 0.1 s, far less for breathing and drift."""
+    ``motion`` may be replaced while the world runs (a trial's jerk is injected so)."""
 
-    def __init__(self, motion: PatientMotion, grid: float = 5e-3) -> None:
-        if not isinstance(motion, PatientMotion):
-            raise InputError(field="motion", value=type(motion).__name__, expected="PatientMotion")
+    def __init__(self, motion: JawMotion, grid: float = 5e-3) -> None:
         if not (math.isfinite(grid) and 0.0 < grid <= 0.02):
             raise InputError(field="grid", value=grid, expected="in (0, 0.02] s")
         self.grid = float(grid)
         self.motion = motion
 
     @property
-    def motion(self) -> PatientMotion:
+    def motion(self) -> JawMotion:
         return self._motion
 
     @motion.setter
-    def motion(self, value: PatientMotion) -> None:
+    def motion(self, value: JawMotion) -> None:
+        if not isinstance(value, JawMotion):
+            raise InputError(field="motion", value=type(value).__name__, expected="a JawMotion")
         self._motion = value
-        self.center = np.asarray(value.center, dtype=float)
-        self.still = value.is_still
-        self._k = None
+        self.center = value.center
+        self._still = value.is_still
+        self._rotates = value.rotates
+        self._k: int | None = None
         self._knots: tuple = ()
 
-    def _sample(self, k: int) -> tuple[Array, Array]:
-        t = k * self.grid
-        return self._motion.translation(t), self._motion.rotation(t)
-
-    def displacement(self, t: float) -> Array:
-        T = np.eye(4)
-        if self.still:
-            return T
+    def _at(self, t: float) -> tuple[float, Array, Array, Array, Array]:
+        """Interpolation fraction and the knots ``(p0, r0, p1, r1)`` around ``t`` [s]."""
         k = math.floor(t / self.grid)
         if k != self._k:
-            self._knots = (*self._sample(k), *self._sample(k + 1))
+            t0, t1 = k * self.grid, (k + 1) * self.grid
+            m = self._motion
+            self._knots = (m.translation(t0), m.rotation(t0), m.translation(t1), m.rotation(t1))
             self._k = k
-        p0, r0, p1, r1 = self._knots
-        f = t / self.grid - k
-        p = p0 + f * (p1 - p0)
-        R = exp3(r0 + f * (r1 - r0))
-        T[:3, :3] = R
-        T[:3, 3] = self.center - R @ self.center + p
-        return T
+        return (t / self.grid - k, *self._knots)
+
+    def rotation(self, t: float) -> Array:
+        f, _, r0, _, r1 = self._at(t)
+        return r0 + f * (r1 - r0)
+
+    def translation(self, t: float) -> Array:
+        f, p0, _, p1, _ = self._at(t)
+        return p0 + f * (p1 - p0)
+
+    @property
+    def is_still(self) -> bool:
+        return self._still
+
+    @property
+    def rotates(self) -> bool:
+        return self._rotates
+
+    def T_world_jaw(self, t: float) -> Array:
+        if self._still:
+            return np.eye(4)
+        return super().T_world_jaw(t)
 
 
 def phantom_on_jaw(phantom: Phantom) -> Array:
@@ -139,7 +149,7 @@ class RobotScene:
 
     def __init__(
         self,
-        motion: PatientMotion | None = None,
+        motion: JawMotion | None = None,
         phantom: Phantom | None = None,
         config: SceneConfig | None = None,
         *,
@@ -150,10 +160,11 @@ class RobotScene:
     ) -> None:
         self.config = config or SceneConfig()
         c = self.config
+        # still by default, as a PatientMotion: closed_loop injects a trial's jerk into it
         self.motion = motion or PatientMotion.still()
         self.phantom = phantom or make_phantom()
         self.T_jaw_ct = phantom_on_jaw(self.phantom) if T_jaw_ct is None else T_jaw_ct
-        self.world = World(jaw_motion=PatientJawMotion(self.motion), mode=c.mode, q0=q0)
+        self.world = World(jaw_motion=SampledMotion(self.motion), mode=c.mode, q0=q0)
         w = self.world
         self.rig = bumblebee2()
         self.camera = LoopCamera(self.rig, seed=seed, centroid_noise_px=c.centroid_noise_px)
@@ -207,7 +218,7 @@ class RobotScene:
 
     def T_base_ct_at(self, t: float) -> Array:
         """TRUE ct frame in ``base`` at time ``t`` [s] (from the motion model)."""
-        return self.world.layout.T_base_jaw @ self.world.jaw_motion.displacement(t) @ self.T_jaw_ct
+        return self.world.layout.T_base_jaw @ self.world.jaw_motion.T_world_jaw(t) @ self.T_jaw_ct
 
     def tip_in_ct(self) -> Array:
         """TRUE drill-tip position [m] in ct now (PyBullet's link frame)."""
@@ -227,4 +238,4 @@ class RobotScene:
         self.close()
 
 
-__all__ = ["R_JAW_CT", "PatientJawMotion", "RobotScene", "SceneConfig", "phantom_on_jaw"]
+__all__ = ["R_JAW_CT", "RobotScene", "SampledMotion", "SceneConfig", "phantom_on_jaw"]

@@ -2,8 +2,9 @@
 
 The arm loads from the same URDF as the Pinocchio model, fixed at the world origin, so the
 simulation world **is** the robot ``base`` frame.  The jaw phantom is a separate body whose
-pose is set kinematically every step from a :class:`robot.sim.jaw_motion.JawMotion`
-(``T_base_jaw(t) = T_base_jaw0 · T_jaw0_jaw(t)``).  Neither body has collisions with the
+pose is set kinematically every step from a :class:`navigation.patient_motion.JawMotion`
+(``T_base_jaw(t) = T_base_jaw0 · T_world_jaw(t)``, the motion's world being the jaw's rest
+frame).  Neither body has collisions with the
 other (the drill enters the bone; cutting forces are not modelled).
 
 Three ways to drive the joints (``mode``):
@@ -33,10 +34,10 @@ import pybullet as p
 from numpy.typing import ArrayLike
 
 import urdf as urdf_pkg
+from navigation.patient_motion import JawMotion, StaticJaw
 from planning.errors import InputError
 from planning.se3 import Array, invert, make_transform
 from robot.backend import JointState, RobotBackend
-from robot.sim.jaw_motion import JawMotion, StaticJaw
 from robot.sim.layout import Layout, default_layout
 
 _MOVABLE = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
@@ -103,6 +104,10 @@ class World:
         if not (np.isfinite(dt) and 0 < dt <= 0.01):
             raise InputError(field="dt", value=dt, expected="in (0, 0.01] s")
         self.layout = layout or default_layout()
+        if jaw_motion is not None and not isinstance(jaw_motion, JawMotion):
+            raise InputError(
+                field="jaw_motion", value=type(jaw_motion).__name__, expected="a JawMotion"
+            )
         self.jaw_motion = jaw_motion or StaticJaw()
         self.mode = mode
         self.dt = float(dt)
@@ -240,13 +245,13 @@ class World:
         """Mark the jaw's pose out of date; it is computed on demand (:attr:`T_base_jaw`) and
         the PyBullet body is moved before any query of its links (:meth:`jaw_pose`) — the
         jaw has no collision with the arm, so nothing in the physics step depends on it."""
-        self._jaw_t = None if not isinstance(self.jaw_motion, StaticJaw) else self._jaw_t
+        self._jaw_t = None
 
     @property
     def T_base_jaw(self) -> Array:
         """TRUE pose of the jaw in ``base`` now (4×4; a new array whenever it changes)."""
         if self._jaw_t != self.t:
-            self._T_base_jaw = self.layout.T_base_jaw @ self.jaw_motion.displacement(self.t)
+            self._T_base_jaw = self.layout.T_base_jaw @ self.jaw_motion.T_world_jaw(self.t)
             self._jaw_t = self.t
         return self._T_base_jaw
 

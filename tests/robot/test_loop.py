@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
+from navigation.patient_motion import Breathing, CompositeMotion, Drift
 from planning.errors import InputError
 from planning.se3 import frame_from_z, from_rotvec, invert
 from robot.controller import make_drill_qp
 from robot.loop import AxisEstimate, AxisSource, DrillLoop, GroundTruthAxis, LinearFeed
 from robot.model import RobotModel
-from robot.sim.jaw_motion import Breathing, CompositeMotion, Drift
 from robot.sim.world import PyBulletBackend, World
 from robot.supervisor import State, Supervisor, SupervisorConfig
 
@@ -36,7 +36,9 @@ def make_loop(world, source, feed=5e-3):
 def test_full_cycle_on_a_moving_jaw():
     """approach → align → drill → dwell → retract → done; the TRUE tip path, in the jaw
     frame, stays on the planned axis and never passes the planned depth."""
-    motion = CompositeMotion(Drift((1e-4, -5e-5, 0.0)), Breathing((0.0, 0.0, 3e-4), period=3.0))
+    motion = CompositeMotion(
+        Drift((1e-4, -5e-5, 0.0)), Breathing((0.0, 0.0, 3e-4), frequency=1 / 3)
+    )
     with World(jaw_motion=motion) as world:
         world.reset_joints(world.layout.q_ready + np.array([0.02, -0.02, 0, 0.02, 0.03, -0.02, 0]))
         loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))

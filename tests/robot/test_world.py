@@ -6,34 +6,15 @@ import math
 import numpy as np
 import pytest
 
+from navigation.patient_motion import CompositeMotion, Drift, Jerk
 from planning.errors import GeometryError, InputError
 from planning.se3 import angle_between, frame_from_z, invert
 from robot.backend import RobotBackend
 from robot.controller import make_drill_qp
 from robot.model import RobotModel
-from robot.sim.jaw_motion import Breathing, CompositeMotion, Drift, Jerk, StaticJaw
 from robot.sim.layout import Q_READY, default_layout, look_at
 from robot.sim.world import PyBulletBackend, World, _pos_quat
 from robot.supervisor import Observation, State, Supervisor, SupervisorConfig
-
-
-def test_jaw_motions():
-    assert np.allclose(StaticJaw().displacement(3.0), np.eye(4))
-    d = Drift(velocity=(1e-4, 0, 0), angular_velocity=(0, 0, 1e-3), t_start=1.0)
-    assert np.allclose(d.displacement(0.5), np.eye(4))
-    assert np.allclose(d.displacement(3.0)[:3, 3], (2e-4, 0, 0))
-    b = Breathing(amplitude=(0, 0, 3e-4), period=4.0)
-    assert b.displacement(1.0)[2, 3] == pytest.approx(3e-4)
-    assert np.allclose(b.displacement(4.0), np.eye(4), atol=1e-12)
-    j = Jerk(t0=1.0, translation=(0, 1e-3, 0), duration=0.05)
-    assert j.displacement(0.99)[1, 3] == 0.0
-    assert j.displacement(1.025)[1, 3] == pytest.approx(5e-4)
-    assert j.displacement(2.0)[1, 3] == pytest.approx(1e-3)
-    c = CompositeMotion(d, j)
-    assert np.allclose(c.displacement(3.0), d.displacement(3.0) @ j.displacement(3.0))
-    assert c.displacement(3.0)[1, 3] == pytest.approx(1e-3, rel=1e-5)
-    with pytest.raises(InputError, match=r"Breathing\.period"):
-        Breathing(period=0.0)
 
 
 def test_quaternion_conversion_matches_pybullet():
@@ -68,6 +49,8 @@ def test_world_moves_the_jaw_and_reports_link_frames():
             world.jaw_pose("maxilla")
         with pytest.raises(InputError, match="mode"):
             World(mode="torque")
+        with pytest.raises(InputError, match="jaw_motion"):
+            World(jaw_motion="breathing")
 
 
 @pytest.mark.parametrize("mode", ["servo", "velocity", "kinematic"])
@@ -149,14 +132,3 @@ def test_stale_tracking_stops_the_arm_within_one_tick():
     after = depth[300:] - depth[299]  # travel after the hold command
     assert np.max(np.abs(after)) <= 1.5 * feed * world.dt  # ≤ one tick of feed
     assert abs(depth[-1] - depth[-2]) < 1e-8  # and still
-
-
-def test_fast_rodrigues_matches_se3():
-    from planning.se3 import from_rotvec as reference
-    from robot.sim.jaw_motion import from_rotvec
-
-    rng = np.random.default_rng(5)
-    for _ in range(20):
-        r, t = rng.normal(size=3), rng.normal(size=3)
-        assert np.allclose(from_rotvec(r, t), reference(r, t), atol=1e-12)
-    assert np.allclose(from_rotvec(np.zeros(3), np.ones(3))[:3, :3], np.eye(3))

@@ -26,6 +26,8 @@ name).  Rotation errors
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -129,7 +131,16 @@ def run_benchmark(
     poses = make_poses(rig, markers, frames, rng, max_tilt)
     ncfg = NeuralIdentifyConfig(monocular=False)
     res: dict[str, dict[str, list]] = {
-        k: {"ok": [], "wrong": [], "rot": [], "raw": [], "pos": [], "us": [], "cong_wrong": []}
+        k: {
+            "ok": [],
+            "wrong": [],
+            "hidden": [],
+            "rot": [],
+            "raw": [],
+            "pos": [],
+            "us": [],
+            "cong_wrong": [],
+        }
         for k in ("geometric", "neural", "monocular")
     }
     mono_depth, mono_lat, mono_sig, mono_amb = [], [], [], []
@@ -179,6 +190,7 @@ def run_benchmark(
                 continue
             r["ok"].append(right)
             r["wrong"].append(wrong)
+            r["hidden"].append(int(len(m.leds) - both.sum()))
             if m.name in posed:
                 Te = by[m.name].T_cam_marker
                 r["rot"].append(_rot_err(T[:3, :3], Te[:3, :3]))
@@ -201,6 +213,7 @@ def run_benchmark(
             continue
         r["ok"].append(posed == {m.name})
         r["wrong"].append(bool(posed - {m.name}))
+        r["hidden"].append(int(len(m.leds) - vis.visible_left.sum()))
         if m.name in posed:
             e = ests[m.name]
             Te = e.pose.T_cam_marker
@@ -219,6 +232,12 @@ def run_benchmark(
             "class_accuracy": float(np.mean(r["ok"])) if r["ok"] else float("nan"),
             "wrong_marker_rate": float(np.mean(r["wrong"])) if r["wrong"] else float("nan"),
             "frames": len(r["ok"]),
+        }
+        one = np.asarray(r["hidden"]) == 1
+        ok = np.asarray(r["ok"], dtype=bool)
+        out["one_led_hidden"] = {
+            "class_accuracy": float(ok[one].mean()) if one.any() else float("nan"),
+            "frames": int(one.sum()),
         }
         out.update(_rotation_block(r["rot"]))
         out["position_error_mm_median"] = _stats(r["pos"])["median"]
@@ -250,3 +269,61 @@ def run_benchmark(
         "geometric": block("geometric"),
         "monocular": mono,
     }
+
+
+def single_view_ambiguity(
+    recognizer,
+    camera,
+    n: int = 1000,
+    seed: int = 777,
+    bands_deg: Sequence[float] = (0.0, 30.0, 45.0, 60.0),
+) -> dict[str, Any]:
+    """One camera, one LED hidden: the network's class accuracy next to the maximum-likelihood
+    classifier's (:func:`navigation.neural.ambiguity.ml_confusion`) on the same held-out views,
+    and how many of those views are twinned (no recognizer can be sure of them).
+
+    ``n`` random views (:func:`~navigation.neural.dataset.marker_samples`, tilt ≤ 60°, 0.3–0.8
+    m, 0.03–0.3 px noise, no strays) of the recognizer's markers; the views congruent in 3-D
+    to another marker's are left out (no method, stereo included, can tell those).  Returns
+    ``views``, ``network_class_accuracy``, ``ml_class_accuracy`` (flat pose prior),
+    ``twinned_fraction`` (an alternative < 10× less likely), ``network_on_untwinned`` (network
+    accuracy on the other views) and the same per tilt band
+    ``by_tilt_deg`` (``"0-30"`` …, tilt of the LED normal from the line of sight [deg])."""
+    from navigation.neural.ambiguity import hypotheses, ml_confusion
+    from navigation.neural.dataset import marker_samples
+    from navigation.neural.recognizer import run_model
+
+    markers = recognizer.markers
+    s = marker_samples(markers, camera, np.random.default_rng(seed), n, hidden=1, strays=0)
+    s = s.subset(~s.congruent & (s.marker >= 0))
+    tilt = np.degrees(np.arccos(np.clip(-s.R_view_marker[:, 2, 2], -1.0, 1.0)))
+    right = run_model(recognizer.model, s.q, s.mask).class_prob.argmax(1) == s.cls
+    table = hypotheses(markers, int(s.mask.sum(1).max()))
+    readable = np.ones(len(s), dtype=bool)
+    twin = np.zeros(len(s), dtype=bool)
+    for i in range(len(s)):
+        m = s.mask[i]
+        if m.sum() != table.leds.shape[1]:
+            continue  # an LED lost at the image border: not this analysis
+        c = ml_confusion(
+            camera, markers, s.px[i][m], int(s.marker[i]), s.led[i][m], float(s.noise_px[i]),
+            table=table,
+        )  # fmt: skip
+        readable[i], twin[i] = not c.confused, c.twinned()
+
+    def figures(sel: Array) -> dict[str, Any]:
+        return {
+            "views": int(sel.sum()),
+            "network_class_accuracy": float(right[sel].mean()) if sel.any() else float("nan"),
+            "ml_class_accuracy": float(readable[sel].mean()) if sel.any() else float("nan"),
+            "twinned_fraction": float(twin[sel].mean()) if sel.any() else float("nan"),
+            "network_on_untwinned": (
+                float(right[sel & ~twin].mean()) if (sel & ~twin).any() else float("nan")
+            ),
+        }
+
+    out = figures(np.ones(len(s), dtype=bool))
+    out["by_tilt_deg"] = {
+        f"{lo:g}-{hi:g}": figures((tilt > lo) & (tilt <= hi)) for lo, hi in pairwise(bands_deg)
+    }
+    return out

@@ -3,10 +3,11 @@
 Held-out: seeds none of the training used (training draws from seeds ``s·7919 + epoch`` and the
 validation from ``10⁶ + s``).  "One LED hidden" views that are congruent to a view of another
 marker (5 of the 15, :func:`navigation.neural.dataset.congruent_views`) are left out: no method
-can tell those apart.  2-D identification is also limited by tilt: a strongly tilted 4-LED view
-is an affine image of other 4-LED views (three equally spaced collinear LEDs plus one), so the
-network's own accuracy is asserted up to 30° tilt and reported beyond; in stereo the SVD check
-settles those (:mod:`navigation.neural.identify`, see ``dentnav bench recognizer``).
+can tell those apart.  2-D identification is also limited by tilt: a tilted 4-LED view is close
+to an affine image of other 4-LED views (three equally spaced collinear LEDs plus one), so
+beyond 30° the network is measured against the maximum-likelihood analysis of
+:mod:`navigation.neural.ambiguity`; in stereo the SVD check settles those
+(:mod:`navigation.neural.identify`, see ``dentnav bench recognizer``).
 """
 
 import numpy as np
@@ -16,6 +17,7 @@ pytest.importorskip("torch")
 
 from navigation.camera import bumblebee2
 from navigation.markers import default_markers
+from navigation.neural.bench import run_benchmark, single_view_ambiguity
 from navigation.neural.dataset import marker_samples, stray_samples
 from navigation.neural.monocular import estimate_monocular, monocular_poses
 from navigation.neural.recognizer import NeuralRecognizer, evaluate_samples, run_model
@@ -43,17 +45,44 @@ def one_hidden(cam):
     return s.subset(~s.congruent & (s.marker >= 0))
 
 
-def test_class_accuracy_one_led_hidden(rec, one_hidden):
-    s = one_hidden
-    tilt = _tilt_deg(s)
-    near = evaluate_samples(rec.model, s.subset(tilt <= 30.0), 3)
-    allr = evaluate_samples(rec.model, s, 3)
+def test_class_accuracy_one_led_hidden(rec, cam):
+    """One camera, one LED hidden, held-out poses: ≥ 99 % up to 30° tilt.  Beyond, many views
+    are *twinned* (another marker's view explains the image within the noise, see
+    :mod:`navigation.neural.ambiguity`); there the network is held to the maximum-likelihood
+    classifier and, on the untwinned views, to 97 % (30–45°) and 90 % (45–60°)."""
+    out = single_view_ambiguity(rec, cam, n=1000, seed=777)
+    band = out["by_tilt_deg"]
     print(
-        f"one LED hidden: class accuracy {near['class_accuracy']:.4f} (tilt ≤ 30°, "
-        f"{near['samples']} views), {allr['class_accuracy']:.4f} (tilt ≤ 60°)"
+        "one LED hidden, one camera: "
+        + "; ".join(
+            f"{k}°: network {b['network_class_accuracy']:.3f} (untwinned "
+            f"{b['network_on_untwinned']:.3f}), ML {b['ml_class_accuracy']:.3f}, "
+            f"twinned {b['twinned_fraction']:.2f} of {b['views']}"
+            for k, b in band.items()
+        )
     )
-    assert near["class_accuracy"] >= 0.99
-    assert allr["class_accuracy"] >= 0.88
+    assert band["0-30"]["network_class_accuracy"] >= 0.99 and band["0-30"]["views"] >= 150
+    assert band["30-45"]["network_on_untwinned"] >= 0.97
+    assert band["45-60"]["network_on_untwinned"] >= 0.90
+    assert out["network_class_accuracy"] >= out["ml_class_accuracy"] - 0.01
+    assert 0.05 <= out["twinned_fraction"] <= 0.35  # the analysis sees the affine twins
+
+
+@pytest.mark.parametrize("stray", [0, 2])
+def test_stereo_one_led_hidden_up_to_60_deg(rec, stray):
+    """In stereo the SVD check on the triangulated LEDs settles the 2-D twins: ≥ 99 % with one
+    LED hidden (rendered frames, detected blobs, tilt ≤ 60°).  With 2 strays per image a stray
+    now and then merges with an LED spot and both recognizers lose that frame alike."""
+    frames = 300 if stray == 0 else 150
+    out = run_benchmark(
+        rec, frames=frames, seed=4242, stray=stray, hidden_fraction=1.0, max_tilt=np.radians(60.0)
+    )
+    nn, geo = out["neural"]["one_led_hidden"], out["geometric"]["one_led_hidden"]
+    print(f"stereo, one LED hidden, {stray} strays: neural {nn}, geometric {geo}")
+    assert nn["frames"] >= frames // 2 and out["neural"]["wrong_marker_rate"] == 0.0
+    assert nn["class_accuracy"] >= geo["class_accuracy"] - 0.01
+    if stray == 0:
+        assert nn["class_accuracy"] >= 0.99
 
 
 def test_full_markers_and_led_labels(rec, cam):

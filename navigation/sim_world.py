@@ -19,8 +19,9 @@ pose at ``t``) through the simulated camera.  Centroid noise: the per-pixel sens
 of :mod:`navigation.simcam` scatters spot centroids by only ~0.003 px, far below a real
 tracker's ~0.1 px (LED flicker, shimmer, vibration), so each LED's spot is jittered by
 ``centroid_noise_px`` independently in each camera — applied as the equivalent 3-D
-displacement (mean image shift ⟂ the ray, disparity change → depth ``δZ = −Z²·δd/(f·B)``,
-first order), which is what the triangulation sees.  Read noise (``read_noise`` gray
+displacement as a rectified triangulation makes it (``X`` from the left image's column, ``Y``
+from the mean row, disparity change → depth ``δZ = −Z²·δd/(f·B)``, first order: the depth
+noise lies along the ray from the baseline's midpoint), which is what the tracker sees.  Read noise (``read_noise`` gray
 levels) is added from a seeded bank of noise fields (the same statistics as per-frame
 draws, ~20× cheaper), so a frame renders in a few milliseconds.
 """
@@ -349,7 +350,9 @@ class SimWorld:
         B = self.rig.baseline
         e = self.rng.normal(0.0, s, (len(p), 4))  # (u_left, v_left, u_right, v_right) [px]
         Z = np.maximum(p[:, 2], 1e-3)
-        xn = p[:, 0] / Z + (e[:, 0] + e[:, 2]) / (2 * f)
+        # rectified triangulation: X from the left column, Z from the disparity, so the depth
+        # noise lies along the ray from the baseline's midpoint (as navigation.stereo's)
+        xn = p[:, 0] / Z + e[:, 0] / f
         yn = p[:, 1] / Z + (e[:, 1] + e[:, 3]) / (2 * f)
         Zj = Z - Z**2 / (f * B) * (e[:, 0] - e[:, 2])
         return np.column_stack([xn * Zj, yn * Zj, Zj])

@@ -36,6 +36,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from navigation.patient_motion import PatientMotion
+from navigation.pose_refine import RayNoise
 from planning.errors import DentnavError, InputError
 from planning.outcome import HoleDeviation, measure_hole
 from planning.phantom import Phantom, PhantomSpec, make_phantom
@@ -46,7 +47,6 @@ from robot.controller import make_drill_qp
 from robot.feed import RuckigFeed, TaskSpaceApproach
 from robot.handeye import HandEyeResult, calibrate_hand_eye
 from robot.loop import DrillLoop, TickLog
-from robot.marker_refine import RayNoise
 from robot.model import RobotModel
 from robot.reach import check_reachable
 from robot.sim.calibration import (

@@ -157,7 +157,7 @@ class TrackedAxis(AxisSource):
     point).  diagnostics: name → calibration of extra chains (never used for control).
     roles: (tool role, patient role) in the frames.  seed: the injected depth noise.
     noise: the camera's noise at a point in ``cam`` → ``(ray, (σ_lateral, σ_ray))``
-    (:class:`robot.marker_refine.RayNoise`), for the filter's ray split and jerk test.
+    (:class:`navigation.pose_refine.RayNoise`), for the filter's ray split and jerk test.
     """
 
     def __init__(

@@ -39,7 +39,6 @@ from navigation.simcam import SimCameraConfig, SimulatedStereoCamera
 from navigation.tracker import Tracker
 from planning.errors import InputError
 from planning.se3 import Array, invert
-from robot.marker_refine import refine_tracking
 from robot.tracked_axis import PoseFeed, TrackedFrame
 
 #: Padding [px] of the noise pool images (the random shift range).
@@ -200,9 +199,9 @@ class Occlusion(NamedTuple):
 class SimulatedPoseFeed(PoseFeed):
     """The camera in the loop: renders the markers at their TRUE poses in the PyBullet world at
     ``fps`` [Hz], tracks each frame with the real :class:`~navigation.tracker.Tracker` and
-    delivers it ``latency`` [s] after its exposure.  With ``refine_sigma_px`` (the centroid
-    noise [px]) each marker pose is re-fitted with the stereo camera's anisotropic noise
-    (:func:`robot.marker_refine.refine_tracking`); ``None`` keeps the tracker's SVD poses.
+    delivers it ``latency`` [s] after its exposure.  The tracker re-fits each marker pose with
+    the stereo camera's anisotropic noise (``TrackerConfig.refine_poses``,
+    :mod:`navigation.pose_refine`).
     ``worker``: a :class:`~robot.sim.camera_worker.CameraWorker` that renders and tracks in
     another process (the same frames; ``scene`` / ``tracker`` are then unused).
 
@@ -223,7 +222,6 @@ class SimulatedPoseFeed(PoseFeed):
         latency: float = 0.02,
         occlusions: Sequence[Occlusion] = (),
         stray: int = 0,
-        refine_sigma_px: float | None = 0.1,
         worker: Any = None,
     ) -> None:
         if not (math.isfinite(fps) and 1.0 <= fps <= 1000.0):
@@ -237,9 +235,7 @@ class SimulatedPoseFeed(PoseFeed):
         self.fps, self.latency = float(fps), float(latency)
         self.occlusions = list(occlusions)
         self.stray = stray
-        self.refine_sigma_px = refine_sigma_px
         self.worker = worker
-        self._markers = list(tracker.markers)
         self._next = -math.inf
         self._queue: deque[tuple[float, TrackedFrame]] = deque()
         self.render_time = 0.0  # wall time spent rendering / tracking [s]
@@ -275,10 +271,7 @@ class SimulatedPoseFeed(PoseFeed):
         t0 = time.perf_counter()
         frame = self.scene.render(T_cam, t, occ or None, self.stray)
         t1 = time.perf_counter()
-        res = self.tracker.process(frame)
-        markers = res.markers
-        if self.refine_sigma_px:
-            markers = refine_tracking(res, self._markers, self.tracker.rig, self.refine_sigma_px)
+        markers = self.tracker.process(frame).markers
         self.track_time += time.perf_counter() - t1
         self.render_time += t1 - t0
         self.rendered += 1

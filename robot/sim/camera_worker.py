@@ -4,10 +4,10 @@ A real navigation system tracks in its own thread while the 1 kHz control loop r
 reaches the controller ``latency`` after its exposure.  :class:`CameraWorker` does the same for
 the simulation: the control process computes the TRUE marker poses at each exposure (from
 PyBullet) and sends them to a worker process, which renders the stereo images
-(:class:`~robot.sim.camera.LoopCamera`), tracks them (:class:`~navigation.tracker.Tracker`)
-and refines the poses (:func:`robot.marker_refine.refine_tracking`); the control process
-collects the poses when the frame is due — blocking if the worker is late, so the result does
-not depend on the timing: the same seed gives the same frames as rendering in-process (the
+(:class:`~robot.sim.camera.LoopCamera`) and tracks them (:class:`~navigation.tracker.Tracker`,
+which re-fits the poses with the stereo noise, :mod:`navigation.pose_refine`); the control
+process collects the poses when the frame is due — blocking if the worker is late, so the
+result does not depend on the timing: the same seed gives the same frames as rendering in-process (the
 camera's random draws happen in the same order).
 
 On two cores this takes the ~3 ms per frame of rendering and tracking off the control loop.
@@ -29,7 +29,6 @@ from planning.se3 import Array
 
 
 def _serve(conn, payload: dict[str, Any]) -> None:  # pragma: no cover - runs in the worker
-    from robot.marker_refine import refine_tracking
     from robot.sim.camera import LoopCamera, MarkerScene
 
     camera = LoopCamera(
@@ -37,8 +36,6 @@ def _serve(conn, payload: dict[str, Any]) -> None:  # pragma: no cover - runs in
     )
     scene = MarkerScene(camera, payload["markers"])
     tracker = Tracker(payload["rig"], list(payload["markers"].values()), payload["tracker"])
-    markers = list(tracker.markers)
-    sigma = payload["refine_sigma_px"]
     names = payload["names"]
     while True:
         msg = conn.recv()
@@ -48,10 +45,7 @@ def _serve(conn, payload: dict[str, Any]) -> None:  # pragma: no cover - runs in
         t0 = time.perf_counter()
         frame = scene.render(T_cam, t, occ, stray)
         t1 = time.perf_counter()
-        res = tracker.process(frame)
-        poses = res.markers
-        if sigma:
-            poses = refine_tracking(res, markers, tracker.rig, sigma)
+        poses = tracker.process(frame).markers
         out = {role: poses[name] for role, name in names.items()}
         conn.send((fid, out, t1 - t0, time.perf_counter() - t1))
     conn.close()
@@ -69,7 +63,6 @@ class CameraWorker:
         seed: int = 0,
         centroid_noise_px: float = 0.1,
         tracker: TrackerConfig | None = None,
-        refine_sigma_px: float | None = 0.1,
     ) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
@@ -80,7 +73,6 @@ class CameraWorker:
             "seed": seed,
             "centroid_noise_px": centroid_noise_px,
             "tracker": tracker,
-            "refine_sigma_px": refine_sigma_px,
         }
         self._proc = ctx.Process(target=_serve, args=(child, payload), daemon=True)
         self._proc.start()

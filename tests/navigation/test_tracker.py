@@ -1,5 +1,6 @@
 """The tracker on simulated IR images: blobs → stereo → identification → poses."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -138,7 +139,9 @@ def _add_spot(img, x, y, sigma=1.2, peak=150.0):
 
 
 FACING = Rotation.from_euler("x", 180, degrees=True) * Rotation.from_euler("y", 15, degrees=True)
-NO_SUSPECT = TrackerConfig(suspect_elongation_delta=math.inf, suspect_elongation=math.inf)
+NO_SUSPECT = TrackerConfig(
+    suspect_elongation_delta=math.inf, suspect_elongation=math.inf, refine_poses=False
+)
 
 
 @pytest.mark.parametrize(("name", "led", "dx"), [("L", 4, 2.5), ("L", 4, -2.5), ("T", 2, 2.5)])
@@ -147,7 +150,9 @@ def test_stray_merged_with_an_led_spot(name, led, dx):
     overlapping one LED's spot in the right image shifts its centroid along the row, hence
     the LED's depth, and the rigid fit turns the marker about its other LEDs to follow.
     The merged spot is elongated, its left twin round: the point is suspect, and the marker
-    is posed without it (partial) or, for the L's foot (its only lever arm), not at all."""
+    is posed without it (partial) or, for the L's foot (its only lever arm), not at all.
+    (The SVD pose shows the failure; the noise-weighted refit, which trusts depth less,
+    shrinks it ≈ 5× but does not remove it.)"""
     m = next(x for x in MARKERS if x.name == name)
     T = se3.make_transform(FACING, (-0.03, 0.02, 0.55))
     leds = se3.apply(T, m.leds)
@@ -159,7 +164,12 @@ def test_stray_merged_with_an_led_spot(name, led, dx):
     # without the check: the wrong pose comes out as ok
     bad = Tracker(RIG, MARKERS, NO_SUSPECT).process(merged).markers[name]
     assert bad.status is MarkerStatus.OK
-    assert np.degrees(se3.rotation_distance(bad.T_cam_marker, T)) > 1.5
+    err_svd = se3.rotation_distance(bad.T_cam_marker, T)
+    assert np.degrees(err_svd) > 1.5
+    cfg = dataclasses.replace(NO_SUSPECT, refine_poses=True)
+    refit = Tracker(RIG, MARKERS, cfg).process(merged).markers[name]
+    assert refit.status is MarkerStatus.OK
+    assert se3.rotation_distance(refit.T_cam_marker, T) < 0.3 * err_svd
     res = Tracker(RIG, MARKERS).process(merged)
     mp = res.markers[name]
     if name == "L":

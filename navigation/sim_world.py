@@ -21,9 +21,12 @@ tracker's ~0.1 px (LED flicker, shimmer, vibration), so each LED's spot is jitte
 ``centroid_noise_px`` independently in each camera — applied as the equivalent 3-D
 displacement as a rectified triangulation makes it (``X`` from the left image's column, ``Y``
 from the mean row, disparity change → depth ``δZ = −Z²·δd/(f·B)``, first order: the depth
-noise lies along the ray from the baseline's midpoint), which is what the tracker sees.  Read noise (``read_noise`` gray
-levels) is added from a seeded bank of noise fields (the same statistics as per-frame
-draws, ~20× cheaper), so a frame renders in a few milliseconds.
+noise lies along the ray from the baseline's midpoint), which is what the tracker sees.  The sensor
+(background, shot noise, ``read_noise`` gray levels of read noise, quantisation) is the
+simulated camera's, with the closed-loop options the robot scene uses too
+(:meth:`SimCameraConfig.realtime <navigation.simcam.SimCameraConfig.realtime>`: read noise
+from a pool of pre-drawn fields, the fresh path's per-frame statistics), so a frame renders
+in about a millisecond.
 """
 
 from __future__ import annotations
@@ -31,7 +34,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
@@ -60,10 +62,6 @@ DIGITIZER_MARKER_IN_TIP = np.array([0.0, -0.020, -0.100])
 PATIENT_OFFSET_CAM = np.array([-0.080, 0.045, 0.0])
 #: The pivot-calibration divot relative to the planned entry, in the rest ``cam`` [m].
 DIVOT_OFFSET_CAM = np.array([0.030, 0.0, -0.010])
-#: Seeded read-noise fields kept per world.
-NOISE_BANK = 3
-#: Margin [px] of the bank's fields around the image size (random windows).
-BANK_PAD = 64
 
 
 def _facing(p_cam: Array) -> Array:
@@ -82,15 +80,14 @@ def _working_R_cam_tip(axis_cam: Array) -> Array:
 class SimWorld:
     """A simulated operating field (module docstring).  Poses [m]; ``T_a_b`` = b in a.
 
-    rig, camera: the stereo rig and its simulated camera (its own seeded noise).
+    rig, camera: the stereo rig and its simulated camera (its own seeded sensor noise).
     markers: role (``tool``, ``patient``, ``digitizer``) → marker geometry.
     phantom: CT volume + plan; ``ct`` = the jaw frame.
     T_cam_jaw0: the rest pose of ``ct`` in ``cam``.
     motion: the jaw's motion about its rest pose.
     T_ct_patient, T_tool_tip, T_digitizer_dtip: TRUE registration / tip calibrations.
     centroid_noise_px: per-camera LED centroid jitter σ [px] (0 = none).
-    read_noise: sensor read noise σ [gray levels] (0 = none).
-    seed: seeds the jitter and the read noise (the camera has its own seed).
+    seed: seeds the jitter (the camera has its own seed).
     """
 
     rig: StereoRig
@@ -103,10 +100,8 @@ class SimWorld:
     T_tool_tip: Array
     T_digitizer_dtip: Array
     centroid_noise_px: float = 0.1
-    read_noise: float = 1.5
     seed: int = 0
     rng: np.random.Generator = field(init=False, repr=False)
-    _bank: np.ndarray | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         if not isinstance(self.rig, StereoRig):
@@ -136,10 +131,9 @@ class SimWorld:
             )
         for name in ("T_cam_jaw0", "T_ct_patient", "T_tool_tip", "T_digitizer_dtip"):
             setattr(self, name, se3.validate_transform(getattr(self, name), name))
-        for name in ("centroid_noise_px", "read_noise"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 5):
-                raise InputError(field=name, value=v, expected="0–5 (px / gray levels)")
+        v = self.centroid_noise_px
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 5):
+            raise InputError(field="centroid_noise_px", value=v, expected="0–5 px")
         self.rng = np.random.default_rng([int(self.seed), 0x5EED])
 
     # --- construction -------------------------------------------------------------------
@@ -157,15 +151,15 @@ class SimWorld:
         """The default world (module docstring) around ``phantom`` (default: the synthetic
         jaw phantom with its site-36 plan); the layout is fixed by the phantom's first
         implant.  ``motion`` defaults to :meth:`PatientMotion.still`; ``seed`` seeds the
-        camera, the jitter and the read noise."""
+        camera (``read_noise`` [gray levels] of read noise) and the jitter."""
         phantom = make_phantom() if phantom is None else phantom
         if not isinstance(phantom, Phantom):
             raise InputError(field="phantom", value=type(phantom).__name__, expected="a Phantom")
         implant = phantom.plan.implant()
         rig = bumblebee2()
-        # per-pixel noise as the bank + jitter; the camera's own per-pixel draws are off
+        # centroid jitter in 3-D here (_jitter); the camera's spots are drawn where they project
         camera = SimulatedStereoCamera(
-            rig, SimCameraConfig(read_noise=0.0, shot_noise=False), seed=seed
+            rig, SimCameraConfig.realtime(read_noise=read_noise), seed=seed
         )
         axis_cam = np.array([0.0, math.sin(AXIS_TILT), math.cos(AXIS_TILT)])
         # ct → cam: the implant axis onto axis_cam, the ct y (along the jaw) onto cam x
@@ -199,7 +193,6 @@ class SimWorld:
             T_tool_tip=tip_design(TOOL_MARKER_IN_TIP),
             T_digitizer_dtip=tip_design(DIGITIZER_MARKER_IN_TIP),
             centroid_noise_px=centroid_noise_px,
-            read_noise=read_noise,
             seed=seed,
         )
 
@@ -357,26 +350,6 @@ class SimWorld:
         Zj = Z - Z**2 / (f * B) * (e[:, 0] - e[:, 2])
         return np.column_stack([xn * Zj, yn * Zj, Zj])
 
-    def _read_noise(self, image: np.ndarray) -> np.ndarray:
-        """Add zero-mean read noise from the seeded bank (a random window of a larger field,
-        saturating at 0 and 255)."""
-        if self.read_noise <= 0:
-            return image
-        h, w = image.shape
-        if self._bank is None:
-            field_ = np.rint(
-                self.read_noise * self.rng.standard_normal((NOISE_BANK, h + BANK_PAD, w + BANK_PAD))
-            )
-            # positive and negative parts as uint8 planes for saturating adds
-            self._bank = np.stack(
-                [np.clip(field_, 0, 255), np.clip(-field_, 0, 255)], axis=1
-            ).astype(np.uint8)
-        k = int(self.rng.integers(NOISE_BANK))
-        dy, dx = (int(v) for v in self.rng.integers(0, BANK_PAD, 2))
-        pos = self._bank[k, 0, dy : dy + h, dx : dx + w]
-        neg = self._bank[k, 1, dy : dy + h, dx : dx + w]
-        return cv2.subtract(cv2.add(image, pos), neg)
-
     def render(
         self,
         t: float,
@@ -396,11 +369,7 @@ class SimWorld:
         if with_patient and "patient" not in poses:
             poses = {"patient": self.T_cam_patient(t), **poses}
         leds, normals, hidden = self.leds(poses, occluded)
-        frame = self.camera.render(self._jitter(leds), normals, hidden, stray, t)
-        return StereoFrame(
-            self._read_noise(frame.left), self._read_noise(frame.right), frame.timestamp,
-            frame.index,
-        )  # fmt: skip
+        return self.camera.render(self._jitter(leds), normals, hidden, stray, t)
 
     def tracker(self, config: TrackerConfig | None = None) -> Tracker:
         """A tracker for this world's rig and markers (noise model from the jitter)."""

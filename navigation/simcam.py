@@ -1,25 +1,35 @@
 """Simulated IR stereo camera: the embedded default input of the tracker.
 
 Renders the left/right 8-bit images a stereo IR camera (the Bumblebee2 of paper III.B)
-would take of active LED markers:
+would take of active LED markers, for the tracker's tests, the freehand world
+(:mod:`navigation.sim_world`) and the robot scene (:mod:`robot.sim.camera`) alike:
 
 * each LED is a blurred spot, a Gaussian of ``σ² = σ_optics² + (f r_led / Z)²`` [px]
   (the LED's apparent size shrinks with distance; ≈ 1–3 px over 0.25–1 m), integrated
   over each pixel's area, with a flux ``∝ cos(θ)^p / range²`` (``θ`` = angle between the
-  LED's normal and the direction to the camera);
+  LED's normal and the direction to the camera) — :mod:`navigation.sim_spots`;
 * LEDs emit in a cone (half-angle ``emission_half_angle_deg``): an LED facing away from a
   camera is not drawn in that camera's image;
+* optional centroid noise: each LED's spot centre displaced by ``centroid_noise_px`` per
+  axis, independently in each image (LED shape, pixel response, lens imperfections; the
+  pixel noise alone scatters a bright spot's centroid by only ≈ 0.01 px);
 * a background level, Gaussian read noise and optional shot noise, 8-bit quantisation
-  and saturation at 255;
+  and saturation at 255 — :mod:`navigation.sim_sensor`;
 * optional stray reflections (random, possibly elongated spots independently per image,
   or reflective 3D points seen by both cameras) and occlusion of chosen LEDs.
 
-Spots are drawn only in a small window around each centre, all spots at once
-(vectorised), so a frame costs a few milliseconds.  Everything is seeded
-(:class:`numpy.random.Generator`), hence deterministic.
+Spots are computed only in small windows around their centres, as sparse pixel lists.  The
+read noise is either drawn fresh for the whole frame (``noise_pool = 0``, the default and the
+exact model, ≈ 10 ms a stereo frame) or taken from a pool of pre-drawn fields
+(``noise_pool ≥ 1``, :meth:`SimCameraConfig.realtime`, ≈ 1 ms): only the lit pixels are
+then computed.  The two paths draw the spots identically — with the read noise off they give
+bit-identical images — and the pooled path's pixel noise has the fresh path's per-frame
+statistics (:mod:`navigation.sim_sensor`), so detected spot centroids differ between them
+only by the per-frame pixel noise (≈ 0.01 px; ``tests/navigation/test_sim_render.py``).
+Everything is seeded (:class:`numpy.random.Generator`), hence deterministic.
 
 Also renders chessboard pairs for the stereo calibration (:meth:`render_chessboard`,
-drawn by :mod:`navigation.simboard`).
+drawn by :mod:`navigation.simboard`, always with fresh noise).
 """
 
 from __future__ import annotations
@@ -27,18 +37,22 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import ndtr
 
-from navigation.camera import PinholeCamera, StereoRig
+from navigation.camera import StereoRig
 from navigation.frames import FrameSource, StereoFrame
+from navigation.sim_sensor import SimSensor
+from navigation.sim_spots import led_spots, merge, round_spots, stray_spots
 from navigation.simboard import board_image, chessboard_poses, pixel_rays
 from planning.errors import InputError, ShapeError
 from planning.se3 import Array, as_array, validate_transform
+
+#: Read-noise fields per camera of :meth:`SimCameraConfig.realtime`.
+REALTIME_NOISE_POOL = 6
 
 
 @dataclass(frozen=True)
@@ -61,6 +75,11 @@ class SimCameraConfig:
     stray_elongation: range of the major/minor axis ratio of stray reflections.
     stray_peak: range of the peak brightness of stray reflections [gray levels].
     stray_point_flux_1m: flux of a reflective 3D point at 1 m (``stray_points_cam``).
+    centroid_noise_px: σ [px] per axis of each LED spot centre's displacement, drawn
+        independently per image and frame (0 = none; ghost points are not displaced).
+    noise_pool: read-noise fields pre-drawn per camera (0 = a fresh field every frame, the
+        exact model; ≥ 1 = a random window of one of them, the fast path,
+        :mod:`navigation.sim_sensor`).
     """
 
     background: float = 8.0
@@ -77,6 +96,15 @@ class SimCameraConfig:
     stray_elongation: tuple[float, float] = (1.0, 3.0)
     stray_peak: tuple[float, float] = (70.0, 300.0)
     stray_point_flux_1m: float = 1500.0
+    centroid_noise_px: float = 0.0
+    noise_pool: int = 0
+
+    @classmethod
+    def realtime(cls, **changes: Any) -> SimCameraConfig:
+        """The closed-loop options of the simulated worlds (freehand and robot): the read
+        noise from a pool of :data:`REALTIME_NOISE_POOL` fields; ``changes`` override any
+        field."""
+        return cls(**{"noise_pool": REALTIME_NOISE_POOL, **changes})
 
     def __post_init__(self) -> None:
         for name in ("background", "read_noise", "optics_sigma_px", "led_radius_m"):
@@ -92,6 +120,13 @@ class SimCameraConfig:
                 field="emission_half_angle_deg",
                 value=self.emission_half_angle_deg,
                 expected="an angle in (0, 180] [deg]",
+            )
+        c = self.centroid_noise_px
+        if not (isinstance(c, (int, float)) and math.isfinite(c) and 0.0 <= c <= 5.0):
+            raise InputError(field="centroid_noise_px", value=c, expected="0–5 px")
+        if not (isinstance(self.noise_pool, (int, np.integer)) and self.noise_pool >= 0):
+            raise InputError(
+                field="noise_pool", value=self.noise_pool, expected="an integer ≥ 0 (fields)"
             )
         if self.optics_sigma_px <= 0 and self.led_radius_m <= 0:
             raise InputError(
@@ -137,6 +172,9 @@ class SimulatedStereoCamera:
         self.rng = np.random.default_rng(seed)
         self._rays: dict[str, Array] = {}
         self._frames = 0
+        self._sensors = tuple(
+            SimSensor(self.config, cam.width, cam.height, self.rng) for cam in (rig.left, rig.right)
+        )
 
     # --- LED geometry --------------------------------------------------------------------
 
@@ -148,31 +186,12 @@ class SimulatedStereoCamera:
         ``drawn``: in front, facing the camera, not hidden, and the spot (±3σ) overlaps
         the image.
         """
-        cfg = self.config
         rig = self.rig
-        cam = rig.left if side == "left" else rig.right
         if side == "left":
-            p = leds
-            n = normals
-        else:
-            p = leds @ rig.R.T + rig.T
-            n = None if normals is None else normals @ rig.R.T
-        z = p[:, 2]
-        rng_ = np.linalg.norm(p, axis=1)
-        front = z > 1e-3
-        px = cam.project(p, allow_behind=True)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            if n is None:
-                cos_t = np.ones(p.shape[0])
-            else:
-                cos_t = -(n * p).sum(axis=1) / (np.linalg.norm(n, axis=1) * rng_)
-        facing = cos_t >= math.cos(math.radians(cfg.emission_half_angle_deg))
-        zs = np.where(front, z, 1.0)
-        sigma = np.sqrt(cfg.optics_sigma_px**2 + (cam.fx * cfg.led_radius_m / zs) ** 2)
-        drawn = front & facing & ~hidden & _near_image(px, cam, 3.0 * sigma)
-        flux = cfg.led_flux_1m * np.clip(cos_t, 0.0, 1.0) ** cfg.emission_exponent
-        flux = flux / np.where(front, rng_, 1.0) ** 2
-        return px, drawn, sigma, flux
+            return led_spots(rig.left, self.config, leds, normals, hidden)
+        p = leds @ rig.R.T + rig.T
+        n = None if normals is None else normals @ rig.R.T
+        return led_spots(rig.right, self.config, p, n, hidden)
 
     def render_points(
         self,
@@ -253,68 +272,31 @@ class SimulatedStereoCamera:
             raise InputError(field="stray", value=stray, expected="an integer ≥ 0")
         leds, normals, hidden = self._scene(leds_cam, normals_cam, occluded)
         extra = None if stray_points_cam is None else _points(stray_points_cam, "stray_points_cam")
+        cfg, rng = self.config, self.rng
         images = []
         for k, side in enumerate(("left", "right")):
             cam = self.rig.left if side == "left" else self.rig.right
             px, vis, sig, flux = self._camera_view(side, leds, normals, hidden[:, k])
             centers, sigmas, fluxes = [px[vis]], [sig[vis]], [flux[vis]]
+            if cfg.centroid_noise_px > 0 and len(centers[0]):
+                centers[0] = centers[0] + rng.normal(0.0, cfg.centroid_noise_px, centers[0].shape)
             if extra is not None and extra.shape[0]:
                 epx, evis, esig, eflux = self._camera_view(
                     side, extra, None, np.zeros(extra.shape[0], bool)
                 )
-                scale = self.config.stray_point_flux_1m / self.config.led_flux_1m
                 centers.append(epx[evis])
                 sigmas.append(esig[evis])
-                fluxes.append(eflux[evis] * scale)
-            signal = np.zeros(cam.height * cam.width)
-            _add_round_spots(
-                signal, cam, np.concatenate(centers), np.concatenate(sigmas), np.concatenate(fluxes)
-            )
+                fluxes.append(eflux[evis] * (cfg.stray_point_flux_1m / cfg.led_flux_1m))
+            spots = round_spots(
+                cam.width, cam.height,
+                np.concatenate(centers), np.concatenate(sigmas), np.concatenate(fluxes),
+            )  # fmt: skip
             if stray:
-                self._add_strays(signal, cam, int(stray))
-            images.append(self._sensor(signal.reshape(cam.height, cam.width)))
+                spots = merge(spots, stray_spots(rng, cam.width, cam.height, int(stray), cfg))
+            images.append(self._sensors[k].expose(*spots, rng))
         i = self._frames if index is None else index
         self._frames += 1
         return StereoFrame(left=images[0], right=images[1], timestamp=timestamp, index=i)
-
-    def _add_strays(self, signal: Array, cam: PinholeCamera, count: int) -> None:
-        """Random reflections: anisotropic Gaussian spots anywhere in the image."""
-        cfg = self.config
-        rng = self.rng
-        u = rng.uniform(4.0, cam.width - 5.0, count)
-        v = rng.uniform(4.0, cam.height - 5.0, count)
-        s_min = rng.uniform(*cfg.stray_sigma_px, count)
-        s_maj = s_min * rng.uniform(*cfg.stray_elongation, count)
-        ang = rng.uniform(0.0, math.pi, count)
-        peak = rng.uniform(*cfg.stray_peak, count)
-        h = int(min(math.ceil(3.5 * float(s_maj.max())), 15))
-        k = np.arange(-h, h + 1, dtype=np.float64)
-        x0 = np.round(u)
-        y0 = np.round(v)
-        X = x0[:, None, None] + k[None, None, :]
-        Y = y0[:, None, None] + k[None, :, None]
-        dx = X - u[:, None, None]
-        dy = Y - v[:, None, None]
-        c, s = np.cos(ang)[:, None, None], np.sin(ang)[:, None, None]
-        a = (c * dx + s * dy) / s_maj[:, None, None]
-        b = (-s * dx + c * dy) / s_min[:, None, None]
-        val = peak[:, None, None] * np.exp(-0.5 * (a * a + b * b))
-        _accumulate(signal, cam, np.broadcast_to(X, val.shape), np.broadcast_to(Y, val.shape), val)
-
-    def _sensor(self, signal: Array) -> np.ndarray:
-        """Background, noise, quantisation and saturation."""
-        cfg = self.config
-        img = signal
-        if cfg.shot_noise:
-            pos = signal > 0
-            img = signal.copy()
-            img[pos] += np.sqrt(signal[pos] / cfg.electrons_per_level) * self.rng.standard_normal(
-                int(pos.sum())
-            )
-        img = img + cfg.background
-        if cfg.read_noise > 0:
-            img += cfg.read_noise * self.rng.standard_normal(signal.shape, dtype=np.float32)
-        return np.clip(np.rint(img), 0.0, min(cfg.saturation, 255.0)).astype(np.uint8)
 
     # --- chessboard ------------------------------------------------------------------------
 
@@ -365,47 +347,10 @@ class SimulatedStereoCamera:
             if blur_sigma_px > 0:
                 img = cv2.GaussianBlur(img, (0, 0), blur_sigma_px)
             sig = img - self.config.background
-            images.append(self._sensor(np.maximum(sig, 0.0)))
+            images.append(self._sensors[len(images)].expose_dense(np.maximum(sig, 0.0), self.rng))
         i = self._frames
         self._frames += 1
         return StereoFrame(left=images[0], right=images[1], timestamp=timestamp, index=i)
-
-
-def _near_image(px: Array, cam: PinholeCamera, margin: Array) -> np.ndarray:
-    """Spots whose centre is outside the image but within ``margin`` [px] of it."""
-    with np.errstate(invalid="ignore"):
-        return (
-            (px[:, 0] >= -0.5 - margin)
-            & (px[:, 0] <= cam.width - 0.5 + margin)
-            & (px[:, 1] >= -0.5 - margin)
-            & (px[:, 1] <= cam.height - 0.5 + margin)
-        )
-
-
-def _add_round_spots(
-    signal: Array, cam: PinholeCamera, centers: Array, sigmas: Array, fluxes: Array
-) -> None:
-    """Pixel-integrated isotropic Gaussians (separable erf), each in a small window."""
-    if centers.shape[0] == 0:
-        return
-    h = int(min(math.ceil(4.0 * float(sigmas.max())), 20))
-    k = np.arange(-h, h + 1, dtype=np.float64)
-    u, v = centers[:, 0], centers[:, 1]
-    xs = np.round(u)[:, None] + k[None, :]
-    ys = np.round(v)[:, None] + k[None, :]
-    sg = sigmas[:, None]
-    gx = ndtr((xs + 0.5 - u[:, None]) / sg) - ndtr((xs - 0.5 - u[:, None]) / sg)
-    gy = ndtr((ys + 0.5 - v[:, None]) / sg) - ndtr((ys - 0.5 - v[:, None]) / sg)
-    val = fluxes[:, None, None] * gy[:, :, None] * gx[:, None, :]
-    X = np.broadcast_to(xs[:, None, :], val.shape)
-    Y = np.broadcast_to(ys[:, :, None], val.shape)
-    _accumulate(signal, cam, X, Y, val)
-
-
-def _accumulate(signal: Array, cam: PinholeCamera, X: Array, Y: Array, val: Array) -> None:
-    inside = (X >= 0) & (X < cam.width) & (Y >= 0) & (Y < cam.height)
-    flat = (Y[inside] * cam.width + X[inside]).astype(np.intp)
-    signal += np.bincount(flat, weights=val[inside], minlength=signal.size)
 
 
 class SimulatedSource(FrameSource):
@@ -445,6 +390,7 @@ class SimulatedSource(FrameSource):
 
 
 __all__ = [
+    "REALTIME_NOISE_POOL",
     "SimCameraConfig",
     "SimulatedSource",
     "SimulatedStereoCamera",

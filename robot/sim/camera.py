@@ -1,23 +1,17 @@
 """The fixed stereo IR camera of the robot simulation: renders the LEDs the arm and the jaw carry.
 
-:class:`LoopCamera` is a :class:`navigation.simcam.SimulatedStereoCamera` (same optics, LED
-emission cone, spot model, read and shot noise, 8-bit quantisation) with two changes for the
-closed loop:
+:class:`LoopCamera` is the navigation layer's :class:`navigation.simcam.SimulatedStereoCamera`
+with the closed-loop options of both simulated worlds (:meth:`SimCameraConfig.realtime
+<navigation.simcam.SimCameraConfig.realtime>`: the read noise from a pool of pre-drawn fields,
+≈ 1 ms a stereo frame, the statistics of the exact path, :mod:`navigation.sim_sensor`) plus
+per-image **centroid noise**: every LED spot centre is displaced in each image independently by
+a Gaussian of ``centroid_noise_px`` [px] per axis before it is drawn, the stated 0.1 px of the
+tracking budget (the image noise alone gives ≈ 0.01 px on these bright spots).
 
-* **centroid noise** — every LED spot centre is displaced in each image independently by a
-  Gaussian of ``centroid_noise_px`` [px] per axis before it is drawn, the stated 0.1 px of the
-  tracking budget (the image noise alone gives ≈ 0.01 px on these bright spots; real centroid
-  errors also come from LED shape, pixel response and lens imperfections, which this lumps);
-* **speed at 60 Hz** — only the pixels of the spots are computed per frame: the dark
-  background with its read noise comes from a pool of pre-drawn noise images, picked at random
-  with a random shift (so a frame costs ≈ 0.3 ms instead of ≈ 10 ms; the background is
-  below the blob threshold either way, and the spot pixels get fresh shot noise and the pool's
-  read noise before quantisation, as in the parent).
-
-Stray reflections (``stray`` > 0) fall back to the parent's full-frame path.
-
-:class:`MarkerScene` places marker geometries (by role) at poses in ``cam`` and renders them,
-optionally occluding a role's LEDs.  Units: m, px, s.
+What is robot-specific stays here: :class:`MarkerScene` places marker geometries (by role) at
+poses in ``cam`` and renders them, optionally occluding a role's LEDs;
+:class:`SimulatedPoseFeed` exposes them at the camera rate and delivers the tracked poses after
+the latency, in-process or through :mod:`robot.sim.camera_worker`.  Units: m, px, s.
 """
 
 from __future__ import annotations
@@ -26,27 +20,26 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import ndtr
 
 from navigation.camera import StereoRig
 from navigation.frames import StereoFrame
 from navigation.markers import MarkerGeometry
-from navigation.simcam import SimCameraConfig, SimulatedStereoCamera
+from navigation.simcam import REALTIME_NOISE_POOL, SimCameraConfig, SimulatedStereoCamera
 from navigation.tracker import Tracker
 from planning.errors import InputError
 from planning.se3 import Array, invert
 from robot.tracked_axis import PoseFeed, TrackedFrame
 
-#: Padding [px] of the noise pool images (the random shift range).
-_POOL_PAD = 32
-
 
 class LoopCamera(SimulatedStereoCamera):
-    """See the module docstring.  ``pool`` = number of pre-drawn noise images per camera."""
+    """The robot scene's camera (module docstring): ``config`` (default
+    :meth:`SimCameraConfig.realtime`) with ``centroid_noise_px`` [px] and ``pool`` read-noise
+    fields per camera."""
 
     def __init__(
         self,
@@ -54,91 +47,13 @@ class LoopCamera(SimulatedStereoCamera):
         config: SimCameraConfig | None = None,
         seed: int = 0,
         centroid_noise_px: float = 0.1,
-        pool: int = 6,
+        pool: int = REALTIME_NOISE_POOL,
     ) -> None:
-        super().__init__(rig, config, seed)
-        if not (math.isfinite(centroid_noise_px) and 0.0 <= centroid_noise_px <= 5.0):
-            raise InputError(field="centroid_noise_px", value=centroid_noise_px, expected="0–5 px")
-        if not (isinstance(pool, int) and pool >= 1):
-            raise InputError(field="pool", value=pool, expected="an integer ≥ 1")
-        self.centroid_noise_px = float(centroid_noise_px)
-        cfg = self.config
-        w, h = rig.left.width, rig.left.height
-        shape = (pool, h + _POOL_PAD, w + _POOL_PAD)
-        self._pools = []
-        for _ in range(2):
-            f = np.full(shape, cfg.background, dtype=np.float32)
-            if cfg.read_noise > 0:
-                f += cfg.read_noise * self.rng.standard_normal(shape, dtype=np.float32)
-            q = np.clip(np.rint(f), 0, min(cfg.saturation, 255.0)).astype(np.uint8)
-            self._pools.append((f, q))
-
-    def render(
-        self,
-        leds_cam: ArrayLike,
-        normals_cam: ArrayLike | None = None,
-        occluded: ArrayLike | None = None,
-        stray: int = 0,
-        timestamp: float = 0.0,
-        *,
-        stray_points_cam: ArrayLike | None = None,
-        index: int | None = None,
-    ) -> StereoFrame:
-        """Render one frame (parameters as :meth:`SimulatedStereoCamera.render`)."""
-        if stray or stray_points_cam is not None:
-            return super().render(
-                leds_cam, normals_cam, occluded, stray, timestamp,
-                stray_points_cam=stray_points_cam, index=index,
-            )  # fmt: skip
-        leds, normals, hidden = self._scene(leds_cam, normals_cam, occluded)
-        cfg, rng = self.config, self.rng
-        images = []
-        for k, side in enumerate(("left", "right")):
-            cam = self.rig.left if side == "left" else self.rig.right
-            px, vis, sig, flux = self._camera_view(side, leds, normals, hidden[:, k])
-            centers, sigmas, fluxes = px[vis], sig[vis], flux[vis]
-            if self.centroid_noise_px > 0 and len(centers):
-                centers = centers + rng.normal(0.0, self.centroid_noise_px, centers.shape)
-            f_pool, q_pool = self._pools[k]
-            i = int(rng.integers(len(q_pool)))
-            dy, dx = (int(v) for v in rng.integers(0, _POOL_PAD, 2))
-            H, W = cam.height, cam.width
-            img = q_pool[i, dy : dy + H, dx : dx + W].copy()
-            if len(centers):
-                flat, val = _spot_pixels(cam.width, cam.height, centers, sigmas, fluxes)
-                if cfg.shot_noise:
-                    val = val + np.sqrt(val / cfg.electrons_per_level) * rng.standard_normal(
-                        len(val)
-                    )
-                yy, xx = np.divmod(flat, W)
-                val = val + f_pool[i, yy + dy, xx + dx]
-                img.ravel()[flat] = np.clip(np.rint(val), 0.0, min(cfg.saturation, 255.0))
-            images.append(img)
-        i = self._frames if index is None else index
-        self._frames += 1
-        return StereoFrame(left=images[0], right=images[1], timestamp=timestamp, index=i)
-
-
-def _spot_pixels(
-    width: int, height: int, centers: Array, sigmas: Array, fluxes: Array
-) -> tuple[np.ndarray, Array]:
-    """Pixel-integrated Gaussian spots (separable erf, as the parent) as sparse
-    ``(flat pixel index, summed signal)`` over the spots' windows."""
-    h = int(min(math.ceil(4.0 * float(sigmas.max())), 20))
-    k = np.arange(-h, h + 1, dtype=np.float64)
-    u, v = centers[:, 0], centers[:, 1]
-    xs = np.round(u)[:, None] + k[None, :]
-    ys = np.round(v)[:, None] + k[None, :]
-    sg = sigmas[:, None]
-    gx = ndtr((xs + 0.5 - u[:, None]) / sg) - ndtr((xs - 0.5 - u[:, None]) / sg)
-    gy = ndtr((ys + 0.5 - v[:, None]) / sg) - ndtr((ys - 0.5 - v[:, None]) / sg)
-    val = fluxes[:, None, None] * gy[:, :, None] * gx[:, None, :]
-    X = np.broadcast_to(xs[:, None, :], val.shape)
-    Y = np.broadcast_to(ys[:, :, None], val.shape)
-    inside = (X >= 0) & (X < width) & (Y >= 0) & (Y < height)
-    flat = (Y[inside] * width + X[inside]).astype(np.intp)
-    uniq, inv = np.unique(flat, return_inverse=True)
-    return uniq, np.bincount(inv, weights=val[inside], minlength=len(uniq))
+        base = config or SimCameraConfig.realtime()
+        super().__init__(
+            rig, replace(base, centroid_noise_px=centroid_noise_px, noise_pool=pool), seed
+        )
+        self.centroid_noise_px = self.config.centroid_noise_px
 
 
 class MarkerScene:

@@ -17,11 +17,10 @@ LEDs' emission cones in the working poses and in pivoting (±25°).
 :meth:`SimWorld.render` draws the given markers (and the patient marker, at the jaw's
 pose at ``t``) through the simulated camera.  Centroid noise: the per-pixel sensor noise
 of :mod:`navigation.simcam` scatters spot centroids by only ~0.003 px, far below a real
-tracker's ~0.1 px (LED flicker, shimmer, vibration), so each LED's spot is jittered by
-``centroid_noise_px`` independently in each camera — applied as the equivalent 3-D
-displacement as a rectified triangulation makes it (``X`` from the left image's column, ``Y``
-from the mean row, disparity change → depth ``δZ = −Z²·δd/(f·B)``, first order: the depth
-noise lies along the ray from the baseline's midpoint), which is what the tracker sees.  The sensor
+tracker's ~0.1 px (LED flicker, shimmer, vibration), so the camera displaces each LED's spot
+centre by ``centroid_noise_px`` independently in each image (``SimCameraConfig.
+centroid_noise_px``, as in the robot scene) — the detection and triangulation then see it
+as a real tracker would.  The sensor
 (background, shot noise, ``read_noise`` gray levels of read noise, quantisation) is the
 simulated camera's, with the closed-loop options the robot scene uses too
 (:meth:`SimCameraConfig.realtime <navigation.simcam.SimCameraConfig.realtime>`: read noise
@@ -32,7 +31,7 @@ in about a millisecond.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -86,8 +85,9 @@ class SimWorld:
     T_cam_jaw0: the rest pose of ``ct`` in ``cam``.
     motion: the jaw's motion about its rest pose.
     T_ct_patient, T_tool_tip, T_digitizer_dtip: TRUE registration / tip calibrations.
-    centroid_noise_px: per-camera LED centroid jitter σ [px] (0 = none).
-    seed: seeds the jitter (the camera has its own seed).
+    centroid_noise_px: per-image LED centroid noise σ [px] (0 = none): the camera's
+        ``config.centroid_noise_px``, which it must equal.
+    seed: the seed the world was made with (the camera's).
     """
 
     rig: StereoRig
@@ -101,7 +101,6 @@ class SimWorld:
     T_digitizer_dtip: Array
     centroid_noise_px: float = 0.1
     seed: int = 0
-    rng: np.random.Generator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.rig, StereoRig):
@@ -134,7 +133,11 @@ class SimWorld:
         v = self.centroid_noise_px
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 5):
             raise InputError(field="centroid_noise_px", value=v, expected="0–5 px")
-        self.rng = np.random.default_rng([int(self.seed), 0x5EED])
+        if not math.isclose(v, self.camera.config.centroid_noise_px, abs_tol=1e-12):
+            raise InputError(
+                field="centroid_noise_px", value=v,
+                expected=f"the camera's {self.camera.config.centroid_noise_px} px",
+            )  # fmt: skip
 
     # --- construction -------------------------------------------------------------------
 
@@ -151,15 +154,17 @@ class SimWorld:
         """The default world (module docstring) around ``phantom`` (default: the synthetic
         jaw phantom with its site-36 plan); the layout is fixed by the phantom's first
         implant.  ``motion`` defaults to :meth:`PatientMotion.still`; ``seed`` seeds the
-        camera (``read_noise`` [gray levels] of read noise) and the jitter."""
+        camera (``read_noise`` [gray levels] of read noise, ``centroid_noise_px`` [px] per
+        image)."""
         phantom = make_phantom() if phantom is None else phantom
         if not isinstance(phantom, Phantom):
             raise InputError(field="phantom", value=type(phantom).__name__, expected="a Phantom")
         implant = phantom.plan.implant()
         rig = bumblebee2()
-        # centroid jitter in 3-D here (_jitter); the camera's spots are drawn where they project
         camera = SimulatedStereoCamera(
-            rig, SimCameraConfig.realtime(read_noise=read_noise), seed=seed
+            rig,
+            SimCameraConfig.realtime(read_noise=read_noise, centroid_noise_px=centroid_noise_px),
+            seed=seed,
         )
         axis_cam = np.array([0.0, math.sin(AXIS_TILT), math.cos(AXIS_TILT)])
         # ct → cam: the implant axis onto axis_cam, the ct y (along the jaw) onto cam x
@@ -334,22 +339,6 @@ class SimWorld:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)
         return np.concatenate(pts), np.concatenate(nrm), np.concatenate(hid)
 
-    def _jitter(self, p: Array) -> Array:
-        """Per-camera centroid jitter as the equivalent 3-D displacement (module docstring)."""
-        s = self.centroid_noise_px
-        if s <= 0 or len(p) == 0:
-            return p
-        f = self.rig.left.fx
-        B = self.rig.baseline
-        e = self.rng.normal(0.0, s, (len(p), 4))  # (u_left, v_left, u_right, v_right) [px]
-        Z = np.maximum(p[:, 2], 1e-3)
-        # rectified triangulation: X from the left column, Z from the disparity, so the depth
-        # noise lies along the ray from the baseline's midpoint (as navigation.stereo's)
-        xn = p[:, 0] / Z + e[:, 0] / f
-        yn = p[:, 1] / Z + (e[:, 1] + e[:, 3]) / (2 * f)
-        Zj = Z - Z**2 / (f * B) * (e[:, 0] - e[:, 2])
-        return np.column_stack([xn * Zj, yn * Zj, Zj])
-
     def render(
         self,
         t: float,
@@ -369,10 +358,10 @@ class SimWorld:
         if with_patient and "patient" not in poses:
             poses = {"patient": self.T_cam_patient(t), **poses}
         leds, normals, hidden = self.leds(poses, occluded)
-        return self.camera.render(self._jitter(leds), normals, hidden, stray, t)
+        return self.camera.render(leds, normals, hidden, stray, t)
 
     def tracker(self, config: TrackerConfig | None = None) -> Tracker:
-        """A tracker for this world's rig and markers (noise model from the jitter)."""
+        """A tracker for this world's rig and markers (noise model from the centroid noise)."""
         cfg = config or TrackerConfig(centroid_noise_px=max(self.centroid_noise_px, 0.05))
         return Tracker(self.rig, list(self.markers.values()), cfg)
 

@@ -67,6 +67,12 @@ class TrackerConfig:
     epipolar_tol_px: largest row difference of a left/right pair in the rectified
         images [px].
     depth_range: plausible depths of a point ``(z_min, z_max)`` [m].
+    continuity_rel: the stereo matcher's disparity-continuity unit
+        (:func:`~navigation.stereo.match_and_triangulate`): tighter than the matcher's
+        generic 0.15, since a marker's LEDs lie within a few percent of their neighbours'
+        depth (a 40 mm marker tilted 45° at 0.5 m: ≈ 6 %).  With two LEDs of a tilted
+        marker on one image row, 0.15 let the centroid noise swap their matches in 2 of
+        830 freehand frames (a ghost pair ±17 % in disparity, the marker lost); 0.08 none.
     centroid_noise_px: expected centroid noise [px]; with the rig it sets the
         identification's triangulation noise model.
     identify: identification tolerances; its ``noise`` is replaced by the rig's.
@@ -95,6 +101,7 @@ class TrackerConfig:
     blob: BlobConfig = field(default_factory=BlobConfig)
     epipolar_tol_px: float = 1.5
     depth_range: tuple[float, float] = DEPTH_RANGE
+    continuity_rel: float = 0.08
     centroid_noise_px: float = 0.1
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)
     recognizer: str = "geometric"
@@ -119,6 +126,12 @@ class TrackerConfig:
                 field="TrackerConfig.epipolar_tol_px",
                 value=self.epipolar_tol_px,
                 expected="a positive tolerance [px]",
+            )
+        if not (np.isfinite(self.continuity_rel) and 0 < self.continuity_rel <= 1):
+            raise InputError(
+                field="TrackerConfig.continuity_rel",
+                value=self.continuity_rel,
+                expected="a relative disparity change in (0, 1]",
             )
         if not (np.isfinite(self.centroid_noise_px) and self.centroid_noise_px > 0):
             raise InputError(
@@ -253,7 +266,12 @@ class Tracker:
         cfg = self.config
         left, right = detect_blobs_pair(frame.left, frame.right, cfg.blob)
         points = match_and_triangulate(
-            self.rig, left, right, cfg.epipolar_tol_px, depth_range=cfg.depth_range
+            self.rig,
+            left,
+            right,
+            cfg.epipolar_tol_px,
+            depth_range=cfg.depth_range,
+            continuity_rel=cfg.continuity_rel,
         )
         names = [m.name for m in self.markers]
         # --- neural recognizer hook ---

@@ -92,30 +92,14 @@ def test_centroid_noise_sets_the_pose_scatter(phantom):
     assert quiet < 0.25 * noisy
 
 
-def test_jitter_matches_triangulating_noisy_pixels(phantom):
-    """The 3-D jitter has the covariance of triangulating pixels with ``centroid_noise_px`` of
-    noise in each image: depth noise along the ray from the baseline's midpoint."""
-    from navigation.stereo import triangulate
+def test_centroid_noise_is_the_cameras(phantom):
+    """The world's centroid noise is the camera's per-image spot noise; they cannot disagree."""
+    import dataclasses
 
-    w = SimWorld.default(seed=11, phantom=phantom, centroid_noise_px=0.1)
-    p = np.array([[0.05, -0.03, 0.55]])
-    J = np.array([w._jitter(p)[0] for _ in range(4000)]) - p[0]
-    pl, pr = w.rig.project(p)
-    rng = np.random.default_rng(12)
-    noisy = [
-        triangulate(w.rig, pl + rng.normal(0, 0.1, pl.shape), pr + rng.normal(0, 0.1, pr.shape))
-        .points[0]
-        for _ in range(4000)
-    ]  # fmt: skip
-    Tn = np.asarray(noisy) - p[0]
-    axis_j = np.linalg.eigh(np.cov(J.T))[1][:, -1]
-    axis_t = np.linalg.eigh(np.cov(Tn.T))[1][:, -1]
-    mid = p[0] - 0.5 * np.asarray(w.rig.right_center, dtype=float)
-    mid /= np.linalg.norm(mid)
-    assert abs(axis_j @ axis_t) > math.cos(math.radians(1.0))
-    assert abs(axis_j @ mid) > math.cos(math.radians(1.0))
-    sd_j, sd_t = np.sqrt(np.linalg.eigvalsh(np.cov(J.T))), np.sqrt(np.linalg.eigvalsh(np.cov(Tn.T)))
-    np.testing.assert_allclose(sd_j, sd_t, rtol=0.1)
+    w = SimWorld.default(seed=11, phantom=phantom, centroid_noise_px=0.07)
+    assert w.camera.config.centroid_noise_px == 0.07
+    with pytest.raises(InputError, match="centroid_noise_px"):
+        dataclasses.replace(w, centroid_noise_px=0.1)
 
 
 def test_occlusion_and_without_patient(world):

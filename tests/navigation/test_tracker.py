@@ -114,6 +114,8 @@ def test_bad_frames_and_config(tracker):
         Tracker(RIG, ["T"])
     with pytest.raises(InputError, match="epipolar_tol_px"):
         TrackerConfig(epipolar_tol_px=0.0)
+    with pytest.raises(InputError, match="continuity_rel"):
+        TrackerConfig(continuity_rel=0.0)
     with pytest.raises(InputError, match="centroid_noise_px"):
         TrackerConfig(centroid_noise_px=-1.0)
     with pytest.raises(InputError, match="suspect_elongation_delta"):
@@ -393,3 +395,37 @@ def test_reappearing_marker_needs_an_unambiguous_view():
     assert off.process(_single_l(pose(1), (0,), 1 / 48.0, cam)).markers["L"].status is (
         MarkerStatus.AMBIGUOUS
     )
+
+
+def test_two_leds_on_one_image_row_keep_their_matches():
+    """An L turned 45° about the vertical: its foot and corner LEDs (20 mm apart) share an
+    image row.  With 0.1 px centroid noise per image the epipolar cost cannot order them,
+    the disparity continuity must: at the tracker's ``continuity_rel`` the noise swaps the
+    pair (a ghost pair 12 % off in disparity, the marker lost) at least 5× less often than at
+    the matcher's generic 0.15."""
+    from navigation.stereo import match_and_triangulate
+
+    L = default_markers()[1]
+    R = Rotation.from_euler("y", math.radians(45.0)).as_matrix() @ np.diag([1.0, -1.0, -1.0])
+
+    def rows(y: float) -> np.ndarray:
+        pl = RIG.project(se3.apply(se3.make_transform(R, [0.0, y, 0.55]), L.leds))[0]
+        return RIG.rectify_pixels(pl, "left")[:, 1]
+
+    ys = np.linspace(-0.03, 0.03, 601)
+    y = ys[int(np.argmin([abs(rows(v)[3] - rows(v)[4]) for v in ys]))]
+    assert abs(rows(y)[3] - rows(y)[4]) < 0.02  # the same row
+    pl, pr = RIG.project(se3.apply(se3.make_transform(R, [0.0, y, 0.55]), L.leds))
+    rng = np.random.default_rng(9)
+    swaps = {}
+    for rel in (TrackerConfig().continuity_rel, 0.15):
+        n = 0
+        for _ in range(3000):
+            sp = match_and_triangulate(
+                RIG, pl + rng.normal(0, 0.1, pl.shape), pr + rng.normal(0, 0.1, pr.shape),
+                continuity_rel=rel,
+            )  # fmt: skip
+            n += not np.array_equal(sp.left_index, sp.right_index)
+        swaps[rel] = n
+    print(f"swapped matches in 3000 noisy pairs: {swaps}")
+    assert swaps[0.15] >= 10 and swaps[TrackerConfig().continuity_rel] * 5 <= swaps[0.15]

@@ -6,6 +6,13 @@ tree edge is at most ``f · gap / Z`` px; blobs closer than that gap are linked.
 than the network's input are split at their longest spanning-tree edge, and so can a cluster the
 network rejects (two markers side by side in the image), see
 :meth:`navigation.neural.recognizer.NeuralRecognizer.recognize`.
+
+The components of the "closer than the gap" graph: for the handful of blobs of one image
+(N ≤ :data:`MAX_DENSE`) by min-label propagation with pointer jumping (Shiloach–Vishkin style)
+on the dense adjacency matrix — a few vectorised passes, where
+:func:`scipy.sparse.csgraph.connected_components`'s input checks and sparse conversion cost
+~0.1–0.3 ms a call, more than the whole search; beyond, by scipy.  Both give the same
+clusters (tested).
 """
 
 from __future__ import annotations
@@ -21,6 +28,9 @@ from scipy.spatial.distance import pdist, squareform
 from navigation.neural.features import MAX_POINTS, MIN_POINTS
 from planning.errors import InputError
 from planning.se3 import Array, as_array
+
+#: Above this many blobs the components are left to scipy (the dense N × N matrix grows).
+MAX_DENSE = 200
 
 
 def marker_gap(markers: Sequence, max_hidden: int = 1) -> float:
@@ -62,21 +72,44 @@ def split_longest_edge(px: Array, index: Array) -> list[Array]:
     return [index[labels == lab] for lab in np.unique(labels)]
 
 
+def components(adjacency: Array) -> Array:
+    """Component label of each node of a symmetric boolean adjacency matrix (N, N) with a true
+    diagonal: the smallest node index of its component."""
+    n = len(adjacency)
+    label = np.arange(n)
+    while True:
+        new = np.where(adjacency, label[None, :], n).min(1)
+        new = new[new]  # pointer jumping: a node takes its label's label
+        if np.array_equal(new, label):
+            return label
+        label = new
+
+
 def cluster_blobs(
-    px: ArrayLike, gap_px: float, max_points: int = MAX_POINTS, min_points: int = MIN_POINTS
+    px: ArrayLike,
+    gap_px: float,
+    max_points: int = MAX_POINTS,
+    min_points: int = MIN_POINTS,
+    *,
+    dense: bool | None = None,
 ) -> list[Array]:
     """Single-linkage clusters of blob centroids ``px`` (N, 2) [px] linked below ``gap_px``.
 
     Returns index arrays into ``px`` (sorted, each with ``min_points`` to ``max_points``
     entries), largest clusters first; oversize clusters are split at their longest edge.
+    ``dense``: force the dense (True) or the scipy (False) components (default: dense for
+    N ≤ :data:`MAX_DENSE`).
     """
     px = as_array(px, (None, 2), "px")
     if not gap_px > 0:
         raise InputError(field="gap_px", value=gap_px, expected="a positive distance [px]")
     if len(px) < min_points:
         return []
-    d = squareform(pdist(px))
-    _, labels = connected_components(d <= gap_px, directed=False)
+    if len(px) <= MAX_DENSE if dense is None else dense:
+        diff = px[:, None, :] - px[None, :, :]
+        labels = components(np.sqrt((diff * diff).sum(-1)) <= gap_px)
+    else:
+        _, labels = connected_components(squareform(pdist(px)) <= gap_px, directed=False)
     todo = [np.flatnonzero(labels == lab) for lab in np.unique(labels)]
     out: list[Array] = []
     while todo:

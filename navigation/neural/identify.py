@@ -4,8 +4,9 @@ The network is the paper's alternative (III.B.2.b) to the geometric "physical me
 (:mod:`navigation.identify`): it identifies the markers in the 2-D blobs of each camera and
 labels every blob with its LED.  The labelled blobs carry over to the triangulated points
 through the stereo match (``StereoPoints.left_index`` / ``right_index``), and the pose is the
-exact SVD fit (Arun/Umeyama, :func:`navigation.rigid.rigid_fit`) on those LED↔point pairs,
-followed by one re-association of every LED to its nearest unused point and a refit.  So the
+exact SVD fit (Arun/Umeyama, :func:`navigation.rigid.rigid_fit`) on those LED↔point pairs
+(best assignment by :mod:`navigation.neural.refine`), followed by one re-association of every
+LED to its nearest unused point and a refit when that changes the pairs.  So the
 network decides *which* marker and *which* LED; the accuracy of the pose is the triangulation's,
 as for the geometric method.  A marker the network finds in one camera only, or whose blobs were
 not matched in stereo, gets a monocular PnP pose (:mod:`navigation.neural.monocular`) if
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from itertools import permutations
 from typing import NamedTuple
 
 import numpy as np
@@ -24,8 +24,12 @@ from numpy.typing import ArrayLike
 
 from navigation.marker_pose import MarkerPose, MarkerStatus
 from navigation.neural.features import MIN_POINTS
+from navigation.neural.framecache import FrameCache
 from navigation.neural.monocular import MonocularConfig, MonocularEstimate, monocular_poses
 from navigation.neural.recognizer import Candidate
+from navigation.neural.refine import MAX_ASSIGNMENTS as MAX_ASSIGNMENTS  # re-exported
+from navigation.neural.refine import collinear, refine
+from navigation.neural.refine import refine_labels as refine_labels  # re-exported
 from navigation.rigid import rigid_fit
 from planning.errors import GeometryError, InputError
 from planning.se3 import Array, as_array
@@ -72,53 +76,39 @@ class NeuralIdentification(NamedTuple):
 def _pairs(cand: Candidate, index_of_blob: dict[int, int]) -> tuple[Array, Array]:
     """(LED indices, point indices) of the candidate's labelled blobs that were triangulated."""
     leds, pts = [], []
-    for blob, led in zip(cand.indices, cand.leds):
-        if led >= 0 and int(blob) in index_of_blob:
-            leds.append(int(led))
-            pts.append(index_of_blob[int(blob)])
+    for blob, led in zip(cand.indices.tolist(), cand.leds.tolist()):
+        if led >= 0 and blob in index_of_blob:
+            leds.append(led)
+            pts.append(index_of_blob[blob])
     return np.asarray(leds, dtype=int), np.asarray(pts, dtype=int)
 
 
-def _verify(recognizer, cand: Candidate, index_of_blob, P: Array, taken, config, depth_noise):
-    """The SVD check of one proposal on the points not yet taken (``None``: it fails)."""
+def _verify(
+    recognizer, cand: Candidate, index_of_blob, P: Array, taken, config, depth_noise, memo=None
+):
+    """The SVD check of one proposal on the points not yet taken (``None``: it fails).
+
+    ``memo``: a dict of one frame (fixed ``P``, ``config``, ``depth_noise``); the check is a
+    pure function of the marker, its LED↔point pairs and the taken points, so a proposal of the
+    other camera (or of another drop level) with the same pairs reuses the answer."""
     leds, pts = _pairs(cand, index_of_blob)
     keep = np.array([p not in taken for p in pts], dtype=bool)
     if keep.sum() < MIN_POINTS:
         return None
+    key = (cand.name, tuple(leds[keep].tolist()), tuple(pts[keep].tolist()), frozenset(taken))
+    if memo is not None and key in memo:
+        return memo[key]
     marker = recognizer.marker(cand.name)
-    return fit_stereo(marker, P, leds[keep], pts[keep], taken, config, depth_noise)
+    res = fit_stereo(marker, P, leds[keep], pts[keep], taken, config, depth_noise)
+    if memo is not None:
+        memo[key] = res
+    return res
 
 
-#: Most LED assignments :func:`refine_labels` scores in one batch.
-MAX_ASSIGNMENTS = 5040
-
-
-def refine_labels(model: Array, pts: Array, leds: Array, normal=None) -> Array:
-    """The exact geometric refinement of the network's LED labels on triangulated points.
-
-    Every one-to-one assignment of the k points (k, 3) to the marker's LEDs ``model`` (n, 3) is
-    fitted in one batched SVD (:func:`navigation.identify.batch_rigid_fit`) and the one with the
-    lowest RMS — among non-collinear fits whose LEDs face the camera — replaces ``leds``.  A
-    strongly tilted 4-LED view can be read with two LEDs swapped by the network (three
-    collinear LEDs plus one are affine images of each other); in 3-D only one fits.  Skipped
-    (the network's labels kept) when there are more than ``MAX_ASSIGNMENTS`` assignments.
-    """
-    from navigation.identify import batch_rigid_fit
-
-    n, k = len(model), len(leds)
-    count = int(np.prod(np.arange(n - k + 1, n + 1)))
-    if k < 3 or count > MAX_ASSIGNMENTS:
-        return leds
-    perms = np.array(list(permutations(range(n), k)), dtype=int)
-    fit = batch_rigid_fit(model[perms], np.broadcast_to(pts, (len(perms), k, 3)))
-    ok = fit.sv[:, 1] > 1e-2 * fit.sv[:, 0]
-    if normal is not None:
-        n_cam = fit.R @ np.asarray(normal, dtype=np.float64)
-        ok &= np.all(-(pts @ n_cam.T).T / np.linalg.norm(pts, axis=1) > 0.0, axis=1)
-    if not ok.any():
-        return leds
-    best = int(np.argmin(np.where(ok, fit.rms, np.inf)))
-    return perms[best]
+#: Fewest blobs of a proposal, and the stray allowance of the cluster split: the defaults
+#: ``min_leds`` and ``max_drop`` of ``NeuralRecognizer.proposals``, which this module uses.
+MIN_LEDS_PROPOSED = 4
+SPLIT_MAX_DROP = 3
 
 
 def fit_stereo(
@@ -150,9 +140,8 @@ def rms_gate(config: NeuralIdentifyConfig, pts: Array, depth_noise: float | None
     if depth_noise is None:
         return config.max_rms
     z = float(np.mean(pts[:, 2]))
-    return float(
-        np.clip(config.rms_sigmas * z * z * depth_noise, config.min_rms_gate, config.max_rms)
-    )
+    gate = config.rms_sigmas * z * z * depth_noise  # clipped as np.clip does
+    return float(min(max(gate, config.min_rms_gate), config.max_rms))
 
 
 def _fit_once(
@@ -167,43 +156,54 @@ def _fit_once(
     model = np.asarray(marker.leds, dtype=np.float64)
     if len(leds) < config.min_leds:
         return None
-    leds = refine_labels(model, points[pts], leds, marker.normal)
-    try:
-        fit = rigid_fit(points[pts], model[leds])
-    except GeometryError:
-        return None
-    T = fit.T_a_b
-    # re-associate every LED to its nearest free point (catches blobs the network left out)
+    leds, T, rms = refine(model, points[pts], leds, marker.normal)
+    if T is None:
+        try:
+            fit = rigid_fit(points[pts], model[leds])
+        except GeometryError:
+            return None
+        T, rms = fit.T_a_b, fit.rms
+    elif collinear(model[leds]):
+        return None  # as rigid_fit would refuse these LEDs
+    # re-associate every LED to its nearest free point (catches blobs the network left out);
+    # the refinement's fit of these pairs (the same least squares as rigid_fit) is kept when
+    # the pairs do not change
     pred = model @ T[:3, :3].T + T[:3, 3]
     free = np.array([i for i in range(len(points)) if i not in taken], dtype=int)
     if len(free):
-        d = np.linalg.norm(pred[:, None] - points[free][None], axis=2)
+        diff = pred[:, None] - points[free][None]
+        d = np.sqrt((diff * diff).sum(2))
+        nearest = d.argmin(1)  # per LED: its nearest free point, at distance d_near
+        d_near = d[np.arange(len(d)), nearest]
+        free_list, tol = free.tolist(), config.reassociate_tol
         new_leds, new_pts, used = [], [], set()
-        for k in np.argsort(d.min(1)):
-            j = int(np.argmin(d[k]))
-            if d[k, j] <= config.reassociate_tol and int(free[j]) not in used:
-                new_leds.append(int(k))
-                new_pts.append(int(free[j]))
-                used.add(int(free[j]))
-        if len(new_leds) >= config.min_leds:
+        near_j, near_d = nearest.tolist(), d_near.tolist()
+        for k in np.argsort(d.min(1)).tolist():
+            j = near_j[k]
+            if near_d[k] <= tol and free_list[j] not in used:
+                new_leds.append(k)
+                new_pts.append(free_list[j])
+                used.add(free_list[j])
+        same = sorted(zip(new_leds, new_pts)) == sorted(zip(leds.tolist(), pts.tolist()))
+        if len(new_leds) >= config.min_leds and not same:
             leds, pts = np.asarray(new_leds), np.asarray(new_pts)
             try:
                 fit = rigid_fit(points[pts], model[leds])
             except GeometryError:
                 return None
-            T = fit.T_a_b
+            T, rms = fit.T_a_b, fit.rms
     sub = model[leds] - model[leds].mean(0)
     if np.linalg.svd(sub, compute_uv=False)[1] / np.sqrt(len(leds)) < config.min_spread / 2:
         return None
-    if fit.rms > rms_gate(config, points[pts], depth_noise):
+    if rms > rms_gate(config, points[pts], depth_noise):
         return None
     if marker.normal is not None:
         n_cam = T[:3, :3] @ np.asarray(marker.normal, dtype=np.float64)
         p = points[pts]
-        if np.any(-(p @ n_cam) / np.linalg.norm(p, axis=1) <= config.min_facing_cos):
+        if (-(p @ n_cam) / np.linalg.norm(p, axis=1) <= config.min_facing_cos).any():
             return None
     order = np.argsort(leds)
-    return T, fit.rms, leds[order], pts[order]
+    return T, float(rms), leds[order], pts[order]
 
 
 def identify_neural(
@@ -228,6 +228,13 @@ def identify_neural(
     where the 2-D views of two markers are alike (a strongly tilted 4-LED view) or a stray
     sits in the cluster, the 3-D geometry decides.  Markers still missing then get a monocular
     pose if ``config.monocular``.
+
+    Cost: one :class:`~navigation.neural.framecache.FrameCache` serves the frame — the whole
+    clusters of both images go through the network in one call, a blob subset is never
+    evaluated twice (re-clustering after a pose, the right image's search, the monocular
+    fallback reuse the readings), an SVD check with the same LED↔point pairs and taken points
+    is not repeated, and drop levels no cluster is large enough for are skipped.  The answer is
+    the same as without these shortcuts.
     """
     config = config or NeuralIdentifyConfig()
     left_px = as_array(left_px, (None, 2), "left_px")
@@ -246,28 +253,45 @@ def identify_neural(
     point_index: dict[str, tuple[int, ...]] = {}
     taken: set[int] = set()
     depth_noise = config.centroid_noise_px * np.sqrt(2.0) / (rig.left.fx * rig.baseline)
+    cache = FrameCache()  # clusters, network readings and SVD checks of this frame
+    memo = cache.memo  # the SVD checks of this frame
+    # the left image's whole clusters through the network with the right image's that share
+    # their forward pass: the right image is read whenever a marker is still missing
+    cache.prefetch(
+        recognizer, [(c[0], c[1]) for c in cams.values()], MIN_LEDS_PROPOSED, SPLIT_MAX_DROP
+    )
 
     def used_blobs(side: str) -> list[int]:
         return [b for b, i in maps[side].items() if i in taken]
+
+    def free_blobs(side: str, n: int) -> Array:  # = np.setdiff1d(np.arange(n), used_blobs(side))
+        keep = np.ones(n, dtype=bool)
+        keep[[b for b in used_blobs(side) if 0 <= b < n]] = False
+        return np.flatnonzero(keep)
 
     congruent: set[str] = set()  # verified only as a view another marker also shows
     for side, (cam, px, _) in cams.items():
         progress = True
         while progress:  # after each new pose the free blobs are re-clustered
             progress = False
+            todo = [n for n in wanted if n not in point_index]
+            free = free_blobs(side, len(px))
+            if not todo or len(free) < MIN_POINTS:
+                break
+            px_free = px[free]
+            groups = cache.clusters(recognizer, cam, px_free, None, SPLIT_MAX_DROP)
+            largest = max((len(c) for c in groups), default=0)
             for drop in range(config.max_drop + 1):  # full clusters first, then without strays
-                todo = [n for n in wanted if n not in point_index]
-                free = np.setdiff1d(np.arange(len(px)), used_blobs(side))
-                if not todo or len(free) < MIN_POINTS:
-                    break
+                if largest - drop < MIN_LEDS_PROPOSED:
+                    break  # no cluster keeps enough blobs at this or any deeper level
                 props = recognizer.proposals(
-                    cam, px[free], min_prob=config.min_class_prob, drops=(drop,)
+                    cam, px_free, min_prob=config.min_class_prob, drops=(drop,), cache=cache
                 )
                 for cand in props:
                     if cand.name not in todo or cand.name in point_index:
                         continue
                     cand = cand._replace(indices=free[cand.indices])
-                    res = _verify(recognizer, cand, maps[side], P, taken, config, depth_noise)
+                    res = _verify(recognizer, cand, maps[side], P, taken, config, depth_noise, memo)
                     if res is None:
                         continue
                     T, rms, used_leds, pidx = res
@@ -309,6 +333,7 @@ def identify_neural(
                 side,
                 timestamp,
                 used_blobs(side),
+                cache=cache,
             )
             for name, est in ests.items():
                 if name in mono and not est.pose.has_pose:

@@ -32,18 +32,18 @@ from typing import NamedTuple
 from navigation.neural._torch import require_torch
 from navigation.neural.features import MAX_POINTS
 
+# The constants live in the torch-free numpy twin of this network (one definition for both):
+# N_EDGE pair features, N_GLOBAL global features, WHITEN_EPS whitening regularisation (relative
+# to the trace), LOG_SCALE_REF typical log RMS radius of a cluster on the view plane, FLIP.
+from navigation.neural.npnet import FLIP as FLIP
+from navigation.neural.npnet import LOG_SCALE_REF as LOG_SCALE_REF
+from navigation.neural.npnet import N_EDGE as N_EDGE
+from navigation.neural.npnet import N_GLOBAL as N_GLOBAL
+from navigation.neural.npnet import WHITEN_EPS as WHITEN_EPS
+
 torch = require_torch()
 nn = torch.nn
 F = torch.nn.functional
-
-#: Number of rotation-invariant pair features.
-N_EDGE = 12
-#: Number of global (per-cluster) invariant features.
-N_GLOBAL = 3
-#: Regularisation of the whitening (relative to the trace; collinear LEDs stay finite).
-WHITEN_EPS = 0.02
-#: Typical log RMS radius of a cluster on the view plane (markers at 0.3–0.8 m), for centring.
-LOG_SCALE_REF = -3.2
 
 
 @dataclass(frozen=True)
@@ -64,10 +64,6 @@ class NetOutput(NamedTuple):
     slot_logits: torch.Tensor  #: (B, P, S + 1)
     R_view_marker: torch.Tensor  #: (B, 3, 3) one of the two flip-related rotations
     flip_logit: torch.Tensor  #: (B,) > 0: the true rotation is ``flip(R_view_marker)``
-
-
-#: The planar flip in the view frame: a reflection of the line of sight (see :func:`flip`).
-FLIP = (1.0, 1.0, -1.0)
 
 
 def flip(R: torch.Tensor) -> torch.Tensor:

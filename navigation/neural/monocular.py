@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from navigation.marker_pose import MarkerPose, MarkerStatus
+from navigation.neural.framecache import FrameCache
 from navigation.neural.recognizer import Candidate
 from planning.errors import InputError
 from planning.se3 import Array, as_array, compose, rotation_angle
@@ -352,9 +353,11 @@ def monocular_poses(
     camera_name: str = "left",
     timestamp: float = 0.0,
     exclude: Sequence[int] = (),
+    cache: FrameCache | None = None,
 ) -> dict[str, MonocularEstimate]:
     """Monocular estimates of the markers ``names`` (default: all the network's) among one
-    camera's blobs ``px`` (N, 2) [px], blobs ``exclude`` left out.
+    camera's blobs ``px`` (N, 2) [px], blobs ``exclude`` left out; ``cache``: the
+    :class:`~navigation.neural.framecache.FrameCache` of the frame, if any.
 
     The recognizer's proposals (:meth:`NeuralRecognizer.proposals`, subsets of clusters, most
     probable first) are verified by PnP in turn (:func:`estimate_monocular`: reprojection gate,
@@ -370,10 +373,12 @@ def monocular_poses(
         return out
     # verify the proposals (most probable first), then keep the verified ones with the most
     # LEDs and the lowest cost, a blob serving one marker
-    clusters = [frozenset(int(b) for b in free[c]) for c in recognizer.clusters(camera, px[free])]
+    cache = FrameCache() if cache is None else cache
+    groups = cache.clusters(recognizer, camera, px[free], None, 3)  # = proposals' split
+    clusters = [frozenset(int(b) for b in free[c]) for c in groups]
     verified: list[tuple[int, float, frozenset, MonocularEstimate]] = []
     tried: set[frozenset] = set()
-    for prop in recognizer.proposals(camera, px[free], min_leds=config.min_leds):
+    for prop in recognizer.proposals(camera, px[free], min_leds=config.min_leds, cache=cache):
         blobs = frozenset(int(b) for b in free[prop.indices])
         if blobs in tried:
             continue

@@ -24,6 +24,8 @@ from navigation.neural._torch import require_torch
 from navigation.neural.clusters import cluster_blobs, marker_gap, split_longest_edge
 from navigation.neural.congruence import congruent_partners
 from navigation.neural.features import MAX_POINTS, MIN_POINTS, rays_to_view
+from navigation.neural.framecache import FrameCache
+from navigation.neural.npnet import FLIP, NumpyNet, predict
 from planning.errors import InputError
 from planning.se3 import Array, as_array
 
@@ -62,7 +64,7 @@ class Candidate(NamedTuple):
 
     @property
     def n_leds(self) -> int:
-        return int(np.sum(self.leds >= 0))
+        return int(np.count_nonzero(self.leds >= 0))
 
 
 class NetArrays(NamedTuple):
@@ -75,8 +77,14 @@ class NetArrays(NamedTuple):
 def run_model(model, q: Array, mask: Array, batch: int = 2048) -> NetArrays:
     """Evaluate ``model`` on padded clusters (M, P, 2) without gradients → numpy arrays.
 
-    Clusters are processed in order of point count, each batch trimmed to its largest count
-    (the network's cost grows with the square of the padded size)."""
+    ``model``: the torch :class:`~navigation.neural.model.RecognizerNet` (the reference) or its
+    numpy copy :class:`~navigation.neural.npnet.NumpyNet` (the same function to float32
+    rounding, ~3× faster on the small clusters of a frame; needs no torch).  With torch,
+    clusters are processed in order of point count, each batch trimmed to its largest count
+    (the network's cost grows with the square of the padded size); with numpy, each group of
+    clusters of one size is computed unpadded (:func:`navigation.neural.npnet.predict`)."""
+    if isinstance(model, NumpyNet):
+        return NetArrays(*predict(model, q, mask, batch))
     torch = require_torch()
     from navigation.neural.model import FLIP
 
@@ -127,48 +135,6 @@ def slot_offsets(markers: Sequence) -> Array:
     return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
 
 
-def _angles_deg(R_true: Array, R_est: Array) -> Array:
-    rel = np.einsum("mji,mjk->mik", R_true, R_est)
-    return np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
-
-
-def _mean(x: Array) -> float:
-    return float(np.mean(x)) if np.size(x) else float("nan")
-
-
-def _pct(x: Array, q: float) -> float:
-    return float(np.percentile(x, q)) if np.size(x) else float("nan")
-
-
-def evaluate_samples(model, samples, n_markers: int) -> dict:
-    """Figures of ``model`` on labelled samples (:class:`~navigation.neural.dataset.Samples`):
-    class accuracy (marker clusters), unknown recall (unknown clusters), LED-label (slot)
-    accuracy, and on correctly classified marker clusters the raw rotation error [deg]
-    (median, p95), the error modulo the planar flip and how often the flip head is right."""
-    from navigation.neural.model import FLIP
-
-    arrays = run_model(model, samples.q, samples.mask)
-    pred = np.argmax(arrays.class_prob, 1)
-    cls = samples.cls
-    known = cls < n_markers
-    slot_pred = np.argmax(arrays.slot_logp, -1)
-    valid = samples.mask & known[:, None]
-    ang = _angles_deg(samples.R_view_marker, arrays.R_view_marker)
-    d = np.asarray(FLIP)
-    ang2 = _angles_deg(samples.R_view_marker, arrays.R_view_marker * d[:, None] * d[None, :])
-    ok = known & (pred == cls)
-    return {
-        "class_accuracy": _mean(pred[known] == cls[known]),
-        "unknown_recall": _mean(pred[~known] == n_markers),
-        "slot_accuracy": _mean(slot_pred[valid] == samples.slot[valid]),
-        "rotation_error_deg_median": _pct(ang[ok], 50),
-        "rotation_error_deg_p95": _pct(ang[ok], 95),
-        "rotation_error_modulo_flip_deg_median": _pct(np.minimum(ang, ang2)[ok], 50),
-        "flip_accuracy": _mean(ang[ok] <= ang2[ok]),
-        "samples": len(cls),
-    }
-
-
 class NeuralRecognizer:
     """The trained network with its marker classes.
 
@@ -180,11 +146,20 @@ class NeuralRecognizer:
     min_marker_prob: a cluster is a marker when the probabilities of the marker classes add
         up to at least this (else unknown); it is then read as the most probable marker, whose
         probability is the candidate's ``confidence`` (low when views are congruent).
+    backend: ``"numpy"`` (default) runs the network through a numpy copy of the weights
+        made here (:class:`~navigation.neural.npnet.NumpyNet`, the same outputs to float32
+        rounding, ~3× less per-call overhead; later changes to ``model``'s weights need a new
+        recognizer); ``"torch"`` runs ``model`` itself (the reference).  ``self.net`` is what
+        :meth:`classify` evaluates.
     """
 
-    def __init__(self, model, markers: Sequence, min_marker_prob: float = 0.5) -> None:
+    def __init__(
+        self, model, markers: Sequence, min_marker_prob: float = 0.5, backend: str = "numpy"
+    ) -> None:
         if not 0.0 < min_marker_prob < 1.0:
             raise InputError(field="min_marker_prob", value=min_marker_prob, expected="in (0, 1)")
+        if backend not in ("numpy", "torch"):
+            raise InputError(field="backend", value=backend, expected="'numpy' or 'torch'")
         if model.config.n_markers != len(markers):
             raise InputError(
                 field="markers",
@@ -192,8 +167,11 @@ class NeuralRecognizer:
                 expected=f"{model.config.n_markers} like the network",
             )
         self.model = model
+        self.backend = backend
+        self.net = NumpyNet.from_module(model) if backend == "numpy" else model
         self.markers = list(markers)
         self.names = [m.name for m in self.markers]
+        self._offsets = slot_offsets(self.markers)
         self.min_marker_prob = float(min_marker_prob)
         self.gap_m = marker_gap(self.markers)  #: blob linking distance [m] (1 LED hidden)
         self._partners = congruent_partners(self.markers)
@@ -202,12 +180,14 @@ class NeuralRecognizer:
         self.path: Path | None = None
 
     @classmethod
-    def load(cls, path: str | Path | None = None, min_marker_prob: float = 0.5) -> NeuralRecognizer:
+    def load(
+        cls, path: str | Path | None = None, min_marker_prob: float = 0.5, backend: str = "numpy"
+    ) -> NeuralRecognizer:
         """The recognizer of a weights file (default: the shipped one; see :mod:`.modelfile`)."""
         from navigation.neural.modelfile import load_weights
 
         loaded = load_weights(path)
-        rec = cls(loaded.model, loaded.markers, min_marker_prob)
+        rec = cls(loaded.model, loaded.markers, min_marker_prob, backend)
         rec.metadata = loaded.metadata
         rec.path = loaded.path
         return rec
@@ -250,66 +230,81 @@ class NeuralRecognizer:
                     expected="the geometry the network was trained on (retrain for new designs)",
                 )
 
-    def classify(self, camera, clusters_px: Sequence[ArrayLike]) -> list[Candidate]:
-        """Classify clusters given as distorted pixel arrays (each (n, 2), 3 ≤ n ≤ 12)."""
-        pts = [as_array(c, (None, 2), f"clusters_px[{i}]") for i, c in enumerate(clusters_px)]
-        for i, c in enumerate(pts):
-            if not MIN_POINTS <= len(c) <= MAX_POINTS:
-                raise InputError(
-                    field=f"clusters_px[{i}]",
-                    value=f"{len(c)} points",
-                    expected=f"{MIN_POINTS} to {MAX_POINTS} blob centroids",
-                )
+    def classify(
+        self, camera, clusters_px: Sequence[ArrayLike], *, check: bool = True
+    ) -> list[Candidate]:
+        """Classify clusters given as distorted pixel arrays (each (n, 2), 3 ≤ n ≤ 12).
+
+        ``check=False`` skips the validation of each cluster, for callers passing subsets of
+        an already checked blob array (float64 (n, 2), finite, 3 ≤ n ≤ 12)."""
+        if check:
+            pts = [as_array(c, (None, 2), f"clusters_px[{i}]") for i, c in enumerate(clusters_px)]
+            for i, c in enumerate(pts):
+                if not MIN_POINTS <= len(c) <= MAX_POINTS:
+                    raise InputError(
+                        field=f"clusters_px[{i}]",
+                        value=f"{len(c)} points",
+                        expected=f"{MIN_POINTS} to {MAX_POINTS} blob centroids",
+                    )
+        else:
+            pts = list(clusters_px)
         if not pts:
             return []
-        xy_all = np.asarray(camera.normalize(np.concatenate(pts)), dtype=np.float64)
-        rays_list, start = [], 0
-        for c in pts:
-            xy = xy_all[start : start + len(c)]
-            start += len(c)
-            rays_list.append(np.column_stack([xy, np.ones(len(xy))]))
-        P = max(len(c) for c in pts)
-        rays = np.tile([0.0, 0.0, 1.0], (len(pts), P, 1))
-        mask = np.zeros((len(pts), P), dtype=bool)
-        for i, r in enumerate(rays_list):
-            rays[i, : len(r)] = r
-            mask[i, : len(r)] = True
-        q, R_cam_view = rays_to_view(rays, mask)
-        arrays = run_model(self.model, q, mask)
-        from navigation.neural.model import FLIP
+        arrays, R_cam_view = self.evaluate([(camera, pts)])
+        return [self.candidate(arrays, R_cam_view, i, len(c)) for i, c in enumerate(pts)]
 
-        out = []
-        D = np.diag(FLIP)
+    def evaluate(self, groups: Sequence[tuple]) -> tuple[NetArrays, Array]:
+        """The network on the clusters of one or more cameras in one call.
+
+        ``groups``: ``(camera, clusters)`` pairs, each cluster a checked float64 (n, 2) pixel
+        array.  Returns the :class:`NetArrays` of all clusters (in order, padded to the largest)
+        and their view frames ``R_cam_view`` (M, 3, 3), each in its own camera's frame — the
+        input of :meth:`candidate`.  With the numpy backend a cluster's answer does not depend
+        on the other clusters of the call, to the bit (torch pads a batch to its largest)."""
+        pts = [c for _, clusters in groups for c in clusters]
+        lens = np.array([len(c) for c in pts])
+        P = int(lens.max())
+        mask = np.arange(P)[None, :] < lens[:, None]
+        xy = [
+            np.asarray(cam.normalize(np.concatenate(cl)), dtype=np.float64)
+            for cam, cl in groups
+            if len(cl)
+        ]
+        rays = np.zeros((len(pts), P, 3))
+        rays[..., 2] = 1.0
+        rays[mask, :2] = np.concatenate(xy)
+        q, R_cam_view = rays_to_view(rays, mask)
+        return run_model(self.net, q, mask), R_cam_view
+
+    def candidate(self, arrays: NetArrays, R_cam_view: Array, i: int, n: int) -> Candidate:
+        """The :meth:`classify` answer of row ``i`` (``n`` points) of :meth:`evaluate`."""
         C = len(self.markers)
-        for i in range(len(pts)):
-            n = len(pts[i])
-            Rv = R_cam_view[i]
-            R = Rv @ arrays.R_view_marker[i]
-            R_alt = Rv @ D @ arrays.R_view_marker[i] @ D
-            base = Candidate(
-                None,
-                C,
-                float(arrays.class_prob[i, C]),
-                np.arange(n),
-                np.full(n, -1),
-                R,
-                R_alt,
-                float(arrays.flip_prob[i]),
-                0.0,
-                arrays.class_prob[i],
-                arrays.slot_logp[i, :n],
-            )
-            c = int(np.argmax(arrays.class_prob[i, :C]))
-            if 1.0 - arrays.class_prob[i, C] < self.min_marker_prob:
-                out.append(base)
-                continue
-            cand = self._decode(base, c)
-            out.append(cand if cand.n_leds >= MIN_POINTS else base)
-        return out
+        D = np.diag(FLIP)
+        Rv = R_cam_view[i]
+        R = Rv @ arrays.R_view_marker[i]
+        R_alt = Rv @ D @ arrays.R_view_marker[i] @ D
+        base = Candidate(
+            None,
+            C,
+            float(arrays.class_prob[i, C]),
+            np.arange(n),
+            np.full(n, -1),
+            R,
+            R_alt,
+            float(arrays.flip_prob[i]),
+            0.0,
+            arrays.class_prob[i],
+            arrays.slot_logp[i, :n],
+        )
+        c = int(np.argmax(arrays.class_prob[i, :C]))
+        if 1.0 - arrays.class_prob[i, C] < self.min_marker_prob:
+            return base
+        cand = self._decode(base, c)
+        return cand if cand.n_leds >= MIN_POINTS else base
 
     def _decode(self, cand: Candidate, c: int) -> Candidate:
         """``cand`` read as marker ``c``: one-to-one LED labels by assignment."""
-        off = int(slot_offsets(self.markers)[c])
+        off = int(self._offsets[c])
         labels, a = assign_leds(cand.slot_logp, off, len(self.markers[c].leds))
         return cand._replace(
             name=self.names[c],
@@ -363,6 +358,7 @@ class NeuralRecognizer:
         min_leds: int = 4,
         min_prob: float = 0.05,
         drops: Sequence[int] | None = None,
+        cache: FrameCache | None = None,
     ) -> list[Candidate]:
         """Every plausible marker reading of every cluster of ``px`` (N, 2) [px], to verify.
 
@@ -374,20 +370,21 @@ class NeuralRecognizer:
         probable first (then most LEDs), ``indices`` into ``px``.  A geometric check — SVD on
         the triangulated points (:mod:`navigation.neural.identify`) or PnP reprojection
         (:mod:`navigation.neural.monocular`) — then takes the first that fits, and drops the
-        proposals sharing its blobs.
+        proposals sharing its blobs.  ``cache``: a :class:`~navigation.neural.framecache.
+        FrameCache` shared by the calls of one frame (clusters and readings of blob sets seen
+        before are reused; the answer is the same).
         """
         px = as_array(px, (None, 2), "px")
+        cache = FrameCache() if cache is None else cache
         drops = range(max_drop + 1) if drops is None else drops
         subsets = []
-        for idx in self.clusters(camera, px, gap_px, max_drop):
+        for idx in cache.clusters(self, camera, px, gap_px, max_drop):
             n = len(idx)
             for size in sorted({n - d for d in drops if n - d >= min_leds}, reverse=True):
                 subsets.extend(idx[list(sub)] for sub in combinations(range(n), size))
         out = []
-        for sub, cand in zip(subsets, self.classify(camera, [px[s] for s in subsets])):
-            if not cand.is_marker:
-                continue
-            for alt in self.alternatives(cand, min_prob):
+        for sub, alts in zip(subsets, cache.readings(self, camera, px, subsets, min_prob)):
+            for alt in alts:
                 if alt.n_leds >= min_leds:
                     out.append(alt._replace(indices=sub[alt.indices]))
         out.sort(key=lambda c: (-c.confidence, -c.n_leds))

@@ -127,8 +127,8 @@ def train_recognizer(
     torch = require_torch()
     from tqdm import tqdm
 
+    from navigation.neural.evaluate import evaluate_samples
     from navigation.neural.model import ModelConfig, RecognizerNet, count_parameters, flip
-    from navigation.neural.recognizer import evaluate_samples
 
     config = config or TrainConfig()
     dataset_config = dataset_config or DatasetConfig()

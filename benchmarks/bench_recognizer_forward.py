@@ -3,7 +3,7 @@
 The clusters one stereo frame sends through the network (one marker's 4–6 blobs, a drop-level
 batch of 5–15 subsets) and a monocular search batch (~60 subsets) — held-out samples of the
 shipped markers.  For each batch size: µs per call of
-:func:`navigation.neural.recognizer.run_model` with the torch module (the reference) and with
+:func:`navigation.neural.candidates.run_model` with the torch module (the reference) and with
 its numpy copy (:class:`navigation.neural.npnet.NumpyNet`), median of ``--repeat`` calls,
 interleaved, one thread for torch and BLAS; ``speedup`` = torch / numpy of the same run, and
 the largest output difference (class probabilities, rotations).

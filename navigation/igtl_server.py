@@ -234,7 +234,9 @@ class _Client:
                         self.bytes_sent += n
                         last_progress = time.monotonic()
                 if pending and time.monotonic() - last_progress > self.server.stall_timeout:
-                    self.server._stalled += 1
+                    self.alive = False  # gone from ``clients`` before it shows in the stats
+                    with self.server._lock:
+                        self.server._stalled += 1
                     log.warning("OpenIGTLink client %s stalled; disconnecting", self.addr)
                     return
                 if not pending and not self.queue:

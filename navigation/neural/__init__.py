@@ -5,16 +5,19 @@ neural network trained on 2-D images of the patterns rotated in 1° steps (Fig. 
 geometric "physical method".  Here:
 
 - :mod:`.dataset` — training data from the camera model (Fig. 9 grid + random poses, noise,
-  hidden LEDs, strays), :mod:`.features` — the view-normalised 2-D input;
+  hidden LEDs, strays), :mod:`.samples` — its labelled cluster batches and the marker table,
+  :mod:`.features` — the view-normalised 2-D input;
 - :mod:`.model` — the set network, invariant to in-image rotation by construction;
 - :mod:`.train`, :mod:`.modelfile`, :mod:`.evaluate` — deterministic CPU training, versioned
   weights files, the network's own figures;
-- :mod:`.clusters`, :mod:`.recognizer` — one camera's blobs → marker candidates with LED labels;
+- :mod:`.clusters`, :mod:`.recognizer` — one camera's blobs → marker candidates with LED labels,
+  :mod:`.candidates` — one cluster's reading (network run, LED assignment);
   :mod:`.npnet` — the network's inference in numpy (torch only to read weights and to train),
   :mod:`.framecache` — one frame's memo of network readings and checks, :mod:`.refine` — the
   pruned LED-assignment search;
 - :mod:`.identify` — ``recognizer="neural"`` in stereo (network proposals, SVD check);
-- :mod:`.monocular` — one camera only: PnP pose, status ``monocular``, expected depth error;
+- :mod:`.monocular` — one camera only: pose, status ``monocular``, by the PnP of :mod:`.pnp`
+  (seeds, planar flip, network prior, expected depth error);
 - :mod:`.congruence`, :mod:`.ambiguity` — the views no recognizer can tell apart (in 3-D;
   from one camera, within the noise);
 - :mod:`.bench` — neural vs geometric on the same held-out frames.

@@ -34,7 +34,8 @@ import numpy as np
 
 from navigation.neural.dataset import R_VIEW_FACING, marker_table, random_rotations
 from navigation.neural.features import view_frames
-from navigation.neural.monocular import monocular_poses, rotation_error_axes
+from navigation.neural.monocular import monocular_poses
+from navigation.neural.pnp import rotation_error_axes
 from planning.se3 import Array
 
 
@@ -290,8 +291,8 @@ def single_view_ambiguity(
     accuracy on the other views) and the same per tilt band
     ``by_tilt_deg`` (``"0-30"`` …, tilt of the LED normal from the line of sight [deg])."""
     from navigation.neural.ambiguity import hypotheses, ml_confusion
+    from navigation.neural.candidates import run_model
     from navigation.neural.dataset import marker_samples
-    from navigation.neural.recognizer import run_model
 
     markers = recognizer.markers
     s = marker_samples(markers, camera, np.random.default_rng(seed), n, hidden=1, strays=0)

@@ -1,6 +1,6 @@
 """Figures of the network alone on labelled samples (training report, tests).
 
-:func:`evaluate_samples` runs the network (:func:`navigation.neural.recognizer.run_model`) on
+:func:`evaluate_samples` runs the network (:func:`navigation.neural.candidates.run_model`) on
 :class:`~navigation.neural.dataset.Samples` and scores its class, LED-label and coarse rotation
 outputs against the ground truth — no geometric check (that is :mod:`navigation.neural.bench`).
 Angles in degrees.
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from navigation.neural.recognizer import run_model
+from navigation.neural.candidates import run_model
 from planning.se3 import Array
 
 

@@ -23,7 +23,7 @@ checked by ``tests/navigation/neural/test_npnet.py``); the invariance arguments 
 :mod:`navigation.neural.model` hold unchanged.  Only reading the ``.pt`` weights file (and
 training) needs torch; this module imports nothing but numpy, so inference runs without torch
 once the weights are loaded.  The torch module stays the reference
-(:func:`navigation.neural.recognizer.run_model` with the module, ``backend="torch"``).
+(:func:`navigation.neural.candidates.run_model` with the module, ``backend="torch"``).
 """
 
 from __future__ import annotations
@@ -360,7 +360,7 @@ def sigmoid(x: Array) -> Array:
 
 def predict(net: NumpyNet, q: Array, mask: Array, batch: int = 2048):
     """Post-processed outputs of padded clusters ``q`` (M, P, 2) / ``mask`` (M, P), as
-    :func:`navigation.neural.recognizer.run_model` returns them (float64): class
+    :func:`navigation.neural.candidates.run_model` returns them (float64): class
     probabilities (M, C + 1), slot log-probabilities (M, P, S + 1; zero beyond each cluster's
     points), rotations with the flip head applied (M, 3, 3), flip confidences (M,).
 

@@ -4,7 +4,7 @@ import numpy as np
 
 from navigation.markers import MarkerGeometry, default_markers
 from navigation.neural.congruence import congruent_partners, congruent_views
-from navigation.neural.dataset import marker_table
+from navigation.neural.samples import marker_table
 
 
 def test_congruent_views_of_the_defaults():

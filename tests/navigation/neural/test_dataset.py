@@ -9,7 +9,6 @@ from navigation.neural.dataset import (
     DatasetConfig,
     grid_rotations,
     marker_samples,
-    marker_table,
     random_rotations,
     stray_samples,
     training_set,
@@ -108,5 +107,3 @@ def test_config_errors(cam, markers):
         DatasetConfig(hidden_probs=(0.5, 0.5, 0.5))
     with pytest.raises(InputError, match="kind"):
         marker_samples(markers, cam, np.random.default_rng(0), 10, kind="spiral")
-    with pytest.raises(InputError, match="markers"):
-        marker_table([])

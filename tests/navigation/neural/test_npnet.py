@@ -21,6 +21,7 @@ from navigation.batch_fit import batch_rigid_fit  # noqa: E402
 from navigation.camera import bumblebee2  # noqa: E402
 from navigation.markers import default_markers  # noqa: E402
 from navigation.neural.bench import make_poses  # noqa: E402
+from navigation.neural.candidates import run_model  # noqa: E402
 from navigation.neural.clusters import cluster_blobs  # noqa: E402
 from navigation.neural.dataset import marker_samples, stray_samples  # noqa: E402
 from navigation.neural.framecache import FrameCache  # noqa: E402
@@ -31,7 +32,7 @@ from navigation.neural.identify import (  # noqa: E402
 )
 from navigation.neural.model import ModelConfig, RecognizerNet  # noqa: E402
 from navigation.neural.npnet import NumpyNet, predict  # noqa: E402
-from navigation.neural.recognizer import NeuralRecognizer, run_model  # noqa: E402
+from navigation.neural.recognizer import NeuralRecognizer  # noqa: E402
 from planning.errors import InputError  # noqa: E402
 from planning.se3 import from_rotvec  # noqa: E402
 

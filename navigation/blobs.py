@@ -399,7 +399,7 @@ def _detect(
         return out
     xs, ys_st = nz.reshape(-1, 2).T.copy()  # (N, 1, 2) in OpenCV 4, (N, 2) in OpenCV 5
     # pixels of image k: [ends[k], ends[k + 1])
-    ends = [0, *np.searchsorted(ys_st, starts[1:]).tolist(), len(ys_st)]
+    ends = [0, *ys_st.searchsorted(starts[1:]).tolist(), len(ys_st)]
     for k, img in enumerate(images):
         n_k = ends[k + 1] - ends[k]
         H_k, W_k = img.shape
@@ -479,7 +479,7 @@ def _detect(
                 edge = (pxs == 0) | (pys == y0) | (pxs == W_k - 1) | (pys == y1)
                 ok[lab[lo:hi][edge]] = False
     ok[0] = False
-    idx = np.flatnonzero(ok)
+    idx = ok.nonzero()[0]
     if idx.size == 0:
         return out
     cen = np.empty((idx.size, 2))
@@ -492,7 +492,7 @@ def _detect(
         int(lab[ends[k] : ends[k + 1]].max()) if ends[k + 1] > ends[k] else 0
         for k in range(len(images))
     ]
-    bounds = np.searchsorted(idx, [v + 1 for v in np.maximum.accumulate(last).tolist()])
+    bounds = idx.searchsorted([v + 1 for v in np.maximum.accumulate(last).tolist()])
     lo = 0
     for k, hi in enumerate(bounds.tolist()):
         if hi > lo:

@@ -214,7 +214,7 @@ class Identifier(ClusterShortcut, HypothesisVerifier):
         claimed = np.zeros(K + 1, dtype=bool)
         if self.cl_sizes:
             self._clusters(P, D, var_ray, s2, chosen, claimed)
-        free = np.nonzero(~claimed[:K])[0]
+        free = (~claimed[:K]).nonzero()[0]
         n_hyp = len(chosen)
         pri = None
         if priors and (len(chosen) < len(self.markers) or bad is not None):
@@ -365,7 +365,7 @@ class Identifier(ClusterShortcut, HypothesisVerifier):
                 v, h = c
                 row = v.corr[h].tolist()
                 leds = tuple(i for i, p in enumerate(row) if p >= 0)
-                T = np.eye(4)
+                T = _EYE4.copy()
                 T[:3, :3] = v.R[h]
                 T[:3, 3] = v.t[h]
                 status = MarkerStatus.OK if len(leds) == m.n_leds else MarkerStatus.PARTIAL
@@ -375,6 +375,8 @@ class Identifier(ClusterShortcut, HypothesisVerifier):
 
 
 _NOT_FOUND = object()
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False
 
 
 # --- functional entry point ----------------------------------------------------------------

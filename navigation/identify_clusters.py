@@ -182,14 +182,13 @@ class ClusterShortcut:
         slack = float(np.sqrt(tol2.max()))
         A = D <= self.cl_link + slack
         A &= _upper(K)
-        ii, jj = np.nonzero(A)
+        ii, jj = A.nonzero()
         levels = self.cl_levels
         if len(levels) > 1:  # edges by length, the components grow level by level
-            order = np.argsort(D[ii, jj], kind="stable")
+            dl = D[ii, jj]
+            order = np.argsort(dl, kind="stable")
             ii, jj = ii[order], jj[order]
-            bounds = np.searchsorted(
-                D[ii, jj], [lv + slack for lv in levels], side="right"
-            ).tolist()
+            bounds = dl[order].searchsorted([lv + slack for lv in levels], side="right").tolist()
         else:
             bounds = [len(ii)]
         edges = list(zip(ii.tolist(), jj.tolist()))
@@ -258,7 +257,7 @@ class ClusterShortcut:
         for hs in by_n.values():
             hj = np.array([hyp_j[h] for h in hs], dtype=np.intp)
             v = self._verify_full(P, s2, hj, np.array([hyp_c[h] for h in hs], dtype=np.intp))
-            passing += [(hyp_j[hs[p]], v, p) for p in np.flatnonzero(v.ok).tolist()]
+            passing += [(hyp_j[hs[p]], v, p) for p in v.ok.nonzero()[0].tolist()]
         # claim a marker with one passing fit whose points no other passing fit uses
         count_j: dict[int, int] = {}
         count_p: dict[int, int] = {}

@@ -17,6 +17,7 @@ gated on the current frame's points; a prior never makes a failing fit pass.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
@@ -67,7 +68,7 @@ def check_priors(
                 field=f"prior[{m.name!r}]", value=type(p).__name__, expected="a PosePrior"
             )
         age = float(p.age)
-        if not (np.isfinite(age) and age >= 0):
+        if not (math.isfinite(age) and age >= 0):
             raise InputError(
                 field=f"prior[{m.name!r}].age", value=p.age, expected="a finite age ≥ 0 [s]"
             )

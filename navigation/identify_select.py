@@ -146,7 +146,7 @@ def claim_uncontested(
     least as many LEDs.  Uncontested fits go into ``chosen`` and their points into
     ``claimed`` ((K+1,) bools, sentinel K).
     """
-    passing = np.nonzero(v.ok)[0]
+    passing = v.ok.nonzero()[0]
     if len(passing) == 0:
         return
     pc = v.corr[passing]
@@ -175,7 +175,7 @@ def select_exclusive(
 ) -> None:
     """Global choice (:func:`select`) among the passing hypotheses of ``v`` that use no
     ``claimed`` point, one per distinct (marker, correspondence); fills ``chosen``."""
-    passing = [int(p) for p in np.nonzero(v.ok)[0] if not claimed[v.corr[p]].any()]
+    passing = [int(p) for p in v.ok.nonzero()[0] if not claimed[v.corr[p]].any()]
     seen: set[tuple[int, ...]] = set()
     uniq: list[int] = []
     for p in passing:  # unique (marker, correspondence) after re-association

@@ -149,7 +149,11 @@ def cayley_batch(rotvecs: Array) -> Array:
     in closed form ``I + 2 (C + C²)/(1 + |w/2|²)``.  Exactly orthonormal and equal to
     :func:`exp_so3_batch` to second order (|error| ≈ θ³/12); the Gauss–Newton update uses
     it (fewer operations; the iteration's fixed point does not depend on the map)."""
-    w = np.asarray(rotvecs, dtype=float)
+    return _cayley(np.asarray(rotvecs, dtype=float))
+
+
+def _cayley(w: Array) -> Array:
+    """:func:`cayley_batch` of a float (M, 3) array [rad] (no conversion)."""
     C = (w @ _HALF_CROSS).reshape(-1, 3, 3)
     s = 2.0 / (1.0 + 0.25 * (w * w).sum(axis=1))
     return _EYE + s[:, None, None] * (C + C @ C)
@@ -213,19 +217,20 @@ def _gauss_newton(
     Jf = J.reshape(M, 3 * n, 6)
     R = T0[:, :3, :3]
     t = T0[:, None, :3, 3]
-    ok = np.ones(M, dtype=bool)
+    ok = None  # markers whose steps all passed (None: all of them so far)
     for _ in range(iterations):
         q = model @ R.transpose(0, 2, 1)  # R m_i
         Jr[...] = (q @ _NEG_CROSS).reshape(M, n, 3, 3)
         WJt = (weights @ J).reshape(M, 3 * n, 6).transpose(0, 2, 1)
         delta = _solve(WJt @ Jf, WJt @ (measured - q - t).reshape(M, 3 * n, 1))[..., 0]
-        step_ok = (np.abs(delta) <= MAX_STEP).all(axis=1)  # False for NaN too
-        if not step_ok.all():
-            ok &= step_ok
+        small = np.abs(delta) <= MAX_STEP  # False for NaN too
+        if ok is not None or not small.all():
+            step_ok = small.all(axis=1)
+            ok = step_ok if ok is None else ok & step_ok
             delta[~ok] = 0.0
-        R = cayley_batch(delta[:, :3]) @ R
+        R = _cayley(delta[:, :3]) @ R
         t = t + delta[:, None, 3:]
-    if not ok.all():  # those keep their start pose
+    if ok is not None and not ok.all():  # those keep their start pose
         R = np.where(ok[:, None, None], R, T0[:, :3, :3])
         t = np.where(ok[:, None, None], t, T0[:, None, :3, 3])
     out = T0.copy()
@@ -340,7 +345,7 @@ class PoseRefiner:
         W = self.noise.weights(meas)
         if mask is not None:
             W *= mask[..., None, None]
-        T0 = np.stack([mp.T_cam_marker for mp in todo])
+        T0 = np.array([mp.T_cam_marker for mp in todo], dtype=float)
         T, res = _gauss_newton(T0, model, meas, W, self.iterations, J)
         sq = (res * res).sum(axis=2)
         if mask is None:

@@ -21,6 +21,7 @@ stray reflection that happens to lie on the row a poor candidate.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -60,6 +61,15 @@ class StereoPoints(NamedTuple):
         return StereoPoints(
             np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.intp), np.zeros(0, np.intp)
         )
+
+
+def _positive(x: object) -> bool:
+    """True for a finite positive real scalar (plain ``math`` checks: ~20× cheaper than
+    ``np.isfinite`` on a scalar)."""
+    try:
+        return math.isfinite(x) and x > 0  # type: ignore[arg-type, operator]
+    except TypeError:
+        return False
 
 
 def _centroids(obj: Blobs | ArrayLike, name: str) -> Array:
@@ -156,12 +166,12 @@ def match_and_triangulate(
     :class:`StereoPoints` of the accepted pairs, sorted by left index (at most one pair
     per centroid; unmatched centroids are dropped).
     """
-    if not (np.isfinite(epipolar_tol_px) and epipolar_tol_px > 0):
+    if not _positive(epipolar_tol_px):
         raise InputError(
             field="epipolar_tol_px", value=epipolar_tol_px, expected="a positive tolerance [px]"
         )
     z_min, z_max = (float(v) for v in depth_range)
-    if not (np.isfinite(epipolar_sigma_px) and epipolar_sigma_px > 0):
+    if not _positive(epipolar_sigma_px):
         raise InputError(
             field="epipolar_sigma_px", value=epipolar_sigma_px, expected="a positive value [px]"
         )
@@ -181,10 +191,10 @@ def match_and_triangulate(
     row_n = valid.sum(axis=1)
     col_n = valid.sum(axis=0)
     uniq = valid & (row_n[:, None] == 1) & (col_n[None, :] == 1)
-    li, ri = np.nonzero(uniq)
-    rows = np.flatnonzero(row_n > uniq.any(axis=1))  # left points with a non-unique candidate
+    li, ri = uniq.nonzero()
+    rows = (row_n > uniq.any(axis=1)).nonzero()[0]  # left points with a non-unique candidate
     if rows.size:
-        cols = np.flatnonzero(col_n > uniq.any(axis=0))
+        cols = (col_n > uniq.any(axis=0)).nonzero()[0]
         sub_valid = valid.take(rows, 0).take(cols, 1)
         cost = dy.take(rows, 0).take(cols, 1) * (1.0 / epipolar_sigma_px)
         cost *= cost

@@ -224,6 +224,7 @@ class Tracker:
         # --- end of hook ---
         self.image_shape = (rig.left.image_size[1], rig.left.image_size[0])  # (H, W)
         self._last: dict[str, tuple[np.ndarray, float]] = {}  # name → (T_cam_marker, t)
+        self._names = [m.name for m in self.markers]
 
     def reset(self) -> None:
         """Forget the markers' last poses (start of a new, unrelated sequence)."""
@@ -273,7 +274,7 @@ class Tracker:
             depth_range=cfg.depth_range,
             continuity_rel=cfg.continuity_rel,
         )
-        names = [m.name for m in self.markers]
+        names = self._names
         # --- neural recognizer hook ---
         if self.neural is not None:
             return self._process_neural(frame, left, right, points, names)

@@ -35,6 +35,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from navigation.jaw_motion import CompositeMotion, Jerk
 from navigation.patient_motion import PatientMotion
 from navigation.pose_refine import RayNoise
 from planning.errors import DentnavError, InputError
@@ -328,11 +329,8 @@ class ClosedLoopTrial:
         self.t_loop0 = sc.world.t
         if c.jerk is not None:
             t_rel, disp, dur = c.jerk
-            jm = sc.world.jaw_motion
-            jm.motion = dataclasses.replace(
-                jm.motion, jerk_time=self.t_loop0 + t_rel, jerk_displacement=disp,
-                jerk_duration=dur,
-            )  # fmt: skip
+            jm = sc.world.jaw_motion  # any JawMotion: the jerk is superposed on it
+            jm.motion = CompositeMotion(jm.motion, Jerk(self.t_loop0 + t_rel, disp, duration=dur))
         sc.feed.occlusions.extend(
             o._replace(t_start=o.t_start + self.t_loop0, t_end=o.t_end + self.t_loop0)
             for o in c.occlusions

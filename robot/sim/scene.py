@@ -160,7 +160,7 @@ class RobotScene:
     ) -> None:
         self.config = config or SceneConfig()
         c = self.config
-        # still by default, as a PatientMotion: closed_loop injects a trial's jerk into it
+        # still by default; closed_loop superposes a trial's jerk on whatever motion is given
         self.motion = motion or PatientMotion.still()
         self.phantom = phantom or make_phantom()
         self.T_jaw_ct = phantom_on_jaw(self.phantom) if T_jaw_ct is None else T_jaw_ct

@@ -150,3 +150,20 @@ def test_a_plan_out_of_reach_is_refused_before_any_motion():
         assert trial.loop is None  # the drilling loop was never built
     finally:
         trial.close()
+
+
+def test_a_trials_jerk_is_superposed_on_the_patient_motion():
+    """``TrialConfig.jerk`` (t after the loop starts [s], displacement [m], ramp [s]) moves the
+    simulated jaw by exactly that displacement on top of its own motion."""
+    disp = (0.0, 1.0e-3, -0.5e-3)
+    trial = ClosedLoopTrial(config(jerk=(0.3, disp, 0.1)))
+    try:
+        trial.prepare()
+        jm = trial.scene.world.jaw_motion.motion
+        t0 = trial.t_loop0
+        still = DRIFT  # the trial's own motion, without the jerk
+        for t, frac in ((t0 + 0.25, 0.0), (t0 + 0.35, 0.5), (t0 + 1.0, 1.0)):
+            moved = jm.T_world_jaw(t)[:3, 3] - still.T_world_jaw(t)[:3, 3]
+            np.testing.assert_allclose(moved, frac * np.asarray(disp), atol=1e-12)
+    finally:
+        trial.close()

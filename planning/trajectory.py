@@ -11,12 +11,15 @@ previous one:
 * :func:`drilling_profile` — the 1-DOF depth ``s`` along the planned axis (path z,
   from the entry) from the stand-off to the planned depth under a feed-rate limit,
   optional pecking, a dwell and the retract;
-* :class:`OnlineTrajectory` — ruckig's online interface, one control period per
-  :meth:`~OnlineTrajectory.step`; changing the target (the patient moved) keeps the
-  current position/velocity/acceleration, so velocity stays continuous.
+* :class:`OnlineTrajectory` (:mod:`planning.online_trajectory`) — ruckig's online
+  interface, one control period per :meth:`~OnlineTrajectory.step`; changing the
+  target (the patient moved) keeps the current position/velocity/acceleration, so
+  velocity stays continuous.
 
-Units: metres (or radians for joints), seconds.  Every limit is checked before it
-reaches ruckig; bad limits raise :class:`TrajectoryError` naming the field.
+:class:`State` and :class:`Limits` live in :mod:`planning.motion`; they and
+:class:`OnlineTrajectory` are importable from here too.  Units: metres (or radians for
+joints), seconds.  Every limit is checked before it reaches ruckig; bad limits raise
+:class:`TrajectoryError` naming the field.
 """
 
 from __future__ import annotations
@@ -24,97 +27,15 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import ruckig
 from numpy.typing import ArrayLike
 
-from planning.errors import DentnavError, TrajectoryError
+from planning.errors import TrajectoryError
+from planning.motion import MM, Limits, State, _vec
+from planning.online_trajectory import OnlineTrajectory as OnlineTrajectory  # re-exported
 from planning.se3 import Array, as_array
-
-MM = 1e-3
-
-
-class State(NamedTuple):
-    """Kinematic state at one time: position, velocity, acceleration (n-vectors) and
-    the label of the phase it belongs to."""
-
-    position: Array
-    velocity: Array
-    acceleration: Array
-    phase: str = ""
-
-
-def _vec(value: ArrayLike, n: int | None, name: str) -> Array:
-    try:
-        return as_array(np.atleast_1d(np.asarray(value, dtype=np.float64)), (n,), name)
-    except (DentnavError, TypeError, ValueError) as exc:
-        raise TrajectoryError(
-            f"{exc}", field=name, value=value, expected=f"{n or 'N'} finite numbers"
-        ) from None
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Per-DOF kinematic limits (> 0), optional position bounds."""
-
-    max_velocity: Array
-    max_acceleration: Array
-    max_jerk: Array
-    min_position: Array | None = None
-    max_position: Array | None = None
-
-    def __post_init__(self) -> None:
-        v = _vec(self.max_velocity, None, "max_velocity")
-        n = len(v)
-        for name in ("max_velocity", "max_acceleration", "max_jerk"):
-            arr = _vec(getattr(self, name), n, name)
-            bad = np.flatnonzero(~(arr > 0))
-            if bad.size:
-                raise TrajectoryError(
-                    field=f"{name}[{bad[0]}]",
-                    value=float(arr[bad[0]]),
-                    expected="a finite limit > 0",
-                )
-            object.__setattr__(self, name, arr)
-        for name in ("min_position", "max_position"):
-            if getattr(self, name) is not None:
-                object.__setattr__(self, name, _vec(getattr(self, name), n, name))
-        if self.min_position is not None and self.max_position is not None:
-            bad = np.flatnonzero(self.min_position >= self.max_position)
-            if bad.size:
-                raise TrajectoryError(
-                    field=f"min_position[{bad[0]}]",
-                    value=float(self.min_position[bad[0]]),
-                    expected=f"< max_position ({self.max_position[bad[0]]:g})",
-                )
-
-    @property
-    def dofs(self) -> int:
-        return len(self.max_velocity)
-
-    @staticmethod
-    def uniform(dofs: int, velocity: float, acceleration: float, jerk: float) -> Limits:
-        return Limits(np.full(dofs, velocity), np.full(dofs, acceleration), np.full(dofs, jerk))
-
-    def check_position(self, p: Array, name: str) -> None:
-        for bound, sign, word in (
-            (self.min_position, -1, "≥ min_position"),
-            (self.max_position, 1, "≤ max_position"),
-        ):
-            if bound is not None:
-                bad = np.flatnonzero(sign * (p - bound) > 1e-12)
-                if bad.size:
-                    i = bad[0]
-                    raise TrajectoryError(
-                        field=f"{name}[{i}]", value=float(p[i]), expected=f"{word} ({bound[i]:g})"
-                    )
-
-    def _fill(self, inp: ruckig.InputParameter) -> None:
-        inp.max_velocity = self.max_velocity.tolist()
-        inp.max_acceleration = self.max_acceleration.tolist()
-        inp.max_jerk = self.max_jerk.tolist()
 
 
 class Segment(ABC):
@@ -363,97 +284,3 @@ def pre_entry_pose(T_ct_path: ArrayLike, standoff: float = 2 * MM) -> Array:
     T = as_array(T_ct_path, (4, 4), "T_ct_path").copy()
     T[:3, 3] = T[:3, 3] - float(standoff) * T[:3, 2]
     return T
-
-
-class OnlineTrajectory:
-    """Ruckig's online interface: one control period ``dt`` [s] per :meth:`step`.
-
-    ``step(new_target)`` re-targets from the current state (position, velocity,
-    acceleration are kept), so a moving target never makes the velocity jump.
-    """
-
-    def __init__(
-        self,
-        start: ArrayLike,
-        limits: Limits,
-        dt: float,
-        target: ArrayLike | None = None,
-        start_velocity: ArrayLike | None = None,
-    ) -> None:
-        if not (np.isfinite(dt) and 1e-5 <= dt <= 1.0):
-            raise TrajectoryError(field="dt", value=dt, expected="a control period 10 µs – 1 s")
-        n = limits.dofs
-        self.limits, self.dt, self.time = limits, float(dt), 0.0
-        self._otg = ruckig.Ruckig(n, self.dt)
-        self._inp = ruckig.InputParameter(n)
-        self._out = ruckig.OutputParameter(n)
-        p0 = _vec(start, n, "start")
-        limits.check_position(p0, "start")
-        self._inp.current_position = p0.tolist()
-        self._inp.current_velocity = (
-            np.zeros(n) if start_velocity is None else _vec(start_velocity, n, "start_velocity")
-        ).tolist()
-        self._inp.current_acceleration = [0.0] * n
-        limits._fill(self._inp)
-        self.set_target(p0 if target is None else target)
-        self._finished = False
-
-    def set_target(
-        self,
-        target: ArrayLike,
-        target_velocity: ArrayLike | None = None,
-        target_acceleration: ArrayLike | None = None,
-    ) -> None:
-        """Move the target; for a moving target give its velocity and acceleration too
-        (ruckig then plans to meet it in motion instead of chasing a standing point)."""
-        n = self.limits.dofs
-        p = _vec(target, n, "target")
-        self.limits.check_position(p, "target")
-        self._inp.target_position = p.tolist()
-        for name, value in (
-            ("target_velocity", target_velocity),
-            ("target_acceleration", target_acceleration),
-        ):
-            setattr(self._inp, name, [0.0] * n if value is None else _vec(value, n, name).tolist())
-        self._finished = False
-
-    def step(
-        self,
-        new_target: ArrayLike | None = None,
-        new_target_velocity: ArrayLike | None = None,
-        new_target_acceleration: ArrayLike | None = None,
-    ) -> State:
-        """Advance one period (re-targeting first when ``new_target`` is given)."""
-        if new_target is not None:
-            self.set_target(new_target, new_target_velocity, new_target_acceleration)
-        try:
-            result = self._otg.update(self._inp, self._out)
-        except (ruckig.RuckigError, RuntimeError) as exc:
-            raise TrajectoryError(
-                str(exc).strip(),
-                field="online update",
-                value="ruckig refused the input",
-                expected="valid limits",
-            ) from None
-        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-            raise TrajectoryError(
-                field="online update", value=str(result), expected="a computable trajectory"
-            )
-        self._finished = result == ruckig.Result.Finished
-        self._out.pass_to_input(self._inp)
-        self.time += self.dt
-        return self.state
-
-    @property
-    def state(self) -> State:
-        return State(
-            np.asarray(self._inp.current_position),
-            np.asarray(self._inp.current_velocity),
-            np.asarray(self._inp.current_acceleration),
-            "online",
-        )
-
-    @property
-    def finished(self) -> bool:
-        """True once the target is reached at rest (until the target moves again)."""
-        return self._finished

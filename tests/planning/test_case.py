@@ -236,7 +236,7 @@ def test_sigkill_while_saving_loses_no_completed_step(tmp_path):
         os.kill(proc.pid, signal.SIGKILL)
         out, _ = proc.communicate(timeout=10)
         assert proc.returncode == -signal.SIGKILL
-        for line in out.splitlines():
+        for line in out.split("\n")[:-1]:  # the kill may cut the last line: whole lines only
             _, seq, step = line.split()
             reported[int(seq)] = step
         case = Case.open(d)  # loads: no corruption, whatever the kill interrupted

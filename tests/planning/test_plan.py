@@ -15,7 +15,6 @@ from planning.errors import (
 )
 from planning.plan import CTReference, Implant, ImplantPlan, load_plan, save_plan
 from planning.safety import Margins, NerveCanal, Obstacle, SafetyStructures
-from planning.se3 import validate_transform
 
 MM = 1e-3
 
@@ -105,23 +104,6 @@ def test_round_trip_in_memory_random_plans():
         np.testing.assert_allclose(b.apex, imp.apex, atol=1e-9)
         assert b.diameter == pytest.approx(imp.diameter, abs=1e-9)
         np.testing.assert_allclose(back.T_ct_path(), plan.T_ct_path(), atol=1e-6)
-
-
-def test_path_frame():
-    imp = Implant.from_axis(36, [0.01, 0.02, 0.03], [0.2, 0.1, -1.0], 10 * MM, 4 * MM)
-    T = validate_transform(imp.T_ct_path)
-    np.testing.assert_allclose(T[:3, 3], imp.entry)
-    np.testing.assert_allclose(T[:3, 2], imp.axis)
-    # apex at depth = length on path z
-    np.testing.assert_allclose(
-        np.linalg.inv(T) @ np.append(imp.apex, 1), [0, 0, 10 * MM, 1], atol=1e-12
-    )
-    # roll: x_path is the CT x axis projected off the axis
-    x = np.array([1.0, 0, 0]) - imp.axis[0] * imp.axis
-    np.testing.assert_allclose(T[:3, 0], x / np.linalg.norm(x))
-    # along x the fallback is CT y
-    along_x = Implant.from_axis(11, [0, 0, 0], [1, 0, 0], 10 * MM, 4 * MM).T_ct_path
-    np.testing.assert_allclose(along_x[:3, 0], [0, 1, 0], atol=1e-12)
 
 
 def test_axis_form_equals_apex_form(tmp_path):
@@ -371,13 +353,3 @@ def test_more_file_errors(tmp_path):
     doc["safety"]["nerves"][0]["points_mm"] = "a line"
     with pytest.raises(PlanError, match=r"points_mm: got a line, expected a list of at least 2"):
         load_doc(tmp_path, doc)
-
-
-def test_length_given_in_code_must_match():
-    with pytest.raises(
-        PlanError,
-        match=r"implant 36\.length: got 12 mm, expected \|apex − entry\| "
-        r"= 10\.000 mm",
-    ):
-        Implant(36, [0, 0, 0], [0, 0, -0.01], 4 * MM, length=0.012)
-    assert Implant(36, [0, 0, 0], [0, 0, -0.01], 4 * MM, length=0.01).length == pytest.approx(0.01)

@@ -131,13 +131,4 @@ class AxisAlignmentTask(Task):
         ex, ey, PM, _ = self._terms(model)
         self._PM.flat = PM
         np.dot(self._PM, model.J_ang, out=J_out)
-        g = self.gain
-        fx, fy = self._feedforward()
-        rx, ry = g * ex - fx, g * ey - fy
-        if self.max_rate is not None:
-            n = math.sqrt(rx * rx + ry * ry)
-            if n > self.max_rate:
-                f = self.max_rate / n
-                rx, ry = rx * f, ry * f
-        r_out[0] = rx
-        r_out[1] = ry
+        self._put_rate2(r_out, ex, ey, *self._feedforward())

@@ -18,6 +18,7 @@ speed [m/s] the lateral task may ask for when far from the axis).
 from __future__ import annotations
 
 import abc
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -87,6 +88,19 @@ class Task(abc.ABC):
         The controller calls this with views into its stacked, preallocated arrays."""
         J_out[:] = self.jacobian(model)
         r_out[:] = self.rate(model)
+
+    def _put_rate2(self, r_out: Array, ex: float, ey: float, fx: float, fy: float) -> None:
+        """``r_out[:2] = gain·e − ṙ`` for a 2-D task from scalars, saturated by ``max_rate``
+        as :meth:`rate` does (the tick's fast path: no small-array temporaries)."""
+        g = self.gain
+        rx, ry = g * ex - fx, g * ey - fy
+        if self.max_rate is not None:
+            n = math.sqrt(rx * rx + ry * ry)
+            if n > self.max_rate:
+                f = self.max_rate / n
+                rx, ry = rx * f, ry * f
+        r_out[0] = rx
+        r_out[1] = ry
 
     def fill_rate(self, model, r_out: Array) -> None:
         """Write only ``gain·e − ṙ`` (for tasks with a constant Jacobian)."""

@@ -14,8 +14,6 @@ error is linear in the tip position for a fixed axis).  When the axis moves (pat
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from planning.se3 import Array
@@ -60,13 +58,4 @@ class LateralTask(Task):
     def fill(self, model, J_out: Array, r_out: Array) -> None:
         np.dot(self.target.P_lat, model.J_lin, out=J_out)
         x, y, _ = self.target.offsets(model.p_tip)
-        g = self.gain
-        fx, fy = self._feedforward(model)
-        rx, ry = g * x - fx, g * y - fy
-        if self.max_rate is not None:
-            n = math.sqrt(rx * rx + ry * ry)
-            if n > self.max_rate:
-                f = self.max_rate / n
-                rx, ry = rx * f, ry * f
-        r_out[0] = rx
-        r_out[1] = ry
+        self._put_rate2(r_out, x, y, *self._feedforward(model))

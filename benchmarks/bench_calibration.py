@@ -7,10 +7,10 @@ in m) and checks that the answers agree before timing.  Times are the median ove
 
 Cases
 -----
-- ``pivot_algebraic_N``: :class:`navigation.pivot.AlgebraicPivot` (validates every pose,
+- ``pivot_algebraic_N``: :class:`navigation.calibration.pivot.AlgebraicPivot` (validates every pose,
   computes spread, condition, per-pose residuals, verdict) vs ``pivot_calibration`` (AOS).
-- ``pivot_sphere``: :class:`~navigation.pivot.SpherePivot` vs ``sphere_fitting``.
-- ``pivot_robust``: :class:`~navigation.pivot.RobustPivot` vs ``ransac`` (100 iterations,
+- ``pivot_sphere``: :class:`~navigation.calibration.pivot.SpherePivot` vs ``sphere_fitting``.
+- ``pivot_robust``: :class:`~navigation.calibration.pivot.RobustPivot` vs ``ransac`` (100 iterations,
   2 mm threshold), 10 % of the poses corrupted.
 - ``registration``: :meth:`Registration.fit` (duplicate / collinearity / units checks,
   per-fiducial FRE) vs ``orthogonal_procrustes``; ``tre``: :func:`predict_tre` vs
@@ -45,8 +45,9 @@ from typing import Any
 
 import numpy as np
 
-from navigation.pivot import AlgebraicPivot, PivotSimulation, RobustPivot, SpherePivot
-from navigation.registration import Registration, predict_tre
+from navigation.calibration.pivot import AlgebraicPivot, RobustPivot, SpherePivot
+from navigation.calibration.registration import Registration, predict_tre
+from navigation.sim.pivot import PivotSimulation
 from planning import se3
 from planning.errors import DeviceError
 

@@ -1,6 +1,6 @@
 """Benchmark: real-time factor of the closed loop with the tracker in the loop (JSON).
 
-Runs the loop of one prepared trial (:class:`robot.closed_loop.ClosedLoopTrial`, drifting jaw)
+Runs the loop of one prepared trial (:class:`robot.sim.closed_loop.ClosedLoopTrial`, drifting jaw)
 for ``--seconds`` of simulated time and reports, in the same run:
 
 * ``realtime_factor`` — simulated / wall seconds of the loop (1 kHz control, PyBullet servo
@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
-from navigation.patient_motion import PatientMotion
-from robot.campaign import MOTION_CENTER
-from robot.closed_loop import ClosedLoopTrial, TrialConfig
+from navigation.sim.patient_motion import PatientMotion
 from robot.loop import GroundTruthAxis
+from robot.sim.campaign import MOTION_CENTER
+from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig
 from robot.sim.scene import SceneConfig
 
 

@@ -1,6 +1,6 @@
 """Control-tick benchmark of the drill-axis QP controller vs pink + daqp / osqp (JSON).
 
-Same as ``dentnav bench controller --json`` (see :mod:`robot.bench_controller` for what is
+Same as ``dentnav bench controller --json`` (see :mod:`robot.sim.bench_controller` for what is
 measured and how pink is given the same problem).
 
 Usage: ``python benchmarks/bench_controller.py [--ticks 1500] [--seed 0]``
@@ -12,7 +12,7 @@ import argparse
 import json
 import warnings
 
-from robot.bench_controller import run_benchmark
+from robot.sim.bench_controller import run_benchmark
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """Neural vs geometric marker recognition on the same held-out frames (JSON on stdout).
 
-Thin wrapper of :func:`navigation.neural.bench.run_benchmark` (also ``dentnav bench recognizer
+Thin wrapper of :func:`navigation.sim.bench_recognizer.run_benchmark` (also ``dentnav bench recognizer
 --json``).  Torch and BLAS are pinned to one thread so that the µs per marker compare the two
 methods, not the thread pools.
 

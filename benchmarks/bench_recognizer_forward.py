@@ -32,11 +32,11 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
-    from navigation.camera import bumblebee2
-    from navigation.markers import default_markers
+    from navigation.markers.geometry import default_markers
     from navigation.neural._torch import require_torch
     from navigation.neural.dataset import marker_samples
     from navigation.neural.recognizer import NeuralRecognizer, run_model
+    from navigation.vision.camera import bumblebee2
 
     require_torch().set_num_threads(1)
     rec = NeuralRecognizer.load()

@@ -25,12 +25,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers
-from navigation.recording import Recorder
-from navigation.sim_scene import DEFAULT_ROLES, SimScene
-from navigation.simcam import SimulatedSource, SimulatedStereoCamera
-from navigation.tracker import Tracker
+from navigation.markers.geometry import default_markers
+from navigation.sim.camera import SimulatedSource, SimulatedStereoCamera
+from navigation.sim.scene import DEFAULT_ROLES, SimScene
+from navigation.tracking.recording import Recorder
+from navigation.tracking.tracker import Tracker
+from navigation.vision.camera import bumblebee2
 
 
 def _frames(n: int, fps: float) -> list:

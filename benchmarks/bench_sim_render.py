@@ -3,10 +3,10 @@
 Three renders of comparable scenes (two markers, 10 LEDs, 640×480 per image), timed in
 interleaved rounds in one run:
 
-- ``freehand``: :meth:`navigation.sim_world.SimWorld.render` (patient + handpiece marker);
+- ``freehand``: :meth:`navigation.sim.world.SimWorld.render` (patient + handpiece marker);
 - ``robot``: :meth:`robot.sim.camera.MarkerScene.render` on the robot scene's
   :class:`~robot.sim.camera.LoopCamera` (tool + patient marker at ~0.6 m);
-- ``fresh``: the same robot scene on a plain :class:`~navigation.simcam.SimulatedStereoCamera`
+- ``fresh``: the same robot scene on a plain :class:`~navigation.sim.camera.SimulatedStereoCamera`
   (default config: a fresh read-noise field every frame, the exact reference path);
 - ``numpy``: the baseline, one ``standard_normal((480, 640), float32)`` draw.
 
@@ -26,10 +26,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers
-from navigation.sim_world import SimWorld
-from navigation.simcam import SimulatedStereoCamera
+from navigation.markers.geometry import default_markers
+from navigation.sim.camera import SimulatedStereoCamera
+from navigation.sim.world import SimWorld
+from navigation.vision.camera import bumblebee2
 from planning import se3
 from robot.sim.camera import LoopCamera, MarkerScene
 

@@ -1,4 +1,4 @@
-"""Tracking benchmark (see :mod:`navigation.bench_tracking`); prints one JSON object.
+"""Tracking benchmark (see :mod:`navigation.sim.bench_tracking`); prints one JSON object.
 
 python benchmarks/bench_tracking.py [N_FRAMES]
 """
@@ -13,7 +13,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import json
 import sys
 
-from navigation.bench_tracking import run_benchmark
+from navigation.sim.bench_tracking import run_benchmark
 
 if __name__ == "__main__":
     frames = int(sys.argv[1]) if len(sys.argv) > 1 else 200

@@ -2,16 +2,16 @@
 
 What it shows, headless, in about ten seconds:
 
-1. the simulated operating field (:class:`navigation.sim_world.SimWorld`): the jaw phantom
+1. the simulated operating field (:class:`navigation.sim.world.SimWorld`): the jaw phantom
    with its site-36 plan 0.55 m in front of the simulated Bumblebee2, the patient marker on
-   the stent, the jaw drifting and breathing (:class:`navigation.patient_motion.PatientMotion`);
+   the stent, the jaw drifting and breathing (:class:`navigation.sim.patient_motion.PatientMotion`);
 2. the chain's fixed values *estimated* on tracked rendered frames
-   (:func:`navigation.sim_calibration.calibrate`): pivot calibrations of the handpiece and
+   (:func:`navigation.sim.calibration.calibrate`): pivot calibrations of the handpiece and
    the digitizer, PLM1..3 digitized and registered (FRE, the true error at the entry);
-3. a simulated surgeon (:class:`navigation.hand.SimulatedHand`: 150–250 ms reaction delay,
+3. a simulated surgeon (:class:`navigation.sim.hand.SimulatedHand`: 150–250 ms reaction delay,
    1–2 Hz bandwidth, 8–12 Hz tremor, drift) who sees only the guidance computed from the
    tracked images through the calibrated chain (eq. 1), approaching, aligning and drilling
-   to depth (:func:`navigation.freehand.run_session`);
+   to depth (:func:`navigation.sim.freehand.run_session`);
 4. the drilled hole measured from the TRUE tip path against the plan
    (:func:`planning.outcome.measure_hole`): entry, apex, angle and depth deviations — the
    same measure as robot mode's campaign.
@@ -30,9 +30,9 @@ import time
 
 import numpy as np
 
-from navigation.freehand import FreehandConfig, Occlusion, run_session
-from navigation.patient_motion import PatientMotion
-from navigation.sim_world import SimWorld
+from navigation.sim.freehand import FreehandConfig, Occlusion, run_session
+from navigation.sim.patient_motion import PatientMotion
+from navigation.sim.world import SimWorld
 
 
 def main() -> int:

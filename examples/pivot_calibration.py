@@ -5,14 +5,14 @@ What it shows, headless, in a few seconds:
 
 1. each instrument's tip rests in a divot beside the jaw while a hand pivots it: a cone sweep
    of ~32° about its working direction with a little roll and tremor
-   (:class:`navigation.sim_motions.PivotMotion`), the LEDs kept inside their emission cone;
+   (:class:`navigation.sim.motions.PivotMotion`), the LEDs kept inside their emission cone;
 2. every frame is rendered (0.1 px centroid noise, stray reflections) and tracked; the ok
-   poses feed the three solvers of :mod:`navigation.pivot` — the algebraic least squares of
+   poses feed the three solvers of :mod:`navigation.calibration.pivot` — the algebraic least squares of
    eq. 3, the sphere fit and the robust (RANSAC) one;
 3. a second handpiece session in which the tip slips 3 mm out of the divot for a moment:
    the robust solver rejects those poses, the plain least squares is pulled off;
 4. the drill axis of the handpiece (a pivot fixes only the tip position) from spinning the
-   bit in a sleeve (:func:`navigation.procedure_calibration.fit_spin_axis`).
+   bit in a sleeve (:func:`navigation.procedure.calibration.fit_spin_axis`).
 
 Run:  python examples/pivot_calibration.py [--seconds 2.5] [--seed 0]
 Prints JSON: per instrument and solver the tip [mm], RMS [mm], spread [°], verdict and the
@@ -27,11 +27,11 @@ import math
 
 import numpy as np
 
-from navigation.marker_pose import MarkerStatus
-from navigation.pivot import calibrate_pivot
-from navigation.procedure_calibration import fit_spin_axis
-from navigation.sim_motions import PivotMotion, SleeveSpin, Tremor, placement_score
-from navigation.sim_world import DIVOT_OFFSET_CAM, SimWorld
+from navigation.calibration.pivot import calibrate_pivot
+from navigation.markers.pose import MarkerStatus
+from navigation.procedure.calibration import fit_spin_axis
+from navigation.sim.motions import PivotMotion, SleeveSpin, Tremor, placement_score
+from navigation.sim.world import DIVOT_OFFSET_CAM, SimWorld
 from planning import se3
 
 

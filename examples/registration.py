@@ -5,11 +5,11 @@ What it shows, headless, in a few seconds:
 
 1. the digitizer tip rests on each stent bead PLM1..3 (a seeded placement error of
    ~0.15 mm) while the jaw breathes and drifts; each frame's tip is expressed in the patient
-   marker frame (eq. 2, :class:`navigation.digitize.Digitizer`) and averaged over a one-second
+   marker frame (eq. 2, :class:`navigation.calibration.digitize.Digitizer`) and averaged over a one-second
    still window — per frame the points scatter by millimetres (the L marker's 20 mm short
    arm makes its rotation the noisiest part), the mean is what counts;
 2. paired-point registration of the CT fiducials to the digitized points
-   (:class:`navigation.registration.Registration`, SVD with the reflection guard): the FRE,
+   (:class:`navigation.calibration.registration.Registration`, SVD with the reflection guard): the FRE,
    Fitzpatrick's predicted TRE at the implant entry and apex, and the TRUE TRE from the
    simulation's ground truth;
 3. a careless digitization — PLM2 taken 2.5 mm off its bead: the FRE limit refuses it,
@@ -28,11 +28,11 @@ import math
 
 import numpy as np
 
-from navigation.digitize import Digitizer
-from navigation.marker_pose import MarkerStatus
-from navigation.patient_motion import PatientMotion
-from navigation.registration import Registration
-from navigation.sim_world import SimWorld
+from navigation.calibration.digitize import Digitizer
+from navigation.calibration.registration import Registration
+from navigation.markers.pose import MarkerStatus
+from navigation.sim.patient_motion import PatientMotion
+from navigation.sim.world import SimWorld
 from planning import se3
 from planning.errors import DigitizationError, RegistrationError
 

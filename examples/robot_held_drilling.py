@@ -31,11 +31,11 @@ import json
 import math
 import sys
 
-from navigation.patient_motion import PatientMotion
+from navigation.sim.patient_motion import PatientMotion
 from planning.plan import Implant
 from planning.trajectory import FeedLimits
-from robot.campaign import MOTION_CENTER
-from robot.closed_loop import ClosedLoopTrial, TrialConfig, _phantom
+from robot.sim.campaign import MOTION_CENTER
+from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig, _phantom
 
 
 def main(argv: list[str] | None = None) -> dict:

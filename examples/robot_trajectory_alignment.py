@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from navigation.patient_motion import Breathing, CompositeMotion, Drift, StaticJaw
+from navigation.sim.patient_motion import Breathing, CompositeMotion, Drift, StaticJaw
 from planning.se3 import angle_between, frame_from_z, from_rotvec
 from robot.controller import make_drill_qp
 from robot.loop import DrillLoop, GroundTruthAxis, LinearFeed

@@ -2,7 +2,7 @@
 
 What it shows, headless, in a few seconds:
 
-1. the simulated operating field (:class:`navigation.sim_world.SimWorld`): the Bumblebee2
+1. the simulated operating field (:class:`navigation.sim.world.SimWorld`): the Bumblebee2
    stereo camera 0.55 m from the jaw phantom, the patient marker (L) on the stent, the
    handpiece (T) above the planned entry and the digitizer (Seven) on fiducial PLM2;
 2. every frame is rendered as two 640×480 8-bit images (LED spots, sensor noise, stray
@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from navigation.sim_world import SimWorld
+from navigation.sim.world import SimWorld
 from planning import se3
 
 

@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from navigation.marker_pose import MarkerPose, MarkerStatus
+from navigation.markers.pose import MarkerPose, MarkerStatus
 from planning.errors import InputError
 from planning.se3 import Array, invert, validate_transform
 from robot.loop import AxisEstimate, AxisSource
@@ -157,7 +157,7 @@ class TrackedAxis(AxisSource):
     point).  diagnostics: name → calibration of extra chains (never used for control).
     roles: (tool role, patient role) in the frames.  seed: the injected depth noise.
     noise: the camera's noise at a point in ``cam`` → ``(ray, (σ_lateral, σ_ray))``
-    (:class:`navigation.pose_refine.RayNoise`), for the filter's ray split and jerk test.
+    (:class:`navigation.tracking.pose_refine.RayNoise`), for the filter's ray split and jerk test.
     """
 
     def __init__(

@@ -88,8 +88,8 @@ class DemoSession:
         self._stage("started")
         with _timed(self.timing, "phantom_s"):
             phantom, volume = self._phantom()
-        from navigation.patient_motion import PatientMotion
-        from navigation.sim_world import SimWorld
+        from navigation.sim.patient_motion import PatientMotion
+        from navigation.sim.world import SimWorld
 
         world = SimWorld.default(self.s.seed, PatientMotion.typical(self.s.seed), phantom=phantom)
         case = self._case(phantom)
@@ -172,8 +172,8 @@ class DemoSession:
     # --- procedure ------------------------------------------------------------------------
 
     def _procedure(self, case: Case, world: Any) -> Any:
-        from navigation.procedure_runner import ProcedureRunner, RunnerConfig
-        from navigation.procedure_truth import truth_report
+        from navigation.procedure.runner import ProcedureRunner, RunnerConfig
+        from navigation.sim.procedure_truth import truth_report
 
         cfg = (
             RunnerConfig.quick(seed=self.s.seed) if self.s.quick else RunnerConfig(seed=self.s.seed)
@@ -195,8 +195,8 @@ class DemoSession:
         """Guidance ready: the handpiece held 10 mm above the entry, the digitizer on the
         last fiducial, tracked and shown through the calibrated chain (eq. 1, eq. 2)."""
         from navigation.display.scene import DisplayState
-        from navigation.guidance import Guide
-        from navigation.procedure_runner import chain_from_case
+        from navigation.guidance.guide import Guide
+        from navigation.procedure.runner import chain_from_case
 
         chain = chain_from_case(case)
         imp = case.plan.implant()
@@ -236,9 +236,9 @@ class DemoSession:
     # --- freehand ---------------------------------------------------------------------------
 
     def _freehand(self, case: Case, world: Any) -> list[Any]:
-        from navigation.freehand import FreehandConfig, run_session
-        from navigation.hand import HandConfig
-        from navigation.procedure_truth import freehand_calibration
+        from navigation.sim.freehand import FreehandConfig, run_session
+        from navigation.sim.hand import HandConfig
+        from navigation.sim.procedure_truth import freehand_calibration
         from planning.outcome import summarize
 
         cal = freehand_calibration(case, world)
@@ -337,18 +337,18 @@ class DemoSession:
     # --- robot ------------------------------------------------------------------------------
 
     def _robot(self, case: Case) -> None:
-        """Robot-held drilling: ``robot.campaign.run_campaign`` when installed, else the
-        closed-loop trials of ``robot.closed_loop`` (each calibrates itself: hand-eye and a
+        """Robot-held drilling: ``robot.sim.campaign.run_campaign`` when installed, else the
+        closed-loop trials of ``robot.sim.closed_loop`` (each calibrates itself: hand-eye and a
         robot-held registration), else reported as not available."""
         try:
-            from robot.campaign import run_campaign
+            from robot.sim.campaign import run_campaign
         except ImportError as exc:
-            run_campaign, missing = None, f"robot.campaign: {exc}"
+            run_campaign, missing = None, f"robot.sim.campaign: {exc}"
         try:
             if run_campaign is not None:
                 n = self.s.trials
                 _say(
-                    f"dentnav demo: robot-held drilling (robot.campaign, {n} trial{'s' * (n > 1)})"
+                    f"dentnav demo: robot-held drilling (robot.sim.campaign, {n} trial{'s' * (n > 1)})"
                 )
                 bar = _bar("robot trials", n)
                 try:
@@ -356,14 +356,14 @@ class DemoSession:
                 finally:
                     bar.close()
                 self.report["robot"] = {
-                    "available": True, "source": "robot.campaign", "summary": _plain(result)
+                    "available": True, "source": "robot.sim.campaign", "summary": _plain(result)
                 }  # fmt: skip
             else:
                 try:
-                    from robot.closed_loop import TrialConfig, run_trial
+                    from robot.sim.closed_loop import TrialConfig, run_trial
                 except ImportError as exc:
                     _say(
-                        f"dentnav demo: robot: not available ({missing}; robot.closed_loop: {exc})"
+                        f"dentnav demo: robot: not available ({missing}; robot.sim.closed_loop: {exc})"
                     )
                     self.report["robot"] = {"available": False, "reason": missing}
                     return
@@ -378,7 +378,7 @@ class DemoSession:
         self._stage("robot")
 
     def _robot_trials(self, TrialConfig: Any, run_trial: Any) -> dict[str, Any]:
-        from navigation.patient_motion import PatientMotion
+        from navigation.sim.patient_motion import PatientMotion
         from planning.outcome import summarize
 
         n = self.s.trials
@@ -407,7 +407,7 @@ class DemoSession:
         first = _plain(results[0].to_dict())
         return {
             "available": True,
-            "source": "robot.closed_loop",
+            "source": "robot.sim.closed_loop",
             "trials": len(results),
             "deviations": [None if r.deviation is None else r.deviation.to_dict() for r in results],
             "summary": summarize(devs) if devs else None,

@@ -2,7 +2,7 @@
 
 A tick = Pinocchio model update + QP build + OSQP solve, timed over a recorded approach /
 alignment / feed sequence; pink (pin-pink) with daqp and with osqp solves the same states
-with the closest equivalent tasks and the same limits (see :mod:`robot.bench_controller`).
+with the closest equivalent tasks and the same limits (see :mod:`robot.sim.bench_controller`).
 
 ``--json`` keys: ``tick_us_median``, ``tick_us_p95``, ``pink_daqp_us_median``,
 ``pink_daqp_us_p95``, ``pink_osqp_us_median``, ``pink_osqp_us_p95``, ``pink_daqp_ratio`` and
@@ -37,7 +37,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from robot.bench_controller import run_benchmark
+    from robot.sim.bench_controller import run_benchmark
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # qpsolvers' dense → sparse conversion notices

@@ -2,7 +2,7 @@
 
 Rendered held-out frames of one marker (default rig, 0.3–0.8 m, tilt ≤ 55°, half of them with
 one LED hidden, 2 stray reflections per image, 0.1 px centroid noise added to the detected
-blobs); see :mod:`navigation.neural.bench`.
+blobs); see :mod:`navigation.sim.bench_recognizer`.
 
 ``--json`` keys: ``neural`` and ``geometric``, each with ``class_accuracy``,
 ``wrong_marker_rate``, ``rotation_error_deg_median``, ``rotation_error_deg_p95``,
@@ -15,7 +15,7 @@ Each of the three also ``one_led_hidden`` (``class_accuracy``, ``frames``: the f
 exactly one LED hidden).  ``single_view_one_led_hidden``: the network alone on ``--views``
 one-camera views with one LED hidden, next to the maximum-likelihood classifier and the share
 of *twinned* views no recognizer can be sure of, overall and per tilt band
-(:func:`navigation.neural.bench.single_view_ambiguity`).  Top level: ``frames``, ``seed``,
+(:func:`navigation.sim.bench_recognizer.single_view_ambiguity`).  Top level: ``frames``, ``seed``,
 ``congruent_frames`` (views no method can identify, left out of ``class_accuracy``),
 ``weights``.
 """
@@ -51,9 +51,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(field="--views", value=args.views, expected="≥ 10")
     torch = require_torch()
     torch.set_num_threads(1)
-    from navigation.camera import bumblebee2
-    from navigation.neural.bench import run_benchmark, single_view_ambiguity
     from navigation.neural.recognizer import NeuralRecognizer
+    from navigation.sim.bench_recognizer import run_benchmark, single_view_ambiguity
+    from navigation.vision.camera import bumblebee2
 
     rec = NeuralRecognizer.load(args.weights)
     out = run_benchmark(rec, frames=args.frames, seed=args.seed, stray=args.stray)

@@ -1,8 +1,8 @@
 """``dentnav bench tracking --json``: tracking pipeline throughput and accuracy.
 
 Pre-renders ``--frames`` simulated stereo pairs (640×480, the T, L and Seven markers and
-3 stray spots), then times :meth:`navigation.tracker.Tracker.process` on one core.
-``--json`` keys (see :mod:`navigation.bench_tracking`): ``pairs_per_s``, ``ms_per_pair``,
+3 stray spots), then times :meth:`navigation.tracking.tracker.Tracker.process` on one core.
+``--json`` keys (see :mod:`navigation.sim.bench_tracking`): ``pairs_per_s``, ``ms_per_pair``,
 ``floor_ms``, ``floor_ratio`` (time per pair ÷ a bare ``cv2.threshold`` of both images,
 same run), ``stages_ms`` (blobs, stereo, identify), ``identified_fraction``,
 ``wrong_poses``, ``status_counts``, ``position_error_mm_rms``, ``rotation_error_deg_rms``,
@@ -28,7 +28,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from navigation.bench_tracking import run_benchmark
+    from navigation.sim.bench_tracking import run_benchmark
 
     out = run_benchmark(args.frames, args.seed, args.repeats)
     if args.json:

@@ -47,8 +47,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from navigation.rig_io import save_rig
-    from navigation.stereo_calib import Chessboard, calibrate_stereo_dir
+    from navigation.vision.rig_io import save_rig
+    from navigation.vision.stereo_calib import Chessboard, calibrate_stereo_dir
 
     cols, rows = parse_board(args.board)
     if not (np.isfinite(args.square) and args.square > 0):

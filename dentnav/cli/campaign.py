@@ -1,8 +1,8 @@
 """``dentnav campaign``: accuracy campaign of simulated drilling, freehand or robot-held.
 
-``--mode freehand`` runs :func:`navigation.campaign.run_campaign` (navigated freehand
+``--mode freehand`` runs :func:`navigation.sim.campaign.run_campaign` (navigated freehand
 sessions with the tracker in the loop); ``--mode robot`` runs
-``robot.campaign.run_campaign(trials=, seed=, **options)`` (robot mode, imported only
+``robot.sim.campaign.run_campaign(trials=, seed=, **options)`` (robot mode, imported only
 then).  Both measure the drilled hole the same way (:mod:`planning.outcome`).
 
 ``--json`` keys (mm, degrees): ``entry_mm_mean``, ``entry_mm_sd``, ``entry_mm_p95``,
@@ -60,10 +60,10 @@ def _int(text: str, field: str, lo: int, hi: int) -> int:
 
 
 def _robot(trials: int, seed: int, options: dict[str, Any]) -> dict[str, Any]:
-    """``robot.campaign.run_campaign`` with the options it accepts (``out`` included: the
+    """``robot.sim.campaign.run_campaign`` with the options it accepts (``out`` included: the
     robot campaign then writes its own files)."""
     try:
-        from robot.campaign import run_campaign
+        from robot.sim.campaign import run_campaign
     except ImportError as exc:
         raise DentnavError(f"robot campaign not available: {exc}") from None
     params = inspect.signature(run_campaign).parameters
@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
         result = _robot(trials, seed, {**options, "out": args.out})
         wrote = bool(result.pop("_wrote", False))
     else:
-        from navigation.campaign import run_campaign
+        from navigation.sim.campaign import run_campaign
 
         def progress(i: int, n: int, res: Any) -> None:
             if args.json:

@@ -4,7 +4,7 @@ Builds the synthetic jaw phantom (a DICOM CT with its implant plan), creates the
 case, runs the paper's procedure (IV, steps 1–10: install and recognise the markers,
 pivot-calibrate the digitizer and the handpiece, digitize PLM1..3, register) with the
 simulated stereo camera and the real tracker, then drills freehand under the navigation
-display (a simulated hand) and, when robot mode is installed (``robot.campaign``), with
+display (a simulated hand) and, when robot mode is installed (``robot.sim.campaign``), with
 the robot; writes a report directory::
 
     DIR/report.json      every figure: marker recognition, pivot RMS and spread, FRE and

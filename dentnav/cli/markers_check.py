@@ -6,7 +6,7 @@ segment pairs breaking the "≥ 5 mm apart" rule, identifiable views with 0/1/2 
 LEDs), a table per pair (segment-signature gap, best rigid-fit RMS fully visible, with
 and without LED facing, and with hidden LEDs) and the ambiguous views, then a verdict.
 
-``--json`` prints :func:`navigation.marker_design.check_to_dict` (lengths in mm): keys
+``--json`` prints :func:`navigation.markers.design.check_to_dict` (lengths in mm): keys
 ``verdict``, ``ambiguous``, ``config``, ``designs`` and ``pairs``.  ``--strict`` exits 1
 when any view is ambiguous.
 """
@@ -39,13 +39,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from navigation.marker_design import (
+    from navigation.markers.design import (
         DesignCheckConfig,
         check_designs,
         check_to_dict,
         format_check,
     )
-    from navigation.markers import default_markers, load_marker
+    from navigation.markers.geometry import default_markers, load_marker
     from planning.errors import InputError
 
     markers = [load_marker(f) for f in args.files]

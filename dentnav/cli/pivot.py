@@ -19,8 +19,8 @@ import math
 import numpy as np
 
 from dentnav.cli._io import emit_json
-from navigation.pivot import METHODS, calibrate_pivot
-from navigation.pose_stack import load_poses
+from navigation.calibration.pivot import METHODS, calibrate_pivot
+from navigation.calibration.pose_stack import load_poses
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

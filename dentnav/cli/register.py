@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 
 from dentnav.cli._io import emit_json, parse_vector_mm
-from navigation.registration import Registration, load_points
+from navigation.calibration.registration import Registration, load_points
 from planning import se3
 from planning.errors import InputError
 

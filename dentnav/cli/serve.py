@@ -10,7 +10,7 @@ Sources (``--source``):
   tracked with the rig of ``--rig``;
 - ``ndi CONFIG.json``: an NDI tracker (scikit-surgerynditracker configuration as JSON).
 
-Streams the transforms and status STRINGs of :mod:`navigation.igtl_server` (``ToolToReference``,
+Streams the transforms and status STRINGs of :mod:`navigation.tracking.igtl_server` (``ToolToReference``,
 ``PatientToCamera``, ``ToolStatus``...) at tracking rate, optionally records the session
 (``--record FILE``), and at the end prints a JSON summary with ``--json``: ``frames``,
 ``duration_s``, ``rate_hz``, ``host``, ``port``, ``clients_accepted``, ``batches_sent``,
@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from dentnav.cli._io import emit_json
-from navigation.sim_scene import DEFAULT_ROLES, simulated_pose_source
+from navigation.sim.scene import DEFAULT_ROLES, simulated_pose_source
 from planning.errors import FileAccessError, FileFormatError, InputError
 from planning.se3 import from_mm
 
@@ -101,23 +101,23 @@ def _open_source(args: argparse.Namespace, roles: dict[str, str], keep: bool) ->
         )
         return src, not args.fast
     if kind == "replay":
-        from navigation.replay import RecordingFrameSource, RecordingPoseSource
+        from navigation.tracking.replay import RecordingFrameSource, RecordingPoseSource
 
         if args.retrack:
-            from navigation.camera import bumblebee2
-            from navigation.markers import default_markers
-            from navigation.pose_source import TrackerPoseSource
-            from navigation.tracker import Tracker
+            from navigation.markers.geometry import default_markers
+            from navigation.tracking.pose_source import TrackerPoseSource
+            from navigation.tracking.tracker import Tracker
+            from navigation.vision.camera import bumblebee2
 
             rig = _load_rig(args.rig) if args.rig else bumblebee2()
             frames = RecordingFrameSource(rest[0])
             return TrackerPoseSource(frames, Tracker(rig, default_markers()), keep), not args.fast
         return RecordingPoseSource(rest[0]), not args.fast
     if kind == "video":
-        from navigation.markers import default_markers
-        from navigation.pose_source import TrackerPoseSource
-        from navigation.tracker import Tracker
-        from navigation.video_source import VideoStereoSource
+        from navigation.markers.geometry import default_markers
+        from navigation.tracking.pose_source import TrackerPoseSource
+        from navigation.tracking.tracker import Tracker
+        from navigation.vision.video_source import VideoStereoSource
 
         if not args.rig:
             raise InputError(field="--rig", value=None, expected="the rig YAML of the two cameras")
@@ -125,7 +125,7 @@ def _open_source(args: argparse.Namespace, roles: dict[str, str], keep: bool) ->
         frames = VideoStereoSource(rest[0], rest[1])
         paced_files = not frames.live and not args.fast  # cameras pace themselves
         return TrackerPoseSource(frames, Tracker(rig, default_markers()), keep), paced_files
-    from navigation.ndi_source import NDIPoseSource
+    from navigation.tracking.ndi_source import NDIPoseSource
 
     path = Path(rest[0])
     if not path.is_file():
@@ -138,26 +138,26 @@ def _open_source(args: argparse.Namespace, roles: dict[str, str], keep: bool) ->
 
 
 def _load_rig(path: str) -> Any:
-    from navigation.rig_io import load_rig
+    from navigation.vision.rig_io import load_rig
 
     return load_rig(path)
 
 
 def _chain() -> Any:
-    """``navigation.chain`` when it exists (TipToPath), else ``None``."""
+    """``navigation.guidance.chain`` when it exists (TipToPath), else ``None``."""
     try:
-        from navigation import chain
+        from navigation.guidance import chain
     except ImportError:
         return None
     return chain
 
 
 def _guide(chain_info: dict[str, Any] | None) -> Any:
-    """A ``navigation.guidance.Guide`` from a chain description in mm (``SimScene.chain_info``)."""
+    """A ``navigation.guidance.guide.Guide`` from a chain description in mm (``SimScene.chain_info``)."""
     if not chain_info:
         return None
-    from navigation.chain import TransformChain
-    from navigation.guidance import Guide
+    from navigation.guidance.chain import TransformChain
+    from navigation.guidance.guide import Guide
 
     try:
         chain = TransformChain(
@@ -175,7 +175,7 @@ def _guide(chain_info: dict[str, Any] | None) -> Any:
 
 
 def guidance_json(g: Any) -> dict[str, Any]:
-    """A ``navigation.guidance.Guidance`` in output units (mm, degrees), JSON-able."""
+    """A ``navigation.guidance.guide.Guidance`` in output units (mm, degrees), JSON-able."""
     out: dict[str, Any] = {"status": g.status.value, "valid": bool(g.valid)}
     f = g.figures
     if f is not None:
@@ -208,8 +208,8 @@ def _problem(source: Any) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from navigation.igtl_server import IGTLServer, tracking_messages
-    from navigation.marker_pose import MarkerPose
+    from navigation.markers.pose import MarkerPose
+    from navigation.tracking.igtl_server import IGTLServer, tracking_messages
 
     _positive(args.duration, "--duration")
     _positive(args.rate, "--rate")
@@ -228,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
         guide = _guide(chain_info)
         server = IGTLServer(args.host, args.port)
         if args.record:
-            from navigation.recording import Recorder
+            from navigation.tracking.recording import Recorder
 
             info = {"source": args.source, "roles": roles, "command": "dentnav serve"}
             if chain_info:

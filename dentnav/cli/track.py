@@ -1,7 +1,7 @@
 """``dentnav track --rig RIG.yaml --left L.png --right R.png [--markers FILE...] --json``.
 
 Identifies the markers in one recorded stereo pair: blobs, epipolar matching and
-triangulation, geometric identification, pose by SVD (see :mod:`navigation.tracker`).
+triangulation, geometric identification, pose by SVD (see :mod:`navigation.tracking.tracker`).
 Without ``--markers`` the default T, L and Seven are searched.  The rig file is OpenCV
 FileStorage YAML (``K1 D1 K2 D2 R T image_size``, ``T`` in mm).
 
@@ -35,10 +35,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from navigation.frames import StereoFrame, read_gray
-    from navigation.markers import default_markers, load_marker
-    from navigation.rig_io import load_rig
-    from navigation.tracker import Tracker
+    from navigation.markers.geometry import default_markers, load_marker
+    from navigation.tracking.tracker import Tracker
+    from navigation.vision.frames import StereoFrame, read_gray
+    from navigation.vision.rig_io import load_rig
     from planning.errors import ShapeError
     from planning.se3 import to_mm
 

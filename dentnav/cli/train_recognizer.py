@@ -4,7 +4,7 @@ Deterministic on CPU for a given ``--seed`` and ``--threads`` (see
 :mod:`navigation.neural.train`); a tqdm progress bar goes to stderr.  The default budget
 (``--epochs 24``) takes a few minutes on 2 cores and made the shipped
 ``navigation/neural/weights/recognizer.pt``.  Custom markers (JSON files, see
-:mod:`navigation.markers`) are trained as extra classes after T, L and Seven.
+:mod:`navigation.markers.geometry`) are trained as extra classes after T, L and Seven.
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from navigation.camera import bumblebee2
-    from navigation.markers import default_markers, load_marker
+    from navigation.markers.geometry import default_markers, load_marker
     from navigation.neural.modelfile import save_weights
     from navigation.neural.train import TrainConfig, train_recognizer
+    from navigation.vision.camera import bumblebee2
     from planning.errors import FileAccessError
 
     parent = args.out.parent if str(args.out.parent) else Path(".")

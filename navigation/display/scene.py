@@ -4,11 +4,11 @@ digitizer animation displayed in real time ... related to patient image informat
 A :class:`DisplayState` holds the plan and the chosen implant, the CT volume (optional),
 the tracked drill-tip pose ``T_ct_tip`` (tip frame: z along the drill axis, into bone) and
 the digitizer-tip pose ``T_ct_dtip`` in CT coordinates [m], the guidance of this frame
-(:class:`navigation.guidance.Guidance`, optional: computed from ``T_ct_tip`` when absent),
+(:class:`navigation.guidance.guide.Guidance`, optional: computed from ``T_ct_tip`` when absent),
 the timestamp [s] and whether the poses are stale.  A stale pose is the *last known* pose:
 the display draws it ghosted and says TRACKING LOST; it is never drawn as current.
 
-Build one per frame, from the guidance of :class:`navigation.guidance.Guide`::
+Build one per frame, from the guidance of :class:`navigation.guidance.guide.Guide`::
 
     state = DisplayState.from_guidance(plan, guide.update(patient, tool, now),
                                        volume=ct, timestamp=now)
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navigation.guidance import Figures, Guidance, GuidanceStatus, figures
+from navigation.guidance.guide import Figures, Guidance, GuidanceStatus, figures
 from planning import se3
 from planning.ct import CTVolume
 from planning.errors import InputError
@@ -130,7 +130,7 @@ class DisplayState:
         drill_diameter: float | None = None,
         label: str = "",
     ) -> DisplayState:
-        """A state from one frame of :meth:`navigation.guidance.Guide.update`: the tip pose
+        """A state from one frame of :meth:`navigation.guidance.guide.Guide.update`: the tip pose
         is ``T_ct_path · T_path_tip`` and the pose counts as stale unless the status is ok."""
         if not isinstance(guidance, Guidance):
             raise InputError(field="guidance", value=type(guidance).__name__, expected="a Guidance")

@@ -2,7 +2,7 @@
 tracking lost (paper III.B.2.c: "depth and orientation of the dentist's tool related to
 patient image information", shown so it is read at a glance).
 
-From the guidance figures of :func:`navigation.guidance.figures` (tip in the planned path
+From the guidance figures of :func:`navigation.guidance.guide.figures` (tip in the planned path
 frame [m], [rad]) and whether the poses are current, :func:`assess` gives one
 :class:`NavState` with priority
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from navigation.display import style
-from navigation.guidance import Figures
+from navigation.guidance.guide import Figures
 from planning.errors import InputError
 
 MM = 1e-3

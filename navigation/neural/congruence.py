@@ -5,7 +5,7 @@ normal, so the view still faces the camera) maps that subset onto a subset of *a
 the two views are identical in 3-D — and in every image.  On the 20 mm grid of the default T, L
 and Seven this happens for 5 of the 15 one-hidden views (T without LED 0 ≡ Seven without LED 4;
 T without 2 ≡ L without 0 ≡ Seven without 0) and for most two-hidden ones (the design analysis of
-:mod:`navigation.markers`).  Recognizers report such views ``ambiguous`` unless the other
+:mod:`navigation.markers.geometry`).  Recognizers report such views ``ambiguous`` unless the other
 candidate markers are already found elsewhere in the frame, and the benchmarks leave them out of
 the class accuracy.
 """
@@ -40,7 +40,7 @@ def congruent_views(
     that are congruent — a proper rigid motion maps them onto each other within ``tol`` [m],
     keeping the LED normal — to a view of *another* marker.  From such a view alone no
     recognizer, geometric or neural, can tell the marker (the default T/L/Seven have 5 such
-    views out of 15 with one LED hidden, see :mod:`navigation.markers`)."""
+    views out of 15 with one LED hidden, see :mod:`navigation.markers.geometry`)."""
     return sorted(congruent_partners(markers, max_hidden, tol))
 
 

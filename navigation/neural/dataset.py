@@ -8,7 +8,7 @@ included) rather than by rendering and re-detecting images — the simulated blo
 sub-pixel centroids with ≈ 0.1 px error, which is modelled here as Gaussian centroid noise —
 which makes ~10⁵ samples a second.
 
-Each marker sample: a marker (the defaults from :func:`navigation.markers.default_markers` and
+Each marker sample: a marker (the defaults from :func:`navigation.markers.geometry.default_markers` and
 any custom ones) at a distance of 0.3–0.8 m along a random line of sight inside the image, facing
 the camera and rotated
 

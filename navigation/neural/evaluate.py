@@ -2,7 +2,7 @@
 
 :func:`evaluate_samples` runs the network (:func:`navigation.neural.candidates.run_model`) on
 :class:`~navigation.neural.dataset.Samples` and scores its class, LED-label and coarse rotation
-outputs against the ground truth — no geometric check (that is :mod:`navigation.neural.bench`).
+outputs against the ground truth — no geometric check (that is :mod:`navigation.sim.bench_recognizer`).
 Angles in degrees.
 """
 

@@ -51,7 +51,7 @@ class ViewPoints(NamedTuple):
 def pixels_to_rays(camera, px: ArrayLike) -> Array:
     """Viewing rays ``(x, y, 1)`` in the camera frame of distorted pixel coordinates (N, 2) [px].
 
-    ``camera`` is a :class:`navigation.camera.PinholeCamera` (its ``normalize`` undistorts).
+    ``camera`` is a :class:`navigation.vision.camera.PinholeCamera` (its ``normalize`` undistorts).
     """
     px = as_array(px, (None, 2), "px")
     xy = np.asarray(camera.normalize(px), dtype=np.float64).reshape(-1, 2)

@@ -1,10 +1,10 @@
 """Stereo identification with the neural recognizer (``recognizer="neural"``).
 
 The network is the paper's alternative (III.B.2.b) to the geometric "physical method"
-(:mod:`navigation.identify`): it identifies the markers in the 2-D blobs of each camera and
+(:mod:`navigation.markers.identify.identifier`): it identifies the markers in the 2-D blobs of each camera and
 labels every blob with its LED.  The labelled blobs carry over to the triangulated points
 through the stereo match (``StereoPoints.left_index`` / ``right_index``), and the pose is the
-exact SVD fit (Arun/Umeyama, :func:`navigation.rigid.rigid_fit`) on those LED↔point pairs
+exact SVD fit (Arun/Umeyama, :func:`navigation.markers.rigid.rigid_fit`) on those LED↔point pairs
 (best assignment by :mod:`navigation.neural.refine`), followed by one re-association of every
 LED to its nearest unused point and a refit when that changes the pairs.  So the
 network decides *which* marker and *which* LED; the accuracy of the pose is the triangulation's,
@@ -22,7 +22,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from navigation.marker_pose import MarkerPose, MarkerStatus
+from navigation.markers.pose import MarkerPose, MarkerStatus
+from navigation.markers.rigid import rigid_fit
 from navigation.neural.features import MIN_POINTS
 from navigation.neural.framecache import FrameCache
 from navigation.neural.monocular import MonocularConfig, MonocularEstimate, monocular_poses
@@ -30,7 +31,6 @@ from navigation.neural.recognizer import Candidate
 from navigation.neural.refine import MAX_ASSIGNMENTS as MAX_ASSIGNMENTS  # re-exported
 from navigation.neural.refine import collinear, refine
 from navigation.neural.refine import refine_labels as refine_labels  # re-exported
-from navigation.rigid import rigid_fit
 from planning.errors import GeometryError, InputError
 from planning.se3 import Array, as_array
 
@@ -219,7 +219,7 @@ def identify_neural(
     """Identify the network's markers in one stereo frame.
 
     ``left_px``/``right_px``: the blob centroids (N, 2)/(M, 2) [px] of the two images;
-    ``points``: their :class:`~navigation.stereo.StereoPoints`; ``names``: restrict to these
+    ``points``: their :class:`~navigation.vision.stereo.StereoPoints`; ``names``: restrict to these
     markers.  The left camera's blobs are read first, the right camera's (those whose points no
     pose used) only when markers are still missing.  The recognizer's proposals (cluster
     subsets read as each marker of probability ≥ ``config.min_class_prob``,

@@ -35,7 +35,7 @@ MODEL_VERSION = 1
 
 class StoredMarker(NamedTuple):
     """A class of the network: marker name, LEDs (N, 3) [m] in the marker frame, LED normal
-    (None = omnidirectional).  Duck-compatible with ``navigation.markers.MarkerGeometry``."""
+    (None = omnidirectional).  Duck-compatible with ``navigation.markers.geometry.MarkerGeometry``."""
 
     name: str
     leds: np.ndarray

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from navigation.marker_pose import MarkerPose, MarkerStatus
+from navigation.markers.pose import MarkerPose, MarkerStatus
 from navigation.neural.candidates import Candidate
 from navigation.neural.framecache import FrameCache
 from navigation.neural.pnp import MonocularConfig, PnPSolution, solve_pnp
@@ -239,7 +239,7 @@ def monocular_fallback(
 
     The blobs of each camera that no posed marker explains go to :func:`monocular_poses`; a
     marker estimated from both cameras keeps the posed estimate with the smaller expected depth
-    error.  ``rig`` is a :class:`~navigation.camera.StereoRig`.  This is the fallback for the
+    error.  ``rig`` is a :class:`~navigation.vision.camera.StereoRig`.  This is the fallback for the
     geometric identification; :func:`navigation.neural.identify.identify_neural` has it built in.
     """
     config = config or MonocularConfig()

@@ -2,7 +2,7 @@
 
 Used by the stereo identification (:mod:`navigation.neural.identify`): the network says which
 marker and, per blob, which LED; on the triangulated points every one-to-one LED assignment is
-scored by its SVD fit (Arun et al. 1987; Umeyama 1991, :func:`navigation.batch_fit.
+scored by its SVD fit (Arun et al. 1987; Umeyama 1991, :func:`navigation.markers.batch_fit.
 batch_rigid_fit`) and the best usable one wins.  Only the assignments that can win are fitted
 (a distance bound, see :func:`refine_labels`), which makes the usual case one small fit.
 """
@@ -14,7 +14,7 @@ from itertools import permutations
 
 import numpy as np
 
-from navigation.batch_fit import batch_rigid_fit
+from navigation.markers.batch_fit import batch_rigid_fit
 from planning.se3 import Array
 
 #: Most LED assignments :func:`refine_labels` scores in one batch.
@@ -54,7 +54,7 @@ def refine_labels(model: Array, pts: Array, leds: Array, normal=None) -> Array:
     """The exact geometric refinement of the network's LED labels on triangulated points.
 
     Every one-to-one assignment of the k points (k, 3) to the marker's LEDs ``model`` (n, 3) is
-    fitted by SVD (:func:`navigation.batch_fit.batch_rigid_fit`) and the one with the lowest
+    fitted by SVD (:func:`navigation.markers.batch_fit.batch_rigid_fit`) and the one with the lowest
     RMS — among non-collinear fits whose LEDs face the camera — replaces ``leds``.  A strongly
     tilted 4-LED view can be read with two LEDs swapped by the network (three collinear LEDs
     plus one are affine images of each other); in 3-D only one fits.  Skipped (the network's
@@ -112,7 +112,7 @@ def refine(model: Array, pts: Array, leds: Array, normal=None) -> tuple[Array, A
 
 
 def collinear(pb: Array, max_condition: float = 1e6) -> bool:
-    """True when :func:`navigation.rigid.rigid_fit` would refuse ``pb`` as its ``b`` points
+    """True when :func:`navigation.markers.rigid.rigid_fit` would refuse ``pb`` as its ``b`` points
     (condition of the centred points above ``max_condition``; the same arithmetic)."""
     if len(pb) < 3:
         return True

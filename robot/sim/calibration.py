@@ -18,7 +18,7 @@
    :class:`~robot.tracked_axis.TrackedAxis` — the robot is the digitizer (its tip is known
    exactly on the flange), and the registration shares the drilling chain's calibration, so
    their systematic errors partly cancel.  The points' window means are registered to the CT
-   fiducials (:class:`navigation.registration.Registration`: SVD, FRE).
+   fiducials (:class:`navigation.calibration.registration.Registration`: SVD, FRE).
 
 The arm is moved by teleporting the simulation's joints (calibration is not the drilling loop
 under test); time runs on, so the jaw keeps moving.  Units: m, rad, s.
@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from navigation.registration import Registration
+from navigation.calibration.registration import Registration
 from planning.errors import CalibrationError
 from planning.se3 import Array, as_array, from_rotvec, invert, make_transform, orthonormalize
 from robot.model import RobotModel

@@ -1,9 +1,9 @@
 """The fixed stereo IR camera of the robot simulation: renders the LEDs the arm and the jaw carry.
 
-:class:`LoopCamera` is the navigation layer's :class:`navigation.simcam.SimulatedStereoCamera`
+:class:`LoopCamera` is the navigation layer's :class:`navigation.sim.camera.SimulatedStereoCamera`
 with the closed-loop options of both simulated worlds (:meth:`SimCameraConfig.realtime
-<navigation.simcam.SimCameraConfig.realtime>`: the read noise from a pool of pre-drawn fields,
-≈ 1 ms a stereo frame, the statistics of the exact path, :mod:`navigation.sim_sensor`) plus
+<navigation.sim.camera.SimCameraConfig.realtime>`: the read noise from a pool of pre-drawn fields,
+≈ 1 ms a stereo frame, the statistics of the exact path, :mod:`navigation.sim.sensor`) plus
 per-image **centroid noise**: every LED spot centre is displaced in each image independently by
 a Gaussian of ``centroid_noise_px`` [px] per axis before it is drawn, the stated 0.1 px of the
 tracking budget (the image noise alone gives ≈ 0.01 px on these bright spots).
@@ -26,11 +26,11 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from navigation.camera import StereoRig
-from navigation.frames import StereoFrame
-from navigation.markers import MarkerGeometry
-from navigation.simcam import REALTIME_NOISE_POOL, SimCameraConfig, SimulatedStereoCamera
-from navigation.tracker import Tracker
+from navigation.markers.geometry import MarkerGeometry
+from navigation.sim.camera import REALTIME_NOISE_POOL, SimCameraConfig, SimulatedStereoCamera
+from navigation.tracking.tracker import Tracker
+from navigation.vision.camera import StereoRig
+from navigation.vision.frames import StereoFrame
 from planning.errors import InputError
 from planning.se3 import Array, invert
 from robot.tracked_axis import PoseFeed, TrackedFrame
@@ -113,10 +113,10 @@ class Occlusion(NamedTuple):
 
 class SimulatedPoseFeed(PoseFeed):
     """The camera in the loop: renders the markers at their TRUE poses in the PyBullet world at
-    ``fps`` [Hz], tracks each frame with the real :class:`~navigation.tracker.Tracker` and
+    ``fps`` [Hz], tracks each frame with the real :class:`~navigation.tracking.tracker.Tracker` and
     delivers it ``latency`` [s] after its exposure.  The tracker re-fits each marker pose with
     the stereo camera's anisotropic noise (``TrackerConfig.refine_poses``,
-    :mod:`navigation.pose_refine`).
+    :mod:`navigation.tracking.pose_refine`).
     ``worker``: a :class:`~robot.sim.camera_worker.CameraWorker` that renders and tracks in
     another process (the same frames; ``scene`` / ``tracker`` are then unused).
 

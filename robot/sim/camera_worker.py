@@ -4,8 +4,8 @@ A real navigation system tracks in its own thread while the 1 kHz control loop r
 reaches the controller ``latency`` after its exposure.  :class:`CameraWorker` does the same for
 the simulation: the control process computes the TRUE marker poses at each exposure (from
 PyBullet) and sends them to a worker process, which renders the stereo images
-(:class:`~robot.sim.camera.LoopCamera`) and tracks them (:class:`~navigation.tracker.Tracker`,
-which re-fits the poses with the stereo noise, :mod:`navigation.pose_refine`); the control
+(:class:`~robot.sim.camera.LoopCamera`) and tracks them (:class:`~navigation.tracking.tracker.Tracker`,
+which re-fits the poses with the stereo noise, :mod:`navigation.tracking.pose_refine`); the control
 process collects the poses when the frame is due — blocking if the worker is late, so the
 result does not depend on the timing: the same seed gives the same frames as rendering in-process (the
 camera's random draws happen in the same order).
@@ -21,9 +21,9 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
-from navigation.camera import StereoRig
-from navigation.markers import MarkerGeometry
-from navigation.tracker import Tracker, TrackerConfig
+from navigation.markers.geometry import MarkerGeometry
+from navigation.tracking.tracker import Tracker, TrackerConfig
+from navigation.vision.camera import StereoRig
 from planning.errors import DeviceError
 from planning.se3 import Array
 

@@ -3,7 +3,7 @@
 :class:`RobotScene` assembles what a closed-loop trial needs and knows its ground truth:
 
 * the :class:`~robot.sim.world.World` (arm + jaw phantom body, 1 kHz) with the patient's
-  motion (a :class:`~navigation.patient_motion.JawMotion`, default still, sampled for the
+  motion (a :class:`~navigation.sim.patient_motion.JawMotion`, default still, sampled for the
   1 kHz world by :class:`SampledMotion`);
 * the synthetic CT phantom (:func:`planning.phantom.make_phantom`) placed on the jaw body:
   ``T_jaw_ct`` puts the plan's site-36 entry on the bone block's crest (the jaw frame's
@@ -12,7 +12,7 @@
 * the fixed stereo camera at the layout's ``T_base_cam`` (:class:`~robot.sim.camera.LoopCamera`,
   0.1 px centroid noise) watching the tool marker (``T`` on the handpiece's ``tool`` link) and
   the patient marker (``L`` on the stent's ``patient`` link), tracked by the real
-  :class:`~navigation.tracker.Tracker` at camera rate with latency
+  :class:`~navigation.tracking.tracker.Tracker` at camera rate with latency
   (:class:`~robot.sim.camera.SimulatedPoseFeed`).
 
 The truth (``T_base_cam``, ``T_flange_tool``, ``T_ct_patient``, the jaw's pose) is for the
@@ -27,11 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers
-from navigation.patient_motion import JawMotion, PatientMotion
-from navigation.sim_scene import DEFAULT_ROLES
-from navigation.tracker import Tracker, TrackerConfig
+from navigation.markers.geometry import default_markers
+from navigation.sim.patient_motion import JawMotion, PatientMotion
+from navigation.sim.scene import DEFAULT_ROLES
+from navigation.tracking.tracker import Tracker, TrackerConfig
+from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
 from planning.phantom import Phantom, make_phantom
 from planning.se3 import Array, invert, make_transform

@@ -2,7 +2,7 @@
 
 The arm loads from the same URDF as the Pinocchio model, fixed at the world origin, so the
 simulation world **is** the robot ``base`` frame.  The jaw phantom is a separate body whose
-pose is set kinematically every step from a :class:`navigation.patient_motion.JawMotion`
+pose is set kinematically every step from a :class:`navigation.sim.patient_motion.JawMotion`
 (``T_base_jaw(t) = T_base_jaw0 · T_world_jaw(t)``, the motion's world being the jaw's rest
 frame).  Neither body has collisions with the
 other (the drill enters the bone; cutting forces are not modelled).
@@ -34,7 +34,7 @@ import pybullet as p
 from numpy.typing import ArrayLike
 
 import urdf as urdf_pkg
-from navigation.patient_motion import JawMotion, StaticJaw
+from navigation.sim.patient_motion import JawMotion, StaticJaw
 from planning.errors import InputError
 from planning.se3 import Array, invert, make_transform
 from robot.backend import JointState, RobotBackend

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from dentnav.cli import main
-from navigation.camera import bumblebee2
-from navigation.rig_io import load_rig
-from navigation.simcam import SimulatedStereoCamera, chessboard_poses
+from navigation.sim.camera import SimulatedStereoCamera, chessboard_poses
+from navigation.vision.camera import bumblebee2
+from navigation.vision.rig_io import load_rig
 
 
 @pytest.fixture(scope="module")

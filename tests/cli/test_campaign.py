@@ -75,7 +75,7 @@ def test_bad_seed_and_out(capsys, tmp_path):
 
 
 def test_robot_mode_without_the_robot_campaign(capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "robot.campaign", None)  # import fails
+    monkeypatch.setitem(sys.modules, "robot.sim.campaign", None)  # import fails
     assert main(["campaign", "--mode", "robot", "--trials", "2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "robot campaign not available" in err[0]
@@ -88,9 +88,9 @@ def test_robot_mode_hands_over_and_adds_mode_and_seconds(capsys, monkeypatch):
         calls.update(trials=trials, seed=seed, motion=motion)
         return {k: 0.1 for k in KEYS} | {"depth_stop_violations": 0, "trials": trials}
 
-    fake = types.ModuleType("robot.campaign")
+    fake = types.ModuleType("robot.sim.campaign")
     fake.run_campaign = run_campaign
-    monkeypatch.setitem(sys.modules, "robot.campaign", fake)
+    monkeypatch.setitem(sys.modules, "robot.sim.campaign", fake)
     assert main(["campaign", "--mode", "robot", "--trials", "3", "--seed", "7", "--json",
                  "--no-motion"]) == 0  # fmt: skip
     res = json.loads(capsys.readouterr().out)

@@ -98,7 +98,7 @@ def test_interrupt_leaves_a_resumable_case_then_resume(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
 ) -> None:
     calls: list[tuple] = []
-    fake = types.ModuleType("robot.campaign")
+    fake = types.ModuleType("robot.sim.campaign")
 
     def run_campaign(trials: int, seed: int, **options: object) -> dict:
         calls.append((trials, seed))
@@ -106,7 +106,7 @@ def test_interrupt_leaves_a_resumable_case_then_resume(
                 "angle_deg_mean": 0.5, "depth_mm_mean": 0.05, "depth_stop_violations": 0}  # fmt: skip
 
     fake.run_campaign = run_campaign
-    monkeypatch.setitem(sys.modules, "robot.campaign", fake)
+    monkeypatch.setitem(sys.modules, "robot.sim.campaign", fake)
 
     class CtrlC:
         def __init__(self, desc: str, total: int) -> None:
@@ -147,21 +147,21 @@ def test_interrupt_leaves_a_resumable_case_then_resume(
 def test_robot_not_available_is_reported(
     quick_report: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
 ) -> None:
-    monkeypatch.setitem(sys.modules, "robot.campaign", None)  # imports fail
-    monkeypatch.setitem(sys.modules, "robot.closed_loop", None)
+    monkeypatch.setitem(sys.modules, "robot.sim.campaign", None)  # imports fail
+    monkeypatch.setitem(sys.modules, "robot.sim.closed_loop", None)
     root = tmp_path / "r"
     shutil.copytree(quick_report / "case", root / "case")
     session = DemoSession(root, Settings(str(tmp_path / "x"), mode="robot"))
     session._robot(Case.open(root / "case"))
     assert session.report["robot"]["available"] is False
-    assert "robot.campaign" in session.report["robot"]["reason"]
+    assert "robot.sim.campaign" in session.report["robot"]["reason"]
     assert "robot: not available" in capsys.readouterr().err
 
 
 def test_robot_closed_loop_trials_without_campaign(
     quick_report: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Without ``robot.campaign`` the demo runs ``robot.closed_loop`` trials itself."""
+    """Without ``robot.sim.campaign`` the demo runs ``robot.sim.closed_loop`` trials itself."""
     from planning.outcome import measure_hole
     from planning.phantom import make_phantom
 
@@ -178,11 +178,11 @@ def test_robot_closed_loop_trials_without_campaign(
         path = implant.entry + depth[:, None] * implant.axis + np.array([0.1e-3, 0, 0])
         return Result(deviation=measure_hole(path, implant), final_state="done")
 
-    fake = types.ModuleType("robot.closed_loop")
+    fake = types.ModuleType("robot.sim.closed_loop")
     fake.TrialConfig = lambda **kw: types.SimpleNamespace(**kw)
     fake.run_trial = run_trial
-    monkeypatch.setitem(sys.modules, "robot.campaign", None)
-    monkeypatch.setitem(sys.modules, "robot.closed_loop", fake)
+    monkeypatch.setitem(sys.modules, "robot.sim.campaign", None)
+    monkeypatch.setitem(sys.modules, "robot.sim.closed_loop", fake)
     root = tmp_path / "r"
     shutil.copytree(quick_report / "case", root / "case")
     session = DemoSession(root, Settings(str(tmp_path / "x"), mode="robot", seed=4, trials=2))
@@ -190,7 +190,7 @@ def test_robot_closed_loop_trials_without_campaign(
     session._robot(case)
     robot = session.report["robot"]
     assert seeds == [4000, 4001]
-    assert robot["source"] == "robot.closed_loop" and robot["trials"] == 2
+    assert robot["source"] == "robot.sim.closed_loop" and robot["trials"] == 2
     assert robot["summary"]["trials"] == 2
     assert robot["summary"]["entry_mm_mean"] == pytest.approx(0.1, abs=2e-3)
     assert case.records[-1].result["mode"] == "robot"

@@ -3,7 +3,7 @@
 import json
 
 from dentnav.cli import main
-from navigation.markers import MarkerGeometry, save_marker
+from navigation.markers.geometry import MarkerGeometry, save_marker
 
 
 def test_defaults_table_says_ambiguous(capsys):

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from dentnav.cli import main
-from navigation.pivot import PivotSimulation
-from navigation.pose_stack import save_poses
+from navigation.calibration.pose_stack import save_poses
+from navigation.sim.pivot import PivotSimulation
 
 
 @pytest.fixture

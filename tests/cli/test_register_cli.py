@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dentnav.cli import main
-from navigation.registration import Registration, predict_tre
+from navigation.calibration.registration import Registration, predict_tre
 from planning import se3
 
 CT_MM = np.array([[30.0, 20.0, 10.0], [-28.0, 22.0, 12.0], [2.0, -25.0, 18.0], [0.0, 30.0, -10.0]])

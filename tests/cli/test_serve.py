@@ -11,9 +11,9 @@ import pytest
 
 from dentnav.cli import main
 from dentnav.cli.serve import _guide, guidance_json
-from navigation.markers import default_markers
-from navigation.replay import read_recording
-from navigation.sim_scene import DEFAULT_ROLES, SimScene
+from navigation.markers.geometry import default_markers
+from navigation.sim.scene import DEFAULT_ROLES, SimScene
+from navigation.tracking.replay import read_recording
 from planning.se3 import invert, to_mm
 
 pyigtl = pytest.importorskip("pyigtl", reason="test extra: pyigtl")
@@ -122,9 +122,9 @@ def test_serve_tracks_two_video_files(tmp_path, capsys):
     """The video source end to end: simulated frames written as lossless videos, then served."""
     import cv2
 
-    from navigation.camera import bumblebee2
-    from navigation.rig_io import save_rig
-    from navigation.sim_scene import simulated_pose_source
+    from navigation.sim.scene import simulated_pose_source
+    from navigation.vision.camera import bumblebee2
+    from navigation.vision.rig_io import save_rig
 
     save_rig(bumblebee2(), tmp_path / "rig.yaml")
     live = simulated_pose_source(DEFAULT_ROLES, n_frames=6, keep_frames=True, seed=3)

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from dentnav.cli import main
-from navigation.bench_tracking import make_scenes, render
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers, save_marker
-from navigation.rig_io import save_rig
-from navigation.simcam import SimulatedStereoCamera
+from navigation.markers.geometry import default_markers, save_marker
+from navigation.sim.bench_tracking import make_scenes, render
+from navigation.sim.camera import SimulatedStereoCamera
+from navigation.vision.camera import bumblebee2
+from navigation.vision.rig_io import save_rig
 
 RIG = bumblebee2()
 

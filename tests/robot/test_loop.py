@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from navigation.patient_motion import Breathing, CompositeMotion, Drift
+from navigation.sim.patient_motion import Breathing, CompositeMotion, Drift
 from planning.errors import InputError
 from planning.se3 import frame_from_z, from_rotvec, invert
 from robot.controller import make_drill_qp

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from navigation.patient_motion import Breathing, Jerk, PatientMotion, StaticJaw
+from navigation.sim.patient_motion import Breathing, Jerk, PatientMotion, StaticJaw
 from planning.errors import InputError
 from planning.se3 import rotation_angle
 from robot.sim.scene import SampledMotion

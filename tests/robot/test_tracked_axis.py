@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from navigation.markers import default_markers
+from navigation.markers.geometry import default_markers
 from planning import se3
 from planning.errors import InputError
 from robot.model import RobotModel
@@ -82,8 +82,8 @@ def test_injected_depth_noise_reaches_the_depth_estimate():
 def test_loop_camera_centroid_noise_gives_the_expected_depth_noise():
     """0.1 px per camera per LED: a marker at 0.6 m has ≈ √2·Z²·σ/(f·B)/√5 depth noise of
     its LED centroid."""
-    from navigation.camera import bumblebee2
-    from navigation.tracker import Tracker
+    from navigation.tracking.tracker import Tracker
+    from navigation.vision.camera import bumblebee2
 
     rig = bumblebee2()
     m = {g.name: g for g in default_markers()}["L"]

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from navigation.patient_motion import CompositeMotion, Drift, Jerk
+from navigation.sim.patient_motion import CompositeMotion, Drift, Jerk
 from planning.errors import GeometryError, InputError
 from planning.se3 import angle_between, frame_from_z, invert
 from robot.backend import RobotBackend

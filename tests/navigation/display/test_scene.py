@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from navigation.display.scene import DisplayState
-from navigation.guidance import Guidance, GuidanceStatus, figures
+from navigation.guidance.guide import Guidance, GuidanceStatus, figures
 from planning import se3
 from planning.errors import InputError, PlanError, TransformError
 

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from navigation.display.status import DepthState, NavState, Thresholds, assess
-from navigation.guidance import figures
+from navigation.guidance.guide import figures
 from planning import se3
 from planning.errors import InputError
 

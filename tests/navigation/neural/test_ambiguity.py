@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from navigation.camera import bumblebee2
-from navigation.markers import MarkerGeometry, default_markers
+from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.neural.ambiguity import Confusion, hypotheses, ml_confusion
+from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
 from planning.se3 import from_rotvec
 

@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers
+from navigation.markers.geometry import default_markers
 from navigation.neural.clusters import (
     cluster_blobs,
     default_gap_px,
     marker_gap,
     split_longest_edge,
 )
+from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
 
 

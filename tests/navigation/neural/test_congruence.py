@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from navigation.markers import MarkerGeometry, default_markers
+from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.neural.congruence import congruent_partners, congruent_views
 from navigation.neural.samples import marker_table
 

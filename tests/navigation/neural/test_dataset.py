@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers
+from navigation.markers.geometry import default_markers
 from navigation.neural.dataset import (
     DatasetConfig,
     grid_rotations,
@@ -13,6 +12,7 @@ from navigation.neural.dataset import (
     stray_samples,
     training_set,
 )
+from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
 from planning.se3 import apply, rotation_angle
 

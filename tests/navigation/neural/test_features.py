@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from navigation.camera import bumblebee2
 from navigation.neural.features import (
     pad_clusters,
     pixels_to_rays,
@@ -12,6 +11,7 @@ from navigation.neural.features import (
     view_frames,
     view_normalize,
 )
+from navigation.vision.camera import bumblebee2
 from planning.errors import InputError, ShapeError
 
 

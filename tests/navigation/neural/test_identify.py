@@ -5,16 +5,16 @@ import pytest
 
 pytest.importorskip("torch")
 
-from navigation.blobs import detect_blobs
-from navigation.camera import bumblebee2
-from navigation.identify import identify_markers
-from navigation.marker_pose import MarkerStatus
-from navigation.markers import default_markers
+from navigation.markers.geometry import default_markers
+from navigation.markers.identify.identifier import identify_markers
+from navigation.markers.pose import MarkerStatus
 from navigation.neural.identify import NeuralIdentifyConfig, identify_neural
 from navigation.neural.monocular import monocular_fallback
 from navigation.neural.recognizer import NeuralRecognizer
-from navigation.simcam import SimulatedStereoCamera
-from navigation.stereo import match_and_triangulate
+from navigation.sim.camera import SimulatedStereoCamera
+from navigation.vision.blobs import detect_blobs
+from navigation.vision.camera import bumblebee2
+from navigation.vision.stereo import match_and_triangulate
 from planning.errors import InputError
 from planning.se3 import from_rotvec, rotation_angle
 

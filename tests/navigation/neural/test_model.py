@@ -5,13 +5,13 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from navigation.camera import bumblebee2  # noqa: E402
-from navigation.markers import default_markers  # noqa: E402
+from navigation.markers.geometry import default_markers  # noqa: E402
 from navigation.neural.candidates import run_model  # noqa: E402
 from navigation.neural.dataset import DatasetConfig, marker_samples, stray_samples  # noqa: E402
 from navigation.neural.evaluate import evaluate_samples  # noqa: E402
 from navigation.neural.model import ModelConfig, RecognizerNet, flip, gram_schmidt  # noqa: E402
 from navigation.neural.train import TrainConfig, train_recognizer  # noqa: E402
+from navigation.vision.camera import bumblebee2  # noqa: E402
 from planning.errors import InputError  # noqa: E402
 
 

@@ -7,7 +7,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from navigation.markers import default_markers  # noqa: E402
+from navigation.markers.geometry import default_markers  # noqa: E402
 from navigation.neural.model import ModelConfig, RecognizerNet  # noqa: E402
 from navigation.neural.modelfile import (  # noqa: E402
     FORMAT,
@@ -106,7 +106,7 @@ def test_inconsistent_state_dict(saved):
 def test_recognizer_refuses_other_markers(saved):
     path, _ = saved
     rec = NeuralRecognizer.load(path)
-    from navigation.markers import MarkerGeometry
+    from navigation.markers.geometry import MarkerGeometry
 
     m = default_markers()[0]
     moved = MarkerGeometry("T", m.leds * 1.1, m.normal)

@@ -1,7 +1,7 @@
 """Monocular fallback: the status it reports (its estimates are tested with the trained
 network in ``test_recognizer.py`` and ``test_identify.py``; the PnP in ``test_pnp.py``)."""
 
-from navigation.marker_pose import MarkerStatus
+from navigation.markers.pose import MarkerStatus
 from navigation.neural.monocular import MonocularConfig, solve_pnp
 from navigation.neural.pnp import MonocularConfig as PnPConfig
 from navigation.neural.pnp import solve_pnp as pnp_solve

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers
+from navigation.markers.geometry import default_markers
 from navigation.neural.dataset import marker_samples
 from navigation.neural.pnp import MonocularConfig, rotation_error_axes, solve_pnp
+from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
 from planning.se3 import apply, from_rotvec, rotation_angle
 

@@ -15,14 +15,14 @@ import pytest
 
 pytest.importorskip("torch")
 
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers
-from navigation.neural.bench import run_benchmark, single_view_ambiguity
+from navigation.markers.geometry import default_markers
 from navigation.neural.candidates import run_model
 from navigation.neural.dataset import marker_samples, stray_samples
 from navigation.neural.evaluate import evaluate_samples
 from navigation.neural.monocular import estimate_monocular, monocular_poses
 from navigation.neural.recognizer import NeuralRecognizer
+from navigation.sim.bench_recognizer import run_benchmark, single_view_ambiguity
+from navigation.vision.camera import bumblebee2
 from planning.se3 import rotation_angle
 
 

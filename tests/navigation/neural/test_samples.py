@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from navigation.camera import bumblebee2
-from navigation.markers import default_markers
+from navigation.markers.geometry import default_markers
 from navigation.neural.dataset import marker_samples, stray_samples
 from navigation.neural.samples import Samples, concatenate, marker_table
+from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
 
 

@@ -5,11 +5,11 @@ import pytest
 
 pytest.importorskip("torch")
 
-from navigation.camera import bumblebee2
-from navigation.marker_pose import MarkerStatus
-from navigation.markers import default_markers
-from navigation.simcam import SimulatedStereoCamera
-from navigation.tracker import Tracker, TrackerConfig
+from navigation.markers.geometry import default_markers
+from navigation.markers.pose import MarkerStatus
+from navigation.sim.camera import SimulatedStereoCamera
+from navigation.tracking.tracker import Tracker, TrackerConfig
+from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
 from planning.se3 import from_rotvec
 

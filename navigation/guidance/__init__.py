@@ -1,0 +1,4 @@
+"""Guidance: the transform chain (eq. 1) and the figures shown to the surgeon.
+
+`chain` (`TransformChain`, `T_path_tip`), `guide` (lateral, depth, remaining, angle, status).
+"""

@@ -1,0 +1,119 @@
+"""Batched least-squares rigid fits by SVD (Arun et al. 1987; Umeyama 1991).
+
+The math of :func:`navigation.markers.rigid.rigid_fit` vectorised over a stack of small problems
+(identification fits hundreds of LED↔point hypotheses per frame in one call), and the
+collinearity tests of LED subsets.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from planning.se3 import Array
+
+
+class BatchFit(NamedTuple):
+    """Result of :func:`batch_rigid_fit` for B problems at once.
+
+    ``R`` (B,3,3), ``t`` (B,3): ``p ≈ R @ m + t``; ``residuals`` (B,n,3) vectors ``p − (R m + t)``
+    [m] (zero where the weight is 0); ``rms`` (B,) [m] over weighted LEDs; ``sv`` (B,3)
+    singular values of the cross-covariance (``sv[1]/sv[0]`` ≈ 0 for collinear LEDs);
+    ``centroid`` (B,3) the weighted centroid of the points.
+    """
+
+    R: Array
+    t: Array
+    residuals: Array
+    rms: Array
+    sv: Array
+    centroid: Array | None = None
+
+
+def batch_rigid_fit(model: Array, points: Array, weights: Array | None = None) -> BatchFit:
+    """Least-squares rigid fits ``points ≈ R·model + t`` for a stack of problems.
+
+    The same math as :func:`navigation.markers.rigid.rigid_fit` (Arun et al. 1987, Umeyama 1991;
+    determinant guard ``diag(1, 1, det(V Uᵀ))`` against reflections), vectorised over the
+    first axis: ``model`` and ``points`` are (B, n, 3), ``weights`` (B, n) with 0 for
+    unused rows (binary weights in practice).  Used by identification where hundreds of
+    small fits per frame must cost one SVD call.
+    """
+    model = np.asarray(model, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    if weights is None:
+        w = None
+        wsum: Array | float = float(model.shape[1])
+        cm = model.mean(axis=1)
+        cp = points.mean(axis=1)
+        qm = model - cm[:, None, :]
+        wq = qm
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        wsum = np.maximum(w.sum(axis=1), 1e-300)
+        wt = w[:, None, :]
+        cm = (wt @ model)[:, 0] / wsum[:, None]
+        cp = (wt @ points)[:, 0] / wsum[:, None]
+        qm = model - cm[:, None, :]
+        wq = qm * w[:, :, None]
+    H = wq.transpose(0, 2, 1) @ (points - cp[:, None, :])
+    U, sv, Vt = svd_stack(H)
+    V = Vt.transpose(0, 2, 1)
+    Ut = U.transpose(0, 2, 1)
+    R = V @ Ut
+    flip = det_stack(R) < 0  # a reflection: flip the axis of the smallest singular value
+    if flip.any():
+        V = V.copy()
+        V[flip, :, 2] *= -1.0
+        R[flip] = V[flip] @ Ut[flip]
+    t = cp - (R @ cm[:, :, None])[:, :, 0]
+    res = points - model @ R.transpose(0, 2, 1) - t[:, None, :]
+    if w is None:
+        rms = np.sqrt(np.einsum("bnk,bnk->b", res, res) / wsum)
+    else:
+        res *= (w > 0)[:, :, None]
+        rms = np.sqrt(np.einsum("bn,bnk,bnk->b", w, res, res) / wsum)
+    return BatchFit(R, t, res, rms, sv, cp)
+
+
+def svd_stack(H: Array) -> tuple[Array, Array, Array]:
+    """``np.linalg.svd`` of a (B, 3, 3) stack, through its gufunc when numpy exposes it
+    (the wrapper's checks cost more than the decomposition of such small matrices)."""
+    if _SVD_F is not None:
+        return _SVD_F(H, signature="d->ddd")
+    return np.linalg.svd(H)
+
+
+def det_stack(R: Array) -> Array:
+    return _DET(R, signature="d->d") if _DET is not None else np.linalg.det(R)
+
+
+try:  # the gufuncs behind np.linalg.svd / det (numpy ≥ 1.x keeps them here)
+    from numpy.linalg import _umath_linalg
+
+    _SVD_F = getattr(_umath_linalg, "svd_f", None)
+    _DET = getattr(_umath_linalg, "det", None)
+except ImportError:  # pragma: no cover - other numpy layouts
+    _SVD_F = _DET = None
+
+
+def is_collinear(points: Array, tol: float = 2e-3) -> bool:
+    """True when all ``points`` [m] lie within ``tol`` of one line (or there are < 3)."""
+    if len(points) < 3:
+        return True
+    q = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(q)
+    off = q - np.outer(q @ vt[0], vt[0])
+    return bool(np.sqrt(np.einsum("ij,ij->i", off, off)).max() < tol)
+
+
+def is_fragile(points: Array, tol: float = 2e-3) -> bool:
+    """True when the pose from ``points`` hinges on one of them: removing it leaves the
+    others collinear (or the points are collinear already)."""
+    if is_collinear(points, tol):
+        return True
+    return any(is_collinear(np.delete(points, i, axis=0), tol) for i in range(len(points)))
+
+
+__all__ = ["BatchFit", "batch_rigid_fit", "det_stack", "is_collinear", "is_fragile", "svd_stack"]

@@ -1,0 +1,322 @@
+"""Tracking benchmark: throughput and accuracy of the image-level tracker.
+
+Scenes (seeded): the default T, L and Seven markers at random poses 0.35–0.75 m from the
+simulated Bumblebee2, facing the camera within 55°, apart in the images, plus 3 stray
+reflection spots per image.  ``n_frames`` stereo pairs are rendered first (rendering
+is not timed), then :meth:`Tracker.process` runs over all of them on one core.
+
+Figures:
+
+* ``pairs_per_s`` / ``ms_per_pair``: tracker throughput (best of ``repeats`` passes).
+* ``floor_ratio``: time per pair ÷ time of a bare ``cv2.threshold`` over both images,
+  measured on the same frames in the same run — the cost of the pipeline in units of
+  the cheapest possible image pass, comparable across machines.
+* ``stages_ms``: the same pass split into blobs, stereo matching and identification.
+* ``identified_fraction``: markers reported with a pose that puts every LED within 10 mm
+  of the truth, over all markers in the scenes; ``wrong_poses``: poses farther off (a
+  wrong identification, or a pose ruined by a corrupted LED point; should be 0).
+* ``position_error_mm_rms`` / ``rotation_error_deg_rms``: over the identified markers.
+* ``scaling``: the time ratio against the base scene for 12 markers (the 3 defaults and
+  9 generated 4-LED designs) and for 50 stray spots per image.
+* ``numpy_call_us``: cost of one small numpy call in this run — the tracker is a few
+  hundred such calls per pair, so this says how loaded the machine was.
+* ``cpu``: the same throughput, floor ratio and scaling figures from the thread's CPU time
+  (``time.thread_time``) instead of the wall clock: on a shared machine the wall clock also
+  counts the time other processes held the core, the CPU time does not.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from navigation.markers.geometry import MarkerGeometry, default_markers
+from navigation.sim.camera import SimulatedStereoCamera
+from navigation.tracking.tracker import Tracker
+from navigation.vision.blobs import detect_blobs_pair
+from navigation.vision.camera import StereoRig, bumblebee2
+from navigation.vision.frames import StereoFrame
+from navigation.vision.stereo import match_and_triangulate
+from planning.errors import InputError
+from planning.se3 import rotation_distance
+
+#: Targets of the issue (reported next to the figures, never used to tune them).
+TARGETS = {"pairs_per_s": 2000.0, "floor_ratio": 15.0, "scaling_time_ratio": 2.5}
+
+
+def benchmark_designs(n: int, seed: int = 7) -> list[MarkerGeometry]:
+    """``n`` extra planar 4-LED designs (seeded), in the spirit of commercial markers:
+    LEDs ≥ 15 mm apart within a 70 × 50 mm plate, every segment length unique (≥ 4 mm
+    apart) within a design."""
+    rng = np.random.default_rng(seed)
+    out: list[MarkerGeometry] = []
+    while len(out) < n:
+        pts = np.c_[rng.uniform(0, 0.07, 4), rng.uniform(0, 0.05, 4), np.zeros(4)]
+        d = np.linalg.norm(pts[:, None] - pts[None], axis=2)[np.triu_indices(4, 1)]
+        if d.min() < 0.015 or np.diff(np.sort(d)).min() < 0.004:
+            continue
+        q = pts - pts.mean(axis=0)
+        if np.linalg.svd(q, compute_uv=False)[1] < 0.01:
+            continue
+        out.append(MarkerGeometry(f"B{len(out) + 1}", q, np.array([0.0, 0.0, 1.0])))
+    return out
+
+
+def _facing_pose(rng: np.random.Generator, position: np.ndarray, max_tilt_deg: float) -> Any:
+    """A pose at ``position`` whose +z (the LED normal) points toward the camera,
+    tilted by up to ``max_tilt_deg``, with a random roll."""
+    to_cam = -position / np.linalg.norm(position)
+    axis = np.cross(to_cam, rng.normal(size=3))
+    axis /= np.linalg.norm(axis)
+    n = Rotation.from_rotvec(axis * np.radians(max_tilt_deg) * np.sqrt(rng.uniform())).apply(to_cam)
+    z = np.array([0.0, 0.0, 1.0])
+    c = np.cross(z, n)
+    s = np.linalg.norm(c)
+    align = Rotation.from_rotvec(c / s * np.arctan2(s, z @ n)) if s > 1e-9 else Rotation.identity()
+    R = (align * Rotation.from_rotvec([0.0, 0.0, rng.uniform(0, 2 * np.pi)])).as_matrix()
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = position
+    return T
+
+
+def make_scenes(
+    rig: StereoRig,
+    markers: Sequence[MarkerGeometry],
+    n: int,
+    seed: int,
+    depth: tuple[float, float] = (0.35, 0.75),
+    max_tilt_deg: float = 55.0,
+    min_separation_px: float = 110.0,
+) -> list[list[np.ndarray]]:
+    """``n`` scenes: one ``T_cam_marker`` per marker, all LEDs inside both images with a
+    20 px margin and the markers' image centres ``min_separation_px`` apart (placed on a
+    jittered grid of cells over the part of the left image the right camera also sees
+    at the nearest depth)."""
+    rng = np.random.default_rng(seed)
+    w, h = rig.left.image_size
+    k = len(markers)
+    fb = rig.left.K[0, 0] * rig.baseline
+    u0 = min(20.0 + fb / depth[0], 0.6 * w)
+    cols = int(np.ceil(np.sqrt(k * (w - u0) / h)))
+    rows = int(np.ceil(k / cols))
+    K_inv = np.linalg.inv(rig.left.K)
+    scenes: list[list[np.ndarray]] = []
+    while len(scenes) < n:
+        cells = rng.permutation(rows * cols)[:k]
+        poses: list[np.ndarray] = []
+        centres = []
+        for m, cell in zip(markers, cells):
+            r, c = divmod(int(cell), cols)
+            for _ in range(200):
+                u = u0 + (c + rng.uniform(0.2, 0.8)) * (w - u0) / cols
+                v = (r + rng.uniform(0.2, 0.8)) * h / rows
+                p = rng.uniform(*depth) * (K_inv @ [u, v, 1.0])
+                T = _facing_pose(rng, p, max_tilt_deg)
+                pl, pr = rig.project(m.leds @ T[:3, :3].T + T[:3, 3])
+                lo, hi = np.array([20.0, 20.0]), np.array([w - 20.0, h - 20.0])
+                if np.all((pl > lo) & (pl < hi)) and np.all((pr > lo) & (pr < hi)):
+                    poses.append(T)
+                    centres.append(pl.mean(axis=0))
+                    break
+            else:
+                break
+        if len(poses) < k:
+            continue
+        cc = np.array(centres)
+        sep = np.linalg.norm(cc[:, None] - cc[None], axis=2) + np.eye(k) * 1e9
+        if sep.min() >= min_separation_px:
+            scenes.append(poses)
+    return scenes
+
+
+def render(
+    cam: SimulatedStereoCamera,
+    markers: Sequence[MarkerGeometry],
+    scenes: list[list[np.ndarray]],
+    stray: int,
+) -> list[StereoFrame]:
+    frames = []
+    for i, poses in enumerate(scenes):
+        leds = np.vstack([m.leds @ T[:3, :3].T + T[:3, 3] for m, T in zip(markers, poses)])
+        normals = np.vstack(
+            [
+                np.repeat((T[:3, :3] @ m.normal)[None], m.n_leds, axis=0)
+                for m, T in zip(markers, poses)
+            ]
+        )
+        frames.append(cam.render(leds, normals, stray=stray, timestamp=i / 48.0))
+    return frames
+
+
+def _time_pass(fn: Any, frames: list[StereoFrame], repeats: int) -> float:
+    return _time_passes(fn, frames, repeats)[0]
+
+
+def _time_passes(fn: Any, frames: list[StereoFrame], repeats: int) -> tuple[float, float]:
+    """Best (wall, CPU) time per frame [s] of ``repeats`` passes over ``frames``."""
+    best_wall = best_cpu = np.inf
+    for _ in range(repeats):
+        c0 = time.thread_time()
+        t0 = time.perf_counter()
+        for f in frames:
+            fn(f)
+        best_wall = min(best_wall, (time.perf_counter() - t0) / len(frames))
+        best_cpu = min(best_cpu, (time.thread_time() - c0) / len(frames))
+    return float(best_wall), float(best_cpu)
+
+
+def _numpy_call_us() -> float:
+    """Cost of one small numpy call [µs] in this run: how loaded the machine was."""
+    a = np.ones(16)
+    best = np.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(2000):
+            np.add(a, a)
+        best = min(best, (time.perf_counter() - t0) / 2000)
+    return float(best * 1e6)
+
+
+def _accuracy(
+    tracker: Tracker, frames: list[StereoFrame], scenes: list[list[np.ndarray]]
+) -> dict[str, Any]:
+    pos, rot = [], []
+    n_total = n_ok = n_wrong = 0
+    status: dict[str, int] = {}
+    for f, poses in zip(frames, scenes):
+        res = tracker.process(f)
+        for m, T in zip(tracker.markers, poses):
+            n_total += 1
+            mp = res.markers[m.name]
+            status[mp.status.value] = status.get(mp.status.value, 0) + 1
+            if not mp.has_pose:
+                continue
+            e_p = float(np.linalg.norm(mp.T_cam_marker[:3, 3] - T[:3, 3]))
+            e_r = float(np.degrees(rotation_distance(mp.T_cam_marker, T)))
+            led_err = np.linalg.norm(
+                (mp.T_cam_marker[:3, :3] - T[:3, :3]) @ m.leds.T
+                + (mp.T_cam_marker[:3, 3] - T[:3, 3])[:, None],
+                axis=0,
+            )
+            if led_err.max() > 10e-3:
+                n_wrong += 1
+                continue
+            n_ok += 1
+            pos.append(e_p)
+            rot.append(e_r)
+    return {
+        "identified_fraction": n_ok / max(n_total, 1),
+        "wrong_poses": n_wrong,
+        "status_counts": status,
+        "position_error_mm_rms": float(np.sqrt(np.mean(np.square(pos))) * 1e3) if pos else None,
+        "rotation_error_deg_rms": float(np.sqrt(np.mean(np.square(rot)))) if rot else None,
+        "markers_total": n_total,
+    }
+
+
+def run_benchmark(n_frames: int = 200, seed: int = 0, repeats: int = 3) -> dict[str, Any]:
+    """Run the benchmark and return the figures as a JSON-ready dict."""
+    if n_frames < 1 or repeats < 1:
+        raise InputError(field="n_frames", value=n_frames, expected="≥ 1 frames and ≥ 1 repeats")
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        rig = bumblebee2()
+        cam = SimulatedStereoCamera(rig, seed=seed)
+        base_markers = default_markers()
+        scenes = make_scenes(rig, base_markers, n_frames, seed)
+        frames = render(cam, base_markers, scenes, stray=3)
+        tracker = Tracker(rig, base_markers)
+        tracker.process(frames[0])  # warm-up
+        t_pair, c_pair = _time_passes(tracker.process, frames, repeats)
+
+        def floor(f: StereoFrame) -> None:
+            cv2.threshold(f.left, 60, 255, cv2.THRESH_BINARY)
+            cv2.threshold(f.right, 60, 255, cv2.THRESH_BINARY)
+
+        t_floor, c_floor = _time_passes(floor, frames, repeats)
+        blobs = [detect_blobs_pair(f.left, f.right, tracker.config.blob) for f in frames]
+        t_blobs = _time_pass(
+            lambda f: detect_blobs_pair(f.left, f.right, tracker.config.blob), frames, repeats
+        )
+        pts = [match_and_triangulate(rig, bl, br) for bl, br in blobs]
+        t0 = time.perf_counter()
+        for bl, br in blobs:
+            match_and_triangulate(rig, bl, br)
+        t_stereo = (time.perf_counter() - t0) / len(blobs)
+        t0 = time.perf_counter()
+        for p in pts:
+            tracker.identifier.run(p.points)
+        t_ident = (time.perf_counter() - t0) / len(pts)
+        acc = _accuracy(tracker, frames, scenes)
+        # scaling rows
+        n_small = max(1, min(n_frames, 60))
+        extra = benchmark_designs(9)
+        m12 = base_markers + extra
+        scenes12 = make_scenes(
+            rig, m12, n_small, seed + 1, depth=(0.5, 0.75), min_separation_px=70.0
+        )
+        frames12 = render(cam, m12, scenes12, stray=3)
+        tracker12 = Tracker(rig, m12)
+        tracker12.process(frames12[0])
+        t12, c12 = _time_passes(tracker12.process, frames12, repeats)
+        acc12 = _accuracy(tracker12, frames12, scenes12)
+        frames50 = render(cam, base_markers, scenes[:n_small], stray=50)
+        tracker.process(frames50[0])
+        t50, c50 = _time_passes(tracker.process, frames50, repeats)
+        acc50 = _accuracy(tracker, frames50, scenes[:n_small])
+    finally:
+        cv2.setNumThreads(threads)
+    result = {
+        "pairs_per_s": 1.0 / t_pair,
+        "ms_per_pair": t_pair * 1e3,
+        "floor_ms": t_floor * 1e3,
+        "floor_ratio": t_pair / t_floor,
+        "stages_ms": {
+            "blobs": t_blobs * 1e3,
+            "stereo": t_stereo * 1e3,
+            "identify": t_ident * 1e3,
+        },
+        **acc,
+        "scaling": {
+            "markers_12": {
+                "time_ratio": t12 / t_pair,
+                "ms_per_pair": t12 * 1e3,
+                "identified_fraction": acc12["identified_fraction"],
+                "wrong_poses": acc12["wrong_poses"],
+            },
+            "stray_50": {
+                "time_ratio": t50 / t_pair,
+                "ms_per_pair": t50 * 1e3,
+                "identified_fraction": acc50["identified_fraction"],
+                "wrong_poses": acc50["wrong_poses"],
+            },
+        },
+        "numpy_call_us": _numpy_call_us(),
+        "cpu": {
+            "pairs_per_s": 1.0 / c_pair,
+            "ms_per_pair": c_pair * 1e3,
+            "floor_ms": c_floor * 1e3,
+            "floor_ratio": c_pair / c_floor,
+            "scaling_time_ratio": {"markers_12": c12 / c_pair, "stray_50": c50 / c_pair},
+        },
+        "frames": n_frames,
+        "seed": seed,
+        "image_size": list(rig.left.image_size),
+        "targets": TARGETS,
+    }
+    result["meets_targets"] = {
+        "pairs_per_s": result["pairs_per_s"] >= TARGETS["pairs_per_s"],
+        "floor_ratio": result["floor_ratio"] <= TARGETS["floor_ratio"],
+        "scaling": max(t12, t50) / t_pair <= TARGETS["scaling_time_ratio"],
+    }
+    return result
+
+
+__all__ = ["TARGETS", "benchmark_designs", "make_scenes", "render", "run_benchmark"]

@@ -1,0 +1,215 @@
+"""Simulated calibration of the navigation chain on one :class:`SimWorld` (paper IV, steps 6–10).
+
+The values of eq. 1 that are not tracked every frame — the drill tip in the handpiece
+marker (``T_tool_tip``) and the registration (``T_ct_patient``) — are *estimated* the way
+the procedure does, from tracked rendered frames (no ground truth in them):
+
+* **pivot calibrations** (eq. 3, :func:`navigation.calibration.pivot.calibrate_pivot`): the handpiece,
+  then the digitizer, pivoted in a divot beside the jaw (random tilts and roll up to
+  ``pivot_tilt``); the drill *axis* comes from the handpiece's design, off the true axis
+  by a mounting error of ``tool_axis_error`` (a pivot fixes the tip position only);
+* **digitization** (eq. 2, :class:`navigation.calibration.digitize.Digitizer`): the digitizer held on
+  each fiducial PLM1..n (its tip placed with a per-axis error ``digitization_error``, the
+  pen tilted at random), ``digitize_frames`` frames averaged;
+* **registration** (:class:`navigation.calibration.registration.Registration`) of the digitized points
+  to the plan's CT fiducials.
+
+:class:`Calibration` also reports how far the estimates are from the world's truth (tip
+error, axis error, target registration error at the planned entry) for error budgets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from navigation.calibration.digitize import Digitizer, tip_in_patient
+from navigation.calibration.pivot import PivotResult, calibrate_pivot
+from navigation.calibration.registration import Registration
+from navigation.markers.pose import MarkerPose
+from navigation.sim.world import SimWorld
+from planning import se3
+from planning.errors import CalibrationError, InputError
+from planning.se3 import Array
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """camera_fps: frame rate of the calibration frames [Hz]; stray: reflections per image.
+    pivot_frames / pivot_tilt [rad]: frames and tilt of each pivot calibration.
+    digitize_frames: frames averaged per fiducial (of 1.5 times as many held, the
+    consistent ones); digitization_error: per-axis σ [m] of placing the digitizer tip on a fiducial;
+    pen_tilt: the pen's tilt [rad] from the working direction (one hold for all fiducials); max_motion: the digitizer's jitter limit [m];
+    tool_axis_error: angle [rad] between the design and the true drill axis."""
+
+    camera_fps: float = 48.0
+    stray: int = 0
+    pivot_frames: int = 60
+    pivot_tilt: float = math.radians(25.0)
+    digitize_frames: int = 36
+    digitization_error: float = 0.10e-3
+    pen_tilt: float = math.radians(5.0)
+    max_motion: float = 20e-3
+    tool_axis_error: float = math.radians(0.25)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.pivot_frames, int) and 10 <= self.pivot_frames <= 10000):
+            raise InputError(field="pivot_frames", value=self.pivot_frames, expected="10–10000")
+        if not (isinstance(self.digitize_frames, int) and 1 <= self.digitize_frames <= 1000):
+            raise InputError(field="digitize_frames", value=self.digitize_frames, expected="1–1000")
+        for name in ("camera_fps", "pivot_tilt", "max_motion", "pen_tilt"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(field=name, value=v, expected="a finite value > 0")
+        for name in ("digitization_error", "tool_axis_error"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise InputError(field=name, value=v, expected="a finite value ≥ 0")
+
+
+class Calibration(NamedTuple):
+    """The calibrated values of eq. 1 and their quality.
+
+    T_tool_tip: calibrated drill tip in the handpiece marker frame [m].
+    T_ct_patient: registration [m].
+    tool_pivot, digitizer_pivot: the pivot calibrations (RMS, spread, verdict).
+    registration: the paired-point registration (FRE).
+    tip_error: |calibrated − true tip| [m]; axis_error: calibrated vs true drill axis [rad];
+    target_error: true registration error at the planned entry [m].
+    frames: camera frames tracked for the calibration.
+    """
+
+    T_tool_tip: Array
+    T_ct_patient: Array
+    tool_pivot: PivotResult
+    digitizer_pivot: PivotResult
+    registration: Registration
+    tip_error: float
+    axis_error: float
+    target_error: float
+    frames: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """Figures in file units (mm, degrees)."""
+        return {
+            "tool_pivot_rms_mm": self.tool_pivot.rms * 1e3,
+            "digitizer_pivot_rms_mm": self.digitizer_pivot.rms * 1e3,
+            "fre_mm": self.registration.fre * 1e3,
+            "tip_error_mm": self.tip_error * 1e3,
+            "axis_error_deg": math.degrees(self.axis_error),
+            "target_registration_error_mm": self.target_error * 1e3,
+            "frames": self.frames,
+        }
+
+
+def _track_role(world: SimWorld, tracker: Any, t: float, poses: dict[str, Array], role: str,
+                stray: int = 0) -> tuple[MarkerPose, MarkerPose]:  # fmt: skip
+    res = tracker.process(world.render(t, poses, stray))
+    return res.markers[world.marker_name("patient")], res.markers[world.marker_name(role)]
+
+
+def _pivot(world: SimWorld, tracker: Any, role: str, rng: np.random.Generator,
+           cfg: CalibrationConfig, t0: float) -> tuple[PivotResult, float]:  # fmt: skip
+    poses = world.pivot_poses(role, cfg.pivot_frames, rng, cfg.pivot_tilt)
+    seen = []
+    for k, T in enumerate(poses):
+        t = t0 + k / cfg.camera_fps
+        _, mp = _track_role(world, tracker, t, {role: T}, role, cfg.stray)
+        if mp.has_pose:
+            seen.append(mp)
+    if len(seen) < 10:
+        raise CalibrationError(
+            field=f"{role} pivot frames tracked", value=len(seen), expected="≥ 10"
+        )
+    return calibrate_pivot(seen, "algebraic"), t0 + len(poses) / cfg.camera_fps
+
+
+def _consistent(
+    frames: list[tuple[MarkerPose, MarkerPose]], p_dtip: Array, k: float = 3.0
+) -> list[tuple[MarkerPose, MarkerPose]]:
+    """The frames whose eq.-2 point lies within ``k`` robust SDs (1.4826 MAD) of the median
+    point — the digitizing software's rejection of misidentified frames."""
+    if not frames:
+        return []
+    Tp = np.stack([p.T_cam_marker for p, _ in frames])
+    Td = np.stack([d.T_cam_marker for _, d in frames])
+    pts = np.atleast_2d(tip_in_patient(Tp, Td, p_dtip))
+    r = np.linalg.norm(pts - np.median(pts, axis=0), axis=1)
+    limit = k * 1.4826 * float(np.median(r)) + 1e-6
+    return [f for f, ri in zip(frames, r) if ri <= limit]
+
+
+def calibrate(
+    world: SimWorld,
+    rng: np.random.Generator,
+    config: CalibrationConfig | None = None,
+    t0: float = -30.0,
+) -> Calibration:
+    """Pivot-calibrate the handpiece and the digitizer, digitize PLM1..n and register, all
+    on tracked rendered frames of ``world`` taken from ``t0`` [s] (module docstring).
+
+    Raises :class:`CalibrationError` when too few frames are tracked and the errors of
+    :mod:`navigation.calibration.pivot` / :mod:`navigation.calibration.registration` on degenerate data."""
+    cfg = config or CalibrationConfig()
+    tracker = world.tracker()
+    tool_pivot, t = _pivot(world, tracker, "tool", rng, cfg, t0)
+    dig_pivot, t = _pivot(world, tracker, "digitizer", rng, cfg, t)
+    frames = 2 * cfg.pivot_frames
+    # the drill axis from the design: the true axis off by the mounting error
+    z_true = world.T_tool_tip[:3, 2]
+    perp = np.cross(z_true, rng.normal(size=3))
+    perp /= np.linalg.norm(perp)
+    tilt = se3.from_rotvec(perp * cfg.tool_axis_error)[:3, :3]
+    z_design = tilt @ z_true
+    T_tool_tip = se3.frame_from_z(z_design, tool_pivot.tip_offset, world.T_tool_tip[:3, 0])
+    # digitize the fiducials (eq. 2) and register
+    plan = world.phantom.plan
+    names = plan.fiducial_names
+    digitizer = Digitizer(
+        dig_pivot.tip_offset, window=cfg.digitize_frames, max_motion=cfg.max_motion
+    )
+    pen_seed = int(rng.integers(2**32))  # the surgeon holds the pen the same way each time
+    measured = []
+    for name in names:
+        placed = plan.fiducials[name] + rng.normal(0.0, cfg.digitization_error, 3)
+        frames_seen: list[tuple[MarkerPose, MarkerPose]] = []
+        for _ in range(3 * cfg.digitize_frames // 2):  # hold 1.5 windows, keep consistent ones
+            T_dig = world.digitizer_pose_at(
+                placed, t, np.random.default_rng(pen_seed), cfg.pen_tilt
+            )
+            pat, dig = _track_role(world, tracker, t, {"digitizer": T_dig}, "digitizer", cfg.stray)
+            t += 1.0 / cfg.camera_fps
+            frames += 1
+            if pat.has_pose and dig.has_pose:
+                frames_seen.append((pat, dig))
+        kept = _consistent(frames_seen, dig_pivot.tip_offset)[: cfg.digitize_frames]
+        if len(kept) < cfg.digitize_frames:
+            raise CalibrationError(
+                field=f"digitizing {name}", value=f"{len(kept)} consistent frames",
+                expected=f"{cfg.digitize_frames}",
+            )  # fmt: skip
+        digitizer.reset()
+        for pat, dig in kept:
+            digitizer.add(pat, dig)
+        measured.append(digitizer.result().point)
+    reg = Registration.fit(np.stack([plan.fiducials[n] for n in names]), np.stack(measured), names)
+    entry = world.implant.entry
+    true_entry_patient = se3.apply(se3.invert(world.T_ct_patient), entry)
+    target_error = float(np.linalg.norm(se3.apply(reg.T_ct_patient, true_entry_patient) - entry))
+    return Calibration(
+        T_tool_tip=T_tool_tip,
+        T_ct_patient=reg.T_ct_patient,
+        tool_pivot=tool_pivot,
+        digitizer_pivot=dig_pivot,
+        registration=reg,
+        tip_error=float(np.linalg.norm(tool_pivot.tip_offset - world.T_tool_tip[:3, 3])),
+        axis_error=se3.angle_between(z_design, z_true),
+        target_error=target_error,
+        frames=frames,
+    )
+
+
+__all__ = ["Calibration", "CalibrationConfig", "calibrate"]

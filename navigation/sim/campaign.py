@@ -1,0 +1,164 @@
+"""Accuracy campaign of freehand navigated drilling: N randomized simulated sessions.
+
+The counterpart of robot mode's campaign (``robot.sim.campaign``), measured the same way
+(:func:`planning.outcome.measure_hole` on the true tip path, summarized by
+:func:`planning.outcome.summarize`) so the two modes compare side by side.  Each trial is
+seeded from ``(seed, trial)`` and draws
+
+* a plan perturbed around the phantom's site-36 implant (entry moved up to ±2 mm along the
+  ridge and ±0.5 mm across it, axis tilted up to 3°) and kept only when it passes the
+  plan's safety check (nerve and root clearances);
+* a world (camera noise seeds, the jaw's :meth:`~navigation.sim.patient_motion.PatientMotion
+  .typical` motion when ``motion`` is on, optionally with a jerk);
+* a surgeon (:meth:`~navigation.sim.hand.HandConfig.randomized`) and a start pose;
+* its own calibration (pivots, digitization, registration) on tracked frames.
+
+The result carries the summary keys, the error budget (tip calibration, registration at
+the entry, displayed-tip error), per-trial figures and the wall time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from navigation.sim.freehand import FreehandConfig, FreehandResult, run_session
+from navigation.sim.patient_motion import PatientMotion
+from navigation.sim.world import SimWorld
+from planning.errors import DentnavError, InputError, PlanError
+from planning.outcome import summarize
+from planning.phantom import Phantom, make_phantom
+from planning.plan import Implant, ImplantPlan
+
+#: Plan perturbation: along the ridge (ct y), across it (ct x) [m], axis tilt [rad].
+MAX_SHIFT_ALONG = 2.0e-3
+MAX_SHIFT_ACROSS = 0.5e-3
+MAX_TILT = math.radians(3.0)
+MAX_TRIALS = 10000
+
+
+def perturbed_implant(plan: ImplantPlan, rng: np.random.Generator, tries: int = 100) -> Implant:
+    """The plan's first implant moved and tilted at random (module docstring), accepted only
+    when the modified plan passes its safety check."""
+    base = plan.implant()
+    axis = base.axis
+    for _ in range(tries):
+        entry = base.entry + np.array(
+            [rng.uniform(-MAX_SHIFT_ACROSS, MAX_SHIFT_ACROSS),
+             rng.uniform(-MAX_SHIFT_ALONG, MAX_SHIFT_ALONG), 0.0]
+        )  # fmt: skip
+        perp = np.cross(axis, rng.normal(size=3))
+        perp /= np.linalg.norm(perp)
+        tilt = MAX_TILT * math.sqrt(rng.uniform())
+        a = math.cos(tilt) * axis + math.sin(tilt) * perp
+        try:
+            imp = Implant(base.site, entry, entry + a * base.length, base.diameter,
+                          base.drill_depth, None, "campaign trial")  # fmt: skip
+            if replace(plan, implants=(imp, *plan.implants[1:])).check().safe:
+                return imp
+        except PlanError:
+            continue
+    raise PlanError(
+        field="plan", value=f"{tries} perturbed plans", expected="at least one safe perturbation"
+    )
+
+
+def trial_seed(seed: int, trial: int) -> int:
+    """The seed of trial ``trial`` of a campaign seeded ``seed``."""
+    return int(np.random.SeedSequence([int(seed), int(trial)]).generate_state(1)[0])
+
+
+def run_trial(
+    seed: int,
+    trial: int,
+    *,
+    phantom: Phantom,
+    motion: bool = True,
+    jerk: bool = False,
+    perturb_plan: bool = True,
+    centroid_noise_px: float = 0.1,
+    config: FreehandConfig | None = None,
+) -> FreehandResult:
+    """One randomized trial (module docstring)."""
+    s = trial_seed(seed, trial)
+    rng = np.random.default_rng(s)
+    cfg = config or FreehandConfig()
+    mot = PatientMotion.typical(s, jerk=jerk, duration=20.0) if motion else PatientMotion.still()
+    world = SimWorld.default(s, mot, centroid_noise_px, phantom=phantom)
+    if perturb_plan:
+        world = world.with_plan(perturbed_implant(phantom.plan, rng))
+    return run_session(world, cfg, seed=s)
+
+
+def _budget(results: list[FreehandResult]) -> dict[str, float]:
+    cal = [r.calibration for r in results]
+    shown = np.concatenate([r.tracking_error() for r in results]) if results else np.zeros(0)
+    return {
+        "tip_calibration_mm_mean": float(np.mean([c.tip_error for c in cal]) * 1e3),
+        "registration_tre_mm_mean": float(np.mean([c.target_error for c in cal]) * 1e3),
+        "fre_mm_mean": float(np.mean([c.registration.fre for c in cal]) * 1e3),
+        "displayed_tip_error_mm_mean": float(np.mean(shown) * 1e3) if len(shown) else math.nan,
+        "frames_lost": int(sum(r.frames_lost for r in results)),
+    }
+
+
+def run_campaign(
+    trials: int,
+    seed: int,
+    *,
+    motion: bool = True,
+    jerk: bool = False,
+    perturb_plan: bool = True,
+    centroid_noise_px: float = 0.1,
+    config: FreehandConfig | None = None,
+    progress: Callable[[int, int, FreehandResult], None] | None = None,
+) -> dict[str, Any]:
+    """``trials`` freehand sessions seeded from ``seed``: the :func:`planning.outcome
+    .summarize` keys (mm, degrees) plus ``mode`` = "freehand", ``failed`` (trials without
+    a drilled hole), ``budget`` (error sources), ``per_trial`` and ``seconds`` (wall time).
+    ``progress(i, trials, result)`` is called after each trial."""
+    if (
+        isinstance(trials, bool)
+        or not isinstance(trials, (int, np.integer))
+        or not (1 <= trials <= MAX_TRIALS)
+    ):
+        raise InputError(field="trials", value=trials, expected=f"an integer 1–{MAX_TRIALS}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(field="seed", value=seed, expected="an integer ≥ 0")
+    t0 = time.perf_counter()
+    phantom = make_phantom()
+    results: list[FreehandResult] = []
+    per_trial: list[dict[str, Any]] = []
+    for i in range(int(trials)):
+        res = run_trial(
+            int(seed), i, phantom=phantom, motion=motion, jerk=jerk,
+            perturb_plan=perturb_plan, centroid_noise_px=centroid_noise_px, config=config,
+        )  # fmt: skip
+        results.append(res)
+        row = {"trial": i, "seed": trial_seed(int(seed), i)}
+        row.update(res.to_dict())
+        per_trial.append(row)
+        if progress is not None:
+            progress(i, int(trials), res)
+    done = [r for r in results if r.deviation is not None]
+    if not done:
+        raise DentnavError(f"no trial of {trials} drilled a hole (tracking never recovered?)")
+    out: dict[str, Any] = {"mode": "freehand"}
+    out.update(summarize([r.deviation for r in done if r.deviation is not None]))
+    out["failed"] = len(results) - len(done)
+    out["budget"] = _budget(results)
+    out["options"] = {
+        "motion": motion, "jerk": jerk, "perturb_plan": perturb_plan,
+        "centroid_noise_px": centroid_noise_px, "seed": int(seed),
+    }  # fmt: skip
+    out["per_trial"] = per_trial
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+__all__ = ["perturbed_implant", "run_campaign", "run_trial", "trial_seed"]

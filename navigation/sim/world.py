@@ -1,0 +1,377 @@
+"""The simulated operating field: stereo camera, jaw phantom with its plan, markers, motion.
+
+One world for the procedure, the freehand session and the robot (paper Fig. 2): the CT
+frame ``ct`` *is* the jaw frame; the jaw rests at ``T_cam_jaw0`` about 0.55 m in front of
+the simulated Bumblebee2 and moves by a :class:`~navigation.sim.patient_motion.JawMotion`;
+the patient marker (L) is fixed on the stent (``T_ct_patient``, ground truth of the
+registration); the handpiece marker (T) and the digitizer (Seven) carry their tips at
+``T_tool_tip`` / ``T_digitizer_dtip`` (ground truth of the tip calibrations).
+
+The layout (the default plan's site 36, in the rest ``cam``): planned entry at
+(50, 30, 550) mm, the drill axis 45° down from the optical axis — the camera looks at the
+mouth from above the operator's shoulder — the handpiece marker 80 mm up the drill and
+facing the camera in the working pose, the patient marker 80 mm to the left of and 45 mm
+below the site, facing the camera.  Every marker stays well inside both images and its
+LEDs' emission cones in the working poses and in pivoting (±25°).
+
+:meth:`SimWorld.render` draws the given markers (and the patient marker, at the jaw's
+pose at ``t``) through the simulated camera.  Centroid noise: the per-pixel sensor noise
+of :mod:`navigation.sim.camera` scatters spot centroids by only ~0.003 px, far below a real
+tracker's ~0.1 px (LED flicker, shimmer, vibration), so the camera displaces each LED's spot
+centre by ``centroid_noise_px`` independently in each image (``SimCameraConfig.
+centroid_noise_px``, as in the robot scene) — the detection and triangulation then see it
+as a real tracker would.  The sensor
+(background, shot noise, ``read_noise`` gray levels of read noise, quantisation) is the
+simulated camera's, with the closed-loop options the robot scene uses too
+(:meth:`SimCameraConfig.realtime <navigation.sim.camera.SimCameraConfig.realtime>`: read noise
+from a pool of pre-drawn fields, the fresh path's per-frame statistics), so a frame renders
+in about a millisecond.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.spatial.transform import Rotation
+
+from navigation.markers.geometry import MarkerGeometry, default_markers
+from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
+from navigation.sim.patient_motion import JawMotion, PatientMotion
+from navigation.sim.scene import DEFAULT_ROLES
+from navigation.tracking.tracker import Tracker, TrackerConfig
+from navigation.vision.camera import StereoRig, bumblebee2
+from navigation.vision.frames import StereoFrame
+from planning import se3
+from planning.errors import InputError
+from planning.phantom import Phantom, make_phantom
+from planning.plan import Implant
+from planning.se3 import Array
+
+#: Rest layout in ``cam`` [m] (module docstring).
+ENTRY_CAM = np.array([0.05, 0.03, 0.55])
+AXIS_TILT = math.radians(45.0)  #: drill axis from the optical axis, pointing down
+#: The handpiece marker in the tip frame [m]: 75 mm up the drill, 30 mm toward the camera.
+TOOL_MARKER_IN_TIP = np.array([0.0, -0.030, -0.075])
+#: The digitizer marker in its tip frame [m]: a 100 mm pen.
+DIGITIZER_MARKER_IN_TIP = np.array([0.0, -0.020, -0.100])
+#: The patient marker relative to the planned entry, in the rest ``cam`` [m].
+PATIENT_OFFSET_CAM = np.array([-0.080, 0.045, 0.0])
+#: The pivot-calibration divot relative to the planned entry, in the rest ``cam`` [m].
+DIVOT_OFFSET_CAM = np.array([0.030, 0.0, -0.010])
+
+
+def _facing(p_cam: Array) -> Array:
+    """Rotation of a marker at ``p_cam`` whose normal (+z) points straight at the camera."""
+    n = -p_cam / np.linalg.norm(p_cam)
+    return se3.frame_from_z(n, (0, 0, 0), (1.0, 0.0, 0.0))[:3, :3]
+
+
+def _working_R_cam_tip(axis_cam: Array) -> Array:
+    """The drill-tip orientation of the working pose: z along ``axis_cam``, x the camera's
+    x projected (the roll at which the handpiece marker faces the camera)."""
+    return se3.frame_from_z(axis_cam, (0, 0, 0), (1.0, 0.0, 0.0))[:3, :3]
+
+
+@dataclass
+class SimWorld:
+    """A simulated operating field (module docstring).  Poses [m]; ``T_a_b`` = b in a.
+
+    rig, camera: the stereo rig and its simulated camera (its own seeded sensor noise).
+    markers: role (``tool``, ``patient``, ``digitizer``) → marker geometry.
+    phantom: CT volume + plan; ``ct`` = the jaw frame.
+    T_cam_jaw0: the rest pose of ``ct`` in ``cam``.
+    motion: the jaw's motion about its rest pose.
+    T_ct_patient, T_tool_tip, T_digitizer_dtip: TRUE registration / tip calibrations.
+    centroid_noise_px: per-image LED centroid noise σ [px] (0 = none): the camera's
+        ``config.centroid_noise_px``, which it must equal.
+    seed: the seed the world was made with (the camera's).
+    """
+
+    rig: StereoRig
+    camera: SimulatedStereoCamera
+    markers: dict[str, MarkerGeometry]
+    phantom: Phantom
+    T_cam_jaw0: Array
+    motion: JawMotion
+    T_ct_patient: Array
+    T_tool_tip: Array
+    T_digitizer_dtip: Array
+    centroid_noise_px: float = 0.1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.rig, StereoRig):
+            raise InputError(field="rig", value=type(self.rig).__name__, expected="a StereoRig")
+        if not isinstance(self.camera, SimulatedStereoCamera):
+            raise InputError(
+                field="camera", value=type(self.camera).__name__,
+                expected="a SimulatedStereoCamera",
+            )  # fmt: skip
+        if not isinstance(self.phantom, Phantom):
+            raise InputError(
+                field="phantom", value=type(self.phantom).__name__, expected="a Phantom"
+            )
+        if not isinstance(self.motion, JawMotion):
+            raise InputError(
+                field="motion", value=type(self.motion).__name__, expected="a JawMotion"
+            )
+        for role, geom in self.markers.items():
+            if not isinstance(geom, MarkerGeometry):
+                raise InputError(
+                    field=f"markers[{role!r}]", value=type(geom).__name__,
+                    expected="a MarkerGeometry",
+                )  # fmt: skip
+        if "patient" not in self.markers:
+            raise InputError(
+                field="markers", value=sorted(self.markers), expected="a 'patient' role"
+            )
+        for name in ("T_cam_jaw0", "T_ct_patient", "T_tool_tip", "T_digitizer_dtip"):
+            setattr(self, name, se3.validate_transform(getattr(self, name), name))
+        v = self.centroid_noise_px
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 5):
+            raise InputError(field="centroid_noise_px", value=v, expected="0–5 px")
+        if not math.isclose(v, self.camera.config.centroid_noise_px, abs_tol=1e-12):
+            raise InputError(
+                field="centroid_noise_px", value=v,
+                expected=f"the camera's {self.camera.config.centroid_noise_px} px",
+            )  # fmt: skip
+
+    # --- construction -------------------------------------------------------------------
+
+    @classmethod
+    def default(
+        cls,
+        seed: int = 0,
+        motion: JawMotion | None = None,
+        centroid_noise_px: float = 0.1,
+        *,
+        phantom: Phantom | None = None,
+        read_noise: float = 1.5,
+    ) -> SimWorld:
+        """The default world (module docstring) around ``phantom`` (default: the synthetic
+        jaw phantom with its site-36 plan); the layout is fixed by the phantom's first
+        implant.  ``motion`` defaults to :meth:`PatientMotion.still`; ``seed`` seeds the
+        camera (``read_noise`` [gray levels] of read noise, ``centroid_noise_px`` [px] per
+        image)."""
+        phantom = make_phantom() if phantom is None else phantom
+        if not isinstance(phantom, Phantom):
+            raise InputError(field="phantom", value=type(phantom).__name__, expected="a Phantom")
+        implant = phantom.plan.implant()
+        rig = bumblebee2()
+        camera = SimulatedStereoCamera(
+            rig,
+            SimCameraConfig.realtime(read_noise=read_noise, centroid_noise_px=centroid_noise_px),
+            seed=seed,
+        )
+        axis_cam = np.array([0.0, math.sin(AXIS_TILT), math.cos(AXIS_TILT)])
+        # ct → cam: the implant axis onto axis_cam, the ct y (along the jaw) onto cam x
+        u1 = implant.axis
+        u2 = np.array([0.0, 1.0, 0.0]) - u1[1] * u1
+        u2 /= np.linalg.norm(u2)
+        v1 = axis_cam
+        v2 = np.array([1.0, 0.0, 0.0])
+        U = np.column_stack([u1, u2, np.cross(u1, u2)])
+        V = np.column_stack([v1, v2, np.cross(v1, v2)])
+        R_cam_ct = V @ U.T
+        T_cam_jaw0 = se3.make_transform(R_cam_ct, ENTRY_CAM - R_cam_ct @ implant.entry)
+        R_cam_tip = _working_R_cam_tip(axis_cam)
+
+        def tip_design(marker_in_tip: Array) -> Array:
+            p_cam = ENTRY_CAM + R_cam_tip @ marker_in_tip
+            R_tip_marker = R_cam_tip.T @ _facing(p_cam)
+            return se3.invert(se3.make_transform(R_tip_marker, marker_in_tip))
+
+        p_patient = ENTRY_CAM + PATIENT_OFFSET_CAM
+        T_cam_patient0 = se3.make_transform(_facing(p_patient), p_patient)
+        geoms = {m.name: m for m in default_markers()}
+        return cls(
+            rig=rig,
+            camera=camera,
+            markers={role: geoms[name] for role, name in DEFAULT_ROLES.items()},
+            phantom=phantom,
+            T_cam_jaw0=T_cam_jaw0,
+            motion=PatientMotion.still() if motion is None else motion,
+            T_ct_patient=se3.invert(T_cam_jaw0) @ T_cam_patient0,
+            T_tool_tip=tip_design(TOOL_MARKER_IN_TIP),
+            T_digitizer_dtip=tip_design(DIGITIZER_MARKER_IN_TIP),
+            centroid_noise_px=centroid_noise_px,
+            seed=seed,
+        )
+
+    def with_plan(self, implant: Implant) -> SimWorld:
+        """The same world (layout, markers, motion, seeds) with ``implant`` as the plan's
+        first implant (a perturbed plan for a campaign trial)."""
+        if not isinstance(implant, Implant):
+            raise InputError(field="implant", value=type(implant).__name__, expected="an Implant")
+        plan = replace(self.phantom.plan, implants=(implant, *self.phantom.plan.implants[1:]))
+        return replace(self, phantom=replace(self.phantom, plan=plan))
+
+    # --- ground truth ------------------------------------------------------------------
+
+    @property
+    def implant(self) -> Implant:
+        """The planned implant the world is laid out for (the plan's first)."""
+        return self.phantom.plan.implant()
+
+    def marker_name(self, role: str) -> str:
+        """The marker (pattern) name of ``role`` — the key of the tracker's results."""
+        if role not in self.markers:
+            raise InputError(field="role", value=role, expected=" / ".join(self.markers))
+        return self.markers[role].name
+
+    def T_cam_ct(self, t: float) -> Array:
+        """The jaw (ct) frame in ``cam`` at time ``t`` [s] (with the patient's motion)."""
+        return self.T_cam_jaw0 @ self.motion.T_world_jaw(t)
+
+    def T_cam_patient(self, t: float) -> Array:
+        """The TRUE patient marker pose in ``cam`` at ``t`` [s]."""
+        return self.T_cam_ct(t) @ self.T_ct_patient
+
+    def T_cam_path(self, t: float) -> Array:
+        """The planned path frame (entry, z toward the apex) in ``cam`` at ``t`` [s]."""
+        return self.T_cam_ct(t) @ self.implant.T_ct_path
+
+    def T_ct_tip_working(self, depth: float = 0.0) -> Array:
+        """The working pose of the drill tip in ct: on the planned axis at ``depth`` [m]
+        from the entry, z along the axis, the roll at which the handpiece marker faces the
+        camera."""
+        imp = self.implant
+        R_cam_tip = _working_R_cam_tip(self.T_cam_jaw0[:3, :3] @ imp.axis)
+        R_ct_tip = self.T_cam_jaw0[:3, :3].T @ R_cam_tip
+        return se3.make_transform(R_ct_tip, imp.point_at(depth))
+
+    def T_cam_tool(self, T_cam_tip: ArrayLike) -> Array:
+        """The handpiece marker pose for a drill-tip pose in ``cam``."""
+        return se3.validate_transform(T_cam_tip, "T_cam_tip") @ se3.invert(self.T_tool_tip)
+
+    def T_cam_digitizer(self, T_cam_dtip: ArrayLike) -> Array:
+        """The digitizer marker pose for a digitizer-tip pose in ``cam``."""
+        return se3.validate_transform(T_cam_dtip, "T_cam_dtip") @ se3.invert(self.T_digitizer_dtip)
+
+    def digitizer_pose_at(
+        self,
+        point_ct: ArrayLike,
+        t: float = 0.0,
+        rng: np.random.Generator | None = None,
+        max_tilt: float = math.radians(10.0),
+    ) -> Array:
+        """A TRUE digitizer marker pose ``T_cam_digitizer`` with its tip on ``point_ct``
+        [m] at ``t`` [s]: the pen along the drill's working direction, tilted by up to
+        ``max_tilt`` [rad] at random (``rng``), the marker facing the camera."""
+        p = se3.as_array(point_ct, (3,), "point_ct")
+        T_ct_dtip = self.T_ct_tip_working()
+        T_ct_dtip[:3, 3] = p
+        if rng is not None and max_tilt > 0:
+            R = _random_rotation(rng, max_tilt)
+            T_ct_dtip[:3, :3] = R @ T_ct_dtip[:3, :3]
+        return self.T_cam_digitizer(self.T_cam_ct(t) @ T_ct_dtip)
+
+    def pivot_poses(
+        self,
+        role: str,
+        n: int,
+        rng: np.random.Generator,
+        max_tilt: float = math.radians(25.0),
+        pivot_cam: ArrayLike | None = None,
+    ) -> Array:
+        """``n`` TRUE marker poses (n, 4, 4) of ``role`` (``tool`` or ``digitizer``) pivoting
+        about its tip in a divot at ``pivot_cam`` [m] (default: a divot beside the jaw):
+        random rotations of up to ``max_tilt`` [rad] (tilts and roll) from the working
+        orientation, so the marker keeps facing the camera."""
+        if role not in ("tool", "digitizer"):
+            raise InputError(field="role", value=role, expected="tool | digitizer")
+        if not (isinstance(n, (int, np.integer)) and n >= 3):
+            raise InputError(field="n", value=n, expected="an integer ≥ 3")
+        if not (math.isfinite(max_tilt) and 0 < max_tilt <= math.radians(45)):
+            raise InputError(field="max_tilt", value=max_tilt, expected="0–45° in rad")
+        divot = (
+            self.T_cam_jaw0[:3, :3] @ self.implant.entry + self.T_cam_jaw0[:3, 3] + DIVOT_OFFSET_CAM
+            if pivot_cam is None
+            else se3.as_array(pivot_cam, (3,), "pivot_cam")
+        )
+        R0 = self.T_cam_jaw0[:3, :3] @ self.T_ct_tip_working()[:3, :3]
+        T_marker_tip = self.T_tool_tip if role == "tool" else self.T_digitizer_dtip
+        T_tip_marker = se3.invert(T_marker_tip)
+        out = np.empty((int(n), 4, 4))
+        for k in range(int(n)):
+            T_cam_tip = se3.make_transform(_random_rotation(rng, max_tilt) @ R0, divot)
+            out[k] = T_cam_tip @ T_tip_marker
+        return out
+
+    # --- images --------------------------------------------------------------------------
+
+    def leds(
+        self, T_cam_marker: dict[str, ArrayLike], occluded: dict[str, list[int]] | None = None
+    ) -> tuple[Array, Array, np.ndarray]:
+        """TRUE LED positions (N, 3) [m, cam], normals (N, 3) and hidden flags (N,) of the
+        markers in ``T_cam_marker`` (role → pose), in the dict's order."""
+        pts, nrm, hid = [], [], []
+        occluded = occluded or {}
+        for role in occluded:
+            if role not in T_cam_marker:
+                raise InputError(
+                    field=f"occluded[{role!r}]", value=role, expected=f"one of {list(T_cam_marker)}"
+                )
+        for role, T in T_cam_marker.items():
+            if role not in self.markers:
+                raise InputError(
+                    field="T_cam_marker", value=role, expected=" / ".join(self.markers)
+                )
+            T = se3.validate_transform(T, f"T_cam_marker[{role!r}]")
+            g = self.markers[role]
+            pts.append(g.leds @ T[:3, :3].T + T[:3, 3])
+            n = g.normal if g.normal is not None else np.array([0.0, 0.0, 1.0])
+            nrm.append(np.repeat((T[:3, :3] @ n)[None], g.n_leds, axis=0))
+            h = np.zeros(g.n_leds, bool)
+            for i in occluded.get(role, []):
+                if not (isinstance(i, (int, np.integer)) and 0 <= i < g.n_leds):
+                    raise InputError(
+                        field=f"occluded[{role!r}]",
+                        value=i,
+                        expected=f"LED indices 0..{g.n_leds - 1}",
+                    )
+                h[i] = True
+            hid.append(h)
+        if not pts:
+            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)
+        return np.concatenate(pts), np.concatenate(nrm), np.concatenate(hid)
+
+    def render(
+        self,
+        t: float,
+        T_cam_marker: dict[str, ArrayLike],
+        stray: int = 0,
+        occluded: dict[str, list[int]] | None = None,
+        *,
+        with_patient: bool = True,
+    ) -> StereoFrame:
+        """Render the stereo frame taken at ``t`` [s] of the markers ``T_cam_marker``
+        (role → TRUE pose in ``cam``) plus — unless given or ``with_patient`` is false —
+        the patient marker at :meth:`T_cam_patient` ``(t)``.  ``stray``: random
+        reflections per image; ``occluded``: role → hidden LED indices."""
+        if not math.isfinite(t):
+            raise InputError(field="t", value=t, expected="a finite time [s]")
+        poses = dict(T_cam_marker)
+        if with_patient and "patient" not in poses:
+            poses = {"patient": self.T_cam_patient(t), **poses}
+        leds, normals, hidden = self.leds(poses, occluded)
+        return self.camera.render(leds, normals, hidden, stray, t)
+
+    def tracker(self, config: TrackerConfig | None = None) -> Tracker:
+        """A tracker for this world's rig and markers (noise model from the centroid noise)."""
+        cfg = config or TrackerConfig(centroid_noise_px=max(self.centroid_noise_px, 0.05))
+        return Tracker(self.rig, list(self.markers.values()), cfg)
+
+
+def _random_rotation(rng: np.random.Generator, max_angle: float) -> Array:
+    """A random rotation about a uniform axis by an angle ≤ ``max_angle`` [rad] (area-uniform
+    in the tilt disc)."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    return Rotation.from_rotvec(axis * max_angle * math.sqrt(rng.uniform())).as_matrix()
+
+
+__all__ = ["SimWorld"]

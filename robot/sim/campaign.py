@@ -1,0 +1,281 @@
+"""Accuracy campaign of robot-held drilling: N randomized closed-loop trials, measured from truth.
+
+Each trial (:class:`robot.sim.closed_loop.ClosedLoopTrial`) is a fresh setup — its own camera
+noise, hand-eye calibration, robot-tip registration and start pose — drilling one implant:
+
+* **plan**: the phantom's site-36 implant perturbed within the safe region (entry moved up to
+  ±2 mm along the ridge and ±0.5 mm across it on the crest, the axis tilted up to ±4° each
+  way around the planned 5° buccal tilt), redrawn until :meth:`ImplantPlan.check` is safe;
+* **start pose**: 2–4 cm from the pre-entry pose, 4–12° off the axis (random direction);
+* **patient motion**: :meth:`PatientMotion.typical` (drift, breathing, wander) about a centre
+  near the condyles, and in a fraction ``jerk`` of the trials a sudden jerk (0.5–1.5 mm in
+  0.1–0.25 s) at a random time of the procedure (approach, align or drill);
+* 1 kHz control, camera at 60 Hz with 20 ms latency, 0.1 px centroid noise.
+
+Per trial the hole's entry, apex, angle and depth deviation (:func:`planning.outcome.measure_hole`
+on the TRUE tip path in the jaw's ct frame) and the error budget
+(:func:`robot.sim.closed_loop.error_budget`); the summary has :func:`planning.outcome.summarize`'s
+keys (``entry_mm_mean`` … ``depth_stop_violations``, ``trials``) plus ``completed``,
+``budget`` (mean of each term), ``largest_error_source``, timings and the real-time factor.
+With ``out`` the JSON (with every trial) and a histogram PNG are written atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from navigation.sim.patient_motion import PatientMotion
+from planning.atomic import atomic_write_bytes, atomic_write_json
+from planning.errors import DentnavError, FileAccessError, InputError
+from planning.outcome import summarize
+from planning.plan import Implant
+from planning.se3 import from_rotvec
+from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig, TrialResult, _phantom
+from robot.sim.scene import SceneConfig
+
+#: Centre of the jaw's rotations in the jaw frame [m] (toward the condyles).
+MOTION_CENTER = (-0.07, 0.0, 0.03)
+#: Default fraction of trials with a sudden jerk.
+JERK_FRACTION = 0.2
+#: Budget terms, in the order reported.
+BUDGET_TERMS = ("tracking", "registration", "handeye", "control")
+
+
+def perturbed_implant(base: Implant, plan_check: Callable[[Implant], bool], rng) -> Implant:
+    """``base`` moved and tilted at random within the safe region (module docstring)."""
+    # ct axes of the phantom: x across the ridge (buccal +), y along it, z up
+    for _ in range(200):
+        shift = np.array([rng.uniform(-0.5e-3, 0.5e-3), rng.uniform(-2e-3, 2e-3), 0.0])
+        tilt = from_rotvec(
+            (math.radians(rng.uniform(-4, 4)), math.radians(rng.uniform(-4, 4)), 0.0)
+        )[:3, :3]
+        imp = Implant.from_axis(
+            base.site, base.entry + shift, tilt @ base.axis, base.length, base.diameter,
+            base.drill_depth, "campaign perturbation",
+        )  # fmt: skip
+        if plan_check(imp):
+            return imp
+    raise InputError(field="plan perturbation", value="200 draws", expected="a safe plan")
+
+
+def trial_configs(
+    trials: int,
+    seed: int,
+    *,
+    motion: bool = True,
+    jerk: bool | float = JERK_FRACTION,
+    perturb_plan: bool = True,
+    centroid_noise_px: float = 0.1,
+    drill_depth: float | None = None,
+    **options: Any,
+) -> list[TrialConfig]:
+    """The campaign's randomized trial settings (module docstring), seeded by ``seed``.
+    ``drill_depth`` [m] overrides the plan's drilling depth (quick runs)."""
+    if not (isinstance(trials, int) and trials >= 1):
+        raise InputError(field="trials", value=trials, expected="an integer ≥ 1")
+    frac = float(jerk) if not isinstance(jerk, bool) else (1.0 if jerk else 0.0)
+    if not 0.0 <= frac <= 1.0:
+        raise InputError(field="jerk", value=jerk, expected="a bool or a fraction 0–1")
+    phantom = _phantom(int(options.get("fiducials", 6)))
+    plan = phantom.plan
+    base = plan.implant()
+    if drill_depth is not None:
+        base = Implant.from_axis(
+            base.site, base.entry, base.axis, base.length, base.diameter, float(drill_depth)
+        )
+
+    def safe(imp: Implant) -> bool:
+        return dataclasses.replace(plan, implants=(imp,)).check().safe
+
+    scene_opts = {k: options.pop(k) for k in ("fps", "latency", "stray") if k in options}
+    scene = SceneConfig(centroid_noise_px=centroid_noise_px, **scene_opts)
+    out = []
+    for i in range(trials):
+        rng = np.random.default_rng([seed, i, 0xCA4])
+        s = int(rng.integers(2**31 - 1))
+        imp = perturbed_implant(base, safe, rng) if perturb_plan else base
+        mot = None
+        if motion:
+            mot = PatientMotion.typical(s, center=MOTION_CENTER)
+        jerk_at = None
+        if rng.uniform() < frac:
+            d = rng.normal(size=3)
+            d /= np.linalg.norm(d)
+            jerk_at = (
+                float(rng.uniform(0.3, 6.0)),
+                tuple(d * rng.uniform(0.5e-3, 1.5e-3)),
+                float(rng.uniform(0.1, 0.25)),
+            )
+        out.append(
+            TrialConfig(
+                seed=s,
+                implant=imp,
+                motion=mot,
+                scene=scene,
+                start_angle=math.radians(rng.uniform(4.0, 12.0)),
+                start_distance=float(rng.uniform(0.02, 0.04)),
+                jerk=jerk_at,
+                **options,
+            )
+        )
+    return out
+
+
+def _trial_dict(i: int, cfg: TrialConfig, res: TrialResult) -> dict[str, Any]:
+    d = res.to_dict()
+    d["trial"] = i
+    d["seed"] = cfg.seed
+    d["jerk"] = None if cfg.jerk is None else {
+        "t_s": cfg.jerk[0], "displacement_mm": [v * 1e3 for v in cfg.jerk[1]],
+        "duration_s": cfg.jerk[2],
+    }  # fmt: skip
+    return d
+
+
+def run_campaign(
+    trials: int = 50,
+    seed: int = 1,
+    *,
+    out: str | Path | None = None,
+    progress: Callable[[int, int, TrialResult], None] | None = None,
+    **options: Any,
+) -> dict[str, Any]:
+    """Run ``trials`` randomized trials (module docstring); options: ``motion`` (bool),
+    ``jerk`` (bool or fraction of trials, default 0.2), ``perturb_plan`` (bool),
+    ``centroid_noise_px``, ``fps``, ``latency``, ``stray`` and any
+    :class:`~robot.sim.closed_loop.TrialConfig` field.  Returns the summary with ``per_trial``."""
+    configs = trial_configs(trials, seed, **options)
+    t0 = time.perf_counter()
+    rows, devs, results = [], [], []
+    for i, cfg in enumerate(configs):
+        try:
+            res = ClosedLoopTrial(cfg).run()
+        except DentnavError as exc:  # a refused setup (reachability, calibration): no motion
+            rows.append({"trial": i, "seed": cfg.seed, "error": str(exc), "deviation": None})
+            continue
+        results.append(res)
+        rows.append(_trial_dict(i, cfg, res))
+        if res.deviation is not None:
+            devs.append(res.deviation)
+        if progress is not None:
+            progress(i, len(configs), res)
+    summary: dict[str, Any] = summarize(devs) if devs else {"depth_stop_violations": 0}
+    summary["trials"] = trials
+    summary["measured"] = len(devs)
+    summary["completed"] = sum(r.completed for r in results)
+    summary["refused"] = sum(1 for r in rows if "error" in r)
+    summary["retries"] = sum(r.retries for r in results)
+    summary["jerk_trials"] = sum(1 for c in configs if c.jerk is not None)
+    summary["faults"] = sum(len(r.faults) for r in results)
+    budget: dict[str, float] = {}
+    for key in {k for r in results for k in r.budget}:
+        vals = [r.budget[key] for r in results if key in r.budget]
+        budget[key] = float(np.mean(vals))
+    summary["budget"] = dict(sorted(budget.items()))
+    # rank the sources by their mean entry + apex contribution
+    score = {
+        t: budget.get(f"{t}_entry_mm", 0.0) + budget.get(f"{t}_apex_mm", 0.0) for t in BUDGET_TERMS
+    }
+    summary["budget_ranking"] = sorted(score, key=score.get, reverse=True) if budget else []
+    summary["largest_error_source"] = summary["budget_ranking"][0] if budget else None
+    sim = sum(r.sim_time for r in results)
+    loop_wall = sum(r.loop_wall_time for r in results)
+    summary["sim_seconds"] = sim
+    summary["loop_wall_seconds"] = loop_wall
+    summary["realtime_factor"] = sim / loop_wall if loop_wall > 0 else math.nan
+    summary["tick_us_median"] = (
+        float(np.median([r.tick_us_median for r in results])) if results else math.nan
+    )
+    summary["wall_seconds"] = time.perf_counter() - t0
+    summary["per_trial"] = rows
+    if out is not None:
+        write_campaign(out, summary)
+    return summary
+
+
+def _histogram_png(summary: dict[str, Any]) -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = [r["deviation"] for r in summary.get("per_trial", []) if r.get("deviation")]
+    fig = Figure(figsize=(10, 6.5), dpi=100)
+    FigureCanvasAgg(fig)
+    for k, (key, label) in enumerate(
+        (
+            ("entry_mm", "entry deviation [mm]"),
+            ("apex_mm", "apex deviation [mm]"),
+            ("angle_deg", "angular deviation [°]"),
+            ("depth_mm", "depth deviation [mm] (+ = deeper)"),
+        )
+    ):
+        ax = fig.add_subplot(2, 2, k + 1)
+        vals = [float(r[key]) for r in rows]
+        if vals:
+            ax.hist(vals, bins=max(5, min(30, len(vals) // 2 + 1)), color="#3b7dd8",
+                    edgecolor="white")  # fmt: skip
+        if key == "depth_mm":
+            ax.axvline(0.1, color="#d83b3b", ls="--", lw=1.2, label="stop +0.1 mm")
+            ax.legend(fontsize=8)
+        elif f"{key}_mean" in summary:
+            ax.axvline(summary[f"{key}_mean"], color="k", lw=1.2,
+                       label=f"mean {summary[f'{key}_mean']:.3f}")  # fmt: skip
+            ax.legend(fontsize=8)
+        ax.set_xlabel(label)
+        ax.set_ylabel("trials")
+    fig.suptitle(
+        f"dentnav robot campaign — {summary.get('trials')} trials, "
+        f"{summary.get('depth_stop_violations')} depth-stop violations"
+    )
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def write_campaign(out: str | Path, summary: dict[str, Any]) -> list[Path]:
+    """``campaign_robot.json`` and ``campaign_robot_hist.png`` in ``out`` (atomic)."""
+    d = Path(out)
+    if d.exists() and not d.is_dir():
+        raise FileAccessError(field="out", value=str(d), expected="a directory")
+    d.mkdir(parents=True, exist_ok=True)
+    clean = _jsonable(summary)
+    return [
+        atomic_write_json(d / "campaign_robot.json", clean),
+        atomic_write_bytes(d / "campaign_robot_hist.png", _histogram_png(summary)),
+    ]
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    return obj
+
+
+__all__ = [
+    "BUDGET_TERMS",
+    "JERK_FRACTION",
+    "MOTION_CENTER",
+    "perturbed_implant",
+    "run_campaign",
+    "trial_configs",
+    "write_campaign",
+]

@@ -1,0 +1,56 @@
+"""The robot accuracy campaign: randomized trials, the summary keys, the JSON and PNG."""
+
+import json
+import math
+
+import pytest
+
+from planning.errors import InputError
+from planning.trajectory import FeedLimits
+from robot.sim.campaign import run_campaign, trial_configs
+
+FAST = FeedLimits(
+    feed_rate=6e-3, feed_acceleration=60e-3, feed_jerk=600e-3,
+    retract_rate=20e-3, retract_acceleration=200e-3, retract_jerk=2000e-3,
+)  # fmt: skip
+QUICK = dict(
+    drill_depth=3e-3, feed=FAST, standoff=3e-3, handeye_poses=10, handeye_frames=3,
+    registration_frames=8, fiducials=3, supervisor={"dwell_time": 0.05},
+)  # fmt: skip
+
+KEYS = [
+    f"{m}_{s}"
+    for m in ("entry_mm", "apex_mm", "angle_deg", "depth_mm")
+    for s in ("mean", "sd", "p95", "max")
+] + ["depth_stop_violations", "trials"]
+
+
+def test_two_trials_give_the_summary_keys_and_files(tmp_path):
+    res = run_campaign(trials=2, seed=3, jerk=False, out=tmp_path, **QUICK)
+    for k in KEYS:
+        assert k in res, k
+    assert res["trials"] == 2 and res["measured"] == 2 and res["completed"] == 2
+    assert res["depth_stop_violations"] == 0
+    assert 0 < res["entry_mm_mean"] < 0.5 and 0 < res["angle_deg_mean"] < 2.0
+    assert res["largest_error_source"] in ("tracking", "registration", "handeye", "control")
+    assert res["realtime_factor"] > 0 and res["tick_us_median"] > 0
+    assert len(res["per_trial"]) == 2 and res["per_trial"][0]["deviation"]["entry_mm"] > 0
+    data = json.loads((tmp_path / "campaign_robot.json").read_text())
+    assert data["trials"] == 2 and len(data["per_trial"]) == 2
+    png = (tmp_path / "campaign_robot_hist.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_trial_configs_are_seeded_and_randomized():
+    a = trial_configs(4, seed=7, jerk=0.5)
+    b = trial_configs(4, seed=7, jerk=0.5)
+    assert [c.seed for c in a] == [c.seed for c in b]
+    assert len({c.seed for c in a}) == 4
+    entries = [tuple(c.implant.entry) for c in a]
+    assert len(set(entries)) == 4  # perturbed plans
+    assert all(math.radians(4) <= c.start_angle <= math.radians(12) for c in a)
+    assert all(c.motion is not None and not c.motion.is_still for c in a)
+    with pytest.raises(InputError, match="jerk"):
+        trial_configs(2, seed=1, jerk=1.5)
+    with pytest.raises(InputError, match="trials"):
+        trial_configs(0, seed=1)

@@ -17,10 +17,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from navigation.batch_fit import batch_rigid_fit  # noqa: E402
-from navigation.camera import bumblebee2  # noqa: E402
-from navigation.markers import default_markers  # noqa: E402
-from navigation.neural.bench import make_poses  # noqa: E402
+from navigation.markers.batch_fit import batch_rigid_fit  # noqa: E402
+from navigation.markers.geometry import default_markers  # noqa: E402
 from navigation.neural.candidates import run_model  # noqa: E402
 from navigation.neural.clusters import cluster_blobs  # noqa: E402
 from navigation.neural.dataset import marker_samples, stray_samples  # noqa: E402
@@ -33,6 +31,8 @@ from navigation.neural.identify import (  # noqa: E402
 from navigation.neural.model import ModelConfig, RecognizerNet  # noqa: E402
 from navigation.neural.npnet import NumpyNet, predict  # noqa: E402
 from navigation.neural.recognizer import NeuralRecognizer  # noqa: E402
+from navigation.sim.bench_recognizer import make_poses  # noqa: E402
+from navigation.vision.camera import bumblebee2  # noqa: E402
 from planning.errors import InputError  # noqa: E402
 from planning.se3 import from_rotvec  # noqa: E402
 
@@ -63,18 +63,25 @@ def _torch_raw(model, q, mask):
     return [t.double().numpy() for t in out]
 
 
+# float32 forward passes in two libraries: each output sums O(100) products per layer over a
+# few layers (eps32 = 1.2e-7), and the BLAS build picks the summation order.  Differences of
+# 2.8e-5 were seen on one clean machine; 1e-4 bounds that with margin and still catches a
+# wrong weight (those differ by > 1e-2).
+F32_TOL = 1e-4
+
+
 @pytest.mark.parametrize("P", [4, 5, 8, 12])
 def test_numpy_forward_matches_torch_on_random_clusters(rec, P):
-    """Raw logits and rotations to ~1e-5 (float32 rounding), padded and unpadded."""
+    """Raw logits and rotations to float32 rounding (``F32_TOL``), padded and unpadded."""
     rng = np.random.default_rng(P)
     for q, mask in (_random_clusters(rng, 40, P), (rng.normal(size=(7, P, 2)) * 0.03, None)):
         mask = np.ones(q.shape[:2], dtype=bool) if mask is None else mask
         ref = _torch_raw(rec.model, q, mask)
         got = rec.net(q, mask)
-        assert np.abs(got.class_logits - ref[0]).max() < 2e-5
-        assert np.abs(got.slot_logits - ref[1])[mask].max() < 2e-5
-        assert np.abs(got.R_view_marker - ref[2]).max() < 2e-5
-        assert np.abs(got.flip_logit - ref[3]).max() < 2e-5
+        assert np.abs(got.class_logits - ref[0]).max() < F32_TOL
+        assert np.abs(got.slot_logits - ref[1])[mask].max() < F32_TOL
+        assert np.abs(got.R_view_marker - ref[2]).max() < F32_TOL
+        assert np.abs(got.flip_logit - ref[3]).max() < F32_TOL
 
 
 def test_numpy_forward_of_an_untrained_model():
@@ -86,27 +93,27 @@ def test_numpy_forward_of_an_untrained_model():
     ref = _torch_raw(model, q, mask)
     got = net(q, mask)
     assert got.class_logits.shape == (25, 5) and got.slot_logits.shape == (25, 9, 23)
-    assert np.abs(got.class_logits - ref[0]).max() < 2e-5
-    assert np.abs(got.slot_logits - ref[1])[mask].max() < 2e-5
-    assert np.abs(got.R_view_marker - ref[2]).max() < 2e-5
+    assert np.abs(got.class_logits - ref[0]).max() < F32_TOL
+    assert np.abs(got.slot_logits - ref[1])[mask].max() < F32_TOL
+    assert np.abs(got.R_view_marker - ref[2]).max() < F32_TOL
     with pytest.raises(InputError, match="weights"):
         NumpyNet(model.config, {})
 
 
 def test_run_model_numpy_matches_torch_on_real_clusters(rec, rec_torch):
     """Probabilities, LED log-probabilities, rotations and flip confidences of held-out marker
-    and stray clusters: the same to ~1e-5, the same argmax everywhere but at exact ties."""
+    and stray clusters: the same to float32 rounding, the same argmax everywhere but at exact ties."""
     cam = bumblebee2().left
     s = marker_samples(default_markers(), cam, np.random.default_rng(31), 300, hidden=1, strays=1)
     t = stray_samples(default_markers(), cam, np.random.default_rng(32), 60)
     for q, mask in ((s.q, s.mask), (t.q, t.mask)):
         a = run_model(rec.net, q, mask)
         b = run_model(rec_torch.net, q, mask)
-        assert np.abs(a.class_prob - b.class_prob).max() < 1e-5
+        assert np.abs(a.class_prob - b.class_prob).max() < F32_TOL
         lp = np.abs(a.slot_logp - b.slot_logp)[mask]
-        assert lp.max() < 1e-4
-        assert np.abs(a.flip_prob - b.flip_prob).max() < 1e-5
-        assert np.abs(a.R_view_marker - b.R_view_marker).max() < 1e-4
+        assert lp.max() < 4 * F32_TOL
+        assert np.abs(a.flip_prob - b.flip_prob).max() < F32_TOL
+        assert np.abs(a.R_view_marker - b.R_view_marker).max() < 4 * F32_TOL
         same = a.class_prob.argmax(1) == b.class_prob.argmax(1)
         assert same.mean() >= 0.995
 
@@ -203,9 +210,9 @@ def test_proposals_with_a_frame_cache_equal_fresh_proposals(rec):
 
 def test_identify_neural_numpy_backend_equals_torch_backend(rec, rec_torch):
     """Rendered frames with strays: the same markers, statuses, LEDs and poses."""
-    from navigation.blobs import detect_blobs
-    from navigation.simcam import SimulatedStereoCamera
-    from navigation.stereo import match_and_triangulate
+    from navigation.sim.camera import SimulatedStereoCamera
+    from navigation.vision.blobs import detect_blobs
+    from navigation.vision.stereo import match_and_triangulate
 
     rig = bumblebee2()
     markers = default_markers()

@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -36,7 +36,21 @@ from planning.errors import GeometryError, InputError, UnsafePlanError
 from planning.se3 import Array, as_array
 
 if TYPE_CHECKING:  # pragma: no cover
-    from planning.plan import Implant, ImplantPlan
+    from collections.abc import Sequence
+
+    from planning.implant import Implant
+
+
+class ImplantPlan(Protocol):
+    """What the clearance check reads of a plan (:class:`planning.plan.ImplantPlan`): this
+    module sits below ``planning.plan``, which imports it, so it names the shape only."""
+
+    @property
+    def implants(self) -> Sequence[Implant]: ...
+
+    @property
+    def safety(self) -> SafetyStructures: ...
+
 
 log = logging.getLogger(__name__)
 MM = F.MM

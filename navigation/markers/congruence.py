@@ -15,16 +15,13 @@ metres.
 from __future__ import annotations
 
 import itertools
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from navigation.markers.batch_fit import batch_rigid_fit
+from navigation.markers.design_types import DesignCheckConfig
 from navigation.markers.geometry import MarkerGeometry
 from planning.se3 import Array
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from navigation.markers.design import DesignCheckConfig
 
 INF = float("inf")
 

@@ -5,12 +5,11 @@ a human-readable report (:func:`format_check`, tables in mm) and a JSON-ready di
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from navigation.markers.design import DesignCheck
+from navigation.markers.design_types import DesignCheck
 
 
 def _mm(x: float) -> str:

@@ -26,14 +26,10 @@ Units: gray levels, px.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
+from navigation.sim.camera_config import SimCameraConfig
 from planning.se3 import Array
-
-if TYPE_CHECKING:  # annotations only: simcam imports this module
-    from navigation.sim.camera import SimCameraConfig
 
 #: Margin [px] of the pooled noise fields around the image (the range of the random shift).
 NOISE_POOL_PAD = 32

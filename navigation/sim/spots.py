@@ -19,16 +19,13 @@ accumulating the same spots into a full-frame array.  Units: m, px, gray levels.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.special import ndtr
 
+from navigation.sim.camera_config import SimCameraConfig
 from navigation.vision.camera import PinholeCamera
 from planning.se3 import Array
-
-if TYPE_CHECKING:  # annotations only: simcam imports this module
-    from navigation.sim.camera import SimCameraConfig
 
 #: A sparse signal: (flat pixel indices (K,) intp, sorted and unique; values (K,) [gray levels]).
 Sparse = tuple[np.ndarray, Array]

@@ -32,10 +32,10 @@ import math
 
 import numpy as np
 
+from navigation.tracking.pose_filter import exp3
 from planning.errors import InputError
 from planning.se3 import Array
 from planning.trajectory import FeedLimits, Limits, OnlineTrajectory, point_to_point
-from robot.pose_filter import exp3
 
 #: Default approach limits: position [m/s, m/s², m/s³] and rotation [rad/s, rad/s², rad/s³].
 APPROACH_LINEAR = (0.04, 0.2, 2.0)

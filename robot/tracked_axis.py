@@ -10,12 +10,12 @@ the plan (``T_ct_path``), never the simulation's truth:
 
        T_base_cam,k = T_base_flange(q_k) · T_flange_tool · T_cam_tool,k⁻¹
 
-   and averaged (:class:`~robot.pose_filter.StaticPoseMean`, the hand-eye ``T_base_cam`` as
+   and averaged (:class:`~navigation.tracking.pose_filter.StaticPoseMean`, the hand-eye ``T_base_cam`` as
    its prior).  Anchoring the camera on the tool marker, which is ~0.1 m from the site, makes
    the chain *relative* as paper eq. 1 is: an error of the camera pose's rotation acts over the
    tool-marker-to-site distance instead of the 0.65 m camera-to-site distance.
 2. *where the jaw is* — the patient marker's pose in ``cam``, filtered
-   (:class:`~robot.pose_filter.PoseFilter`: α-β on its LED centroid, a slow gain on its
+   (:class:`~navigation.tracking.pose_filter.PoseFilter`: α-β on its LED centroid, a slow gain on its
    orientation, manoeuvre detection for jerks) and extrapolated to the query time.
 3. the planned axis in ``base`` (paper eq. 1 with ``T_cam_tool · T_tool_tip`` replaced by the
    robot's kinematics)::
@@ -46,11 +46,11 @@ import numpy as np
 import pinocchio as pin
 
 from navigation.markers.pose import MarkerPose, MarkerStatus
+from navigation.tracking.pose_filter import PoseFilter, StaticPoseMean
 from planning.errors import InputError
 from planning.se3 import Array, invert, validate_transform
 from robot.loop import AxisEstimate, AxisSource
 from robot.model import RobotModel
-from robot.pose_filter import PoseFilter, StaticPoseMean
 
 #: Marker statuses whose pose the chain uses.
 USABLE = frozenset({MarkerStatus.OK, MarkerStatus.PARTIAL})
@@ -93,7 +93,7 @@ class ChainCalibration(NamedTuple):
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """Estimator settings (see :mod:`robot.pose_filter`).
+    """Estimator settings (see :mod:`navigation.tracking.pose_filter`).
 
     alpha_translation / alpha_ray / alpha_rotation: steady gains of the patient-marker filter
     (its LED centroid across / along the camera ray, its orientation).

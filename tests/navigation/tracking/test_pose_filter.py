@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from navigation.tracking.pose_filter import PoseFilter, StaticPoseMean, benedict_bordner, exp3, log3
 from planning import se3
 from planning.errors import InputError
-from robot.pose_filter import PoseFilter, StaticPoseMean, benedict_bordner, exp3, log3
 
 
 def test_exp_log_inverse():

@@ -29,6 +29,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -52,6 +53,9 @@ DEFAULT_MAX_CONDITION = 50.0
 DEFAULT_MIN_SEPARATION = 1e-3
 #: Coordinates beyond this [m] are taken as a units mistake (mm given where m is expected).
 MAX_PLAUSIBLE_COORDINATE = 5.0
+#: The largest RMS FRE [m] a registration may have to be used: the procedure's gate
+#: (``navigation.procedure.config.RunnerConfig.max_fre``) and ``dentnav register``'s default.
+DEFAULT_MAX_FRE = 1.0e-3
 
 
 def collinearity(points: Array) -> float:
@@ -235,25 +239,88 @@ def register(points_ct: ArrayLike, points_patient: ArrayLike, **options: float) 
 # --- files -------------------------------------------------------------------------------
 
 
-def load_points(path: str | os.PathLike[str], units: str = "mm") -> tuple[Array, tuple[str, ...]]:
-    """Read fiducial points: ``(points (N, 3) [m], names)``.
+class NamedPoints(NamedTuple):
+    """Points read from a file: ``points`` (N, 3) [m] and their ``names`` as written in the
+    file, or ``None`` when the file gives none (then only their order pairs them)."""
+
+    points: Array
+    names: tuple[str, ...] | None
+
+
+#: JSON ``kind`` values whose fiducials :func:`load_named_points` knows where to find.
+FIDUCIALS_KIND, PLAN_KIND = "dentnav.fiducials", "dentnav.implant_plan"
+
+
+def _json_rows(obj: object, path: Path, scale: float) -> tuple[object, object, float]:
+    """``(rows, names, scale)`` of a parsed JSON document (see :func:`load_named_points`)."""
+    if not isinstance(obj, dict):
+        return obj, None, scale
+    kind = obj.get("kind")
+    if kind == PLAN_KIND or "fiducials_mm" in obj:
+        obj = {"points_mm": obj.get("fiducials_mm")}
+    elif kind is not None and kind != FIDUCIALS_KIND:
+        raise FileFormatError(
+            field="kind", value=kind, expected=f"{FIDUCIALS_KIND!r} or {PLAN_KIND!r}", path=path
+        )
+    units = obj.get("units")
+    if units is not None and units not in ("mm", "m"):
+        raise FileFormatError(field="units", value=units, expected="'mm' or 'm'", path=path)
+    for key, key_scale in (("points_mm", 1e-3), ("points", scale)):
+        if key in obj:
+            if units is not None:
+                key_scale = 1e-3 if units == "mm" else 1.0
+            rows = obj[key]
+            if isinstance(rows, dict):
+                if "names" in obj:
+                    raise FileFormatError(
+                        field="names",
+                        value="given beside named points",
+                        expected=f"names either as the keys of {key!r} or as 'names'",
+                        path=path,
+                    )
+                return list(rows.values()), list(rows), key_scale
+            return rows, obj.get("names"), key_scale
+    if kind is not None or "units" in obj:
+        raise FileFormatError(
+            field="points_mm", value="missing", expected="the fiducials as 'points_mm'", path=path
+        )
+    return list(obj.values()), list(obj), scale
+
+
+def load_named_points(
+    path: str | os.PathLike[str], units: str = "mm", *, field: str = "path"
+) -> NamedPoints:
+    """Read fiducial points and the names the file gives them (``None`` without names).
 
     Formats: whitespace/comma text of N×3 rows (``#`` comments ignored; an optional leading
     non-numeric column names the point); JSON as a list of ``[x, y, z]``, an object
-    ``{"points": [...], "names": [...]}`` or an object ``{"PLM1": [x, y, z], ...}``.
-    ``units`` (``mm`` or ``m``) is the unit stored in the file.
+    ``{"points": [...], "names": [...]}``, an object ``{"PLM1": [x, y, z], ...}``, the
+    fiducials file of ``dentnav phantom`` (``{"kind": "dentnav.fiducials", "units": "mm",
+    "points_mm": {"PLM1": [x, y, z], ...}}``) or an implant plan (its ``fiducials_mm``).
+    ``units`` (``mm`` or ``m``) is the unit of a file that does not say; ``points_mm`` and
+    a ``"units"`` key say.
+
+    Raises :class:`FileAccessError` (missing, a directory) and :class:`FileFormatError`
+    (empty, not UTF-8 text, not JSON, not N×3 finite numbers, names missing or repeated);
+    ``field`` names the file in the first (e.g. the CLI flag that gave it).
     """
     scale = {"mm": 1e-3, "m": 1.0}.get(units)
     if scale is None:
         raise InputError(field="units", value=units, expected="'mm' or 'm'")
     path = Path(path)
+    if path.is_dir():
+        raise FileAccessError(field=field, value=str(path), expected="a file, not a directory")
     if not path.is_file():
-        raise FileAccessError(field="path", value=str(path), expected="an existing file")
+        raise FileAccessError(field=field, value=str(path), expected="an existing file")
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise FileFormatError("not a text file", path=path) from None
-    names: list[str] | None = None
+    except OSError as exc:
+        raise FileAccessError(f"cannot read {path}: {exc.strerror}") from None
+    if not text.strip():
+        raise FileFormatError("empty file; expected N×3 points (x y z per row)", path=path)
+    names: object = None
     if text.lstrip().startswith(("[", "{")):
         try:
             obj = json.loads(text)
@@ -261,12 +328,7 @@ def load_points(path: str | os.PathLike[str], units: str = "mm") -> tuple[Array,
             raise FileFormatError(
                 f"invalid JSON ({exc.msg}, line {exc.lineno})", path=path
             ) from None
-        if isinstance(obj, dict) and "points" in obj:
-            rows, names = obj["points"], obj.get("names")
-        elif isinstance(obj, dict):
-            names, rows = list(obj), list(obj.values())
-        else:
-            rows = obj
+        rows, names, scale = _json_rows(obj, path, scale)
     else:
         rows, labels = [], []
         for lineno, line in enumerate(text.splitlines(), 1):
@@ -285,6 +347,14 @@ def load_points(path: str | os.PathLike[str], units: str = "mm") -> tuple[Array,
             labels.append(label)
         if all(lbl is not None for lbl in labels) and labels:
             names = [str(lbl) for lbl in labels]
+        elif any(lbl is not None for lbl in labels):
+            k = next(i for i, lbl in enumerate(labels) if lbl is None)
+            raise FileFormatError(
+                field=f"point {k + 1}",
+                value="no name",
+                expected="a name on every line or on none",
+                path=path,
+            )
     try:
         pts = np.asarray(rows, dtype=np.float64)
     except (TypeError, ValueError):
@@ -297,8 +367,53 @@ def load_points(path: str | os.PathLike[str], units: str = "mm") -> tuple[Array,
         )
     if not np.all(np.isfinite(pts)):
         raise FileFormatError(field="points", value="NaN/inf", expected="finite numbers", path=path)
-    if names is not None and (len(names) != len(pts) or not all(isinstance(s, str) for s in names)):
-        raise FileFormatError(field="names", value=names, expected=f"{len(pts)} strings", path=path)
-    return pts * scale, tuple(names) if names is not None else tuple(
-        f"PLM{i + 1}" for i in range(len(pts))
-    )
+    if names is not None:
+        if (
+            not isinstance(names, list)
+            or len(names) != len(pts)
+            or not all(isinstance(s, str) and s.strip() for s in names)
+        ):
+            raise FileFormatError(
+                field="names", value=names, expected=f"{len(pts)} strings", path=path
+            )
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise FileFormatError(
+                field="names", value=f"{dup[0]!r} given twice", expected="unique names", path=path
+            )
+        names = tuple(names)
+    return NamedPoints(pts * scale, names)  # type: ignore[arg-type]
+
+
+def load_points(path: str | os.PathLike[str], units: str = "mm") -> tuple[Array, tuple[str, ...]]:
+    """Read fiducial points: ``(points (N, 3) [m], names)``, names ``PLM1``..``PLMn``
+    when the file gives none (formats: :func:`load_named_points`)."""
+    pts, names = load_named_points(path, units)
+    return pts, names if names is not None else tuple(f"PLM{i + 1}" for i in range(len(pts)))
+
+
+def pair_by_name(
+    names_ct: Sequence[str] | None,
+    names_patient: Sequence[str] | None,
+    what_ct: str = "CT fiducials",
+    what_patient: str = "patient points",
+) -> list[int] | None:
+    """The index into the patient points of each CT fiducial, matched by name.
+
+    ``None`` when either side has no names (pair by order).  Raises :class:`InputError`
+    naming the missing and unexpected names when the two sets differ.
+    """
+    if names_ct is None or names_patient is None:
+        return None
+    ct, pat = list(names_ct), list(names_patient)
+    if set(ct) != set(pat) or len(ct) != len(pat):
+        missing = [n for n in ct if n not in pat]
+        extra = [n for n in pat if n not in ct]
+        parts = [f"missing {missing}" if missing else "", f"unexpected {extra}" if extra else ""]
+        raise InputError(
+            "; ".join(p for p in parts if p) or None,
+            field=f"{what_patient} names",
+            value=pat,
+            expected=f"the names of the {what_ct} {ct}",
+        )
+    return [pat.index(n) for n in ct]

@@ -10,9 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from navigation.calibration.registration import (
+    DEFAULT_MAX_FRE,
     Registration,
     collinearity,
+    load_named_points,
     load_points,
+    pair_by_name,
     predict_tre,
     register,
 )
@@ -240,3 +243,52 @@ def test_load_points_unreadable(tmp_path):
         load_points(tmp_path / "bin.txt")
     with pytest.raises(InputError, match="units: got cm"):
         load_points(tmp_path / "bin.txt", units="cm")
+
+
+def test_load_named_points_knows_whether_the_file_names_its_points(tmp_path):
+    mm = STENT * 1000
+    (tmp_path / "a.json").write_text(json.dumps(mm.tolist()))
+    assert load_named_points(tmp_path / "a.json").names is None
+    fid = {"schema_version": 1, "kind": "dentnav.fiducials", "units": "mm", "frame": "ct",
+           "points_mm": {f"PLM{i + 1}": r for i, r in enumerate(mm.tolist())}}  # fmt: skip
+    (tmp_path / "f.json").write_text(json.dumps(fid))
+    pts, names = load_named_points(tmp_path / "f.json", units="m")  # the file says mm
+    np.testing.assert_allclose(pts, STENT)
+    assert names == ("PLM1", "PLM2", "PLM3")
+    plan = {"kind": "dentnav.implant_plan", "fiducials_mm": fid["points_mm"]}
+    (tmp_path / "p.json").write_text(json.dumps(plan))
+    assert load_named_points(tmp_path / "p.json").names == names
+
+
+@pytest.mark.parametrize(
+    ("content", "match"),
+    [
+        ("A 1 2 3\n4 5 6\nC 7 8 9\n", r"point 2: got no name, expected a name on every line"),
+        ("A 1 2 3\nA 4 5 6\nC 7 8 9\n", r"names: got 'A' given twice, expected unique names"),
+        ('{"kind": "dentnav.fiducials", "units": "mm"}', r"points_mm: got missing"),
+        ('{"kind": "dentnav.fiducials", "units": "cm", "points_mm": []}', r"units: got cm"),
+        ("   \n", r"empty file"),
+    ],
+)
+def test_load_named_points_malformed(tmp_path, content, match):
+    (tmp_path / "x.txt").write_text(content)
+    with pytest.raises(FileFormatError, match=match):
+        load_named_points(tmp_path / "x.txt")
+
+
+def test_load_named_points_directory(tmp_path):
+    with pytest.raises(FileAccessError, match=r"--ct: got .*expected a file, not a directory"):
+        load_named_points(tmp_path, field="--ct")
+
+
+def test_pair_by_name():
+    assert pair_by_name(("a", "b", "c"), ("c", "a", "b")) == [1, 2, 0]
+    assert pair_by_name(("a", "b", "c"), None) is None
+    with pytest.raises(InputError, match=r"missing \['c'\]; unexpected \['d'\]"):
+        pair_by_name(("a", "b", "c"), ("a", "b", "d"))
+
+
+def test_default_gate_is_the_procedures():
+    from navigation.procedure.config import RunnerConfig
+
+    assert DEFAULT_MAX_FRE == RunnerConfig().max_fre

@@ -7,11 +7,21 @@ sub-pixel accuracy (``cv2.cornerSubPix``); each camera is calibrated on its own
 pairs in which both images show the board.  The result is the :class:`StereoRig` the
 tracker reads, with the RMS reprojection error and per-pair errors as quality figures.
 
-Corner order: OpenCV may return a view's corners reversed (the 180°-turned board); with
-``cols + rows`` odd the two orientations differ in colour, and every view is put in the
-order whose corner 0 has a *dark* square diagonally outside it (the convention of
-:meth:`~navigation.sim.camera.SimulatedStereoCamera.render_chessboard`), so left and right
-views always agree.  For ``cols + rows`` even the right view is ordered like the left.
+Corner order, by geometry only (never by the brightness of a square, which glare on a
+photographed board can invert).  A ``cols × rows`` grid of corners maps onto itself under
+four re-orderings: as found, turned by 180°, and its two mirror images.  OpenCV may return
+either camera's corners in any of them, and the stereo calibration needs corner ``k`` of
+the left image and corner ``k`` of the right image to be the same physical corner.
+
+- Left image: of the order found and its 180° turn, the one whose rows of corners run
+  left to right in the image (mean step along a row has ``x > 0``; ``y > 0`` if vertical).
+- Right image: the re-ordering whose corner pattern, its centroid removed, lies closest
+  to the left one's.  The two cameras of a rig look at the board from nearly the same
+  direction with nearly the same roll, so the right corners are the left ones shifted by
+  the disparity and slightly distorted by perspective, while the wrong orders are the
+  pattern turned by 180° or mirrored: on OpenCV's sample photos (tests/data) 40 to 900
+  times farther off in squared distance.  This holds for any in-plane angle of the board
+  and any relative roll of the cameras well below 90°.
 """
 
 from __future__ import annotations
@@ -75,15 +85,15 @@ class Chessboard:
 class StereoCalibrationResult:
     """Outcome of :func:`calibrate_stereo`.
 
-    Attributes
-    ----------
-    rig: the calibrated rig (``T`` [m]).
-    rms_px: RMS reprojection error of ``cv2.stereoCalibrate`` over all corners of both
-        cameras [px].
-    rms_left_px, rms_right_px: RMS of the single-camera calibrations [px].
-    per_view_errors_px: (n_used, 2) RMS per pair, left and right [px].
-    pairs_used: names of the pairs used; pairs_rejected: names where a board was missing.
-    verdict: ``"good"`` (rms < 0.5 px), ``"fair"`` (< 1 px) or ``"poor"``.
+    Attributes:
+        rig: The calibrated rig (``T`` [m]).
+        rms_px: RMS reprojection error of ``cv2.stereoCalibrate`` over all corners of
+            both cameras [px].
+        rms_left_px: RMS of the left single-camera calibration [px].
+        rms_right_px: RMS of the right single-camera calibration [px].
+        per_view_errors_px: (n_used, 2) RMS per pair, left and right [px].
+        pairs_used: Names of the pairs used.
+        pairs_rejected: Names of the pairs where a board was missing in either image.
     """
 
     rig: StereoRig
@@ -96,26 +106,8 @@ class StereoCalibrationResult:
 
     @property
     def verdict(self) -> str:
+        """``"good"`` (RMS < 0.5 px), ``"fair"`` (< 1 px) or ``"poor"``."""
         return "good" if self.rms_px < 0.5 else "fair" if self.rms_px < 1.0 else "poor"
-
-
-def _canonical(corners: np.ndarray, image: np.ndarray, board: Chessboard) -> np.ndarray:
-    """Order the corners so that the square diagonally outside corner 0 is the dark one."""
-    c = corners.reshape(board.rows, board.cols, 2)
-
-    def outside(p0: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> float:
-        q = p0 - 0.5 * (pa - p0) - 0.5 * (pb - p0)
-        x, y = int(np.rint(q[0])), int(np.rint(q[1]))
-        h, w = image.shape
-        if not (1 <= x < w - 1 and 1 <= y < h - 1):
-            return float("nan")
-        return float(image[y - 1 : y + 2, x - 1 : x + 2].mean())
-
-    first = outside(c[0, 0], c[0, 1], c[1, 0])
-    last = outside(c[-1, -1], c[-1, -2], c[-2, -1])
-    if np.isfinite(first) and np.isfinite(last) and last < first:
-        return corners[::-1].copy()
-    return corners
 
 
 def find_board(image: np.ndarray, board: Chessboard) -> np.ndarray | None:
@@ -140,14 +132,39 @@ def find_board(image: np.ndarray, board: Chessboard) -> np.ndarray | None:
     return refined.reshape(-1, 2)
 
 
+def _orders(corners: np.ndarray, board: Chessboard) -> tuple[np.ndarray, ...]:
+    """The four orders of a ``cols × rows`` corner grid: as is, 180°, mirrored across rows, cols."""
+    g = corners.reshape(board.rows, board.cols, 2)
+    return tuple(
+        np.ascontiguousarray(v).reshape(-1, 2) for v in (g, g[::-1, ::-1], g[:, ::-1], g[::-1, :])
+    )
+
+
+def _canonical(corners: np.ndarray, board: Chessboard) -> np.ndarray:
+    """Order one image's corners so that the rows of corners run left to right.
+
+    Of the order found and its 180° turn, returns the one whose mean step along a row
+    of corners points to the image's right (``x > 0``, or ``y > 0`` for a vertical row).
+    """
+    g = corners.reshape(board.rows, board.cols, 2).astype(np.float64)
+    step = np.diff(g, axis=1).mean(axis=(0, 1))
+    keep = step[0] > 0 or (step[0] == 0 and step[1] > 0)
+    return corners if keep else np.ascontiguousarray(corners[::-1])
+
+
 def _orient_pair(
-    left: np.ndarray, right: np.ndarray, img_l: np.ndarray, img_r: np.ndarray, board: Chessboard
+    left: np.ndarray, right: np.ndarray, board: Chessboard
 ) -> tuple[np.ndarray, np.ndarray]:
-    if (board.cols + board.rows) % 2 == 1:
-        return _canonical(left, img_l, board), _canonical(right, img_r, board)
-    dl = left[-1] - left[0]
-    dr = right[-1] - right[0]
-    return left, (right[::-1].copy() if float(dl @ dr) < 0 else right)
+    """Put a pair's corners in one order: the left canonical, the right matched to it.
+
+    The right order is the one of :func:`_orders` whose centred corner pattern is
+    nearest (least squares) to the centred left pattern; see the module docstring.
+    """
+    left = _canonical(left, board)
+    ref = left - left.mean(axis=0)
+    candidates = _orders(right, board)
+    costs = [float(np.sum((c - c.mean(axis=0) - ref) ** 2)) for c in candidates]
+    return left, candidates[int(np.argmin(costs))]
 
 
 def calibrate_stereo(
@@ -161,20 +178,22 @@ def calibrate_stereo(
 ) -> StereoCalibrationResult:
     """Calibrate a stereo rig from chessboard image pairs.
 
-    Parameters
-    ----------
-    pairs: stereo frames or ``(left, right)`` uint8 image pairs, all of one size.
-    board: the chessboard (inner corners, square side [m]).
-    names: a name per pair for the report (default: the pair index).
-    min_pairs: fewest pairs with the board found in both images.
-    fix_k3: keep the 6th-order radial term at 0 (recommended below ~20 views).
-    max_rms_px: refuse a result whose stereo RMS exceeds this [px].
+    Args:
+        pairs: Stereo frames or ``(left, right)`` uint8 image pairs, all of one size.
+        board: The chessboard (inner corners, square side [m]).
+        names: A name per pair for the report (default: the pair index).
+        min_pairs: Fewest pairs with the board found in both images.
+        fix_k3: Keep the 6th-order radial term at 0 (recommended below ~20 views).
+        max_rms_px: Refuse a result whose stereo RMS exceeds this [px].
 
-    Raises
-    ------
-    CalibrationError: fewer than ``min_pairs`` usable pairs (the message gives how many
-        were found), or an RMS above ``max_rms_px``.
-    ShapeError: images of different sizes or not 2-D uint8.
+    Returns:
+        The rig and its quality figures.
+
+    Raises:
+        CalibrationError: Fewer than ``min_pairs`` usable pairs (the message gives how
+            many were found), or an RMS above ``max_rms_px``.
+        ShapeError: Images of different sizes or not 2-D uint8.
+        InputError: ``names`` not one per pair, or ``min_pairs`` below 3.
     """
     if names is None:
         names = [str(i) for i in range(len(pairs))]
@@ -211,7 +230,7 @@ def calibrate_stereo(
         if cl is None or cr is None:
             rejected.append(name)
             continue
-        cl, cr = _orient_pair(cl, cr, left, right, board)
+        cl, cr = _orient_pair(cl, cr, board)
         img_l_pts.append(cl.reshape(-1, 1, 2))
         img_r_pts.append(cr.reshape(-1, 1, 2))
         used.append(name)

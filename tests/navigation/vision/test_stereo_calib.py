@@ -1,15 +1,22 @@
-"""Stereo calibration from simulated chessboard pairs recovers the known rig."""
+"""Stereo calibration: simulated chessboard pairs recover the known rig; real photos
+(OpenCV's sample pairs, tests/data/stereo_chessboard_opencv) agree with a direct
+``cv2.stereoCalibrate``."""
 
+from pathlib import Path
+
+import cv2
 import numpy as np
 import pytest
 
 from navigation.markers.rigid import rigid_fit
 from navigation.sim.camera import SimulatedStereoCamera, chessboard_poses
 from navigation.vision.camera import bumblebee2
+from navigation.vision.frames import read_gray
 from navigation.vision.stereo import triangulate
 from navigation.vision.stereo_calib import (
     Chessboard,
     _canonical,
+    _orders,
     _orient_pair,
     calibrate_stereo,
     calibrate_stereo_dir,
@@ -26,8 +33,12 @@ def rig():
 
 
 @pytest.fixture(scope="module")
-def frames(rig):
-    poses = chessboard_poses(rig, BOARD.cols, BOARD.rows, BOARD.square, 13, seed=11)
+def poses(rig):
+    return chessboard_poses(rig, BOARD.cols, BOARD.rows, BOARD.square, 13, seed=11)
+
+
+@pytest.fixture(scope="module")
+def frames(rig, poses):
     cam = SimulatedStereoCamera(rig, seed=11)
     return [cam.render_chessboard(T, BOARD.cols, BOARD.rows, BOARD.square) for T in poses]
 
@@ -92,24 +103,55 @@ def test_rejected_pairs_are_reported(frames):
     assert len(res.pairs_used) == 8
 
 
-def test_corner_order_is_canonical(frames):
+def test_corner_order_is_canonical(frames, rig, poses):
     f = frames[0]
     cl = find_board(f.left, BOARD)
     cr = find_board(f.right, BOARD)
-    a, b = _orient_pair(cl, cr, f.left, f.right, BOARD)
-    a2, b2 = _orient_pair(cl[::-1].copy(), cr, f.left, f.right, BOARD)
-    np.testing.assert_array_equal(a, a2)
-    np.testing.assert_array_equal(b, b2)
-    np.testing.assert_array_equal(_canonical(a[::-1].copy(), f.left, BOARD), a)
-    # corner 0 is next to the dark outer square (the simulator's convention)
-    c = a.reshape(6, 9, 2)
-    q = c[0, 0] - 0.5 * (c[0, 1] - c[0, 0]) - 0.5 * (c[1, 0] - c[0, 0])
-    assert f.left[int(np.rint(q[1])), int(np.rint(q[0]))] < 100
+    a, b = _orient_pair(cl, cr, BOARD)
+    # whatever order the detector returns in either image, the pair comes out the same
+    for left in _orders(cl, BOARD)[:2]:  # the left image: as found or turned by 180°
+        for right in _orders(cr, BOARD):  # the right: any of the grid's four orders
+            a2, b2 = _orient_pair(left, right, BOARD)
+            np.testing.assert_array_equal(a2, a)
+            np.testing.assert_array_equal(b2, b)
+    # rows of corners run left to right in both images; corner k is one physical corner
+    for c in (a, b):
+        assert np.diff(c.reshape(6, 9, 2), axis=1)[..., 0].mean() > 0
+    np.testing.assert_array_equal(_canonical(a[::-1].copy(), BOARD), a)
+    obj = BOARD.object_points().astype(np.float64)
+    true_l, true_r = rig.project(obj @ poses[0][:3, :3].T + poses[0][:3, 3])
+    order = np.argmin(np.linalg.norm(true_l[None] - a[:, None], axis=2), axis=1)
+    assert np.linalg.norm(true_r[order] - b, axis=1).max() < 0.5  # [px]
     # symmetric board (cols + rows even): the right view follows the left one
     even = Chessboard(8, 6, 0.02)
     pts = np.random.default_rng(0).uniform(0, 100, (48, 2)).astype(np.float32)
-    _, right = _orient_pair(pts, pts[::-1].copy(), f.left, f.right, even)
-    np.testing.assert_array_equal(right, pts)
+    left, right = _orient_pair(pts, pts[::-1].copy(), even)
+    np.testing.assert_array_equal(right, left)
+
+
+def _glare(image, at, sigma_px):
+    """``image`` with a saturating highlight of ``sigma_px`` centred at pixel ``at``."""
+    ys, xs = np.mgrid[0 : image.shape[0], 0 : image.shape[1]]
+    spot = 400.0 * np.exp(-((xs - at[0]) ** 2 + (ys - at[1]) ** 2) / (2 * sigma_px**2))
+    return np.clip(image + spot, 0, 255).astype(np.uint8)
+
+
+def test_corner_order_ignores_lighting(frames):
+    """Glare on the dark outer square next to a board corner: it now looks white."""
+    for f in frames[:4]:
+        plain = _orient_pair(find_board(f.left, BOARD), find_board(f.right, BOARD), BOARD)
+        g = plain[1].reshape(6, 9, 2)
+        ends = [(g[0, 0], g[0, 1], g[1, 0]), (g[-1, -1], g[-1, -2], g[-2, -1])]
+        outside = [p0 - 0.5 * (pa - p0) - 0.5 * (pb - p0) for p0, pa, pb in ends]
+        dark = min(outside, key=lambda q: f.right[int(q[1]), int(q[0])])
+        spacing = float(np.linalg.norm(g[0, 1] - g[0, 0]))
+        right = _glare(f.right, dark, 0.3 * spacing)
+        assert right[int(dark[1]), int(dark[0])] == 255  # the dark square is now the brightest
+        glare = _orient_pair(find_board(f.left, BOARD), find_board(right, BOARD), BOARD)
+        np.testing.assert_array_equal(glare[0], plain[0])
+        # same order: each corner where it was (the one beside the highlight moves by up
+        # to half a pixel); a wrong order would put corners a square (≥ 20 px) away
+        np.testing.assert_allclose(glare[1], plain[1], atol=1.0)  # [px]
 
 
 def test_bad_inputs(frames, tmp_path):
@@ -137,3 +179,59 @@ def test_bad_inputs(frames, tmp_path):
         calibrate_stereo_dir(tmp_path, BOARD)
     with pytest.raises(FileAccessError, match=r"images: got .*nope"):
         calibrate_stereo_dir(tmp_path / "nope", BOARD)
+
+
+# -- real photographs -------------------------------------------------------------------
+
+PHOTOS = Path(__file__).resolve().parents[2] / "data" / "stereo_chessboard_opencv"
+PHOTO_NAMES = ("01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14")
+#: The photographed board: 9×6 inner corners; its square side is not documented, 25 mm
+#: is nominal (the baseline scales with it, the focal lengths do not).
+PHOTO_BOARD = Chessboard(9, 6, 0.025)
+
+
+@pytest.fixture(scope="module")
+def photos():
+    return [
+        tuple(read_gray(PHOTOS / f"{side}{n}.jpg", field=side) for side in ("left", "right"))
+        for n in PHOTO_NAMES
+    ]
+
+
+def _direct_cv2(pairs, board):
+    """The lean OpenCV recipe, as its documentation gives it, on the same model (k3 = 0)."""
+    pattern = board.pattern_size
+    subpix = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
+    found = {"left": [], "right": []}
+    for left, right in pairs:
+        for side, img in (("left", left), ("right", right)):
+            ok, corners = cv2.findChessboardCorners(img, pattern)
+            assert ok
+            found[side].append(cv2.cornerSubPix(img, corners, (11, 11), (-1, -1), subpix))
+    obj = [board.object_points().reshape(-1, 1, 3)] * len(pairs)
+    size = pairs[0][0].shape[::-1]
+    flags = cv2.CALIB_FIX_K3
+    _, K1, D1, _, _ = cv2.calibrateCamera(obj, found["left"], size, None, None, flags=flags)
+    _, K2, D2, _, _ = cv2.calibrateCamera(obj, found["right"], size, None, None, flags=flags)
+    rms, K1, _, K2, _, _, T, _, _ = cv2.stereoCalibrate(
+        obj, found["left"], found["right"], K1, D1, K2, D2, size,
+        flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS,
+    )  # fmt: skip
+    return rms, K1, K2, T.ravel()
+
+
+def test_real_photos_with_glare(photos):
+    """All 13 pairs are used; pairs 08 and 12 have glare that once flipped their order."""
+    res = calibrate_stereo(photos, PHOTO_BOARD, names=list(PHOTO_NAMES))
+    assert res.pairs_used == PHOTO_NAMES and res.pairs_rejected == ()
+    assert res.rms_px < 0.6  # 0.442 px here; 36 px when the right order of 08, 12 flipped
+    assert np.all(res.per_view_errors_px < 1.5)  # pair 02 is the worst, 1.23 px
+    rms, K1, K2, T = _direct_cv2(photos, PHOTO_BOARD)
+    assert res.rms_px == pytest.approx(rms, abs=0.02)
+    # other sub-pixel windows and stopping rules, the same model: 0.003–0.04 % apart here
+    rig = res.rig
+    for got, ref in ((rig.left, K1), (rig.right, K2)):
+        assert got.fx == pytest.approx(ref[0, 0], rel=1e-3)
+        assert got.fy == pytest.approx(ref[1, 1], rel=1e-3)
+        np.testing.assert_allclose(got.K[:2, 2], ref[:2, 2], atol=1.0)  # [px]
+    assert rig.baseline == pytest.approx(np.linalg.norm(T), rel=1e-3)

@@ -24,7 +24,10 @@ During *drill* and *dwell*, a lateral deviation above ``max_lateral`` or an angl
 ``max_angle`` → *retract*; an estimated depth beyond ``planned_depth + max_overshoot`` →
 *retract* (the QP's hard depth stop should make that impossible; this is the second layer).
 
-Every transition is recorded as a :class:`Transition` (time, from, to, cause) and logged.
+Every transition is recorded as a :class:`Transition` (time, from, to, :class:`Reason`) and
+logged.  A :class:`Reason` carries its :class:`Cause` and the figures that triggered it as
+fields; its :attr:`Reason.message` (the logged and reported text) is composed from them, so
+callers decide on ``reason.cause`` (e.g. :attr:`Cause.retryable`), never on the text.
 The supervisor only decides; the runner maps :class:`Command` to controller references
 (pre-entry depth, feed, hold) — so it is testable alone with synthetic :class:`Observation` s.
 Units: s, m, rad.
@@ -32,6 +35,7 @@ Units: s, m, rad.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import math
@@ -93,22 +97,120 @@ class Command:
     retract: bool
 
 
+class Cause(str, enum.Enum):
+    """Why the supervisor changed state (the value is the message's stem)."""
+
+    OPERATOR_START = "operator start"
+    OPERATOR_ABORT = "operator abort"
+    OPERATOR_RESET = "operator reset"
+    AT_PRE_ENTRY = "at pre-entry pose"
+    ALIGNED = "aligned"
+    PLANNED_DEPTH = "planned depth reached"
+    DWELL_COMPLETE = "dwell complete"
+    RETRACTED = "retracted to standoff"
+    STALE_TRACKING = "stale tracking"
+    SOLVER_FAULT = "solver fault"
+    JOINT_LIMIT = "joint limit"
+    DEPTH_BEYOND_PLAN = "depth stop"
+    LATERAL_DEVIATION = "lateral deviation"
+    ANGLE_DEVIATION = "angle deviation"
+    TRACKING_LOST = "tracking lost"
+    RESUME = "resume"
+    EXTERNAL = "external fault"
+
+    @property
+    def retryable(self) -> bool:
+        """A retraction a restart may recover from (a patient's jerk, a long occlusion)."""
+        return self in _RETRYABLE
+
+
+_RETRYABLE = frozenset({Cause.LATERAL_DEVIATION, Cause.ANGLE_DEVIATION, Cause.TRACKING_LOST})
+
+
+@dataclass(frozen=True)
+class Reason:
+    """A :class:`Cause` with the figures behind it; :attr:`message` is composed from them.
+
+    value: the figure that triggered it — lateral [m], angle [rad], depth [m], or how long
+    [s] a fault or loss of tracking lasted (``None`` if none).  ages: ``(tool, patient)``
+    pose ages [s] of a stale-tracking hold.  during: the state a persisting fault interrupted
+    (retract).  after: the hold's reason a resume follows.  text: free text of an operator
+    abort or an external fault (e.g. an exception in the loop).
+    """
+
+    cause: Cause
+    value: float | None = None
+    ages: tuple[float, float] | None = None
+    during: State | None = None
+    after: Reason | None = None
+    text: str | None = None
+
+    @property
+    def message(self) -> str:
+        """The human-readable cause, composed from the fields."""
+        c, v = self.cause, self.value
+        if self.text is not None:
+            return self.text
+        if c is Cause.STALE_TRACKING and self.ages is not None:
+            tool, patient = self.ages
+            return f"stale tracking (tool {tool * 1e3:.0f} ms, patient {patient * 1e3:.0f} ms)"
+        if c in (Cause.SOLVER_FAULT, Cause.JOINT_LIMIT):
+            if self.during is not None:
+                return f"{c.value} during {self.during.value}"
+            if v is not None:
+                return f"{c.value} for {v:.3f} s"
+            return c.value
+        if c is Cause.DEPTH_BEYOND_PLAN and v is not None:
+            return f"depth stop: depth {v * 1e3:.3f} mm beyond plan"
+        if c is Cause.LATERAL_DEVIATION and v is not None:
+            return f"lateral deviation {v * 1e3:.3f} mm"
+        if c is Cause.ANGLE_DEVIATION and v is not None:
+            return f"angle deviation {math.degrees(v):.2f} deg"
+        if c is Cause.TRACKING_LOST and v is not None:
+            return f"tracking lost for {v:.3f} s"
+        if c is Cause.RESUME and self.after is not None:
+            return f"resume after {self.after.message}"
+        return c.value
+
+    def __str__(self) -> str:
+        return self.message
+
+
 @dataclass(frozen=True)
 class Transition:
+    """One state change at ``t`` [s] and its :class:`Reason` (``cause``: its message)."""
+
     t: float
     from_state: State
     to_state: State
-    cause: str
+    reason: Reason
+
+    @property
+    def cause(self) -> str:
+        """The reason's message."""
+        return self.reason.message
+
+
+def _check_limits(obj: object, cls: str) -> None:
+    for name, value in obj.__dict__.items():
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise InputError(field=f"{cls}.{name}", value=value, expected="a finite value ≥ 0")
+    if obj.stale_time <= 0:  # type: ignore[attr-defined]
+        raise InputError(field=f"{cls}.stale_time", value=0, expected="> 0 s")
 
 
 @dataclass(frozen=True)
-class SupervisorConfig:
-    """Thresholds [s, m, rad].  ``planned_depth`` and ``depth_margin`` must match the
-    controller's depth stop."""
+class SupervisorLimits:
+    """The supervisor's times and tolerances [s, m, rad], independent of the plan.
 
-    planned_depth: float
-    depth_margin: float = 2e-4
-    standoff: float = 5e-3
+    stale_time: a pose older than this holds; retract_after: tracking lost this long
+    retracts; resume_time: all fresh/ok this long resumes; fault_after: a solver/joint fault
+    this long faults.  approach_* / align_*: tolerances to leave approach / align (align for
+    ``settle_time``).  depth_tol: dwell this close to the stop; dwell_time; retract_tol: done
+    this close to the standoff.  max_lateral / max_angle / max_overshoot: deviations that
+    retract while drilling.
+    """
+
     stale_time: float = 0.05
     retract_after: float = 0.5
     resume_time: float = 0.02
@@ -127,19 +229,64 @@ class SupervisorConfig:
     max_overshoot: float = 1e-4
 
     def __post_init__(self) -> None:
-        for name, value in self.__dict__.items():
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise InputError(
-                    field=f"SupervisorConfig.{name}", value=value, expected="a finite value ≥ 0"
-                )
+        _check_limits(self, "SupervisorLimits")
+
+
+_L = SupervisorLimits
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """The plan's depth and standoff [m] with the :class:`SupervisorLimits` [s, m, rad].
+    ``planned_depth`` and ``depth_margin`` must match the controller's depth stop."""
+
+    planned_depth: float
+    depth_margin: float = 2e-4
+    standoff: float = 5e-3
+    stale_time: float = _L.stale_time
+    retract_after: float = _L.retract_after
+    resume_time: float = _L.resume_time
+    fault_after: float = _L.fault_after
+    approach_lateral: float = _L.approach_lateral
+    approach_angle: float = _L.approach_angle
+    approach_depth: float = _L.approach_depth
+    align_lateral: float = _L.align_lateral
+    align_angle: float = _L.align_angle
+    settle_time: float = _L.settle_time
+    depth_tol: float = _L.depth_tol
+    dwell_time: float = _L.dwell_time
+    retract_tol: float = _L.retract_tol
+    max_lateral: float = _L.max_lateral
+    max_angle: float = _L.max_angle
+    max_overshoot: float = _L.max_overshoot
+
+    def __post_init__(self) -> None:
+        _check_limits(self, "SupervisorConfig")
         if self.planned_depth <= self.depth_margin:
             raise InputError(
                 field="SupervisorConfig.planned_depth",
                 value=self.planned_depth,
                 expected=f"> depth_margin ({self.depth_margin:g} m)",
             )
-        if self.stale_time <= 0:
-            raise InputError(field="SupervisorConfig.stale_time", value=0, expected="> 0 s")
+
+    @classmethod
+    def for_plan(
+        cls,
+        planned_depth: float,
+        depth_margin: float,
+        standoff: float,
+        limits: SupervisorLimits | None = None,
+    ) -> SupervisorConfig:
+        """The configuration of a plan's depth, the depth stop's margin and the standoff [m]
+        with ``limits`` (default :class:`SupervisorLimits`)."""
+        lim = SupervisorLimits() if limits is None else limits
+        return cls(planned_depth, depth_margin, standoff, **dataclasses.asdict(lim))
+
+    @property
+    def limits(self) -> SupervisorLimits:
+        """The plan-independent part."""
+        names = [f.name for f in dataclasses.fields(SupervisorLimits)]
+        return SupervisorLimits(**{n: getattr(self, n) for n in names})
 
 
 @dataclass
@@ -150,13 +297,23 @@ class Supervisor:
     state: State = State.IDLE
     transitions: list[Transition] = field(default_factory=list)
     resume_state: State | None = None
-    hold_cause: str | None = None
-    abort_cause: str | None = None
+    hold_reason: Reason | None = None
+    abort_reason: Reason | None = None
     _since: float = 0.0  # time the current state was entered
     _stale_since: float | None = None
     _fault_since: float | None = None
     _ok_since: float | None = None
     _aligned_since: float | None = None
+
+    @property
+    def hold_cause(self) -> str | None:
+        """Message of the current (or last) hold's reason."""
+        return None if self.hold_reason is None else self.hold_reason.message
+
+    @property
+    def abort_cause(self) -> str | None:
+        """Message of the reason the procedure was aborted, or ``None``."""
+        return None if self.abort_reason is None else self.abort_reason.message
 
     # --- operator commands -------------------------------------------------------------
 
@@ -166,25 +323,26 @@ class Supervisor:
             raise ProcedureOrderError(
                 field="supervisor.start", value=self.state.value, expected="state idle"
             )
-        self._go(t, State.APPROACH, "operator start")
+        self._go(t, State.APPROACH, Reason(Cause.OPERATOR_START))
 
-    def abort(self, t: float, cause: str = "operator abort") -> None:
-        """Retract now (from any working state or hold)."""
+    def abort(self, t: float, cause: str | None = None) -> None:
+        """Retract now (from any working state or hold); ``cause``: the operator's text."""
         if self.state in ACTIVE or self.state is State.HOLD:
-            self.abort_cause = cause
-            self._go(t, State.RETRACT, cause)
+            self.abort_reason = Reason(Cause.OPERATOR_ABORT, text=cause)
+            self._go(t, State.RETRACT, self.abort_reason)
 
     def fault(self, t: float, cause: str) -> None:
-        """An external fault (an exception in the loop, a device error): stop now."""
+        """An external fault (an exception in the loop, a device error) named by ``cause``:
+        stop now."""
         if self.state is not State.FAULT:
-            self.abort_cause = cause
-            self._go(t, State.FAULT, cause)
+            self.abort_reason = Reason(Cause.EXTERNAL, text=cause)
+            self._go(t, State.FAULT, self.abort_reason)
 
     def reset(self, t: float) -> None:
         """Acknowledge a fault or a finished run: back to idle."""
         if self.state in (State.FAULT, State.DONE):
-            self._go(t, State.IDLE, "operator reset")
-            self.abort_cause = None
+            self._go(t, State.IDLE, Reason(Cause.OPERATOR_RESET))
+            self.abort_reason = None
 
     # --- per tick -------------------------------------------------------------------------
 
@@ -192,26 +350,27 @@ class Supervisor:
         """Advance on one observation; returns this tick's :class:`Command`."""
         c, t = self.config, obs.t
         stale = _stale(obs, c.stale_time)
-        faulty = None if obs.solver_ok else "solver fault"
+        faulty = None if obs.solver_ok else Cause.SOLVER_FAULT
         if faulty is None and not obs.joints_ok:
-            faulty = "joint limit"
+            faulty = Cause.JOINT_LIMIT
         s = self.state
         if s in ACTIVE:
             if stale:
-                self._enter_hold(t, s, f"stale tracking ({_stale_text(obs)})", stale=True)
+                ages = (obs.tool_age, obs.patient_age)
+                self._enter_hold(t, s, Reason(Cause.STALE_TRACKING, ages=ages), stale=True)
             elif faulty:
-                self._enter_hold(t, s, faulty, stale=False)
+                self._enter_hold(t, s, Reason(faulty), stale=False)
             else:
                 self._progress(obs)
         elif s is State.HOLD:
             self._in_hold(obs, stale, faulty)
         elif s is State.RETRACT:
             if faulty and self._persist("_fault_since", t, c.fault_after):
-                self._go(t, State.FAULT, f"{faulty} during retract")
+                self._go(t, State.FAULT, Reason(faulty, during=State.RETRACT))
             elif not faulty:
                 self._fault_since = None
                 if obs.depth <= -c.standoff + c.retract_tol:
-                    self._go(t, State.DONE, "retracted to standoff")
+                    self._go(t, State.DONE, Reason(Cause.RETRACTED))
         return self.command()
 
     def command(self) -> Command:
@@ -234,44 +393,44 @@ class Supervisor:
                 and obs.angle <= c.approach_angle
                 and abs(obs.depth + c.standoff) <= c.approach_depth
             ):
-                self._go(t, State.ALIGN, "at pre-entry pose")
+                self._go(t, State.ALIGN, Reason(Cause.AT_PRE_ENTRY))
         elif s is State.ALIGN:
             if obs.lateral <= c.align_lateral and obs.angle <= c.align_angle:
                 if self._aligned_since is None:
                     self._aligned_since = t
                 if t - self._aligned_since >= c.settle_time:
-                    self._go(t, State.DRILL, "aligned")
+                    self._go(t, State.DRILL, Reason(Cause.ALIGNED))
             else:
                 self._aligned_since = None
         elif s in (State.DRILL, State.DWELL):
             if obs.depth > c.planned_depth + c.max_overshoot:
-                self._retract(t, f"depth stop: depth {obs.depth * 1e3:.3f} mm beyond plan")
+                self._retract(t, Reason(Cause.DEPTH_BEYOND_PLAN, obs.depth))
             elif obs.lateral > c.max_lateral:
-                self._retract(t, f"lateral deviation {obs.lateral * 1e3:.3f} mm")
+                self._retract(t, Reason(Cause.LATERAL_DEVIATION, obs.lateral))
             elif obs.angle > c.max_angle:
-                self._retract(t, f"angle deviation {math.degrees(obs.angle):.2f} deg")
+                self._retract(t, Reason(Cause.ANGLE_DEVIATION, obs.angle))
             elif s is State.DRILL:
                 if obs.depth >= c.planned_depth - c.depth_margin - c.depth_tol or obs.feed_done:
-                    self._go(t, State.DWELL, "planned depth reached")
+                    self._go(t, State.DWELL, Reason(Cause.PLANNED_DEPTH))
             elif t - self._since >= c.dwell_time:
-                self._go(t, State.RETRACT, "dwell complete")
+                self._go(t, State.RETRACT, Reason(Cause.DWELL_COMPLETE))
 
-    def _enter_hold(self, t: float, s: State, cause: str, stale: bool) -> None:
+    def _enter_hold(self, t: float, s: State, reason: Reason, stale: bool) -> None:
         self.resume_state = s
-        self.hold_cause = cause
+        self.hold_reason = reason
         self._stale_since = t if stale else None
         self._fault_since = None if stale else t
         self._ok_since = None
-        self._go(t, State.HOLD, cause)
+        self._go(t, State.HOLD, reason)
 
-    def _in_hold(self, obs: Observation, stale: bool, faulty: str | None) -> None:
+    def _in_hold(self, obs: Observation, stale: bool, faulty: Cause | None) -> None:
         c, t = self.config, obs.t
         if stale:
             self._ok_since = None
             if self._stale_since is None:
                 self._stale_since = t
             if t - self._stale_since >= c.retract_after:
-                self._retract(t, f"tracking lost for {t - self._stale_since:.3f} s")
+                self._retract(t, Reason(Cause.TRACKING_LOST, t - self._stale_since))
                 return
         else:
             self._stale_since = None
@@ -280,7 +439,7 @@ class Supervisor:
             if self._fault_since is None:
                 self._fault_since = t
             if t - self._fault_since >= c.fault_after:
-                self._go(t, State.FAULT, f"{faulty} for {t - self._fault_since:.3f} s")
+                self._go(t, State.FAULT, Reason(faulty, t - self._fault_since))
                 return
         else:
             self._fault_since = None
@@ -288,11 +447,11 @@ class Supervisor:
             if self._ok_since is None:
                 self._ok_since = t
             if t - self._ok_since >= c.resume_time and self.resume_state is not None:
-                self._go(t, self.resume_state, f"resume after {self.hold_cause}")
+                self._go(t, self.resume_state, Reason(Cause.RESUME, after=self.hold_reason))
 
-    def _retract(self, t: float, cause: str) -> None:
-        self.abort_cause = cause
-        self._go(t, State.RETRACT, cause)
+    def _retract(self, t: float, reason: Reason) -> None:
+        self.abort_reason = reason
+        self._go(t, State.RETRACT, reason)
 
     def _persist(self, attr: str, t: float, duration: float) -> bool:
         since = getattr(self, attr)
@@ -301,10 +460,10 @@ class Supervisor:
             return duration <= 0
         return t - since >= duration
 
-    def _go(self, t: float, to: State, cause: str) -> None:
-        tr = Transition(float(t), self.state, to, cause)
+    def _go(self, t: float, to: State, reason: Reason) -> None:
+        tr = Transition(float(t), self.state, to, reason)
         self.transitions.append(tr)
-        log.info("supervisor t=%.3f s: %s -> %s (%s)", t, tr.from_state.value, to.value, cause)
+        log.info("supervisor t=%.3f s: %s -> %s (%s)", t, tr.from_state.value, to.value, tr.cause)
         self.state = to
         self._since = t
         self._aligned_since = None
@@ -316,7 +475,3 @@ class Supervisor:
 
 def _stale(obs: Observation, limit: float) -> bool:
     return not (obs.tool_age <= limit and obs.patient_age <= limit)  # NaN counts as stale
-
-
-def _stale_text(obs: Observation) -> str:
-    return f"tool {obs.tool_age * 1e3:.0f} ms, patient {obs.patient_age * 1e3:.0f} ms"

@@ -21,13 +21,14 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from navigation.markers.geometry import MarkerGeometry
 from navigation.sim.camera import REALTIME_NOISE_POOL, SimCameraConfig, SimulatedStereoCamera
+from navigation.sim.freehand import Occlusion  # the one occlusion type (re-exported)
 from navigation.tracking.tracker import Tracker
 from navigation.vision.camera import StereoRig
 from navigation.vision.frames import StereoFrame
@@ -102,15 +103,6 @@ class MarkerScene:
         )
 
 
-class Occlusion(NamedTuple):
-    """Hide ``role``'s LEDs (``leds``: indices, ``None`` = all) for ``t_start ≤ t < t_end`` [s]."""
-
-    role: str
-    t_start: float
-    t_end: float
-    leds: tuple[int, ...] | None = None
-
-
 class SimulatedPoseFeed(PoseFeed):
     """The camera in the loop: renders the markers at their TRUE poses in the PyBullet world at
     ``fps`` [Hz], tracks each frame with the real :class:`~navigation.tracking.tracker.Tracker` and
@@ -165,7 +157,7 @@ class SimulatedPoseFeed(PoseFeed):
         T_cam = {r: self.T_cam_base @ f() for r, f in self.poses.items()}
         occ: dict[str, object] = {}
         for o in self.occlusions:
-            if o.t_start <= t < o.t_end:
+            if o.start <= t < o.end:
                 occ[o.role] = True if o.leds is None else o.leds
         return T_cam, occ
 

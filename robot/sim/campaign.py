@@ -25,13 +25,16 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
 from planning.atomic import atomic_write_bytes, atomic_write_json
 from planning.errors import DentnavError, FileAccessError, InputError
@@ -109,11 +112,9 @@ def trial_configs(
         if rng.uniform() < frac:
             d = rng.normal(size=3)
             d /= np.linalg.norm(d)
-            jerk_at = (
-                float(rng.uniform(0.3, 6.0)),
-                tuple(d * rng.uniform(0.5e-3, 1.5e-3)),
-                float(rng.uniform(0.1, 0.25)),
-            )
+            t_jerk = float(rng.uniform(0.3, 6.0))
+            disp = d * rng.uniform(0.5e-3, 1.5e-3)
+            jerk_at = Jerk(t_jerk, tuple(disp), duration=float(rng.uniform(0.1, 0.25)))
         out.append(
             TrialConfig(
                 seed=s,
@@ -134,8 +135,8 @@ def _trial_dict(i: int, cfg: TrialConfig, res: TrialResult) -> dict[str, Any]:
     d["trial"] = i
     d["seed"] = cfg.seed
     d["jerk"] = None if cfg.jerk is None else {
-        "t_s": cfg.jerk[0], "displacement_mm": [v * 1e3 for v in cfg.jerk[1]],
-        "duration_s": cfg.jerk[2],
+        "t_s": cfg.jerk.t0, "displacement_mm": [v * 1e3 for v in cfg.jerk.displacement],
+        "duration_s": cfg.jerk.duration,
     }  # fmt: skip
     return d
 
@@ -146,27 +147,39 @@ def run_campaign(
     *,
     out: str | Path | None = None,
     progress: Callable[[int, int, TrialResult], None] | None = None,
+    progress_bar: bool | None = None,
     **options: Any,
 ) -> dict[str, Any]:
     """Run ``trials`` randomized trials (module docstring); options: ``motion`` (bool),
     ``jerk`` (bool or fraction of trials, default 0.2), ``perturb_plan`` (bool),
     ``centroid_noise_px``, ``fps``, ``latency``, ``stray`` and any
-    :class:`~robot.sim.closed_loop.TrialConfig` field.  Returns the summary with ``per_trial``."""
+    :class:`~robot.sim.closed_loop.TrialConfig` field.  Returns the summary with ``per_trial``.
+
+    ``progress`` is called after each trial; ``progress_bar`` shows a tqdm bar on stderr
+    (``None``: only when stderr is a terminal; stdout is never written)."""
     configs = trial_configs(trials, seed, **options)
     t0 = time.perf_counter()
     rows, devs, results = [], [], []
-    for i, cfg in enumerate(configs):
-        try:
-            res = ClosedLoopTrial(cfg).run()
-        except DentnavError as exc:  # a refused setup (reachability, calibration): no motion
-            rows.append({"trial": i, "seed": cfg.seed, "error": str(exc), "deviation": None})
-            continue
-        results.append(res)
-        rows.append(_trial_dict(i, cfg, res))
-        if res.deviation is not None:
-            devs.append(res.deviation)
-        if progress is not None:
-            progress(i, len(configs), res)
+    bar = tqdm(
+        total=len(configs), desc="robot trials", unit="trial", file=sys.stderr,
+        disable=None if progress_bar is None else not progress_bar, dynamic_ncols=True,
+    )  # fmt: skip
+    with bar:
+        for i, cfg in enumerate(configs):
+            try:
+                res = ClosedLoopTrial(cfg).run()
+            except DentnavError as exc:  # a refused setup (reachability, calibration)
+                rows.append({"trial": i, "seed": cfg.seed, "error": str(exc), "deviation": None})
+                bar.update()
+                continue
+            results.append(res)
+            rows.append(_trial_dict(i, cfg, res))
+            if res.deviation is not None:
+                devs.append(res.deviation)
+            bar.update()
+            bar.set_postfix_str("completed" if res.completed else res.final_state)
+            if progress is not None:
+                progress(i, len(configs), res)
     summary: dict[str, Any] = summarize(devs) if devs else {"depth_stop_violations": 0}
     summary["trials"] = trials
     summary["measured"] = len(devs)

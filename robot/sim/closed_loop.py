@@ -35,6 +35,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from navigation.sim.freehand import Occlusion
 from navigation.sim.jaw_motion import CompositeMotion, Jerk
 from navigation.sim.patient_motion import PatientMotion
 from navigation.tracking.pose_refine import RayNoise
@@ -56,10 +57,9 @@ from robot.sim.calibration import (
     handeye_configurations,
     register_with_robot,
 )
-from robot.sim.camera import Occlusion
 from robot.sim.scene import RobotScene, SceneConfig, phantom_on_jaw
 from robot.sim.world import PyBulletBackend
-from robot.supervisor import State, Supervisor, SupervisorConfig
+from robot.supervisor import State, Supervisor, SupervisorConfig, SupervisorLimits
 from robot.tracked_axis import ChainCalibration, TrackedAxis, TrackingConfig
 
 #: The error-budget chains: name → which calibrated values are replaced by the truth.
@@ -90,10 +90,12 @@ class TrialConfig:
     limits.  standoff: pre-entry distance above the entry [m]; depth_margin: the depth stop's
     margin below the plan [m].  start_angle [rad] / start_distance [m]: how far the start
     pose is from the pre-entry pose (random direction).  handeye_poses / handeye_frames /
-    registration_frames: calibration effort.  occlusions: LED occlusions (times from the
-    start of the drilling loop).  max_time: the loop's time limit [s].  retries: restarts
-    after a retraction for a deviation.  budget: run the error-budget chains.  supervisor:
-    overrides of :class:`~robot.supervisor.SupervisorConfig` fields (e.g. ``dwell_time``).
+    registration_frames: calibration effort.  jerk: a sudden patient move superposed on the
+    motion (its ``t0`` from the start of the drilling loop).  occlusions: LED occlusions
+    (times from the start of the drilling loop).  max_time: the loop's time limit [s].
+    retries: restarts after a retraction the supervisor marks retryable (a deviation, lost
+    tracking).  budget: run the error-budget chains.  supervisor: the supervisor's times and
+    tolerances (:class:`~robot.supervisor.SupervisorLimits`, e.g. ``dwell_time``).
     """
 
     seed: int = 0
@@ -110,12 +112,12 @@ class TrialConfig:
     handeye_frames: int = 8
     registration_frames: int = 60
     fiducials: int = 6
-    jerk: tuple[float, tuple[float, float, float], float] | None = None
+    jerk: Jerk | None = None
     occlusions: tuple[Occlusion, ...] = ()
     max_time: float = 30.0
     retries: int = 1
     budget: bool = True
-    supervisor: dict[str, float] = field(default_factory=dict)
+    supervisor: SupervisorLimits = field(default_factory=SupervisorLimits)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.depth_margin) and 0.0 <= self.depth_margin <= 2e-3):
@@ -308,11 +310,8 @@ class ClosedLoopTrial:
         qp = make_drill_qp(
             self.model, self.planned_depth, sc.world.layout.q_ready, depth_margin=c.depth_margin
         )
-        sup_cfg = SupervisorConfig(
-            planned_depth=self.planned_depth,
-            depth_margin=c.depth_margin,
-            standoff=c.standoff,
-            **c.supervisor,
+        sup_cfg = SupervisorConfig.for_plan(
+            self.planned_depth, c.depth_margin, c.standoff, c.supervisor
         )
         self.supervisor = Supervisor(sup_cfg)
         self.loop = DrillLoop(
@@ -328,12 +327,11 @@ class ClosedLoopTrial:
         sc.feed.reset_clock()
         self.t_loop0 = sc.world.t
         if c.jerk is not None:
-            t_rel, disp, dur = c.jerk
+            jerk = dataclasses.replace(c.jerk, t0=self.t_loop0 + c.jerk.t0)
             jm = sc.world.jaw_motion  # any JawMotion: the jerk is superposed on it
-            jm.motion = CompositeMotion(jm.motion, Jerk(self.t_loop0 + t_rel, disp, duration=dur))
+            jm.motion = CompositeMotion(jm.motion, jerk)
         sc.feed.occlusions.extend(
-            o._replace(t_start=o.t_start + self.t_loop0, t_end=o.t_end + self.t_loop0)
-            for o in c.occlusions
+            o._replace(start=o.start + self.t_loop0, end=o.end + self.t_loop0) for o in c.occlusions
         )
         self.supervisor.start(self.t_loop0)
 
@@ -389,12 +387,8 @@ class ClosedLoopTrial:
         for _ in range(n):
             self.tick()
             if sup.state is State.DONE:
-                cause = sup.abort_cause or ""
-                if (
-                    self.retries_used < c.retries
-                    and cause
-                    and ("deviation" in cause or "tracking lost" in cause)
-                ):
+                reason = sup.abort_reason
+                if self.retries_used < c.retries and reason is not None and reason.cause.retryable:
                     self.retries_used += 1
                     loop.restart(self.scene.world.t)
                     continue

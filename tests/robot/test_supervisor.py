@@ -7,7 +7,15 @@ import math
 import pytest
 
 from planning.errors import InputError, ProcedureOrderError
-from robot.supervisor import Observation, State, Supervisor, SupervisorConfig
+from robot.supervisor import (
+    Cause,
+    Observation,
+    Reason,
+    State,
+    Supervisor,
+    SupervisorConfig,
+    SupervisorLimits,
+)
 
 DT = 1e-3
 CFG = SupervisorConfig(planned_depth=0.010, depth_margin=2e-4, standoff=5e-3)
@@ -102,21 +110,48 @@ def test_lasting_tracking_loss_retracts_and_nan_age_is_stale():
 
 
 @pytest.mark.parametrize(
-    "bad, cause",
+    "bad, kind, text",
     [
-        ({"lateral": 6e-4}, "lateral deviation"),
-        ({"angle": math.radians(2.5)}, "angle deviation"),
-        ({"depth": 0.0102}, "depth stop"),
+        ({"lateral": 6e-4}, Cause.LATERAL_DEVIATION, "lateral deviation 0.600 mm"),
+        ({"angle": math.radians(2.5)}, Cause.ANGLE_DEVIATION, "angle deviation 2.50 deg"),
+        ({"depth": 0.0102}, Cause.DEPTH_BEYOND_PLAN, "depth stop: depth 10.200 mm beyond plan"),
     ],
 )
-def test_deviation_during_drilling_retracts(bad, cause):
+def test_deviation_during_drilling_retracts(bad, kind, text):
     sup = Supervisor(CFG)
     sup.start(0.0)
     t = run_to(sup, State.DRILL)
     kw = {"depth": 0.003, **bad}
     cmd = sup.step(obs(t, **kw))
     assert cmd.state is State.RETRACT and cmd.retract
-    assert cause in sup.transitions[-1].cause
+    reason = sup.transitions[-1].reason
+    assert reason.cause is kind and sup.abort_reason == reason
+    assert reason.value == pytest.approx(next(iter(bad.values())))
+    assert sup.transitions[-1].cause == text == str(reason)
+    assert reason.cause.retryable is (kind is not Cause.DEPTH_BEYOND_PLAN)
+
+
+def test_reasons_compose_their_messages_from_fields():
+    stale = Reason(Cause.STALE_TRACKING, ages=(0.0514, 0.02))
+    assert stale.message == "stale tracking (tool 51 ms, patient 20 ms)"
+    assert Reason(Cause.RESUME, after=stale).message == f"resume after {stale.message}"
+    assert Reason(Cause.SOLVER_FAULT, 0.2).message == "solver fault for 0.200 s"
+    assert Reason(Cause.JOINT_LIMIT, during=State.RETRACT).message == "joint limit during retract"
+    assert Reason(Cause.TRACKING_LOST, 0.5).cause.retryable
+    assert Reason(Cause.EXTERNAL, text="loop exception: boom").message == "loop exception: boom"
+    assert not Cause.EXTERNAL.retryable and not Cause.OPERATOR_ABORT.retryable
+
+
+def test_supervisor_limits_are_typed_and_fill_the_config():
+    lim = SupervisorLimits(dwell_time=0.05)
+    cfg = SupervisorConfig.for_plan(0.01, 1e-4, 3e-3, lim)
+    assert (cfg.planned_depth, cfg.depth_margin, cfg.standoff) == (0.01, 1e-4, 3e-3)
+    assert cfg.dwell_time == 0.05 and cfg.limits == lim
+    assert SupervisorConfig.for_plan(0.01, 1e-4, 3e-3) == SupervisorConfig(0.01, 1e-4, 3e-3)
+    with pytest.raises(InputError, match=r"SupervisorLimits\.retract_tol"):
+        SupervisorLimits(retract_tol=math.nan)
+    with pytest.raises(InputError, match=r"SupervisorLimits\.stale_time"):
+        SupervisorLimits(stale_time=0.0)
 
 
 def test_solver_and_joint_faults_hold_then_fault():

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from navigation.markers.geometry import default_markers
+from navigation.sim.freehand import Occlusion
 from planning import se3
 from planning.errors import InputError
 from robot.model import RobotModel
-from robot.sim.camera import LoopCamera, MarkerScene, Occlusion
+from robot.sim.camera import LoopCamera, MarkerScene
 from robot.sim.scene import RobotScene
 from robot.tracked_axis import ChainCalibration, TrackedAxis, TrackingConfig
 
@@ -51,7 +52,7 @@ def test_the_tracked_axis_converges_on_the_true_axis_with_fresh_ages():
 
 def test_an_occluded_marker_ages_and_the_estimate_freezes():
     model = RobotModel()
-    occ = [Occlusion("patient", 1.0, 1.5)]
+    occ = [Occlusion(1.0, 1.5, "patient")]
     with RobotScene(seed=3, occlusions=occ) as scene:
         tr = TrackedAxis(scene.feed, model, calib(scene), patient_point=scene.patient_centroid)
         ests = dict(run(scene, tr, model, 1.8))

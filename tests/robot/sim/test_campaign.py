@@ -8,6 +8,7 @@ import pytest
 from planning.errors import InputError
 from planning.trajectory import FeedLimits
 from robot.sim.campaign import run_campaign, trial_configs
+from robot.supervisor import SupervisorLimits
 
 FAST = FeedLimits(
     feed_rate=6e-3, feed_acceleration=60e-3, feed_jerk=600e-3,
@@ -15,7 +16,7 @@ FAST = FeedLimits(
 )  # fmt: skip
 QUICK = dict(
     drill_depth=3e-3, feed=FAST, standoff=3e-3, handeye_poses=10, handeye_frames=3,
-    registration_frames=8, fiducials=3, supervisor={"dwell_time": 0.05},
+    registration_frames=8, fiducials=3, supervisor=SupervisorLimits(dwell_time=0.05),
 )  # fmt: skip
 
 KEYS = [
@@ -25,8 +26,10 @@ KEYS = [
 ] + ["depth_stop_violations", "trials"]
 
 
-def test_two_trials_give_the_summary_keys_and_files(tmp_path):
-    res = run_campaign(trials=2, seed=3, jerk=False, out=tmp_path, **QUICK)
+def test_two_trials_give_the_summary_keys_and_files(tmp_path, capsys):
+    res = run_campaign(trials=2, seed=3, jerk=False, out=tmp_path, progress_bar=True, **QUICK)
+    out, err = capsys.readouterr()
+    assert out == "" and "robot trials" in err and "2/2" in err  # progress on stderr only
     for k in KEYS:
         assert k in res, k
     assert res["trials"] == 2 and res["measured"] == 2 and res["completed"] == 2

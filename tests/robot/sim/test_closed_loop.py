@@ -7,14 +7,15 @@ import math
 import numpy as np
 import pytest
 
+from navigation.sim.freehand import Occlusion
+from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
 from planning.errors import ReachabilityError
 from planning.outcome import DEPTH_STOP_TOLERANCE
 from planning.plan import Implant
 from planning.trajectory import FeedLimits
-from robot.sim.camera import Occlusion
 from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig, _phantom
-from robot.supervisor import State
+from robot.supervisor import State, SupervisorLimits
 from robot.tracked_axis import TrackingConfig
 
 FAST = FeedLimits(
@@ -54,7 +55,7 @@ def config(**kw) -> TrialConfig:
         fiducials=4,
         max_time=8.0,
         budget=False,
-        supervisor={"dwell_time": 0.1},
+        supervisor=SupervisorLimits(dwell_time=0.1),
     )
     base.update(kw)
     return TrialConfig(**base)
@@ -100,7 +101,7 @@ def test_stale_patient_tracking_holds_the_arm_within_one_tick():
                 t_drill = lg.t
             assert lg.t < trial.t_loop0 + 5.0, "never drilled"
         t_occ = trial.scene.world.t
-        trial.scene.feed.occlusions.append(Occlusion("patient", t_occ, t_occ + 10.0))
+        trial.scene.feed.occlusions.append(Occlusion(t_occ, t_occ + 10.0, "patient"))
         logs, tips = [], []
         for _ in range(200):
             logs.append(trial.tick())
@@ -153,10 +154,10 @@ def test_a_plan_out_of_reach_is_refused_before_any_motion():
 
 
 def test_a_trials_jerk_is_superposed_on_the_patient_motion():
-    """``TrialConfig.jerk`` (t after the loop starts [s], displacement [m], ramp [s]) moves the
+    """``TrialConfig.jerk`` (a :class:`Jerk`, ``t0`` after the loop starts [s]) moves the
     simulated jaw by exactly that displacement on top of its own motion."""
     disp = (0.0, 1.0e-3, -0.5e-3)
-    trial = ClosedLoopTrial(config(jerk=(0.3, disp, 0.1)))
+    trial = ClosedLoopTrial(config(jerk=Jerk(0.3, disp, duration=0.1)))
     try:
         trial.prepare()
         jm = trial.scene.world.jaw_motion.motion

@@ -18,7 +18,10 @@ and roots as safety structures — the ground truth the tests and the demo use.
 
 from __future__ import annotations
 
+import math
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,6 +60,10 @@ ROOTS = (("35", Y_SITE - 8.5, 2.3, 10.5), ("37", Y_SITE + 9.5, 2.8, 11.5))  # na
 ROOT_TOP = Z_CREST + 1.0
 STENT_Z = (Z_CREST + GINGIVA, Z_CREST + GINGIVA + 3.0)
 BEAD_R = 1.0
+#: Largest accepted noise σ [HU] and partial-volume blur σ [voxels].
+MAX_NOISE_HU, MAX_BLUR_VOXELS = 1000.0, 10.0
+#: Largest accepted RNG seed (numpy seeds are non-negative).
+MAX_SEED = 2**32 - 1
 BEADS = (
     (X_C - 6.0, 8.0),
     (X_C + 6.0, 22.0),
@@ -102,12 +109,22 @@ class PhantomSpec:
             raise InputError(
                 field="n_fiducials", value=self.n_fiducials, expected=f"3 to {len(BEADS)}"
             )
-        if self.noise_hu < 0 or self.blur_voxels < 0:
+        if not (math.isfinite(self.noise_hu) and 0.0 <= self.noise_hu <= MAX_NOISE_HU):
             raise InputError(
-                field="noise_hu/blur_voxels",
-                value=(self.noise_hu, self.blur_voxels),
-                expected="≥ 0",
+                field="noise_hu", value=self.noise_hu, expected=f"a finite σ 0–{MAX_NOISE_HU:g} HU"
             )
+        if not (math.isfinite(self.blur_voxels) and 0.0 <= self.blur_voxels <= MAX_BLUR_VOXELS):
+            raise InputError(
+                field="blur_voxels",
+                value=self.blur_voxels,
+                expected=f"a finite σ 0–{MAX_BLUR_VOXELS:g} voxels",
+            )
+        if (
+            not isinstance(self.seed, (int, np.integer))
+            or isinstance(self.seed, bool)
+            or not 0 <= self.seed <= MAX_SEED
+        ):
+            raise InputError(field="seed", value=self.seed, expected=f"an integer 0–{MAX_SEED}")
 
 
 @dataclass(frozen=True)
@@ -220,8 +237,11 @@ def write_phantom(
 ) -> PhantomFiles:
     """Write ``ct/CT0001.dcm…``, ``plan.json`` and ``fiducials.json`` into ``directory``.
 
-    A non-empty ``directory`` is refused unless ``force``; with ``force`` the old
-    ``ct/*.dcm`` files are removed first so two series never mix.
+    A non-empty ``directory`` is refused unless ``force``.  Nothing is half-written: the
+    phantom is built in memory first, the series is written into a temporary directory
+    beside ``ct/`` and renamed into place only when complete (an old ``ct/`` is replaced
+    whole, so two series never mix), and the two JSON files are written atomically.  On
+    any error, whatever this call created is removed.
     """
     out = Path(directory)
     if out.exists() and not out.is_dir():
@@ -230,29 +250,54 @@ def write_phantom(
         raise FileAccessError(
             field="--out", value=str(out), expected="a new or empty directory (or --force)"
         )
+    phantom = make_phantom(spec)  # may take seconds: before touching the disk
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FileAccessError(f"cannot create {out}: {exc.strerror}") from None
     ct_dir = out / "ct"
-    ct_dir.mkdir(parents=True, exist_ok=True)
-    for old in ct_dir.glob("*.dcm"):
-        old.unlink()
-    phantom = make_phantom(spec)
-    uid = phantom.volume.series_uid
-    slices = write_dicom_series(
-        phantom.volume,
-        ct_dir,
-        uid_seed=f"dentnav-phantom-{spec.seed}",
-        series_description="dentnav synthetic jaw phantom",
-    )
-    plan = phantom.plan
-    plan_path = plan.save(out / "plan.json", PUBLIC)
-    fid_path = atomic_write_json(
-        out / "fiducials.json",
-        {
-            "schema_version": 1,
-            "kind": "dentnav.fiducials",
-            "units": "mm",
-            "frame": "ct",
-            "points_mm": plan.to_dict()["fiducials_mm"],
-            "bead_radius_mm": BEAD_R,
-        },
-    )
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=".ct.", suffix=".tmp", dir=out))
+    except OSError as exc:
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise FileAccessError(f"cannot write in {out}: {exc.strerror}") from None
+    try:
+        uid = phantom.volume.series_uid
+        written = write_dicom_series(
+            phantom.volume,
+            tmp,
+            uid_seed=f"dentnav-phantom-{spec.seed}",
+            series_description="dentnav synthetic jaw phantom",
+        )
+        os.chmod(tmp, 0o755)
+        old = None
+        if ct_dir.exists():
+            old = out / f".ct.old.{os.getpid()}"
+            os.replace(ct_dir, old)
+        os.replace(tmp, ct_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        slices = [ct_dir / p.name for p in written]
+        plan = phantom.plan
+        plan_path = plan.save(out / "plan.json", PUBLIC)
+        fid_path = atomic_write_json(
+            out / "fiducials.json",
+            {
+                "schema_version": 1,
+                "kind": "dentnav.fiducials",
+                "units": "mm",
+                "frame": "ct",
+                "points_mm": plan.to_dict()["fiducials_mm"],
+                "bead_radius_mm": BEAD_R,
+            },
+        )
+    except BaseException as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        if isinstance(exc, OSError) and not isinstance(exc, FileAccessError):
+            raise FileAccessError(f"cannot write the phantom in {out}: {exc.strerror}") from None
+        raise
     return PhantomFiles(out, ct_dir, plan_path, fid_path, tuple(slices), uid)

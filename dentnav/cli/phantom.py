@@ -12,11 +12,12 @@ at 36, nerve canal, roots 35/37, fiducials) and ``DIR/fiducials.json``.  A non-e
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 from dentnav.cli._io import emit_json
 from planning.errors import InputError
-from planning.phantom import PhantomSpec, write_phantom
+from planning.phantom import BEADS, MAX_NOISE_HU, MAX_SEED, PhantomSpec, write_phantom
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -29,9 +30,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
-def run(args: argparse.Namespace) -> int:
-    if not (0.1 <= args.voxel_mm <= 2.0):
+def _check_args(args: argparse.Namespace) -> None:
+    """The flags in their own names and units, before anything is computed or written."""
+    if not (math.isfinite(args.voxel_mm) and 0.1 <= args.voxel_mm <= 2.0):
         raise InputError(field="--voxel-mm", value=args.voxel_mm, expected="0.1–2 mm")
+    if not 3 <= args.fiducials <= len(BEADS):
+        raise InputError(
+            field="--fiducials", value=args.fiducials, expected=f"3 to {len(BEADS)} beads"
+        )
+    if not (math.isfinite(args.noise_hu) and 0.0 <= args.noise_hu <= MAX_NOISE_HU):
+        raise InputError(
+            field="--noise-hu", value=args.noise_hu, expected=f"a finite σ 0–{MAX_NOISE_HU:g} HU"
+        )
+    if not 0 <= args.seed <= MAX_SEED:
+        raise InputError(field="--seed", value=args.seed, expected=f"an integer 0–{MAX_SEED}")
+
+
+def run(args: argparse.Namespace) -> int:
+    _check_args(args)
     spec = PhantomSpec(
         voxel=args.voxel_mm / 1000.0,
         n_fiducials=args.fiducials,

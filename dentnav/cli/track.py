@@ -11,12 +11,16 @@ FileStorage YAML (``K1 D1 K2 D2 R T image_size``, ``T`` in mm).
                   without a pose), "rms_mm", "leds_used"}, ...],
      "points_mm": [[x, y, z], ...], "timestamp": t}
 
-A pair without any marker is a normal result (every status ``missing``).
+A pair without any marker is a normal result (every status ``missing``).  Refused: the
+same file (or a pixel-identical image) as ``--left`` and ``--right``, a negative or
+non-finite ``--timestamp``, two marker files with the same name.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 
 from dentnav.cli._io import emit_json
 
@@ -32,6 +36,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
+def _same_file(a: str, b: str) -> bool:
+    """True when ``a`` and ``b`` name the same existing file."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -39,13 +51,36 @@ def run(args: argparse.Namespace) -> int:
     from navigation.tracking.tracker import Tracker
     from navigation.vision.frames import StereoFrame, read_gray
     from navigation.vision.rig_io import load_rig
-    from planning.errors import ShapeError
+    from planning.errors import InputError, ShapeError
     from planning.se3 import to_mm
 
+    if not (math.isfinite(args.timestamp) and args.timestamp >= 0.0):
+        raise InputError(
+            field="--timestamp", value=args.timestamp, expected="a finite frame time ≥ 0 s"
+        )
+    if _same_file(args.left, args.right):
+        raise InputError(
+            field="--right",
+            value=args.right,
+            expected="the right camera's image, not the --left image again",
+        )
     rig = load_rig(args.rig)
     markers = [load_marker(f) for f in args.markers] if args.markers else default_markers()
+    names = [m.name for m in markers]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(
+            field="--markers", value=f"marker name {dup[0]!r} given twice", expected="unique names"
+        )
     left = read_gray(args.left, field="left")
     right = read_gray(args.right, field="right")
+    if left.shape == right.shape and left.max() > left.min() and np.array_equal(left, right):
+        raise InputError(
+            "it is pixel for pixel the --left image; a stereo pair is never identical",
+            field="--right",
+            value=args.right,
+            expected="the right camera's image",
+        )
     if left.shape != right.shape:
         raise ShapeError(
             field="right",

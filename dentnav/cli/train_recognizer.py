@@ -10,9 +10,15 @@ Deterministic on CPU for a given ``--seed`` and ``--threads`` (see
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from pathlib import Path
 
 from dentnav.cli._io import emit_json
+
+#: Below this held-out class accuracy (full markers) the model is reported as unusable.
+MIN_ACCURACY = 0.9
+MAX_EPOCHS, MAX_SAMPLES, MAX_THREADS, MAX_SEED = 10_000, 10_000_000, 256, 2**32 - 1
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -35,13 +41,27 @@ def run(args: argparse.Namespace) -> int:
     from navigation.neural.modelfile import save_weights
     from navigation.neural.train import TrainConfig, train_recognizer
     from navigation.vision.camera import bumblebee2
-    from planning.errors import FileAccessError
+    from planning.errors import FileAccessError, InputError
 
+    for flag, value, lo, hi in (
+        ("--epochs", args.epochs, 1, MAX_EPOCHS),
+        ("--samples", args.samples, 1, MAX_SAMPLES),
+        ("--threads", args.threads, 1, MAX_THREADS),
+        ("--seed", args.seed, 0, MAX_SEED),
+    ):
+        if value is not None and not lo <= value <= hi:
+            raise InputError(field=flag, value=value, expected=f"an integer {lo}–{hi}")
     parent = args.out.parent if str(args.out.parent) else Path(".")
+    if args.out.is_dir():
+        raise FileAccessError(
+            field="--out", value=str(args.out), expected="a file path, not a directory"
+        )
     if not parent.is_dir():  # before minutes of training, not after
         raise FileAccessError(
             field="--out", value=str(args.out), expected="a path in an existing directory"
         )
+    if not os.access(parent, os.W_OK):
+        raise FileAccessError(field="--out", value=str(args.out), expected="a writable directory")
     markers = default_markers() + [load_marker(p) for p in args.markers]
     kw = {"epochs": args.epochs, "seed": args.seed, "threads": args.threads}
     if args.samples is not None:
@@ -59,6 +79,14 @@ def run(args: argparse.Namespace) -> int:
         "train_seconds": result.metadata["train_seconds"],
         "validation": val,
     }
+    accuracy = float(val["full_markers"]["class_accuracy"])
+    if not accuracy >= MIN_ACCURACY:
+        print(
+            f"dentnav: warning: held-out class accuracy {accuracy:.3f} (full markers) is below "
+            f"{MIN_ACCURACY:g}: {path} will mis-recognise markers; train longer (--epochs, "
+            f"default 24) or with more --samples",
+            file=sys.stderr,
+        )
     if args.json:
         emit_json(summary)
     else:

@@ -325,16 +325,24 @@ def load_marker(path: str | os.PathLike[str]) -> MarkerGeometry:
 
     Raises
     ------
-    FileAccessError: the file cannot be read.
-    FileFormatError: not JSON, or a required field is missing.
+    FileAccessError: the file cannot be read (missing, a directory, no permission).
+    FileFormatError: not UTF-8 text, not JSON, or a required field is missing.
     ShapeError / GeometryError / UnitsError: bad LED list (field ``<name>.leds_mm[i]``).
     """
     p = Path(path)
+    if p.is_dir():
+        raise FileAccessError(field="marker file", value=str(p), expected="a file, not a directory")
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise FileAccessError(
             f"cannot read marker file: {exc.strerror}", field="path", value=str(p)
+        ) from None
+    except UnicodeDecodeError as exc:
+        raise FileFormatError(
+            f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+            "a marker file is JSON",
+            path=str(p),
         ) from None
     try:
         data = json.loads(text)

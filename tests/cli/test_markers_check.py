@@ -53,3 +53,27 @@ def test_bad_files_one_line_error(tmp_path, capsys):
     t.write_text(json.dumps({"name": "T", "leds_mm": [[0, 0, 0], [20, 0, 0], [0, 20, 0]]}))
     assert main(["markers", "check", str(t), "--with-defaults"]) == 2
     assert "used twice" in capsys.readouterr().err
+
+
+def _one_error(capsys):
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dentnav: error: ") and "Traceback" not in err
+    return lines[0]
+
+
+def test_non_utf8_marker_file(tmp_path, capsys):
+    bad = tmp_path / "probe.json"
+    bad.write_bytes(b"\xff\xfe{\x00")
+    assert main(["markers", "check", str(bad)]) == 2
+    assert "probe.json: not UTF-8 text (byte 0xff at offset 0)" in _one_error(capsys)
+
+
+def test_directory_empty_and_missing_files(tmp_path, capsys):
+    assert main(["markers", "check", str(tmp_path)]) == 2
+    assert "expected a file, not a directory" in _one_error(capsys)
+    (tmp_path / "empty.json").write_text("")
+    assert main(["markers", "check", str(tmp_path / "empty.json")]) == 2
+    assert "empty.json: not valid JSON" in _one_error(capsys)
+    assert main(["markers", "check", str(tmp_path / "nope.json")]) == 2
+    assert "cannot read marker file" in _one_error(capsys)

@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from dentnav.cli import main
 from planning.dicom import read_dicom_series
 
@@ -30,3 +32,34 @@ def test_phantom_refuses_non_empty_dir(tmp_path, capsys):
 def test_phantom_bad_voxel(tmp_path, capsys):
     assert main(["phantom", "--out", str(tmp_path / "x"), "--voxel-mm", "5"]) == 2
     assert "--voxel-mm: got 5" in capsys.readouterr().err
+
+
+def _one_error(capsys):
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dentnav: error: ") and "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [
+        ("--seed", "-1", "--seed: got -1, expected an integer 0–4294967295"),
+        ("--noise-hu", "nan", "--noise-hu: got nan, expected a finite σ 0–1000 HU"),
+        ("--noise-hu", "inf", "--noise-hu: got inf"),
+        ("--noise-hu", "-3", "--noise-hu: got -3"),
+        ("--voxel-mm", "nan", "--voxel-mm: got nan"),
+        ("--fiducials", "9", "--fiducials: got 9, expected 3 to 6 beads"),
+    ],
+)
+def test_bad_flags_write_nothing(tmp_path, capsys, flag, value, message):
+    out = tmp_path / "ph"
+    assert main(["phantom", "--out", str(out), f"{flag}={value}"]) == 2
+    assert message in _one_error(capsys)
+    assert not out.exists()  # no half-written ct/
+
+
+def test_out_is_a_file(tmp_path, capsys):
+    (tmp_path / "f").write_text("x")
+    assert main(["phantom", "--out", str(tmp_path / "f")]) == 2
+    assert "--out: got" in _one_error(capsys)

@@ -92,8 +92,10 @@ def test_errors_are_one_line(recorded, tmp_path, capsys):
     )
     small = tmp_path / "small.png"
     cv2.imwrite(str(small), np.zeros((240, 320), np.uint8))
+    small2 = tmp_path / "small2.png"
+    cv2.imwrite(str(small2), np.zeros((240, 320), np.uint8))
     assert "shape" in _error(["track", "--rig", rig, "--left", small.as_posix(),
-                              "--right", small.as_posix()], capsys)  # fmt: skip
+                              "--right", small2.as_posix()], capsys)  # fmt: skip
     assert "shape" in _error(["track", "--rig", rig, "--left", left, "--right", str(small)], capsys)
     bad_rig = tmp_path / "rig.yaml"
     bad_rig.write_text("%YAML:1.0\n---\nK1: 3\n")
@@ -105,3 +107,39 @@ def test_errors_are_one_line(recorded, tmp_path, capsys):
                                                                    [0, 2e-2, 0]]}))  # fmt: skip
     err = _error(_args(d, "--markers", str(bad_marker)), capsys)
     assert "probe.leds_mm" in err and "metres" in err
+
+
+def test_non_utf8_marker_file(recorded, tmp_path, capsys):
+    d, _ = recorded
+    bad = tmp_path / "latin1.json"
+    bad.write_bytes('{"name": "sonde-\xe9"}'.encode("latin-1"))
+    err = _error(_args(d, "--markers", str(bad)), capsys)
+    assert "latin1.json: not UTF-8 text (byte 0xe9" in err
+
+
+def test_marker_directory_and_duplicate_names(recorded, tmp_path, capsys):
+    d, _ = recorded
+    assert "expected a file, not a directory" in _error(
+        _args(d, "--markers", str(tmp_path)), capsys
+    )
+    path = save_marker(default_markers()[1], tmp_path / "L.json")
+    err = _error(_args(d, "--markers", str(path), str(path)), capsys)
+    assert "--markers: got marker name 'L' given twice" in err
+
+
+def test_same_image_left_and_right(recorded, tmp_path, capsys):
+    d, _ = recorded
+    rig, left = str(d / "rig.yaml"), str(d / "left.png")
+    err = _error(["track", "--rig", rig, "--left", left, "--right", left], capsys)
+    assert "--right: got " in err and "not the --left image again" in err
+    copy = tmp_path / "copy.png"
+    copy.write_bytes((d / "left.png").read_bytes())
+    err = _error(["track", "--rig", rig, "--left", left, "--right", str(copy)], capsys)
+    assert "pixel for pixel the --left image" in err
+
+
+@pytest.mark.parametrize("value", ["-1", "-0.001", "nan", "inf"])
+def test_bad_timestamp(recorded, capsys, value):
+    d, _ = recorded
+    err = _error(_args(d, f"--timestamp={value}"), capsys)
+    assert f"--timestamp: got {value.lstrip('+')}" in err and "≥ 0 s" in err

@@ -30,3 +30,49 @@ def test_train_writes_into_missing_directory_fails(tmp_path, capsys):
 
 def test_model_version_is_positive():
     assert MODEL_VERSION >= 1
+
+
+def _one_error(capsys):
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dentnav: error: ") and "Traceback" not in err
+    return lines[0]
+
+
+def test_untrained_model_warns_on_stderr(tmp_path, capsys):
+    out = tmp_path / "w.pt"
+    args = ["train", "recognizer", "--out", str(out), "--epochs", "1", "--samples", "300"]
+    assert main([*args, "--threads", "1", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "dentnav: warning: held-out class accuracy 0." in err and "--epochs" in err
+    assert out.exists()
+
+
+def test_non_utf8_marker_file(tmp_path, capsys):
+    bad = tmp_path / "m.json"
+    bad.write_bytes(b"\xff\xfe")
+    args = ["train", "recognizer", "--out", str(tmp_path / "w.pt"), "--markers", str(bad)]
+    assert main([*args, "--quiet"]) == 2
+    assert "m.json: not UTF-8 text" in _one_error(capsys)
+    assert not (tmp_path / "w.pt").exists()
+
+
+@pytest.mark.parametrize(
+    ("flag", "value"),
+    [
+        ("--epochs", "0"),
+        ("--epochs", "-2"),
+        ("--samples", "0"),
+        ("--threads", "0"),
+        ("--seed", "-1"),
+    ],
+)
+def test_bad_counts(tmp_path, capsys, flag, value):
+    args = ["train", "recognizer", "--out", str(tmp_path / "w.pt"), flag, value, "--quiet"]
+    assert main(args) == 2
+    assert f"{flag}: got {value}, expected an integer" in _one_error(capsys)
+
+
+def test_out_is_a_directory(tmp_path, capsys):
+    assert main(["train", "recognizer", "--out", str(tmp_path), "--quiet"]) == 2
+    assert "--out: got" in _one_error(capsys)

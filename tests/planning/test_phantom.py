@@ -100,9 +100,34 @@ def test_refuses_non_empty_directory_unless_forced(tmp_path):
         ({"voxel": 0.5}, r"voxel: got 0\.5 m, expected 0\.1–2 mm"),
         ({"size": (40, 60, 30)}, r"size: got .*in metres"),
         ({"n_fiducials": 2}, r"n_fiducials: got 2, expected 3 to 6"),
-        ({"noise_hu": -1.0}, r"noise_hu/blur_voxels"),
+        ({"noise_hu": -1.0}, r"noise_hu: got -1, expected a finite σ"),
+        ({"noise_hu": float("nan")}, r"noise_hu: got nan"),
+        ({"blur_voxels": float("inf")}, r"blur_voxels: got inf"),
+        ({"seed": -1}, r"seed: got -1, expected an integer 0–4294967295"),
+        ({"seed": 1.5}, r"seed: got 1\.5"),
     ],
 )
 def test_spec_validation(kw, pattern):
     with pytest.raises(InputError, match=pattern):
         PhantomSpec(**kw)
+
+
+def test_failed_write_leaves_nothing_half_written(tmp_path, monkeypatch):
+    import planning.phantom as ph
+
+    def broken(volume, directory, **kw):
+        (directory / "CT0001.dcm").write_bytes(b"partial")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(ph, "write_dicom_series", broken)
+    out = tmp_path / "new"
+    with pytest.raises(FileAccessError, match=r"cannot write the phantom in .*No space left"):
+        write_phantom(out, PhantomSpec(voxel=1 * MM))
+    assert not out.exists()  # created by the call: removed again
+    monkeypatch.undo()
+    old = write_phantom(tmp_path / "old", PhantomSpec(voxel=1 * MM))
+    monkeypatch.setattr(ph, "write_dicom_series", broken)
+    with pytest.raises(FileAccessError):
+        write_phantom(old.directory, PhantomSpec(voxel=1 * MM, seed=4), force=True)
+    assert sorted(p.name for p in old.directory.iterdir()) == ["ct", "fiducials.json", "plan.json"]
+    assert read_dicom_series(old.ct_dir).series_uid == old.series_uid  # the old series, whole

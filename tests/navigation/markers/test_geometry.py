@@ -165,3 +165,16 @@ def test_constructor_validation():
     assert (
         marker_from_dict({"name": "a", "leds_mm": [[0, 0, 0], [20, 0, 0], [0, 20, 0]]}).n_leds == 3
     )
+
+
+def test_non_utf8_and_directory(tmp_path):
+    p = tmp_path / "latin1.json"
+    p.write_bytes('{"name": "sonde-\xe9", "leds_mm": []}'.encode("latin-1"))
+    with pytest.raises(
+        FileFormatError, match=r"latin1\.json: not UTF-8 text \(byte 0xe9 at offset 16\)"
+    ):
+        load_marker(p)
+    with pytest.raises(
+        FileAccessError, match=r"marker file: got .*expected a file, not a directory"
+    ):
+        load_marker(tmp_path)

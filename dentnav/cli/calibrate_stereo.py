@@ -2,9 +2,11 @@
 
     dentnav calibrate stereo --images DIR --board 9x6 --square 20 --out rig.yaml [--json]
 
-``DIR`` holds ``left_NNN.png`` / ``right_NNN.png`` pairs; ``--board`` counts *inner*
-corners; ``--square`` is the square side in mm.  Writes the rig YAML that
-``dentnav track --rig`` reads (atomically) and prints the RMS reprojection error.
+``DIR`` holds ``left_NNN.png`` / ``right_NNN.png`` pairs (or photographs named
+``leftNN.jpg`` / ``rightNN.jpg``, as OpenCV's samples are); ``--board`` counts *inner*
+corners; ``--square`` is the square side in mm.  ``--out`` is checked before any image
+is read; the rig YAML that ``dentnav track --rig`` reads is written atomically, and
+the RMS reprojection error printed.
 JSON keys: ``out``, ``rms_px``, ``rms_left_px``, ``rms_right_px``, ``verdict``,
 ``pairs_used``, ``pairs_rejected``, ``per_view_errors_px``, ``baseline_mm``,
 ``T_mm``, ``focal_px`` (``{"left": [fx, fy], "right": [fx, fy]}``), ``image_size``.
@@ -13,12 +15,14 @@ JSON keys: ``out``, ``rms_px``, ``rms_left_px``, ``rms_right_px``, ``verdict``,
 from __future__ import annotations
 
 import argparse
+import os
 import re
+from pathlib import Path
 
 import numpy as np
 
 from dentnav.cli._io import emit_json
-from planning.errors import InputError
+from planning.errors import FileAccessError, InputError
 
 _BOARD_RE = re.compile(r"^\s*(\d+)\s*[xX×]\s*(\d+)\s*$")
 
@@ -31,8 +35,23 @@ def parse_board(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+def check_out(text: str) -> Path:
+    """The ``--out`` file path, refused unless its directory exists and is writable."""
+    out = Path(text)
+    parent = out.parent if str(out.parent) else Path(".")
+    if out.is_dir():
+        raise FileAccessError(field="--out", value=text, expected="a file path, not a directory")
+    if not parent.is_dir():
+        raise FileAccessError(field="--out", value=text, expected="a path in an existing directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise FileAccessError(field="--out", value=text, expected="a path in a writable directory")
+    return out
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--images", required=True, metavar="DIR", help="left_NNN.png/right_NNN.png")
+    parser.add_argument(
+        "--images", required=True, metavar="DIR", help="left_NNN.png/right_NNN.png (or leftNN.jpg)"
+    )
     parser.add_argument(
         "--board", required=True, metavar="COLSxROWS", help="inner corners, e.g. 9x6"
     )
@@ -54,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if not (np.isfinite(args.square) and args.square > 0):
         raise InputError(field="--square", value=args.square, expected="a positive side in mm")
     board = Chessboard(cols=cols, rows=rows, square=args.square / 1000.0)
+    check_out(args.out)
     result = calibrate_stereo_dir(args.images, board, min_pairs=args.min_pairs)
     path = save_rig(result.rig, args.out, rms_px=result.rms_px)
     rig = result.rig

@@ -27,8 +27,10 @@ the left image and corner ``k`` of the right image to be the same physical corne
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -291,21 +293,52 @@ def calibrate_stereo(
     )
 
 
+#: Photographed pairs as other tools name them: ``left01.jpg`` / ``right01.jpg``...
+_PHOTO_RE = re.compile(r"^(left|right)_?(\d+)\.(png|jpe?g|bmp|tiff?)$", re.IGNORECASE)
+
+
+def _photo_pairs(directory: Path) -> list[tuple[str, Path, Path]]:
+    """``(NN, left, right)`` for ``leftNN.jpg``/``rightNN.jpg`` (also ``.png``...), by number."""
+    found: dict[str, dict[str, Path]] = {}
+    for entry in directory.iterdir():
+        m = _PHOTO_RE.match(entry.name)
+        if m and entry.is_file():
+            found.setdefault(m.group(2), {})[m.group(1).lower()] = entry
+    pairs = [(k, v["left"], v["right"]) for k, v in found.items() if len(v) == 2]
+    return sorted(pairs, key=lambda item: (int(item[0]), item[0]))
+
+
 def calibrate_stereo_dir(
     directory: str | os.PathLike[str], board: Chessboard, **kwargs: object
 ) -> StereoCalibrationResult:
-    """:func:`calibrate_stereo` on the ``left_NNN.png`` / ``right_NNN.png`` pairs of a directory."""
+    """:func:`calibrate_stereo` on the image pairs of a directory.
+
+    The pairs are ``left_NNN.png`` / ``right_NNN.png`` (the frame files of dentnav); a
+    directory without any is read as photographs named ``leftNN.jpg`` / ``rightNN.jpg``
+    (or ``left_NN``, ``.png``, ``.jpeg``, ``.bmp``, ``.tif``; colour converted to grey),
+    as OpenCV's calibration samples are.  Keyword arguments go to :func:`calibrate_stereo`.
+
+    Raises:
+        FileAccessError: ``directory`` does not exist.
+        CalibrationError: No pairs in it, or the calibration failed.
+    """
     found = find_image_pairs(directory)
+    to_gray = False
+    if not found:
+        found, to_gray = _photo_pairs(Path(directory)), True
     if not found:
         raise CalibrationError(
-            f"no left_NNN.png/right_NNN.png pairs in {directory}",
+            f"no left_NNN.png/right_NNN.png (or leftNN.jpg/rightNN.jpg) pairs in {directory}",
             field="images",
             value=str(directory),
             expected="a directory of left_NNN.png / right_NNN.png pairs",
         )
     pairs = [
-        (read_gray(lp, field=f"left_{n}.png"), read_gray(rp, field=f"right_{n}.png"))
-        for n, lp, rp in found
+        (
+            read_gray(lp, field=lp.name, to_gray=to_gray),
+            read_gray(rp, field=rp.name, to_gray=to_gray),
+        )
+        for _, lp, rp in found
     ]
     return calibrate_stereo(pairs, board, names=[n for n, _, _ in found], **kwargs)  # type: ignore[arg-type]
 

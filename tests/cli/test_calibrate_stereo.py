@@ -1,6 +1,7 @@
-"""``dentnav calibrate stereo`` on simulated chessboard PNG pairs."""
+"""``dentnav calibrate stereo`` on simulated chessboard PNG pairs and on real photographs."""
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -83,3 +84,30 @@ def test_errors_are_one_line_and_write_nothing(images, tmp_path, capsys, change,
 def test_missing_directory(tmp_path, capsys):
     assert main(args(tmp_path / "nope", tmp_path / "rig.yaml")) == 2
     assert "images: got" in capsys.readouterr().err
+
+
+def test_out_is_checked_before_the_images_are_read(images, tmp_path, capsys):
+    for out, expected in (
+        (tmp_path / "no" / "rig.yaml", "expected a path in an existing directory"),
+        (tmp_path, "expected a file path, not a directory"),
+    ):
+        assert main(args(tmp_path / "nope", out)) == 2  # the bad --out is reported first
+        err = capsys.readouterr().err
+        assert err.startswith("dentnav: error: --out: got ") and expected in err
+        assert err.count("\n") == 1
+
+
+PHOTOS = Path(__file__).resolve().parents[1] / "data" / "stereo_chessboard_opencv"
+
+
+def test_real_photographs(tmp_path, capsys):
+    """OpenCV's sample pairs (``leftNN.jpg``), glare on two of them: all 13 used."""
+    out = tmp_path / "rig.yaml"
+    argv = ["calibrate", "stereo", "--images", str(PHOTOS), "--board", "9x6", "--square", "25",
+            "--out", str(out), "--json"]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert len(report["pairs_used"]) == 13 and report["pairs_rejected"] == []
+    assert report["rms_px"] < 0.6 and report["verdict"] == "good"
+    assert report["image_size"] == [640, 480]
+    assert load_rig(out).baseline == pytest.approx(report["baseline_mm"] / 1000.0, abs=1e-9)

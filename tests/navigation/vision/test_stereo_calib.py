@@ -175,7 +175,9 @@ def test_bad_inputs(frames, tmp_path):
         calibrate_stereo(frames[:2], BOARD, names=["a"])
     with pytest.raises(InputError, match=r"min_pairs: got 2"):
         calibrate_stereo(frames[:2], BOARD, min_pairs=2)
-    with pytest.raises(CalibrationError, match=r"no left_NNN.png/right_NNN.png pairs"):
+    with pytest.raises(
+        CalibrationError, match=r"no left_NNN.png/right_NNN.png \(or leftNN.jpg/rightNN.jpg\) pairs"
+    ):
         calibrate_stereo_dir(tmp_path, BOARD)
     with pytest.raises(FileAccessError, match=r"images: got .*nope"):
         calibrate_stereo_dir(tmp_path / "nope", BOARD)

@@ -29,6 +29,7 @@ Rotation increments use the rotation vector (``log``/``exp`` of SO(3)).  Units: 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -75,6 +76,48 @@ def _gain(value: float, name: str) -> float:
     if not (math.isfinite(v) and 0.0 < v <= 1.0):
         raise InputError(field=name, value=value, expected="a gain in (0, 1]")
     return v
+
+
+class VarianceRatio(NamedTuple):
+    """Variance of a :class:`PoseFilter` estimate over one measurement's variance (unitless,
+    white measurement noise, no manoeuvre): ``lateral`` (across the ray), ``ray`` (along it)
+    and ``rotation``.  1 = no better than the raw measurement."""
+
+    lateral: float
+    ray: float
+    rotation: float
+
+
+class _Variance:
+    """The 2×2 covariance (position, rate) of one α-β channel for unit measurement variance,
+    propagated through the gains actually used (Joseph form, valid for any gains):
+    ``P ← (I − K H) F P Fᵀ (I − K H)ᵀ + K Kᵀ`` with ``F = [[1, dt], [0, 1]]``,
+    ``K = (α, β/dt)``, ``H = (1, 0)``."""
+
+    __slots__ = ("p11", "p12", "p22")
+
+    def __init__(self) -> None:
+        self.p11, self.p12, self.p22 = 1.0, 0.0, math.inf  # one measurement, no rate yet
+
+    def update(self, a: float, b: float, dt: float) -> None:
+        if math.isinf(self.p22):  # second measurement: two-point difference (a = b = 1)
+            self.p11, self.p12, self.p22 = 1.0, 1.0 / dt, 2.0 / (dt * dt)
+            return
+        m11 = self.p11 + 2.0 * dt * self.p12 + dt * dt * self.p22
+        m12 = self.p12 + dt * self.p22
+        m22 = self.p22
+        k1, k2 = a, b / dt
+        # (I − K H) M (I − K H)ᵀ with I − K H = [[1 − k1, 0], [−k2, 1]], then + K Kᵀ
+        n11 = (1.0 - k1) ** 2 * m11
+        n12 = (1.0 - k1) * (m12 - k2 * m11)
+        n22 = k2 * k2 * m11 - 2.0 * k2 * m12 + m22
+        self.p11, self.p12, self.p22 = n11 + k1 * k1, n12 + k1 * k2, n22 + k2 * k2
+
+    def at(self, h: float) -> float:
+        """Variance of the estimate extrapolated by ``h`` [s]."""
+        if h == 0.0:
+            return self.p11
+        return self.p11 + 2.0 * h * self.p12 + h * h * self.p22
 
 
 class PoseFilter:
@@ -133,6 +176,7 @@ class PoseFilter:
         self.w = np.zeros(3)  # angular velocity [rad/s] (parent frame)
         self._innov = np.zeros(3)
         self.maneuvering = False
+        self._var = (_Variance(), _Variance(), _Variance())  # lateral, ray, rotation
 
     @property
     def initialized(self) -> bool:
@@ -185,6 +229,8 @@ class PoseFilter:
         a_r_ = max(self.alpha_ray, a_ls, boost)
         b_l = max(self.beta_p, b_ls)
         b_r_ = max(self.beta_ray, b_ls)
+        self._var[0].update(a_l, b_l, dt)
+        self._var[1].update(a_r_, b_r_, dt)
         self.c = c_pred + a_l * r_lat + a_r_ * r_ray
         self.v = self.v + (b_l * r_lat + b_r_ * r_ray) / dt
         # rotation (increments in the parent frame)
@@ -194,8 +240,20 @@ class PoseFilter:
         b_rot = max(self.beta_r, b_ls)
         self.R = orthonormalize(exp3(a_rot * e) @ R_pred)
         self.w = self.w + (b_rot / dt) * e
+        self._var[2].update(a_rot, b_rot, dt)
         self.t = t
         self.n += 1
+
+    def variance_ratio(self, t: float | None = None) -> VarianceRatio:
+        """How much the estimate (extrapolated to ``t`` [s]; default the last measurement)
+        reduces a measurement's variance, per channel (:class:`VarianceRatio`).  Exact for
+        white measurement noise and the gains used, including the growing-memory start; a
+        manoeuvre or a motion the model does not follow adds lag that this does not
+        include (the campaign's coverage measures it)."""
+        if not self.n:
+            return VarianceRatio(math.inf, math.inf, math.inf)
+        h = 0.0 if t is None else max(0.0, t - self.t)
+        return VarianceRatio(*(v.at(h) for v in self._var))
 
     def predict(self, t: float) -> Array:
         """The pose ``T_ref_body`` extrapolated to ``t`` [s] (4×4)."""
@@ -267,4 +325,11 @@ class StaticPoseMean:
         return self._value
 
 
-__all__ = ["PoseFilter", "StaticPoseMean", "benedict_bordner", "exp3", "log3"]
+__all__ = [
+    "PoseFilter",
+    "StaticPoseMean",
+    "VarianceRatio",
+    "benedict_bordner",
+    "exp3",
+    "log3",
+]

@@ -96,3 +96,43 @@ def test_static_mean_with_prior_and_fading():
     assert fading.value[0, 3] == pytest.approx(2.0, abs=1e-3)
     with pytest.raises(InputError, match="tau"):
         StaticPoseMean(0.0)
+
+
+def _kalata_ratio(a: float) -> float:
+    """Steady-state position variance ratio of an α-β filter (Kalata 1984)."""
+    b = benedict_bordner(a)
+    return (2 * a * a + 2 * b - 3 * a * b) / (a * (4 - 2 * a - b))
+
+
+def test_variance_ratio_reaches_kalatas_steady_state():
+    f = PoseFilter(alpha_translation=0.2, alpha_rotation=0.05, alpha_ray=0.1)
+    for k in range(3000):
+        f.update(np.eye(4), k / 48.0)
+    r = f.variance_ratio()
+    assert r.lateral == pytest.approx(_kalata_ratio(0.2), rel=1e-6)
+    assert r.ray == pytest.approx(_kalata_ratio(0.1), rel=1e-6)
+    assert r.rotation == pytest.approx(_kalata_ratio(0.05), rel=1e-6)
+    # extrapolating adds the rate's variance
+    assert f.variance_ratio(f.t + 0.1).lateral > r.lateral
+
+
+def test_variance_ratio_matches_monte_carlo_from_the_start():
+    """200 seeded runs of a still pose with white noise: the empirical variance of the
+    filtered position after 5 and 60 frames (growing-memory gains, then steady ones)."""
+    s = 1e-3
+    ests = {5: [], 60: []}
+    ratios = {}
+    for seed in range(400):
+        rng = np.random.default_rng(seed)
+        f = PoseFilter(alpha_translation=0.1)
+        for k in range(61):
+            T = np.eye(4)
+            T[:3, 3] = rng.normal(size=3) * s
+            f.update(T, k / 48.0)
+            if k in ests:
+                ests[k].append(f.predict(f.t)[:3, 3])
+                ratios[k] = f.variance_ratio().lateral
+    for k, e in ests.items():
+        var = np.var(np.asarray(e), axis=0).mean()
+        assert var / s**2 == pytest.approx(ratios[k], rel=0.15), k
+    assert PoseFilter().variance_ratio().lateral == np.inf

@@ -43,6 +43,10 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("case", "status"): ("dentnav.cli.case_status", "procedure steps done / pending, next step"),
     ("plan", "check"): ("dentnav.cli.plan_check", "clearances of an implant plan (JSON)"),
     ("phantom",): ("dentnav.cli.phantom", "write the synthetic jaw phantom (DICOM + plan)"),
+    ("sample-data",): (
+        "dentnav.cli.sample_data",
+        "simulated rig, marker image pair and chessboard pairs to try track and calibrate on",
+    ),
     ("pivot",): ("dentnav.cli.pivot", "tool-tip (pivot) calibration from recorded poses"),
     ("register",): ("dentnav.cli.register", "paired-point registration CT ↔ patient (FRE, TRE)"),
     ("campaign",): ("dentnav.cli.campaign", "accuracy campaign of simulated drilling"),

@@ -5,7 +5,11 @@ same frames are tracked in interleaved rounds of three conditions:
 
 - ``none``: ``tracker.process(frame)`` only (the baseline);
 - ``poses``: plus ``Recorder(frames=False).record(...)`` (marker results, points);
-- ``frames``: plus ``Recorder(frames=True).record(..., frame=frame)`` (≈ 0.6 MB per frame).
+- ``spots``, ``zlib``, ``raw``: plus ``Recorder(frames=True, codec=...).record(..., frame=frame)``
+  — the stereo images stored as their spots above the floor (the default, exact for the
+  tracker), losslessly compressed, or raw (≈ 0.6 MB per frame, format 1's only choice).
+
+``mb_per_s`` is the file size per second of camera at ``--fps`` (bytes per frame × fps).
 
 Paced at the camera rate (48 Hz, the Bumblebee2's), the time measured is the loop's work per
 frame (tracking + the ``record`` call), while the recorder's thread writes in the background
@@ -44,7 +48,9 @@ def _run(tracker, frames, mode: str, directory: Path, fps: float | None) -> dict
     rec = None
     if mode != "none":
         path = directory / f"{mode}-{time.perf_counter_ns()}.dnrec"
-        rec = Recorder(path, frames=(mode == "frames"), queue_size=64)
+        frames_kept = mode != "poses"
+        codec = mode if frames_kept else "raw"
+        rec = Recorder(path, frames=frames_kept, codec=codec, queue_size=64)
     times = []
     record_times = []
     t_start = time.perf_counter()
@@ -80,39 +86,39 @@ def main() -> None:
     tracker = Tracker(bumblebee2(), default_markers())
     for f in frames[:5]:  # warm-up (identifier tables, caches)
         tracker.process(f)
-    modes = ("none", "poses", "frames")
+    modes = ("none", "poses", "spots", "zlib", "raw")
+    recorded = modes[1:]
     acc = {m: {"times": [], "record_times": [], "dropped": 0, "bytes": 0} for m in modes}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
-            for m in modes[r % 3 :] + modes[: r % 3]:  # rotate the order: no position bias
-                r = _run(tracker, frames, m, Path(tmp), args.fps)
-                acc[m]["times"] += r["times"]
-                acc[m]["record_times"] += r["record_times"]
-                acc[m]["dropped"] += r["dropped"]
-                acc[m]["bytes"] = r["bytes"]
+            k = r % len(modes)
+            for m in modes[k:] + modes[:k]:  # rotate the order: no position bias
+                res = _run(tracker, frames, m, Path(tmp), args.fps)
+                acc[m]["times"] += res["times"]
+                acc[m]["record_times"] += res["record_times"]
+                acc[m]["dropped"] += res["dropped"]
+                acc[m]["bytes"] = res["bytes"]
         flat = {m: _run(tracker, frames, m, Path(tmp), None) for m in modes}
     med = {m: statistics.median(acc[m]["times"]) for m in modes}
     mean = {m: statistics.fmean(acc[m]["times"]) for m in modes}
     flat_mean = {m: statistics.fmean(flat[m]["times"]) for m in modes}
+    per_frame = {m: acc[m]["bytes"] / args.frames for m in recorded}
     report = {
         "frames_per_round": args.frames,
         "rounds": args.rounds,
         "paced_fps": args.fps,
         "baseline_ms_median": med["none"] * 1e3,
-        "poses_ms_median": med["poses"] * 1e3,
-        "frames_ms_median": med["frames"] * 1e3,
-        "ratio_poses": med["poses"] / med["none"],
-        "ratio_frames": med["frames"] / med["none"],
-        "ratio_poses_mean": mean["poses"] / mean["none"],
-        "ratio_frames_mean": mean["frames"] / mean["none"],
+        "ms_median": {m: med[m] * 1e3 for m in recorded},
+        "ratio": {m: med[m] / med["none"] for m in recorded},
+        "ratio_mean": {m: mean[m] / mean["none"] for m in recorded},
         "record_call_us_median": {
-            m: statistics.median(acc[m]["record_times"]) * 1e6 for m in ("poses", "frames")
+            m: statistics.median(acc[m]["record_times"]) * 1e6 for m in recorded
         },
-        "bytes_per_frame": {m: acc[m]["bytes"] / args.frames for m in ("poses", "frames")},
-        "dropped_paced": {m: acc[m]["dropped"] for m in ("poses", "frames")},
-        "unpaced_ratio_poses": flat_mean["poses"] / flat_mean["none"],
-        "unpaced_ratio_frames": flat_mean["frames"] / flat_mean["none"],
-        "unpaced_dropped": {m: flat[m]["dropped"] for m in ("poses", "frames")},
+        "bytes_per_frame": per_frame,
+        "mb_per_s": {m: per_frame[m] * args.fps / 1e6 for m in recorded},
+        "dropped_paced": {m: acc[m]["dropped"] for m in recorded},
+        "unpaced_ratio": {m: flat_mean[m] / flat_mean["none"] for m in recorded},
+        "unpaced_dropped": {m: flat[m]["dropped"] for m in recorded},
     }
     print(json.dumps(report, indent=2))
 

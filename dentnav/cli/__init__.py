@@ -6,7 +6,8 @@ the command being run is imported, so ``dentnav --help`` stays fast and a comman
 never pays for torch or PyBullet it does not use.
 
 Errors: any :class:`planning.errors.DentnavError` (and ``OSError``) is printed as a
-single line ``dentnav: error: ...`` on stderr with exit status 2; no traceback.
+single line ``dentnav: error: ...`` on stderr with exit status 2; no traceback.  SIGTERM is
+handled as Ctrl-C (``KeyboardInterrupt``): a command prints what it prints when interrupted.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from dentnav.cli._signals import sigterm_as_interrupt
 from planning.errors import DentnavError
 
 #: command path → (module, one-line help).  Append new commands here.
@@ -38,6 +40,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
         "control tick of the drill-axis QP vs pink (daqp, osqp)",
     ),
     ("serve",): ("dentnav.cli.serve", "stream tracked poses over OpenIGTLink (3D Slicer, PLUS)"),
+    ("navigate",): ("dentnav.cli.navigate", "live navigation station in the browser (WebSocket)"),
     ("case", "new"): ("dentnav.cli.case_new", "create a patient case directory"),
     ("case", "show"): ("dentnav.cli.case_show", "show a case: patient, plan, CT, step results"),
     ("case", "status"): ("dentnav.cli.case_status", "procedure steps done / pending, next step"),
@@ -107,7 +110,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if run is None:
             (getattr(args, "_group_parser", None) or parser).print_help()
             return 2
-        return int(run(args) or 0)
+        with sigterm_as_interrupt():  # kill / a service manager: as Ctrl-C
+            return int(run(args) or 0)
     except DentnavError as exc:
         print(f"dentnav: error: {exc}", file=sys.stderr)
         return 2

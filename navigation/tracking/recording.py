@@ -7,13 +7,13 @@ frame source (``navigation.tracking.replay.RecordingFrameSource``) the tracker r
 images; replayed as a pose source (``RecordingPoseSource``) it gives back the recorded marker
 results.
 
-File format ``dentnav-recording`` version 1 (suffix ``.dnrec``; all integers little-endian)
+File format ``dentnav-recording`` version 2 (suffix ``.dnrec``; all integers little-endian)
 -------------------------------------------------------------------------------------------
 
 ::
 
     file    := header record*
-    header  := magic "DNAVREC\\0" (8 bytes) | u16 version (= 1) | u16 flags (= 0) | u32 reserved (= 0)
+    header  := magic "DNAVREC\\0" (8 bytes) | u16 version (= 2) | u16 flags (= 0) | u32 reserved (= 0)
     record  := u32 json_len | u32 blob_len | u32 crc | json (json_len bytes, UTF-8) | blob (blob_len bytes)
     crc     := zlib.crc32 of (u32 json_len | u32 blob_len | json | blob)
 
@@ -21,15 +21,22 @@ File format ``dentnav-recording`` version 1 (suffix ``.dnrec``; all integers lit
 
 - ``"meta"`` (always the first record, ``seq`` 0): ``"format": "dentnav-recording"``,
   ``"version"``, ``"created"`` (ISO 8601 UTC), ``"frames"`` (true when stereo images are
-  kept) and the caller's ``"info"`` object (rig, markers, plan... anything JSON).
+  kept), ``"images"`` (``{"codec", "floor"}``, how they are stored:
+  :mod:`navigation.tracking.image_codec`) and the caller's ``"info"`` object (rig, markers,
+  plan... anything JSON).
 - ``"sample"`` (one per tracked frame): ``"t"`` acquisition time [s], ``"wall"`` host clock
   when recorded [s since 1970], ``"index"`` frame index, ``"markers"`` = list of
   ``{"name", "status", "T_cam_marker" (4×4, translation in mm, or null), "rms_mm" (or null),
   "leds_used", "timestamp"}``, ``"guidance"`` and ``"robot"`` (JSON objects or null),
   ``"points_mm"`` (triangulated points, N×3, or null), ``"dropped"`` (records lost so far
-  because the writer queue was full) and ``"blobs"`` = list of ``{"name", "dtype", "shape"}``
-  describing the arrays laid end to end, C order, in ``blob`` (``left`` and ``right``, uint8
-  H×W, when frames are kept).
+  because the writer queue was full) and ``"blobs"`` = list of image specs ``{"name", "dtype",
+  "shape", "codec", "nbytes", ...}`` describing the payloads laid end to end in ``blob``
+  (``left`` and ``right``, uint8 H×W, when frames are kept).
+
+File sizes at 48 Hz, 640×480, three markers (``benchmarks/bench_recording.py``): poses only
+0.11 MB/s; with the images ``spots`` (the default, exact for the tracker) 0.24 MB/s, ``zlib``
+(every pixel) 13 MB/s, ``raw`` 29.6 MB/s.  Version 1 (the same layout, images always raw, specs without ``codec``) is still
+read; a file of a later version is refused with :class:`planning.errors.RecordingError`.
 - ``"end"`` (last record of a cleanly closed file): ``"records"`` (number of samples),
   ``"dropped"``.
 
@@ -69,12 +76,15 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from navigation.markers.pose import MarkerPose, MarkerStatus
+from navigation.tracking.image_codec import ImageCodec
 from navigation.tracking.pose_source import PoseFrame
 from navigation.vision.frames import StereoFrame
 from planning.errors import FileAccessError, InputError
 
 MAGIC = b"DNAVREC\x00"
-VERSION = 1
+VERSION = 2
+#: Format versions this module's reader understands.
+READABLE_VERSIONS = (1, 2)
 FORMAT = "dentnav-recording"
 FILE_HEADER = struct.Struct("<8sHHI")
 RECORD_HEADER = struct.Struct("<III")
@@ -151,9 +161,9 @@ def pose_from_json(d: Mapping[str, Any]) -> MarkerPose:
     )
 
 
-def _pack_record(doc: Mapping[str, Any], arrays: Iterable[np.ndarray] = ()) -> bytes:
+def _pack_record(doc: Mapping[str, Any], payloads: Iterable[bytes | memoryview] = ()) -> bytes:
     js = json.dumps(doc, allow_nan=False, separators=(",", ":")).encode("utf-8")
-    blobs = [np.ascontiguousarray(a).data for a in arrays]
+    blobs = [memoryview(b) for b in payloads]
     blob_len = sum(b.nbytes for b in blobs)
     lengths = struct.pack("<II", len(js), blob_len)
     crc = zlib.crc32(lengths)
@@ -183,7 +193,11 @@ class Recorder:
     Parameters
     ----------
     path: destination ``.dnrec`` file; refused when it exists unless ``overwrite``.
-    frames: keep the stereo images (≈ 0.6 MB per 640×480 pair).
+    frames: keep the stereo images.
+    codec: how the images are stored (:class:`navigation.tracking.image_codec.ImageCodec` or
+        its name): ``"spots"`` (default, ≈ 2.8 kB per 640×480 pair; pixels at or below the
+        floor replay as 0, exact for a tracker whose threshold is ≥ the floor), ``"zlib"``
+        (every pixel, ≈ 0.27 MB a pair) or ``"raw"`` (0.6 MB a pair).
     info: JSON-able description stored in the ``meta`` record (rig, marker set, plan...).
     queue_size: records that may wait for the writer; beyond that records are dropped.
     """
@@ -193,6 +207,7 @@ class Recorder:
         path: str | os.PathLike[str],
         *,
         frames: bool = True,
+        codec: ImageCodec | str = "spots",
         info: Mapping[str, Any] | None = None,
         queue_size: int = 64,
         overwrite: bool = False,
@@ -202,6 +217,7 @@ class Recorder:
         self.path = Path(path)
         self.partial_path = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
         self.frames = bool(frames)
+        self.codec = codec if isinstance(codec, ImageCodec) else ImageCodec(str(codec))
         if self.path.exists() and not overwrite:
             raise FileAccessError(
                 field="recording", value=str(self.path), expected="a path that does not exist yet"
@@ -228,6 +244,7 @@ class Recorder:
             "version": VERSION,
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat(),
             "frames": self.frames,
+            "images": self.codec.describe() if self.frames else None,
             "info": _plain(dict(info or {})),
         }
         try:
@@ -312,13 +329,13 @@ class Recorder:
     def _encode(self, item: tuple) -> bytes:
         t, wall, index, poses, frame, guidance, robot, points, dropped = item
         self._seq += 1
-        arrays: list[np.ndarray] = []
+        payloads: list[bytes | memoryview] = []
         blobs: list[dict[str, Any]] = []
         if frame is not None:
             for name in ("left", "right"):
-                a = np.asarray(getattr(frame, name))
-                arrays.append(a)
-                blobs.append({"name": name, "dtype": str(a.dtype), "shape": list(a.shape)})
+                spec, payload = self.codec.encode(name, np.asarray(getattr(frame, name)))
+                payloads.append(payload)
+                blobs.append(spec)
             if index is None:
                 index = int(getattr(frame, "index", 0))
         pts = None
@@ -337,7 +354,7 @@ class Recorder:
             "dropped": dropped,
             "blobs": blobs,
         }
-        return _pack_record(doc, arrays)
+        return _pack_record(doc, payloads)
 
     def _run(self) -> None:
         while True:
@@ -397,6 +414,7 @@ __all__ = [
     "MAGIC",
     "MAX_BLOB",
     "MAX_JSON",
+    "READABLE_VERSIONS",
     "RECORD_HEADER",
     "VERSION",
     "Recorder",

@@ -1,6 +1,6 @@
 """Replay a session recording: read it back, as a frame source or as a pose source.
 
-The file format (``dentnav-recording`` v1) is specified in :mod:`navigation.tracking.recording`.
+The file format (``dentnav-recording`` v2, v1 still read) is specified in :mod:`navigation.tracking.recording`.
 :class:`RecordingReader` iterates the samples and stops at the first record that is truncated,
 fails its CRC32 or does not decode, reporting the last good record (a
 :class:`~navigation.tracking.recording.RecordingWarning`, or :class:`planning.errors.RecordingError`
@@ -23,12 +23,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from navigation.markers.pose import MarkerPose
+from navigation.tracking.image_codec import ImageCodec, codec_of, decode_image, payload_size
 from navigation.tracking.pose_source import PoseFrame, PoseSource
 from navigation.tracking.recording import (
     FILE_HEADER,
     MAGIC,
     MAX_BLOB,
     MAX_JSON,
+    READABLE_VERSIONS,
     RECORD_HEADER,
     VERSION,
     RecordingWarning,
@@ -81,10 +83,13 @@ class RecordingReader:
                     path=self.path,
                 )
             _, version, _, _ = FILE_HEADER.unpack(head)
-            if version != VERSION:
+            if version not in READABLE_VERSIONS:
                 raise RecordingError(
-                    f"format version {version}, expected {VERSION}", path=self.path
+                    f"format version {version}; this dentnav reads versions "
+                    f"{READABLE_VERSIONS[0]} to {VERSION} (written by a newer dentnav? upgrade it)",
+                    path=self.path,
                 )
+            self.version = int(version)
             rec = self._read_record(fh)
             if isinstance(rec, str) or rec[0].get("kind") != "meta":
                 why = rec if isinstance(rec, str) else f"first record is {rec[0].get('kind')!r}"
@@ -97,10 +102,31 @@ class RecordingReader:
             self.meta: dict[str, Any] = rec[0]
             self.last_good = 0
             self._data_offset = fh.tell()
+            try:
+                self.image_codec: ImageCodec | None = codec_of(self.meta)
+            except (AttributeError, TypeError, ValueError) as exc:
+                raise RecordingError(
+                    f"meta record: unreadable image codec ({exc})", path=self.path
+                ) from None
 
     @property
     def has_frames(self) -> bool:
+        """True when the samples carry stereo images."""
         return bool(self.meta.get("frames", False))
+
+    def first_sample(self) -> Record | None:
+        """The first sample, read on its own (``None`` when there is none or it is bad; the
+        iteration reports that)."""
+        with self.path.open("rb") as fh:
+            fh.seek(self._data_offset)
+            offset = fh.tell()
+            rec = self._read_record(fh)
+        if isinstance(rec, str) or rec[0].get("kind") != "sample":
+            return None
+        try:
+            return self._decode(rec[0], rec[1], offset)
+        except (KeyError, ValueError, TypeError, InputError):
+            return None
 
     @staticmethod
     def _read_record(fh: Any) -> tuple[dict[str, Any], bytearray] | str:
@@ -147,16 +173,13 @@ class RecordingReader:
     @staticmethod
     def _decode(doc: dict[str, Any], blob: bytearray, offset: int) -> Record:
         arrays: dict[str, np.ndarray] = {}
+        view = memoryview(blob)
         pos = 0
         for spec in doc.get("blobs", []):
-            dtype = np.dtype(spec["dtype"])
-            shape = tuple(int(s) for s in spec["shape"])
-            n = int(np.prod(shape)) * dtype.itemsize
-            if pos + n > len(blob):
+            n = payload_size(spec)
+            if n < 0 or pos + n > len(blob):
                 raise ValueError(f"blob {spec['name']!r} runs past the record")
-            arrays[spec["name"]] = np.frombuffer(blob, dtype, int(np.prod(shape)), pos).reshape(
-                shape
-            )
+            arrays[spec["name"]] = decode_image(spec, view[pos : pos + n])
             pos += n
         if pos != len(blob):
             raise ValueError(f"{len(blob) - pos} unexplained blob bytes")
@@ -215,7 +238,12 @@ def read_recording(path: str | os.PathLike[str], *, strict: bool = False) -> lis
 
 
 class RecordingFrameSource(FrameSource):
-    """The stereo frames of a recording made with ``frames=True``, in order."""
+    """The stereo frames of a recording made with ``frames=True``, in order.
+
+    Images stored with the ``spots`` codec replay with every pixel at or below
+    :attr:`floor` set to 0: a tracker whose blob threshold is ≥ :attr:`floor` sees exactly the
+    live images (see :mod:`navigation.tracking.image_codec`).
+    """
 
     def __init__(self, path: str | os.PathLike[str], *, strict: bool = False) -> None:
         self.reader = RecordingReader(path, strict=strict)
@@ -226,6 +254,12 @@ class RecordingFrameSource(FrameSource):
                 expected="a recording made with stereo frames (replay it as a pose source)",
             )
         self._it: Iterator[Record] | None = iter(self.reader)
+
+    @property
+    def floor(self) -> int | None:
+        """Gray level at or below which the stored pixels are 0 (``None``: exact images)."""
+        codec = self.reader.image_codec
+        return None if codec is None or codec.exact else int(codec.floor)
 
     def read(self) -> StereoFrame | None:
         while self._it is not None:

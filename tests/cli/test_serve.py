@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import signal
 import socket
+import subprocess
+import sys
+import time
 from collections import Counter
 
 import numpy as np
@@ -31,7 +35,7 @@ def test_serve_streams_records_and_replays(tmp_path, capsys):
     rec = tmp_path / "s.dnrec"
     try:
         rc = main(
-            ["serve", "--port", str(port), "--duration", "0.5", "--wait-client", "5",
+            ["serve", "--port", str(port), "--frames", "24", "--wait-client", "5",
              "--record", str(rec), "--json"]
         )  # fmt: skip
         out = capsys.readouterr()
@@ -39,8 +43,9 @@ def test_serve_streams_records_and_replays(tmp_path, capsys):
         summary = json.loads(out.out)
         assert summary["host"] == "127.0.0.1" and summary["port"] == port
         assert summary["clients_accepted"] == 1 and summary["batches_sent"] == summary["frames"]
-        assert summary["frames"] == 24  # 0.5 s at 48 Hz
+        assert summary["frames"] == 24
         assert summary["record"]["records"] == 24 and summary["record"]["dropped"] == 0
+        assert summary["record"]["bytes"] / 24 < 12_000  # spots: ~5 kB a frame, raw 617 kB
         assert summary["status_counts"]["T"].get("ok", 0) >= 20
         msg = client.wait_for_message("ToolToReference", timeout=2.0)
         tip_msg = client.wait_for_message("TipToPath", timeout=2.0)
@@ -83,6 +88,13 @@ def test_serve_streams_records_and_replays(tmp_path, capsys):
     replay = json.loads(out.out)
     assert replay["frames"] == 24 and replay["replay_problem"] is None
     assert replay["status_counts"] == summary["status_counts"]
+    # re-tracking the recorded spots gives the live run's tracking, frame for frame
+    rc = main(["serve", "--port", "0", "--source", "replay", str(rec), "--retrack", "--fast",
+               "--json", "--record", str(tmp_path / "again.dnrec")])  # fmt: skip
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    again = read_recording(tmp_path / "again.dnrec", strict=True)
+    assert [r.data["markers"] for r in again] == [r.data["markers"] for r in records]
     # a truncated recording replays up to its last good record and says so
     cut = tmp_path / "cut.dnrec"
     cut.write_bytes(rec.read_bytes()[: rec.stat().st_size // 2])
@@ -151,3 +163,86 @@ def test_serve_tracks_two_video_files(tmp_path, capsys):
     assert got == statuses  # lossless video → the same tracking as on the rendered frames
     assert main([*argv[:-1], str(tmp_path / "missing.avi")]) == 2
     assert "expected an existing video file" in capsys.readouterr().err
+
+
+def test_serve_bad_flags_name_the_flag_the_value_and_the_choices(tmp_path, capsys):
+    cases = [
+        (
+            ["--tool", "Nope"],
+            "--tool: got Nope, expected one of T, L, Seven (the simulated markers)",
+        ),
+        (["--patient", "T"], "--patient: got T, expected a marker other than --tool's"),
+        (["--port", "-1"], "--port: got -1, expected 0..65535"),
+        (["--stray", "-1"], "--stray: got -1, expected 0..100 per image"),
+        (["--seed", "-1"], "--seed: got -1, expected an integer ≥ 0"),
+        (["--wait-client", "nan"], "--wait-client: got nan, expected a number of seconds ≥ 0"),
+        (["--wait-client", "-1"], "--wait-client: got -1"),
+        (["--frames", "0"], "--frames: got 0, expected a number of frames ≥ 1"),
+        (["--rate", "0"], "--rate: got 0, expected a positive number [Hz]"),
+        (["--source", "video", "a.avi", "b.avi", "--tool", "Nope"], "--rig: got None"),
+    ]
+    for flags, message in cases:
+        assert main(["serve", "--port", "0", "--frames", "1", *flags]) == 2, flags
+        err = capsys.readouterr().err
+        assert err == f"dentnav: error: {err.removeprefix('dentnav: error: ')}"
+        assert message in err and err.count("\n") == 1, (flags, err)
+    # a replay: the roles are checked against the markers in the recording
+    rec = tmp_path / "s.dnrec"
+    assert main(["serve", "--port", "0", "--frames", "2", "--fast", "--record", str(rec)]) == 0
+    capsys.readouterr()
+    assert main(["serve", "--port", "0", "--source", "replay", str(rec), "--tool", "Nope"]) == 2
+    err = capsys.readouterr().err
+    assert "--tool: got Nope, expected one of " in err and "(the markers in the recording)" in err
+    # legal but doubtful: a warning, and the run goes on
+    assert main(["serve", "--port", "0", "--frames", "1", "--fast", "--retrack"]) == 0
+    assert "warning: --retrack is used only with --source replay" in capsys.readouterr().err
+
+
+def test_serve_without_pyigtl_names_the_extra(monkeypatch, capsys):
+    from navigation.tracking import igtl_server
+
+    monkeypatch.setattr(igtl_server, "pyigtl", None)
+    assert main(["serve", "--port", "0", "--frames", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "pip install 'dentnav[igtl]'" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_serve_duration_is_wall_seconds(capsys, fast):
+    """``--duration 1.0`` streams for about one wall second, paced or not (it used to mean
+    one second of simulated time: 2.5 wall seconds when tracking ran below 48 Hz)."""
+    t0 = time.monotonic()
+    rc = main(
+        ["serve", "--port", "0", "--duration", "1.0", "--json", *(["--fast"] if fast else [])]
+    )
+    wall = time.monotonic() - t0
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert 0.95 <= summary["duration_s"] <= 1.6 and wall < 1.6 + 2.0  # generous: a shared CI box
+    assert summary["frames"] >= 5
+    if not fast:
+        assert summary["frames"] <= 49  # never ahead of the 48 Hz camera
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sigterm_prints_the_summary_as_ctrl_c_does(sig):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dentnav", "serve", "--port", "0", "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        banner = proc.stderr.readline()  # written once the server listens
+        assert "OpenIGTLink on 127.0.0.1:" in banner, banner
+        time.sleep(0.5)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "dentnav serve: interrupted" in err and "Traceback" not in err
+    summary = json.loads(out)
+    assert summary["frames"] >= 1 and summary["status_counts"]["T"]

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from navigation.markers.pose import MarkerPose, MarkerStatus
-from navigation.tracking.recording import MAGIC, Recorder, RecordingWarning
+from navigation.tracking.image_codec import DEFAULT_FLOOR
+from navigation.tracking.recording import MAGIC, VERSION, Recorder, RecordingWarning
 from navigation.tracking.replay import (
     RecordingFrameSource,
     RecordingPoseSource,
@@ -72,24 +73,32 @@ def _assert_same_pose(a: MarkerPose, b: MarkerPose):
     assert a.rms == pytest.approx(b.rms, rel=1e-12, nan_ok=True)
 
 
-def test_round_trip_keeps_everything(tmp_path):
+def _stored(image, codec):
+    """What a codec gives back: every pixel, or (spots) those above the floor, others 0."""
+    return image if codec != "spots" else np.where(image > DEFAULT_FLOOR, image, 0)
+
+
+@pytest.mark.parametrize("codec", ["spots", "zlib", "raw"])
+def test_round_trip_keeps_everything(tmp_path, codec):
     session = _session(12)
     path = tmp_path / "s.dnrec"
-    summary = _record(path, session)
+    summary = _record(path, session, codec=codec)
     assert summary.records == 12 and summary.dropped == 0 and summary.error is None
     assert path.is_file() and not (tmp_path / "s.dnrec.partial").exists()
     assert path.read_bytes()[:8] == MAGIC
     assert (path.stat().st_mode & 0o777) == 0o600  # patient data
     reader = RecordingReader(path, strict=True)
     assert reader.meta["info"] == {"rig": "bumblebee2", "n": 12} and reader.has_frames
+    assert reader.version == VERSION and reader.image_codec.name == codec
     records = list(reader)
     assert reader.complete and reader.problem is None and reader.last_good == 13
     assert reader.end["records"] == 12
     assert len(records) == 12
     for rec, (t, frame, poses, guidance, robot, points) in zip(records, session):
         assert rec.timestamp == t and rec.index == frame.index
-        np.testing.assert_array_equal(rec.frame.left, frame.left)
-        np.testing.assert_array_equal(rec.frame.right, frame.right)
+        np.testing.assert_array_equal(rec.frame.left, _stored(frame.left, codec))
+        np.testing.assert_array_equal(rec.frame.right, _stored(frame.right, codec))
+        assert rec.frame.left.dtype == np.uint8 and rec.frame.left.shape == frame.left.shape
         assert set(rec.markers) == set(poses)
         for name in poses:
             _assert_same_pose(rec.markers[name], poses[name])
@@ -101,7 +110,7 @@ def test_round_trip_keeps_everything(tmp_path):
 def test_replay_sources(tmp_path):
     session = _session(6, seed=1)
     path = tmp_path / "s.dnrec"
-    _record(path, session)
+    _record(path, session, codec="zlib")
     with RecordingFrameSource(path) as frames:
         got = list(frames)
     assert [f.index for f in got] == list(range(6))
@@ -138,7 +147,7 @@ def _offsets(path):
 def test_truncated_file_replays_up_to_last_good_record(tmp_path, cut):
     session = _session(8, seed=2)
     path = tmp_path / "s.dnrec"
-    _record(path, session)
+    _record(path, session, codec="zlib")
     data, offs = _offsets(path)  # offs[0] meta, offs[1..8] samples, offs[9] end
     keep = {"mid_record": offs[6] + 100, "mid_header": offs[6] + 5, "no_end": offs[9]}[cut]
     bad = tmp_path / "cut.dnrec"
@@ -255,11 +264,19 @@ def test_retracking_a_recording_is_deterministic(tmp_path):
     path = tmp_path / "sim.dnrec"
     live = simulated_pose_source(DEFAULT_ROLES, n_frames=10, stray=3, seed=7, keep_frames=True)
     recorded = []
-    with Recorder(path, info={"rig": "bumblebee2"}) as rec:
+    with Recorder(path, info={"rig": "bumblebee2"}) as rec:  # default codec: spots
         for pf in live:
             recorded.append(pf)
             assert rec.record_pose_frame(pf, guidance={"status": "n/a"})
     assert sum(p.has_pose for pf in recorded for p in pf.poses.values()) >= 25  # a real scene
+    # spots: a few kB per 640×480 pair (raw: 614 kB), exact for the tracker's threshold
+    assert path.stat().st_size / 10 < 12_000
+    with RecordingFrameSource(path) as frames:
+        assert (
+            frames.floor
+            == DEFAULT_FLOOR
+            < Tracker(bumblebee2(), default_markers()).config.blob.threshold
+        )
 
     def retrack():
         tracker = Tracker(bumblebee2(), default_markers())
@@ -287,3 +304,60 @@ def test_retracking_a_recording_is_deterministic(tmp_path):
             np.testing.assert_allclose(
                 np.array(pf_replay.extra["points_mm"]) / 1000.0, pf.extra.points, atol=1e-15
             )
+
+
+def test_format_1_files_still_replay_and_later_versions_are_refused(tmp_path):
+    """A version-1 file (raw images, specs without a codec) reads as before."""
+    from navigation.tracking.recording import FILE_HEADER, FORMAT, _pack_record
+
+    session = _session(3, seed=8)
+    meta = {"kind": "meta", "seq": 0, "format": FORMAT, "version": 1, "frames": True, "info": {}}
+    parts = [FILE_HEADER.pack(MAGIC, 1, 0, 0), _pack_record(meta)]
+    for k, (t, frame, *_) in enumerate(session, start=1):
+        specs = [{"name": n, "dtype": "uint8", "shape": list(frame.left.shape)}
+                 for n in ("left", "right")]  # fmt: skip
+        doc = {"kind": "sample", "seq": k, "t": t, "wall": 0.0, "index": frame.index,
+               "markers": [], "guidance": None, "robot": None, "points_mm": None,
+               "dropped": 0, "blobs": specs}  # fmt: skip
+        parts.append(_pack_record(doc, [frame.left.data, frame.right.data]))
+    parts.append(_pack_record({"kind": "end", "seq": 4, "records": 3, "dropped": 0}))
+    old = tmp_path / "v1.dnrec"
+    old.write_bytes(b"".join(parts))
+    reader = RecordingReader(old, strict=True)
+    assert reader.version == 1 and reader.image_codec.name == "raw"
+    got = list(reader)
+    assert len(got) == 3 and reader.complete
+    for rec, (_, frame, *_) in zip(got, session):
+        np.testing.assert_array_equal(rec.frame.left, frame.left)
+        np.testing.assert_array_equal(rec.frame.right, frame.right)
+    with RecordingFrameSource(old) as frames:
+        assert frames.floor is None and len(list(frames)) == 3
+    future = tmp_path / "v3.dnrec"
+    future.write_bytes(FILE_HEADER.pack(MAGIC, 3, 0, 0) + b"".join(parts[1:]))
+    with pytest.raises(
+        RecordingError, match=r"format version 3; this dentnav reads versions 1 to 2"
+    ):
+        RecordingReader(future)
+
+
+def test_image_codecs_round_trip_and_refuse_bad_payloads():
+    from navigation.tracking.image_codec import ImageCodec, decode_image
+
+    rng = np.random.default_rng(9)
+    image = rng.integers(0, 31, (48, 64), dtype=np.uint8)  # dark noise ≤ 30
+    image[10:13, 20:23] = 250  # a spot
+    for name in ("spots", "zlib", "raw"):
+        spec, payload = ImageCodec(name).encode("left", image)
+        assert spec["nbytes"] == len(bytes(payload))
+        np.testing.assert_array_equal(decode_image(spec, bytes(payload)), _stored(image, name))
+    spec, payload = ImageCodec("spots", floor=30).encode("left", image)
+    assert spec["count"] == 9 and int((image > DEFAULT_FLOOR).sum()) > 9
+    assert len(bytes(payload)) < image.nbytes / 10
+    with pytest.raises(ValueError, match=r"does not hold the expected"):
+        decode_image({**spec, "count": spec["count"] + 1}, payload)
+    empty_spec, empty = ImageCodec("spots").encode("left", np.zeros((4, 4), np.uint8))
+    assert empty_spec["count"] == 0 and not decode_image(empty_spec, empty).any()
+    with pytest.raises(InputError, match=r"image codec: got png"):
+        ImageCodec("png")
+    with pytest.raises(InputError, match=r"spots floor: got 300"):
+        ImageCodec("spots", floor=300)

@@ -48,7 +48,7 @@ from planning.implant import LENGTH_RANGE as LENGTH_RANGE  # re-exported
 from planning.implant import MAX_COORD as MAX_COORD  # re-exported
 from planning.implant import PATH_HINT as PATH_HINT  # re-exported
 from planning.implant import Implant, _coords, _plan_errors
-from planning.safety import SafetyReport, SafetyStructures, check
+from planning.safety import CTBounds, SafetyReport, SafetyStructures, check
 from planning.se3 import Array
 
 MM = F.MM
@@ -147,9 +147,11 @@ class ImplantPlan:
     def T_ct_path(self, site: int | None = None) -> Array:
         return self.implant(site).T_ct_path
 
-    def check(self) -> SafetyReport:
-        """Clearances of every implant (see :func:`planning.safety.check`)."""
-        return check(self)
+    def check(self, ct: CTBounds | None = None) -> SafetyReport:
+        """Clearances of every implant, what was not checked and, with ``ct`` (a
+        :class:`planning.ct.CTVolume`), whether the implants lie inside the CT (see
+        :func:`planning.safety.check`)."""
+        return check(self, None, ct)
 
     # --- files ----------------------------------------------------------------------------
 

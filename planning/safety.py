@@ -32,11 +32,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from planning import _fields as F
-from planning.errors import GeometryError, InputError, UnsafePlanError
+from planning.errors import GeometryError, InputError, PlanError, UnsafePlanError
 from planning.se3 import Array, as_array
 
 if TYPE_CHECKING:  # pragma: no cover
-    from collections.abc import Sequence
+    from collections.abc import Mapping, Sequence
 
     from planning.implant import Implant
 
@@ -51,10 +51,15 @@ class ImplantPlan(Protocol):
     @property
     def safety(self) -> SafetyStructures: ...
 
+    @property
+    def fiducials(self) -> Mapping[str, Array]: ...
+
 
 log = logging.getLogger(__name__)
 MM = F.MM
 KINDS = ("nerve", "root", "implant")
+#: An implant entry farther than this [m] from every fiducial is not in the fiducials' CT.
+MAX_IMPLANT_TO_FIDUCIAL = 150 * MM
 
 
 # --- geometry ------------------------------------------------------------------------------
@@ -329,20 +334,52 @@ class Clearance(NamedTuple):
 
 @dataclass(frozen=True)
 class SafetyReport:
-    """Every clearance of a plan, its verdict, and warnings about what was not checked."""
+    """Every clearance of a plan, its verdict, and what could not be checked.
+
+    ``unchecked`` lists what the plan gives no structure for (no nerve canal at a
+    mandibular posterior site, no safety structures at all): the plan is then not
+    *safe* but *incomplete*.  ``placement`` lists implants that cannot be where the plan
+    puts them (outside the CT volume, or far from every fiducial): the plan is *unsafe*.
+    ``warnings`` are notes that change no verdict.
+    """
 
     clearances: tuple[Clearance, ...]
     margins: Margins
     warnings: tuple[str, ...] = ()
     overridden: bool = False
+    unchecked: tuple[str, ...] = ()
+    placement: tuple[str, ...] = ()
 
     @property
     def violations(self) -> tuple[Clearance, ...]:
         return tuple(c for c in self.clearances if not c.ok)
 
     @property
+    def complete(self) -> bool:
+        """True when every structure a clearance is needed to was in the plan."""
+        return not self.unchecked
+
+    @property
+    def verdict(self) -> str:
+        """``"unsafe"`` (a clearance below its margin or an implant out of place),
+        ``"incomplete"`` (nothing below margin, but something not checked) or ``"safe"``."""
+        if self.violations or self.placement:
+            return "unsafe"
+        return "incomplete" if self.unchecked else "safe"
+
+    @property
     def safe(self) -> bool:
-        return not self.violations
+        """True only when every clearance was checked and meets its margin."""
+        return self.verdict == "safe"
+
+    def describe(self) -> str:
+        """One line: the verdict and why."""
+        if self.verdict == "safe":
+            return "plan is safe"
+        if self.verdict == "incomplete":
+            return "plan safety INCOMPLETE (not checked): " + "; ".join(self.unchecked)
+        parts = [f"{len(self.violations)} clearance(s) below margin"] if self.violations else []
+        return "plan is UNSAFE: " + "; ".join(parts + list(self.placement))
 
     def min_clearance(self, kind: str | None = None) -> float:
         """Smallest clearance [m] (of one ``kind``), +inf when there is none."""
@@ -353,11 +390,15 @@ class SafetyReport:
         m = self.min_clearance()
         return {
             "safe": self.safe,
+            "verdict": self.verdict,
+            "complete": self.complete,
             "overridden": self.overridden,
             "margins_mm": self.margins.to_dict(),
             "min_clearance_mm": F.mm(m) if np.isfinite(m) else None,
             "violations": len(self.violations),
             "clearances": [c.to_dict() for c in self.clearances],
+            "unchecked": list(self.unchecked),
+            "placement": list(self.placement),
             "warnings": list(self.warnings),
         }
 
@@ -377,13 +418,72 @@ def _clearance(
     )
 
 
-def check(plan: ImplantPlan, margins: Margins | None = None) -> SafetyReport:
+def _placement(plan: ImplantPlan, ct: CTBounds | None) -> list[str]:
+    """Implants that cannot be where the plan puts them (see :class:`SafetyReport`)."""
+    out: list[str] = []
+    fids = np.stack([np.asarray(v, dtype=np.float64) for v in plan.fiducials.values()])
+    names = list(plan.fiducials)
+    for imp in plan.implants:
+        p, q, _ = _capsule(imp)
+        if ct is not None:
+            inside = np.asarray(ct.contains(np.stack([p, q])), dtype=bool)
+            outside = [
+                f"{name} {_mm3(point)} mm"
+                for name, point, ok in (("entry", p, inside[0]), ("drill end", q, inside[1]))
+                if not ok
+            ]
+            if outside:
+                out.append(
+                    f"implant {imp.site}: {' and '.join(outside)} "
+                    f"{'lies' if len(outside) == 1 else 'lie'} outside the CT volume"
+                    f" {_bounds_mm(ct)}"
+                )
+                continue
+        d = np.linalg.norm(fids - p, axis=1)
+        k = int(np.argmin(d))
+        if d[k] > MAX_IMPLANT_TO_FIDUCIAL:
+            out.append(
+                f"implant {imp.site}: entry {d[k] / MM:.1f} mm from the nearest fiducial "
+                f"{names[k]} (a jaw is < {MAX_IMPLANT_TO_FIDUCIAL / MM:.0f} mm across): "
+                "not in the fiducials' CT"
+            )
+    return out
+
+
+def _mm3(p: Array) -> str:
+    return "(" + ", ".join(f"{v / MM:.1f}" for v in p) + ")"
+
+
+def _bounds_mm(ct: CTBounds) -> str:
+    corners = getattr(ct, "dims", None)
+    if corners is None or not hasattr(ct, "voxel_to_ct"):
+        return ""
+    hi = np.asarray(corners, dtype=np.float64) - 1.0
+    box = np.array([[i, j, k] for i in (0, hi[0]) for j in (0, hi[1]) for k in (0, hi[2])])
+    pts = np.asarray(ct.voxel_to_ct(box))
+    lo, up = pts.min(axis=0) / MM, pts.max(axis=0) / MM
+    return "(" + ", ".join(f"{a:.1f}…{b:.1f}" for a, b in zip(lo, up)) + " mm)"
+
+
+class CTBounds(Protocol):
+    """What :func:`check` needs of a CT: whether ct points [m] lie inside it
+    (:class:`planning.ct.CTVolume` is one)."""
+
+    def contains(self, p_ct: ArrayLike) -> Any: ...
+
+
+def check(
+    plan: ImplantPlan, margins: Margins | None = None, ct: CTBounds | None = None
+) -> SafetyReport:
     """All clearances of ``plan``: each implant to each nerve canal, each obstacle and each
-    other planned implant, against ``margins`` (default: the plan's own)."""
+    other planned implant, against ``margins`` (default: the plan's own); what could not
+    be checked; and each implant's placement: inside ``ct`` (a
+    :class:`planning.ct.CTVolume`) when given, and within
+    :data:`MAX_IMPLANT_TO_FIDUCIAL` of a fiducial."""
     structures: SafetyStructures = plan.safety
     margins = margins or structures.margins
     out: list[Clearance] = []
-    warnings: list[str] = []
+    unchecked: list[str] = []
     implants = list(plan.implants)
     for i, imp in enumerate(implants):
         p, q, _ = _capsule(imp)
@@ -399,30 +499,63 @@ def check(plan: ImplantPlan, margins: Margins | None = None) -> SafetyReport:
             out.append(_clearance(imp, f"planned {other.site}", "implant", cp, r2, margins.implant))
         site = imp.fdi
         if site.is_mandibular and site.is_posterior and not structures.nerves:
-            warnings.append(
+            unchecked.append(
                 f"implant {imp.site}: mandibular posterior site but the plan has no "
                 "nerve canal; nerve clearance not checked"
             )
-    return SafetyReport(tuple(out), margins, tuple(warnings))
+    if not structures.nerves and not structures.obstacles:
+        unchecked.insert(
+            0,
+            "the plan has no safety structures (nerve canal, roots, existing implants); "
+            + (
+                "only the clearances between planned implants checked"
+                if len(implants) > 1
+                else "no clearance checked"
+            ),
+        )
+    return SafetyReport(
+        tuple(out), margins, (), unchecked=tuple(unchecked), placement=tuple(_placement(plan, ct))
+    )
 
 
 def require_safe(
-    plan: ImplantPlan, override: bool = False, margins: Margins | None = None
+    plan: ImplantPlan,
+    override: bool = False,
+    margins: Margins | None = None,
+    ct: CTBounds | None = None,
 ) -> SafetyReport:
-    """The safety report of ``plan``; raises :class:`UnsafePlanError` when a clearance is
-    below its margin, unless ``override`` is given explicitly (then the report is marked
-    ``overridden`` and a warning logged)."""
-    report = check(plan, margins)
+    """The safety report of ``plan`` (see :func:`check`).
+
+    Raises :class:`PlanError` when an implant is out of place (outside ``ct``, far from
+    every fiducial; no override accepts that) and :class:`UnsafePlanError` when a
+    clearance is below its margin or the check is incomplete, unless ``override`` is
+    given explicitly (then the report is marked ``overridden`` and a warning logged)."""
+    report = check(plan, margins, ct)
+    if report.placement:
+        raise PlanError(
+            "; ".join(report.placement),
+            field="implant placement",
+            expected="every implant inside the CT and near the fiducials",
+        )
     if report.safe:
         return report
-    worst = min(report.violations, key=lambda c: c.distance - c.margin)
     if override:
-        log.warning(
-            "unsafe plan accepted by explicit override: %d clearance(s) below margin, worst %s",
-            len(report.violations),
-            worst.describe(),
+        what = (
+            f"{len(report.violations)} clearance(s) below margin, worst "
+            + min(report.violations, key=lambda c: c.distance - c.margin).describe()
+            if report.violations
+            else "safety incomplete: " + "; ".join(report.unchecked)
         )
+        log.warning("plan accepted by explicit override: %s", what)
         return dataclasses.replace(report, overridden=True)
+    if not report.violations:
+        raise UnsafePlanError(
+            "; ".join(report.unchecked) + "; refusing the plan without an explicit override",
+            field="plan safety",
+            value="incomplete",
+            expected="every clearance checked",
+        )
+    worst = min(report.violations, key=lambda c: c.distance - c.margin)
     others = len(report.violations) - 1
     raise UnsafePlanError(
         (f"{others} more clearance(s) below margin; " if others else "")

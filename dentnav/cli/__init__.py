@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -100,6 +101,22 @@ def _build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     return parser
 
 
+def _broken_pipe() -> int:
+    """The reader of stdout went away (``dentnav ... | head -1``): exit quietly.
+
+    As the Python documentation advises (``signal``, "Note on SIGPIPE"): point stdout at
+    ``os.devnull`` so the interpreter's final flush cannot raise again, no message.
+    """
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout replaced by an object without a descriptor
+        pass
+    finally:
+        os.close(devnull)
+    return 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``dentnav`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -111,7 +128,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             (getattr(args, "_group_parser", None) or parser).print_help()
             return 2
         with sigterm_as_interrupt():  # kill / a service manager: as Ctrl-C
-            return int(run(args) or 0)
+            status = int(run(args) or 0)
+        sys.stdout.flush()  # a reader that went away (| head) shows here, not at exit
+        return status
+    except BrokenPipeError:
+        return _broken_pipe()
     except DentnavError as exc:
         print(f"dentnav: error: {exc}", file=sys.stderr)
         return 2

@@ -3,8 +3,10 @@
 Patient data comes from ``--from PATIENT.json`` (keys ``patient_id``, ``name``,
 ``birth_date``, ``sex``, ``notes``) and/or the flags, which override the file.  With
 ``--plan`` the plan is copied into the case after its safety check (an unsafe plan is
-refused unless ``--override``); ``--ct`` reads the DICOM series to record its UID and
-checks it is the one the plan refers to.  ``--json`` prints the case status (see
+refused unless ``--override``; so is a plan whose safety check is incomplete — no
+safety structures, no nerve canal at a mandibular posterior site); ``--ct`` (else the
+plan's own ``ct.path`` when found) reads the DICOM series, checks it is the one the plan
+refers to and that every implant lies inside it (no override for that).  ``--json`` prints the case status (see
 ``dentnav case status``) — never the patient identifiers.
 """
 
@@ -15,12 +17,15 @@ import json
 import sys
 from pathlib import Path
 
-from dentnav.cli._io import emit_json
+from dentnav.cli._io import emit_json, plan_ct
 from planning.case import Case
 from planning.errors import FileAccessError, FileFormatError, InputError
 from planning.patient import FIELDS, PatientInfo
 from planning.plan import CTReference, ImplantPlan
 from planning.safety import require_safe
+
+#: Most stent fiducials a case may have.
+MAX_FIDUCIALS = 12
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -71,27 +76,31 @@ def patient_from_args(args: argparse.Namespace) -> PatientInfo | None:
 
 def run(args: argparse.Namespace) -> int:
     patient = patient_from_args(args)
+    if args.n_fiducials is not None and not 3 <= args.n_fiducials <= MAX_FIDUCIALS:
+        raise InputError(
+            field="--n-fiducials", value=args.n_fiducials, expected=f"3 to {MAX_FIDUCIALS}"
+        )
     plan = ImplantPlan.load(args.plan) if args.plan else None
-    if plan is not None:
-        report = require_safe(plan, override=args.override)
-        if report.overridden:
-            print(
-                f"dentnav: warning: plan accepted by --override with {len(report.violations)} "
-                "clearance(s) below margin",
-                file=sys.stderr,
-            )
     ct = None
-    if args.ct:
+    if args.ct and plan is None:
         from planning.dicom import read_dicom_series
 
         volume = read_dicom_series(args.ct)
-        if plan is not None and plan.ct.series_uid and plan.ct.series_uid != volume.series_uid:
-            raise InputError(
-                field="--ct",
-                value=f"series {volume.series_uid}",
-                expected=f"the plan's CT series {plan.ct.series_uid}",
-            )
         ct = CTReference(volume.series_uid, str(Path(args.ct).resolve()))
+    if plan is not None:
+        volume, note = plan_ct(plan, args.plan, args.ct)
+        if volume is not None:  # --ct, or the plan's own found beside the plan file
+            ct = CTReference(volume.series_uid, str(Path(volume.source).resolve()))
+        report = require_safe(plan, override=args.override, ct=volume)
+        if note:
+            print(f"dentnav: warning: {note}", file=sys.stderr)
+        if report.overridden:
+            what = (
+                f"with {len(report.violations)} clearance(s) below margin"
+                if report.violations
+                else "with its safety incompletely checked (" + "; ".join(report.unchecked) + ")"
+            )
+            print(f"dentnav: warning: plan accepted by --override {what}", file=sys.stderr)
     case = Case.create(
         args.directory,
         patient=patient,

@@ -8,18 +8,25 @@ FRE), where the procedure resumes, the records and any warnings.
 
 ``--json`` keys: those of ``dentnav case status --json`` plus ``patient`` (object or
 null), ``plan`` (the plan file content or null), ``safety`` (``dentnav plan check``
-report or null) and ``results`` (step id → result, for steps currently done).
+report or null; ``verdict`` safe / unsafe / incomplete), ``ct_found`` (whether the CT
+folder is there; null when the case names none) and ``results`` (step id → result, for
+steps currently done).  A CT folder that is gone gives a warning on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 from typing import Any
 
 from dentnav.cli._io import emit_json
 from dentnav.cli.case_status import MARK
 from planning.case import Case
 from planning.procedure import StepState
+
+#: How the safety verdict reads in the text output.
+VERDICT = {"safe": "safe", "unsafe": "UNSAFE", "incomplete": "INCOMPLETE (not all checked)"}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -49,9 +56,31 @@ def key_figures(step: str, result: dict[str, Any]) -> str:
     return ""
 
 
+def ct_folder(case: Case) -> tuple[Path | None, bool | None]:
+    """The case's CT folder (a relative path is taken from the case directory) and whether
+    it is there and holds files; ``(None, None)`` when the case names no CT folder."""
+    if not case.ct.path:
+        return None, None
+    path = Path(case.ct.path)
+    if not path.is_absolute():
+        path = case.directory / path
+    try:
+        found = path.is_dir() and any(p.is_file() for p in path.iterdir())
+    except OSError:
+        found = False
+    return path, found
+
+
 def run(args: argparse.Namespace) -> int:
     case = Case.open(args.directory)
     report = case.plan.check() if case.plan is not None else None
+    ct_path, ct_found = ct_folder(case)
+    if ct_found is False:
+        print(
+            f"dentnav: warning: the case's CT folder {ct_path} is gone or empty: its slices "
+            "cannot be shown, nor the plan checked against it",
+            file=sys.stderr,
+        )
     results = {
         sid: case.state.results[sid]
         for sid, st in case.state.state.items()
@@ -66,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
                 "patient": patient,
                 "plan": case.plan.to_dict() if case.plan else None,
                 "safety": report.to_dict() if report else None,
+                "ct_found": ct_found,
                 "results": results,
             }
         )
@@ -83,7 +113,11 @@ def run(args: argparse.Namespace) -> int:
     elif case.patient is None:
         print("patient  not entered yet (step 2)")
     ct = case.ct
-    print(f"CT       series {ct.series_uid or '?'}" + (f"  ({ct.path})" if ct.path else ""))
+    print(
+        f"CT       series {ct.series_uid or '?'}"
+        + (f"  ({ct.path})" if ct.path else "")
+        + ("  MISSING: folder gone or empty" if ct_found is False else "")
+    )
     if case.plan is None:
         print("plan     none attached")
     else:
@@ -101,8 +135,10 @@ def run(args: argparse.Namespace) -> int:
         )
         print(
             f"         fiducials {names[0]}..{names[-1]}; safety "
-            f"{'safe' if report.safe else 'UNSAFE'}" + (f", min clearance {mins}" if mins else "")
+            f"{VERDICT[report.verdict]}" + (f", min clearance {mins}" if mins else "")
         )
+        for what in (*report.placement, *report.unchecked):
+            print(f"         {what}")
     for st in case.status():
         figures = (
             key_figures(st.spec.id, case.state.results[st.spec.id])

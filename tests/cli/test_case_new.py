@@ -113,3 +113,62 @@ def test_new_bad_from_file(tmp_path, capsys):
     bad.write_text("[1]")
     assert main(["case", "new", str(tmp_path / "c"), "--from", str(bad)]) == 2
     assert "patient: got list, expected a JSON object" in capsys.readouterr().err
+
+
+def _edited_plan(phantom, tmp_path, change):
+    doc = json.loads(phantom.plan.read_text())
+    change(doc)
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def _one_error(capsys):
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dentnav: error: ") and "Traceback" not in err
+    return lines[0]
+
+
+def test_implant_360_mm_outside_the_ct_refused_even_with_override(phantom, tmp_path, capsys):
+    def move(doc):
+        for key in ("entry_mm", "apex_mm"):
+            doc["implants"][0][key][0] += 360.0
+
+    plan = _edited_plan(phantom, tmp_path, move)
+    for extra in ([], ["--override"]):
+        argv = [
+            "case",
+            "new",
+            str(tmp_path / "c"),
+            "--plan",
+            str(plan),
+            "--ct",
+            str(phantom.ct_dir),
+        ]
+        assert main([*argv, *extra]) == 2
+        line = _one_error(capsys)
+        assert "implant placement: expected every implant inside the CT" in line
+        assert "lie outside the CT volume" in line
+        assert not (tmp_path / "c").exists()
+    assert main(["case", "new", str(tmp_path / "c"), "--plan", str(plan)]) == 2  # no CT at hand
+    assert "mm from the nearest fiducial" in _one_error(capsys)
+
+
+def test_plan_without_nerve_canal_needs_override(phantom, tmp_path, capsys):
+    plan = _edited_plan(phantom, tmp_path, lambda d: d["safety"].update(nerves=[]))
+    assert main(["case", "new", str(tmp_path / "c"), "--plan", str(plan)]) == 2
+    line = _one_error(capsys)
+    assert "plan safety: got incomplete, expected every clearance checked" in line
+    assert "no nerve canal" in line and not (tmp_path / "c").exists()
+    assert main(["case", "new", str(tmp_path / "c"), "--plan", str(plan), "--override"]) == 0
+    assert "plan accepted by --override with its safety incompletely checked" in (
+        capsys.readouterr().err
+    )
+    assert Case.open(tmp_path / "c").meta["plan"]["safety_overridden"] is True
+
+
+@pytest.mark.parametrize("value", ["2", "13", "-1"])
+def test_bad_fiducial_count(tmp_path, capsys, value):
+    assert main(["case", "new", str(tmp_path / "c"), f"--n-fiducials={value}"]) == 2
+    assert f"--n-fiducials: got {value}, expected 3 to 12" in _one_error(capsys)

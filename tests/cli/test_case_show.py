@@ -54,3 +54,23 @@ def test_show_fresh_case(tmp_path, capsys):
     assert main(["case", "show", str(tmp_path / "c")]) == 0
     out = capsys.readouterr().out
     assert "patient  not entered yet (step 2)" in out and "plan     none attached" in out
+
+
+def test_show_when_the_ct_folder_is_gone(tmp_path, capsys):
+    import shutil
+
+    from planning.phantom import PhantomSpec, write_phantom
+
+    ph = write_phantom(tmp_path / "ph", PhantomSpec(voxel=1e-3))
+    assert main(["case", "new", str(tmp_path / "c"), "--plan", str(ph.plan)]) == 0
+    capsys.readouterr()
+    assert Case.open(tmp_path / "c").ct.path == str(ph.ct_dir.resolve())
+    assert main(["case", "show", str(tmp_path / "c"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ct_found"] is True
+    shutil.rmtree(ph.ct_dir)
+    assert main(["case", "show", str(tmp_path / "c")]) == 0
+    cap = capsys.readouterr()
+    assert "MISSING: folder gone or empty" in cap.out
+    assert f"dentnav: warning: the case's CT folder {ph.ct_dir.resolve()} is gone" in cap.err
+    assert main(["case", "show", str(tmp_path / "c"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ct_found"] is False

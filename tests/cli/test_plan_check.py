@@ -51,3 +51,93 @@ def test_malformed_plan_one_line_error(plan_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert "implants[0].diameter_mm: got 50, expected 2.5–7 mm" in err
+
+
+def _edit(path, change):
+    doc = json.loads(path.read_text())
+    change(doc)
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_no_safety_section_is_incomplete_not_safe(plan_path, capsys):
+    _edit(plan_path, lambda d: d.pop("safety"))
+    assert main(["plan", "check", str(plan_path)]) == 1
+    cap = capsys.readouterr()
+    assert "plan is safe" not in cap.out
+    assert "plan safety INCOMPLETE (not checked): the plan has no safety structures" in cap.out
+    assert "dentnav: warning: plan safety not fully checked" in cap.err
+    assert main(["plan", "check", str(plan_path), "--json"]) == 1
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["safe"] is False and doc["verdict"] == "incomplete" and doc["complete"] is False
+    assert main(["plan", "check", str(plan_path), "--override"]) == 0
+    assert "incompletely checked plan accepted by --override" in capsys.readouterr().err
+
+
+def test_no_nerve_canal_is_incomplete_not_safe(plan_path, capsys):
+    _edit(plan_path, lambda d: d["safety"].update(nerves=[]))
+    assert main(["plan", "check", str(plan_path)]) == 1
+    out = capsys.readouterr().out
+    assert "plan is safe" not in out
+    assert "INCOMPLETE (not checked): implant 36: mandibular posterior site but the plan has no " \
+        "nerve canal; nerve clearance not checked" in out  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def phantom(tmp_path_factory):
+    from planning.phantom import PhantomSpec, write_phantom
+
+    return write_phantom(tmp_path_factory.mktemp("ph") / "ph", PhantomSpec(voxel=1e-3))
+
+
+def _far(path):
+    """The implant moved 360 mm to the patient's left."""
+
+    def move(doc):
+        for key in ("entry_mm", "apex_mm"):
+            doc["implants"][0][key][0] += 360.0
+
+    return _edit(path, move)
+
+
+def test_implant_outside_the_ct_is_unsafe_even_with_override(phantom, tmp_path, capsys):
+    far = phantom.directory / "far.json"  # beside the phantom's ct/
+    far.write_text(phantom.plan.read_text())
+    _far(far)
+    try:
+        plan = tmp_path / "far.json"
+        plan.write_text(phantom.plan.read_text())
+        _far(plan)
+        # beside its CT (ct.path) and with --ct: outside the CT volume
+        for argv in ([str(far)], [str(plan), "--ct", str(phantom.ct_dir)]):
+            for extra in ([], ["--override"]):
+                assert main(["plan", "check", *argv, *extra]) == 1
+                out = capsys.readouterr().out
+                assert "plan is UNSAFE: implant 36: entry (400.0, -15.0, -51.5) mm and drill end" \
+                    in out and "lie outside the CT volume (20.0…59.0," in out  # fmt: skip
+        # no CT at hand: far from every fiducial
+        assert main(["plan", "check", str(plan), "--json"]) == 1
+        cap = capsys.readouterr()
+        doc = json.loads(cap.out)
+        assert doc["verdict"] == "unsafe" and doc["ct"] is None
+        assert "mm from the nearest fiducial PLM" in doc["placement"][0]
+        assert any("not found" in w for w in doc["warnings"])
+    finally:
+        far.unlink()
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-1", "11"])
+def test_bad_margin_flags(plan_path, capsys, value):
+    assert main(["plan", "check", str(plan_path), f"--nerve-margin-mm={value}"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--nerve-margin-mm: got {value}" in err
+
+
+def test_ct_of_another_series_refused(phantom, plan_path, capsys, tmp_path):
+    from planning.phantom import PhantomSpec, write_phantom
+
+    other = write_phantom(tmp_path / "other", PhantomSpec(voxel=1e-3, seed=9))
+    plan = tmp_path / "p.json"
+    plan.write_text(phantom.plan.read_text())
+    assert main(["plan", "check", str(plan), "--ct", str(other.ct_dir)]) == 2
+    assert "--ct: got series" in capsys.readouterr().err

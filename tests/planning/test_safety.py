@@ -135,14 +135,66 @@ def test_two_planned_implants_too_close():
 
 def test_custom_margins_change_the_verdict():
     root = Obstacle("35", "root", [6 * MM, 0, 0], [6 * MM, 0, -12 * MM], 2 * MM)
-    plan = plan_with([vertical()], obstacles=[root])
-    assert check(plan).safe
+    plan = plan_with([vertical(16)], obstacles=[root])
+    assert check(plan).safe and check(plan).verdict == "safe"
     assert not check(plan, Margins(root=2.5 * MM)).safe
+    assert check(plan, Margins(root=2.5 * MM)).verdict == "unsafe"
 
 
-def test_warning_without_nerve_for_posterior_mandible():
-    assert check(plan_with([vertical(36)])).warnings
-    assert not check(plan_with([vertical(11)])).warnings
+def test_no_nerve_for_posterior_mandible_is_incomplete_not_safe():
+    root = Obstacle("35", "root", [9 * MM, 0, 0], [9 * MM, 0, -12 * MM], 2 * MM)
+    report = check(plan_with([vertical(36)], obstacles=[root]))
+    assert not report.violations and not report.safe and not report.complete
+    assert report.verdict == "incomplete"
+    assert report.unchecked == (
+        "implant 36: mandibular posterior site but the plan has no nerve canal; "
+        "nerve clearance not checked",
+    )
+    assert report.describe().startswith("plan safety INCOMPLETE (not checked): implant 36")
+    assert report.to_dict()["safe"] is False and report.to_dict()["verdict"] == "incomplete"
+    assert check(plan_with([vertical(11)], obstacles=[root])).safe
+
+
+def test_no_safety_structures_is_incomplete_not_safe():
+    report = check(plan_with([vertical(11)]))
+    assert report.verdict == "incomplete" and not report.safe
+    assert "no safety structures" in report.unchecked[0]
+    assert "no clearance checked" in report.unchecked[0]
+    with pytest.raises(
+        UnsafePlanError,
+        match=r"plan safety: got incomplete, expected every clearance checked "
+        r"\(the plan has no safety structures.*explicit override\)",
+    ):
+        require_safe(plan_with([vertical(11)]))
+    assert require_safe(plan_with([vertical(11)]), override=True).overridden
+
+
+def test_implant_far_from_the_fiducials_or_outside_the_ct():
+    from planning.ct import CTVolume
+    from planning.errors import PlanError
+
+    root = Obstacle("12", "root", [-12 * MM, 0, 0], [-12 * MM, 0, -12 * MM], 2 * MM)
+    far = plan_with([vertical(11, x=360 * MM)], obstacles=[root])
+    report = check(far)
+    assert report.verdict == "unsafe" and not report.violations
+    assert "entry 3" in report.placement[0] and "nearest fiducial" in report.placement[0]
+    with pytest.raises(
+        PlanError,
+        match=r"implant placement: expected every implant inside the CT and near the fiducials "
+        r"\(implant 11: entry",
+    ):
+        require_safe(far, override=True)  # no override for an implant out of place
+    ct = CTVolume.from_array(np.zeros((20, 20, 20)), (1 * MM,) * 3, (-9 * MM,) * 3)
+    near = plan_with([vertical(11, x=5 * MM)], obstacles=[root])
+    assert check(near).safe
+    inside = plan_with([vertical(11, length=8 * MM)], obstacles=[root])
+    assert check(inside, ct=ct).safe
+    deep = check(near, ct=ct)  # drill end 10 mm deep: below the CT (9 mm)
+    assert deep.verdict == "unsafe"
+    assert (
+        "implant 11: drill end (5.0, 0.0, -10.0) mm lies outside the CT volume"
+        in (deep.placement[0])
+    )
 
 
 def test_report_to_dict_in_mm():
@@ -173,7 +225,8 @@ def test_require_safe_refuses_and_override(caplog):
 
 
 def test_require_safe_passes_safe_plan():
-    report = require_safe(plan_with([vertical(11)]))
+    root = Obstacle("12", "root", [9 * MM, 0, 0], [9 * MM, 0, -12 * MM], 2 * MM)
+    report = require_safe(plan_with([vertical(11)], obstacles=[root]))
     assert report.safe and not report.overridden
 
 

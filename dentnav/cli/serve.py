@@ -13,7 +13,7 @@ Sources (``--source``):
 ``--duration S`` stops after S seconds of wall-clock time, whatever the source and with or
 without ``--fast``; ``--frames N`` after N frames.  SIGTERM stops it as Ctrl-C does (the
 summary is still printed).  Recorded images are stored as their spots (``--frame-codec``,
-:mod:`navigation.tracking.image_codec`): exact for the tracker at ≈ 0.24 MB per second.
+:mod:`navigation.tracking.record_codec`): exact for the tracker at ≈ 0.24 MB per second.
 
 Streams the transforms and status STRINGs of :mod:`navigation.tracking.igtl_server` (``ToolToReference``,
 ``PatientToCamera``, ``ToolStatus``...) at tracking rate, optionally records the session
@@ -40,7 +40,7 @@ from dentnav.cli._io import emit_json
 from dentnav.cli._serve_session import ServeSession, guidance_json, make_guide
 from dentnav.cli._serve_source import check_options, open_source
 from navigation.sim.scene import DEFAULT_ROLES
-from navigation.tracking.image_codec import CODECS
+from navigation.tracking.record_codec import CODECS
 
 #: Kept for callers of the former private name.
 _guide = make_guide

@@ -22,7 +22,7 @@ File format ``dentnav-recording`` version 2 (suffix ``.dnrec``; all integers lit
 - ``"meta"`` (always the first record, ``seq`` 0): ``"format": "dentnav-recording"``,
   ``"version"``, ``"created"`` (ISO 8601 UTC), ``"frames"`` (true when stereo images are
   kept), ``"images"`` (``{"codec", "floor"}``, how they are stored:
-  :mod:`navigation.tracking.image_codec`) and the caller's ``"info"`` object (rig, markers,
+  :mod:`navigation.tracking.record_codec`) and the caller's ``"info"`` object (rig, markers,
   plan... anything JSON).
 - ``"sample"`` (one per tracked frame): ``"t"`` acquisition time [s], ``"wall"`` host clock
   when recorded [s since 1970], ``"index"`` frame index, ``"markers"`` = list of
@@ -59,11 +59,8 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import dataclasses
 import datetime
-import enum
 import json
-import math
 import os
 import struct
 import threading
@@ -75,9 +72,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from navigation.markers.pose import MarkerPose, MarkerStatus
-from navigation.tracking.image_codec import ImageCodec
+from navigation.markers.pose import MarkerPose
 from navigation.tracking.pose_source import PoseFrame
+from navigation.tracking.record_codec import ImageCodec, plain_json, pose_from_json, pose_to_json
 from navigation.vision.frames import StereoFrame
 from planning.errors import FileAccessError, InputError
 
@@ -100,65 +97,6 @@ class RecordingWarning(UserWarning):
 
 
 # --- encoding ------------------------------------------------------------------------------
-
-
-def _plain(obj: Any) -> Any:
-    """A JSON-able copy of ``obj`` (dataclasses, NamedTuples, enums, numpy; NaN → null)."""
-    if obj is None or isinstance(obj, (bool, int, str)):
-        return obj
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, enum.Enum):
-        return _plain(obj.value)
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _plain(obj.item())
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if hasattr(obj, "_asdict"):
-        return _plain(obj._asdict())
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return _plain({f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)})
-    if isinstance(obj, (list, tuple, set, frozenset)):
-        return [_plain(v) for v in obj]
-    return str(obj)
-
-
-def pose_to_json(pose: MarkerPose) -> dict[str, Any]:
-    """A marker result as a ``sample`` record's ``markers`` entry (mm)."""
-    T = None
-    if pose.T_cam_marker is not None:
-        T = np.array(pose.T_cam_marker, dtype=np.float64)
-        T[:3, 3] *= 1000.0
-        T = T.tolist()
-    return {
-        "name": pose.name,
-        "status": MarkerStatus(pose.status).value,
-        "T_cam_marker": T,
-        "rms_mm": _plain(float(pose.rms) * 1000.0),
-        "leds_used": [int(i) for i in pose.leds_used],
-        "timestamp": float(pose.timestamp),
-    }
-
-
-def pose_from_json(d: Mapping[str, Any]) -> MarkerPose:
-    """Inverse of :func:`pose_to_json` (back to metres)."""
-    T = d["T_cam_marker"]
-    if T is not None:
-        T = np.array(T, dtype=np.float64)
-        if T.shape != (4, 4):
-            raise ValueError(f"marker {d['name']!r}: T_cam_marker of shape {T.shape}")
-        T[:3, 3] /= 1000.0
-    rms = d.get("rms_mm")
-    return MarkerPose(
-        name=str(d["name"]),
-        status=MarkerStatus(d["status"]),
-        T_cam_marker=T,
-        rms=float("nan") if rms is None else float(rms) / 1000.0,
-        leds_used=tuple(int(i) for i in d.get("leds_used", ())),
-        timestamp=float(d.get("timestamp", 0.0)),
-    )
 
 
 def _pack_record(doc: Mapping[str, Any], payloads: Iterable[bytes | memoryview] = ()) -> bytes:
@@ -194,7 +132,7 @@ class Recorder:
     ----------
     path: destination ``.dnrec`` file; refused when it exists unless ``overwrite``.
     frames: keep the stereo images.
-    codec: how the images are stored (:class:`navigation.tracking.image_codec.ImageCodec` or
+    codec: how the images are stored (:class:`navigation.tracking.record_codec.ImageCodec` or
         its name): ``"spots"`` (default, ≈ 2.8 kB per 640×480 pair; pixels at or below the
         floor replay as 0, exact for a tracker whose threshold is ≥ the floor), ``"zlib"``
         (every pixel, ≈ 0.27 MB a pair) or ``"raw"`` (0.6 MB a pair).
@@ -245,7 +183,7 @@ class Recorder:
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat(),
             "frames": self.frames,
             "images": self.codec.describe() if self.frames else None,
-            "info": _plain(dict(info or {})),
+            "info": plain_json(dict(info or {})),
         }
         try:
             self._fh.write(FILE_HEADER.pack(MAGIC, VERSION, 0, 0))
@@ -348,9 +286,9 @@ class Recorder:
             "wall": wall,
             "index": None if index is None else int(index),
             "markers": [pose_to_json(p) for p in poses],
-            "guidance": _plain(guidance),
-            "robot": _plain(robot),
-            "points_mm": _plain(pts),
+            "guidance": plain_json(guidance),
+            "robot": plain_json(robot),
+            "points_mm": plain_json(pts),
             "dropped": dropped,
             "blobs": blobs,
         }

@@ -23,8 +23,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from navigation.markers.pose import MarkerPose
-from navigation.tracking.image_codec import ImageCodec, codec_of, decode_image, payload_size
 from navigation.tracking.pose_source import PoseFrame, PoseSource
+from navigation.tracking.record_codec import ImageCodec, codec_of, decode_image, payload_size
 from navigation.tracking.recording import (
     FILE_HEADER,
     MAGIC,
@@ -242,7 +242,7 @@ class RecordingFrameSource(FrameSource):
 
     Images stored with the ``spots`` codec replay with every pixel at or below
     :attr:`floor` set to 0: a tracker whose blob threshold is ≥ :attr:`floor` sees exactly the
-    live images (see :mod:`navigation.tracking.image_codec`).
+    live images (see :mod:`navigation.tracking.record_codec`).
     """
 
     def __init__(self, path: str | os.PathLike[str], *, strict: bool = False) -> None:

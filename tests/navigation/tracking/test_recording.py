@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from navigation.markers.pose import MarkerPose, MarkerStatus
-from navigation.tracking.image_codec import DEFAULT_FLOOR
+from navigation.tracking.record_codec import DEFAULT_FLOOR
 from navigation.tracking.recording import MAGIC, VERSION, Recorder, RecordingWarning
 from navigation.tracking.replay import (
     RecordingFrameSource,
@@ -341,7 +341,7 @@ def test_format_1_files_still_replay_and_later_versions_are_refused(tmp_path):
 
 
 def test_image_codecs_round_trip_and_refuse_bad_payloads():
-    from navigation.tracking.image_codec import ImageCodec, decode_image
+    from navigation.tracking.record_codec import ImageCodec, decode_image
 
     rng = np.random.default_rng(9)
     image = rng.integers(0, 31, (48, 64), dtype=np.uint8)  # dark noise ≤ 30

@@ -1,12 +1,16 @@
-"""How a recording stores its camera images: the spots above a floor, zlib, or raw bytes.
+"""How a recording encodes a sample: marker results and other objects as JSON, camera images
+as their spots above a floor, zlib or raw bytes.
 
-An IR marker image is almost all dark: the tracker (``navigation.vision.blobs``) looks only at
+JSON: :func:`pose_to_json` / :func:`pose_from_json` (a :class:`MarkerPose`, translation in mm),
+:func:`plain_json` (dataclasses, NamedTuples, enums, numpy; NaN → null).
+
+Images.  An IR marker image is almost all dark: the tracker (``navigation.vision.blobs``) looks only at
 the pixels brighter than its threshold (30 gray levels by default) — every other pixel is set
 to zero before anything else happens.  The ``spots`` codec therefore keeps the pixels brighter
 than a *floor* (15 by default, half the tracker's threshold) exactly and stores them as a
 sparse list, zlib-compressed; every other pixel replays as 0.  Re-tracking such a recording with
 any blob threshold ≥ the floor sees the same thresholded image, so its output is bit-identical
-to the live run's, at about 1.3 kB per 640×480 image instead of 307 kB.  ``zlib`` keeps the
+to the live run's, at about 1.4 kB per 640×480 image instead of 307 kB.  ``zlib`` keeps the
 whole image, losslessly (≈ 2.3× smaller: the sensor noise of the dark background does not
 compress); ``raw`` is the format-1 layout, the bytes as they are.
 
@@ -19,6 +23,9 @@ is ``gaps[0] + … + gaps[k]`` and ``values`` has the image's dtype.
 
 from __future__ import annotations
 
+import dataclasses
+import enum
+import math
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -26,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from navigation.markers.pose import MarkerPose, MarkerStatus
 from planning.errors import InputError
 
 #: The codecs a recording can use for its images.
@@ -33,6 +41,71 @@ CODECS = ("spots", "zlib", "raw")
 #: Default floor of the ``spots`` codec [gray levels]: half the tracker's default threshold.
 DEFAULT_FLOOR = 15
 _GAP = np.dtype("<u4")
+
+
+# --- JSON -----------------------------------------------------------------------------------
+
+
+def plain_json(obj: Any) -> Any:
+    """A JSON-able copy of ``obj`` (dataclasses, NamedTuples, enums, numpy; NaN → null)."""
+    if obj is None or isinstance(obj, (bool, int, str)):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, enum.Enum):
+        return plain_json(obj.value)
+    if isinstance(obj, np.ndarray):
+        return plain_json(obj.tolist())
+    if isinstance(obj, np.generic):
+        return plain_json(obj.item())
+    if isinstance(obj, Mapping):
+        return {str(k): plain_json(v) for k, v in obj.items()}
+    if hasattr(obj, "_asdict"):
+        return plain_json(obj._asdict())
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return plain_json({f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)})
+    if isinstance(obj, (list, tuple, set, frozenset)):
+        return [plain_json(v) for v in obj]
+    return str(obj)
+
+
+def pose_to_json(pose: MarkerPose) -> dict[str, Any]:
+    """A marker result as a ``sample`` record's ``markers`` entry (mm)."""
+    T = None
+    if pose.T_cam_marker is not None:
+        T = np.array(pose.T_cam_marker, dtype=np.float64)
+        T[:3, 3] *= 1000.0
+        T = T.tolist()
+    return {
+        "name": pose.name,
+        "status": MarkerStatus(pose.status).value,
+        "T_cam_marker": T,
+        "rms_mm": plain_json(float(pose.rms) * 1000.0),
+        "leds_used": [int(i) for i in pose.leds_used],
+        "timestamp": float(pose.timestamp),
+    }
+
+
+def pose_from_json(d: Mapping[str, Any]) -> MarkerPose:
+    """Inverse of :func:`pose_to_json` (back to metres)."""
+    T = d["T_cam_marker"]
+    if T is not None:
+        T = np.array(T, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise ValueError(f"marker {d['name']!r}: T_cam_marker of shape {T.shape}")
+        T[:3, 3] /= 1000.0
+    rms = d.get("rms_mm")
+    return MarkerPose(
+        name=str(d["name"]),
+        status=MarkerStatus(d["status"]),
+        T_cam_marker=T,
+        rms=float("nan") if rms is None else float(rms) / 1000.0,
+        leds_used=tuple(int(i) for i in d.get("leds_used", ())),
+        timestamp=float(d.get("timestamp", 0.0)),
+    )
+
+
+# --- images ---------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -142,4 +215,14 @@ def decode_image(spec: Mapping[str, Any], payload: Any) -> np.ndarray:
     return image.reshape(shape)
 
 
-__all__ = ["CODECS", "DEFAULT_FLOOR", "ImageCodec", "codec_of", "decode_image", "payload_size"]
+__all__ = [
+    "CODECS",
+    "DEFAULT_FLOOR",
+    "ImageCodec",
+    "codec_of",
+    "decode_image",
+    "payload_size",
+    "plain_json",
+    "pose_from_json",
+    "pose_to_json",
+]

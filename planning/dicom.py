@@ -44,6 +44,10 @@ _REQUIRED = (
 )
 #: Relative tolerance on a slice gap before it counts as irregular.
 GAP_RTOL = 0.01
+#: SOP classes read as CT: CT Image Storage and Enhanced / Legacy Converted Enhanced CT.
+CT_SOP_CLASSES = frozenset(
+    {str(CTImageStorage), "1.2.840.10008.5.1.4.1.1.2.1", "1.2.840.10008.5.1.4.1.1.2.2"}
+)
 
 
 def _files(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> list[Path]:
@@ -72,14 +76,38 @@ def _read(path: Path) -> pydicom.Dataset | None:
         raise FileFormatError(f"unreadable DICOM ({exc})", path=path) from None
 
 
+def _check_ct(ds: pydicom.Dataset, path: Path) -> None:
+    """Refuse a slice that is not CT: Hounsfield units and the plan's geometry need a CT
+    (an MR or a secondary capture has intensities, not HU)."""
+    modality = str(getattr(ds, "Modality", "") or "").strip().upper()
+    if modality != "CT":
+        raise FileFormatError(
+            "not a CT series: its intensities are not Hounsfield units",
+            field="Modality",
+            value=modality or "missing",
+            expected="CT",
+            path=path,
+        )
+    sop = str(getattr(ds, "SOPClassUID", "") or "")
+    if sop and sop not in CT_SOP_CLASSES:
+        raise FileFormatError(
+            "not a CT image",
+            field="SOPClassUID",
+            value=sop,
+            expected=f"CT Image Storage ({CTImageStorage})",
+            path=path,
+        )
+
+
 def read_dicom_series(
     source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]], series_uid: str | None = None
 ) -> CTVolume:
     """Read one CT series (a directory or a list of files) into a :class:`CTVolume`.
 
-    Raises :class:`FileFormatError` naming the file for a missing tag, mixed geometry,
-    duplicate positions, missing slices or inconsistent spacing; and when the
-    directory holds several series and ``series_uid`` does not pick one.
+    Raises :class:`FileFormatError` naming the file for a slice that is not CT (its
+    ``Modality``, e.g. an MR series), a missing tag, mixed geometry, duplicate positions,
+    missing slices or inconsistent spacing; and when the directory holds several series and
+    ``series_uid`` does not pick one.
     """
     entries = []
     for path in _files(source):
@@ -98,6 +126,7 @@ def read_dicom_series(
         uid = str(ds.SeriesInstanceUID)
         if series_uid is not None and uid != series_uid:
             continue
+        _check_ct(ds, path)
         entries.append((path, ds, uid))
     if not entries:
         raise FileFormatError(

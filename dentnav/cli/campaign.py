@@ -10,7 +10,8 @@ then).  Both measure the drilled hole the same way (:mod:`planning.outcome`).
 ``depth_signed_mm_mean``, ``depth_stop_violations`` (true depth > plan + 0.1 mm), ``trials``,
 ``mode``, ``seconds`` (wall time) and, in freehand mode, ``failed`` and ``budget``.
 ``--out DIR`` also writes ``campaign_<mode>.json`` (with per-trial figures) and
-``campaign_<mode>_hist.png`` (histograms of the deviations), atomically.
+``campaign_<mode>_hist.png`` (histograms of the deviations), atomically; ``--out`` is
+checked (created, written to) before the first trial.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import inspect
 import io
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -116,6 +118,26 @@ def _histogram_png(result: dict[str, Any]) -> bytes:
     return buf.getvalue()
 
 
+def check_out_dir(out_dir: str) -> Path:
+    """Make sure ``--out`` is a directory this process can write in (created if missing).
+
+    Raises :class:`FileAccessError` naming ``--out`` when it is a file, cannot be created
+    or cannot be written, so a campaign never fails only after all its trials.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise FileAccessError(field="--out", value=str(out), expected="a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise FileAccessError(
+            f"{exc.strerror or exc}", field="--out", value=str(out), expected="a writable directory"
+        ) from None
+    return out
+
+
 def _write(out_dir: str, result: dict[str, Any]) -> list[Path]:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -142,8 +164,8 @@ def run(args: argparse.Namespace) -> int:
         "perturb_plan": not args.no_plan_perturbation,
         "centroid_noise_px": noise,
     }
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise FileAccessError(field="--out", value=args.out, expected="a directory")
+    if args.out:
+        check_out_dir(args.out)  # before the trials, not after minutes of them
     t0 = time.perf_counter()
     wrote = False
     if args.mode == "robot":

@@ -97,3 +97,38 @@ def test_robot_mode_hands_over_and_adds_mode_and_seconds(capsys, monkeypatch):
     assert calls == {"trials": 3, "seed": 7, "motion": False}
     assert res["mode"] == "robot" and res["trials"] == 3 and res["seconds"] >= 0
     assert all(k in res for k in KEYS)
+
+
+def test_unwritable_out_fails_before_any_trial(capsys, tmp_path, monkeypatch):
+    import navigation.sim.campaign as sim
+
+    def never(*args, **kwargs):
+        raise AssertionError("a trial ran before --out was checked")
+
+    monkeypatch.setattr(sim, "run_campaign", never)
+    (tmp_path / "file").write_text("x")
+    assert main(["campaign", "--trials", "50", "--out", str(tmp_path / "file" / "sub")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("dentnav: error: --out: got ")
+    assert "expected a writable directory" in err[0]
+
+
+def test_out_check_creates_and_probes(tmp_path):
+    from dentnav.cli.campaign import check_out_dir
+    from planning.errors import FileAccessError
+
+    out = check_out_dir(str(tmp_path / "a" / "b"))
+    assert out.is_dir() and not list(out.iterdir())  # the probe left nothing
+    import os
+
+    if os.geteuid() != 0:  # root writes anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+        with pytest.raises(FileAccessError, match=r"--out: got .*expected a writable directory"):
+            check_out_dir(str(ro))
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-0.1"])
+def test_bad_centroid_noise(capsys, value):
+    assert main(["campaign", "--trials", "1", f"--centroid-noise-px={value}"]) == 2
+    assert f"--centroid-noise-px: got {value}" in capsys.readouterr().err

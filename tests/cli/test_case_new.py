@@ -172,3 +172,22 @@ def test_plan_without_nerve_canal_needs_override(phantom, tmp_path, capsys):
 def test_bad_fiducial_count(tmp_path, capsys, value):
     assert main(["case", "new", str(tmp_path / "c"), f"--n-fiducials={value}"]) == 2
     assert f"--n-fiducials: got {value}, expected 3 to 12" in _one_error(capsys)
+
+
+def test_mr_series_is_not_accepted_as_ct(phantom, tmp_path, capsys):
+    import shutil
+
+    import pydicom
+
+    mr = tmp_path / "mr"
+    shutil.copytree(phantom.ct_dir, mr)
+    for p in mr.glob("*.dcm"):
+        ds = pydicom.dcmread(p)
+        ds.Modality = "MR"
+        ds.save_as(p)
+    argv = ["case", "new", str(tmp_path / "c"), "--plan", str(phantom.plan), "--ct", str(mr)]
+    assert main(argv) == 2
+    assert "Modality: got MR, expected CT" in _one_error(capsys)
+    assert main(["case", "new", str(tmp_path / "c"), "--ct", str(mr)]) == 2  # without a plan too
+    assert "not a CT series" in _one_error(capsys)
+    assert not (tmp_path / "c").exists()

@@ -201,3 +201,27 @@ def test_unreadable_paths(tmp_path, monkeypatch):
     monkeypatch.setattr(pydicom, "dcmread", boom)
     with pytest.raises(FileFormatError, match=r"CT0001\.dcm: unreadable DICOM \(bad element"):
         read_dicom_series(tmp_path)
+
+
+def test_mr_series_is_not_ct(tmp_path):
+    _, paths = series(tmp_path)
+    for p in paths:
+        _edit(p, Modality="MR")
+    with pytest.raises(
+        FileFormatError,
+        match=r"Modality: got MR, expected CT \(.*CT0001\.dcm: not a CT series: its intensities "
+        r"are not Hounsfield units\)",
+    ):
+        read_dicom_series(tmp_path)
+
+
+def test_missing_modality_and_mr_sop_class(tmp_path):
+    _, paths = series(tmp_path)
+    ds = pydicom.dcmread(paths[1])
+    del ds.Modality
+    ds.save_as(paths[1])
+    with pytest.raises(FileFormatError, match=r"Modality: got missing, expected CT.*CT0002"):
+        read_dicom_series(tmp_path)
+    _edit(paths[1], Modality="CT", SOPClassUID="1.2.840.10008.5.1.4.1.1.4")  # MR Image Storage
+    with pytest.raises(FileFormatError, match=r"SOPClassUID: got 1\.2\.840\.10008\.5\.1\.4\.1"):
+        read_dicom_series(tmp_path)

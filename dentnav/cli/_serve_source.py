@@ -104,8 +104,25 @@ def check_options(args: argparse.Namespace) -> ServeOptions:
         _warn(f"--rig is not used by --source {kind}; ignored")
     if args.no_frames and not args.record:
         _warn("--no-frames without --record; ignored")
+    _check_paths(args)
     keep = bool(args.record) and not args.no_frames
     return ServeOptions(kind, rest, roles, keep, args.duration, args.frames)
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    """``--record`` a new file in an existing directory, ``--rig`` an existing file."""
+    if args.record:
+        record = Path(args.record)
+        if record.exists():
+            raise FileAccessError(
+                field="--record", value=str(record), expected="a file that does not exist yet"
+            )
+        if not record.absolute().parent.is_dir():
+            raise FileAccessError(
+                field="--record", value=str(record), expected="a file in an existing directory"
+            )
+    if args.rig and not Path(args.rig).is_file():
+        raise FileAccessError(field="--rig", value=args.rig, expected="an existing rig YAML file")
 
 
 def _default_names() -> list[str]:
@@ -160,6 +177,14 @@ def _open(args: argparse.Namespace, opts: ServeOptions) -> OpenedSource:
 
         if args.retrack:
             check_roles(opts.roles, _default_names(), "the tracker's markers")
+            from navigation.tracking.replay import RecordingReader
+
+            if not RecordingReader(opts.rest[0]).has_frames:
+                raise InputError(
+                    field="--retrack",
+                    value=opts.rest[0],
+                    expected="a recording with its images (this one was made with --no-frames)",
+                )
             frames = RecordingFrameSource(opts.rest[0])
             return OpenedSource(_tracked(frames, opts.keep_frames, args.rig), paced, False)
         return OpenedSource(RecordingPoseSource(opts.rest[0]), paced, False)

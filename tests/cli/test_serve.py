@@ -193,6 +193,18 @@ def test_serve_bad_flags_name_the_flag_the_value_and_the_choices(tmp_path, capsy
     assert main(["serve", "--port", "0", "--source", "replay", str(rec), "--tool", "Nope"]) == 2
     err = capsys.readouterr().err
     assert "--tool: got Nope, expected one of " in err and "(the markers in the recording)" in err
+    assert main(["serve", "--port", "0", "--record", str(rec)]) == 2
+    assert "--record: got " in capsys.readouterr().err
+    assert main(["serve", "--port", "0", "--record", str(tmp_path / "no" / "x.dnrec")]) == 2
+    assert "expected a file in an existing directory" in capsys.readouterr().err
+    assert main(["serve", "--source", "video", "0", "1", "--rig", str(tmp_path / "no.yaml")]) == 2
+    assert "--rig: got " in capsys.readouterr().err
+    poses = tmp_path / "poses.dnrec"
+    assert main(["serve", "--port", "0", "--frames", "2", "--fast", "--no-frames",
+                 "--record", str(poses)]) == 0  # fmt: skip
+    capsys.readouterr()
+    assert main(["serve", "--port", "0", "--source", "replay", str(poses), "--retrack"]) == 2
+    assert "--retrack: got " in capsys.readouterr().err
     # legal but doubtful: a warning, and the run goes on
     assert main(["serve", "--port", "0", "--frames", "1", "--fast", "--retrack"]) == 0
     assert "warning: --retrack is used only with --source replay" in capsys.readouterr().err
@@ -246,3 +258,15 @@ def test_sigterm_prints_the_summary_as_ctrl_c_does(sig):
     assert "dentnav serve: interrupted" in err and "Traceback" not in err
     summary = json.loads(out)
     assert summary["frames"] >= 1 and summary["status_counts"]["T"]
+
+
+def test_sigterm_as_interrupt_raises_keyboard_interrupt_and_restores_the_handler():
+    import os
+
+    from dentnav.cli._signals import sigterm_as_interrupt
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt), sigterm_as_interrupt():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # interrupted long before
+    assert signal.getsignal(signal.SIGTERM) is before

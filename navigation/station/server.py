@@ -1,0 +1,368 @@
+"""The navigation station's server: the tracking loop and an aiohttp WebSocket broadcaster.
+
+:class:`StationServer` runs two threads:
+
+* the **tracking loop** reads :class:`~navigation.tracking.pose_source.PoseFrame` objects
+  from a source (the tracker on camera images, a replay...; anything with ``read()`` and
+  ``close()``), paces them by their timestamps when asked, turns each into a ``frame``
+  message through :class:`~navigation.station.state.StationState` and hands the JSON text
+  to the event loop;
+* the **event loop** (aiohttp) serves the page (``/``, ``/static/...``) and the WebSocket
+  (``/ws``).  Each client gets the ``hello`` message (the heavy static scene) once on
+  connect, then frames.  Flow control is by acknowledgement: the client answers each frame
+  with ``{"type": "ack", "seq": n}`` and the server keeps at most :data:`WINDOW` frames
+  unacknowledged per client, so no frame waits in a socket buffer.  Every client has a
+  single pending slot: a frame that arrives while the client may not receive *replaces* the
+  pending one (counted as dropped), so a slow client gets the newest frame and the server
+  never queues without bound.
+
+Security: :func:`check_bind` refuses a non-loopback address without a token; with a token,
+``/`` and ``/ws`` require ``?token=...`` (compared in constant time).  The access log is off
+(a token in a URL must not land in a log) and nothing about the patient is logged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import hmac
+import ipaddress
+import json
+import logging
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from aiohttp import WSMsgType, web
+
+from navigation.station.schema import frame_message, hello_message
+from navigation.station.state import StationState
+from navigation.tracking.pose_source import PoseFrame
+from planning.errors import DentnavError, InputError
+
+log = logging.getLogger("dentnav.station")
+STATIC = Path(__file__).resolve().parent / "static"
+#: Frames kept for :meth:`StationServer.recent` (tests, diagnostics).
+RECENT = 2048
+MIN_TOKEN = 16
+#: Frames a client may have unacknowledged.
+WINDOW = 2
+
+
+class FrameFeed(Protocol):
+    """What the tracking loop reads: ``read()`` → a pose frame or ``None`` at the end."""
+
+    def read(self) -> PoseFrame | None: ...
+
+    def close(self) -> None: ...
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is a loopback address (``localhost``, 127.0.0.0/8, ``::1``)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_bind(host: str, token: str | None) -> None:
+    """Refuse to serve on a non-loopback ``host`` without a ``token`` of at least
+    :data:`MIN_TOKEN` characters (:class:`~planning.errors.InputError`)."""
+    if token is not None and len(token) < MIN_TOKEN:
+        raise InputError(field="--token", value="(hidden)", expected=f"≥ {MIN_TOKEN} characters")
+    if not is_loopback(host) and token is None:
+        raise InputError(
+            field="--host", value=host, expected="a loopback address, or --token with any other"
+        )
+
+
+@dataclass
+class ServerStats:
+    """Counters: frames tracked, clients accepted, frames sent / dropped (all clients)."""
+
+    frames: int = 0
+    clients_accepted: int = 0
+    sent: int = 0
+    dropped: int = 0
+
+
+class _Client:
+    def __init__(self, ws: web.WebSocketResponse) -> None:
+        self.ws = ws
+        self.pending: str | None = None
+        self.event = asyncio.Event()
+        self.in_flight = 0
+        self.acked = asyncio.Event()
+
+
+class StationServer:
+    """The station (module docstring).
+
+    Args:
+        state: the per-frame logic (roles, guide, banner).
+        source: the frame feed; closed when the loop ends.
+        scene: the static scene (:meth:`StationScene.message_body`) or ``None``.
+        host, port: where to listen (port 0: any free port, see :attr:`address`).
+        token: required on ``/`` and ``/ws`` when given.
+        paced: sleep so frames are emitted at their timestamps' pace (sim, replay).
+        duration: stop the loop after this many seconds of wall-clock time.
+        step: the procedure step shown when a frame's ``extra`` has none.
+        source_name: shown on the page (``sim``, ``replay``...).
+    """
+
+    def __init__(
+        self,
+        state: StationState,
+        source: FrameFeed,
+        scene: Mapping[str, Any] | None = None,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        token: str | None = None,
+        paced: bool = True,
+        duration: float | None = None,
+        step: str | None = None,
+        source_name: str = "",
+        mode: str = "freehand",
+    ) -> None:
+        check_bind(host, token)
+        if not (isinstance(port, int) and 0 <= port <= 65535):
+            raise InputError(field="--port", value=port, expected="an integer 0–65535")
+        self.state, self.source = state, source
+        self.host, self.port, self.token = host, port, token
+        self.paced, self.duration, self.step = paced, duration, step
+        self._hello = json.dumps(
+            hello_message(
+                scene,
+                state.roles,
+                state.banner_config,
+                mode=mode,
+                source=source_name,
+                max_age=state.max_age,
+            )
+        )
+        self.stats = ServerStats()
+        self.error: BaseException | None = None
+        self.address: tuple[str, int] = (host, port)
+        self._recent: collections.deque[dict[str, Any]] = collections.deque(maxlen=RECENT)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._done = threading.Event()
+        self._clients: set[_Client] = set()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._runner: web.AppRunner | None = None
+        self._threads: list[threading.Thread] = []
+
+    # --- lifecycle ------------------------------------------------------------------------
+
+    def start(self, timeout: float = 30.0) -> tuple[str, int]:
+        """Bind and start both threads; returns the bound ``(host, port)``."""
+        ready = threading.Event()
+        srv = threading.Thread(target=self._serve, args=(ready,), name="station-http", daemon=True)
+        srv.start()
+        if not ready.wait(timeout) or self.error is not None:
+            err = self.error
+            self.close()
+            self.source.close()
+            if isinstance(err, OSError | DentnavError):
+                raise err
+            raise InputError(field="server", value=repr(err), expected="a server that starts")
+        trk = threading.Thread(target=self._track, name="station-tracking", daemon=True)
+        trk.start()
+        self._threads = [srv, trk]
+        return self.address
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the tracking loop has ended (source exhausted, duration, stop)."""
+        return self._done.wait(timeout)
+
+    def close(self) -> None:
+        """Stop the loop and the server, close the source (idempotent)."""
+        self._stop.set()
+        loop = self._loop
+        if loop is not None and loop.is_running():
+            loop.call_soon_threadsafe(loop.stop)
+        for th in self._threads:
+            if th is not threading.current_thread():
+                th.join(timeout=10.0)
+        self._threads = []
+
+    @property
+    def clients(self) -> int:
+        """Clients connected now."""
+        return len(self._clients)
+
+    def recent(self, seq: int) -> dict[str, Any] | None:
+        """The ``frame`` message with sequence number ``seq`` if still kept."""
+        with self._lock:
+            for m in reversed(self._recent):
+                if m["seq"] == seq:
+                    return m
+        return None
+
+    def latest(self) -> dict[str, Any] | None:
+        """The newest ``frame`` message."""
+        with self._lock:
+            return self._recent[-1] if self._recent else None
+
+    def drop_clients(self, timeout: float = 10.0) -> None:
+        """Close every client's WebSocket from the server side (they may reconnect)."""
+        if self._loop is None:
+            return
+        fut = asyncio.run_coroutine_threadsafe(self._close_all(), self._loop)
+        fut.result(timeout)
+
+    # --- tracking thread --------------------------------------------------------------------
+
+    def _track(self) -> None:
+        t_start = time.monotonic()
+        t0 = None
+        try:
+            while not self._stop.is_set():
+                if self.duration is not None and time.monotonic() - t_start >= self.duration:
+                    break
+                pf = self.source.read()
+                if pf is None:
+                    break
+                t0 = pf.timestamp if t0 is None else t0
+                if self.paced:
+                    delay = (pf.timestamp - t0) - (time.monotonic() - t_start)
+                    if delay > 0 and self._stop.wait(delay):
+                        break
+                extra = pf.extra if isinstance(pf.extra, Mapping) else {}
+                fs = self.state.process(pf, step=extra.get("step", self.step))
+                msg = frame_message(fs, time.time() * 1000.0)
+                text = json.dumps(msg)
+                with self._lock:
+                    self._recent.append(msg)
+                self.stats.frames += 1
+                loop = self._loop
+                if loop is not None and loop.is_running():
+                    loop.call_soon_threadsafe(self._publish, text)
+        except Exception as exc:  # reported by the CLI; the server keeps serving the last frame
+            self.error = exc
+            log.error("tracking loop stopped: %s", exc)
+        finally:
+            try:
+                self.source.close()
+            finally:
+                self._done.set()
+
+    # --- event-loop thread ------------------------------------------------------------------
+
+    def _serve(self, ready: threading.Event) -> None:
+        loop = asyncio.new_event_loop()
+        asyncio.set_event_loop(loop)
+        try:
+            loop.run_until_complete(self._start_site())
+        except BaseException as exc:
+            self.error = exc
+            ready.set()
+            loop.close()
+            return
+        self._loop = loop
+        ready.set()
+        try:
+            loop.run_forever()
+        finally:
+            loop.run_until_complete(self._shutdown())
+            loop.close()
+
+    async def _start_site(self) -> None:
+        app = web.Application()
+        app.router.add_get("/", self._index)
+        app.router.add_get("/ws", self._ws)
+        app.router.add_static("/static/", STATIC, show_index=False)
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        await self._runner.setup()
+        site = web.TCPSite(self._runner, self.host, self.port)
+        await site.start()
+        sockets = getattr(site._server, "sockets", None) or []
+        if sockets:
+            self.address = tuple(sockets[0].getsockname()[:2])  # type: ignore[assignment]
+
+    async def _shutdown(self) -> None:
+        await self._close_all()
+        if self._runner is not None:
+            await self._runner.cleanup()
+
+    async def _close_all(self) -> None:
+        for c in list(self._clients):
+            await c.ws.close()
+
+    def _authorised(self, request: web.Request) -> bool:
+        if self.token is None:
+            return True
+        given = request.query.get("token", "")
+        return hmac.compare_digest(given.encode(), self.token.encode())
+
+    async def _index(self, request: web.Request) -> web.StreamResponse:
+        if not self._authorised(request):
+            raise web.HTTPForbidden(text="token required")
+        return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
+
+    async def _ws(self, request: web.Request) -> web.StreamResponse:
+        if not self._authorised(request):
+            raise web.HTTPForbidden(text="token required")
+        ws = web.WebSocketResponse(heartbeat=10.0)
+        await ws.prepare(request)
+        client = _Client(ws)
+        self.stats.clients_accepted += 1
+        await ws.send_str(self._hello)
+        self._clients.add(client)
+        log.info("client connected (%d now)", len(self._clients))
+        sender = asyncio.ensure_future(self._sender(client))
+        try:
+            async for msg in ws:
+                if msg.type == WSMsgType.ERROR:
+                    break
+                if msg.type == WSMsgType.TEXT and _is_ack(msg.data):
+                    client.in_flight = max(0, client.in_flight - 1)
+                    client.acked.set()
+        finally:
+            self._clients.discard(client)
+            sender.cancel()
+            log.info("client left (%d now)", len(self._clients))
+        return ws
+
+    def _publish(self, text: str) -> None:
+        for c in self._clients:
+            if c.pending is not None:
+                self.stats.dropped += 1
+            c.pending = text
+            c.event.set()
+
+    async def _sender(self, client: _Client) -> None:
+        try:
+            while not client.ws.closed:
+                await client.event.wait()
+                while client.in_flight >= WINDOW and not client.ws.closed:
+                    client.acked.clear()
+                    await client.acked.wait()
+                client.event.clear()
+                text, client.pending = client.pending, None
+                if text is not None and not client.ws.closed:
+                    client.in_flight += 1
+                    await client.ws.send_str(text)
+                    self.stats.sent += 1
+        except (ConnectionError, RuntimeError):
+            pass  # the client went away; its handler cleans up
+
+
+def _is_ack(data: str) -> bool:
+    """Whether a client's text message is a frame acknowledgement."""
+    if len(data) > 200:
+        return False
+    try:
+        msg = json.loads(data)
+    except ValueError:
+        return False
+    return isinstance(msg, dict) and msg.get("type") == "ack"
+
+
+__all__ = ["FrameFeed", "ServerStats", "StationServer", "check_bind", "is_loopback"]

@@ -1,0 +1,226 @@
+// dentnav navigation station: WebSocket client, figures as DOM text, bullseye and depth gauge (SVG).
+// The 3-D/ortho views live in views.js (WebGL2, three.js), loaded on its own so that the
+// figures keep working if WebGL is unavailable.  Messages: navigation/station/schema.py.
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+const NS = "http://www.w3.org/2000/svg";
+const COLOURS = { on_track: "#3ddc84", off_track: "#ffb020", tracking_lost: "#9e9e9e",
+  past: "#ff4d4d", near: "#ffb020", target: "#3ddc84", approach: "#4fc3f7" };
+
+const station = { hello: null, frame: null, frames: 0, reconnects: 0, views: null,
+  times: [], connected: false };
+window.dentnavStation = station;
+
+function fmt(v, digits = 1) {
+  return v === null || v === undefined ? "—" : Number(v).toFixed(digits);
+}
+
+function el(name, attrs, parent, text) {
+  const e = document.createElementNS(NS, name);
+  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
+  if (text !== undefined) e.textContent = text;
+  if (parent) parent.appendChild(e);
+  return e;
+}
+
+// --- bullseye -------------------------------------------------------------------------------
+const BULL_MM = 3.0, BULL_PX = 95;
+const bull = { tip: null, line: null, tipText: null };
+
+function buildBullseye(plan) {
+  const svg = $("bullseye");
+  svg.textContent = "";
+  const s = BULL_PX / BULL_MM;
+  for (const r of [0.5, 1, 2, 3]) {
+    el("circle", { cx: 0, cy: 0, r: r * s, fill: "none", stroke: r === 0.5 ? "#3ddc84" : "#666",
+      "stroke-width": r === 0.5 ? 2 : 1 }, svg);
+    el("text", { x: r * s * 0.707 + 2, y: -r * s * 0.707 - 2 }, svg, `${r}`);
+  }
+  el("line", { x1: -BULL_PX, y1: 0, x2: BULL_PX, y2: 0, stroke: "#444" }, svg);
+  el("line", { x1: 0, y1: -BULL_PX, x2: 0, y2: BULL_PX, stroke: "#444" }, svg);
+  if (plan) {
+    el("text", { x: BULL_PX + 2, y: 4, class: "orient" }, svg, plan.path_x_letter);
+    el("text", { x: -BULL_PX - 10, y: 4, class: "orient" }, svg, plan.path_mx_letter);
+    el("text", { x: -4, y: -BULL_PX - 3, class: "orient" }, svg, plan.path_y_letter);
+    el("text", { x: -4, y: BULL_PX + 11, class: "orient" }, svg, plan.path_my_letter);
+  }
+  el("text", { x: -105, y: 105 }, svg, "mm");
+  bull.line = el("circle", { r: 6, fill: "none", stroke: "#4fc3f7", "stroke-width": 2,
+    visibility: "hidden" }, svg);
+  bull.tip = el("circle", { r: 5, fill: "#3ddc84", stroke: "#000", visibility: "hidden" }, svg);
+}
+
+function place(dot, xy, colour) {
+  if (!xy) { dot.setAttribute("visibility", "hidden"); return; }
+  const s = BULL_PX / BULL_MM;
+  const r = Math.hypot(xy[0], xy[1]);
+  const k = r * s > BULL_PX ? BULL_PX / (r * s) : 1; // beyond the rings: on the edge
+  dot.setAttribute("cx", xy[0] * s * k);
+  dot.setAttribute("cy", -xy[1] * s * k);
+  dot.setAttribute("visibility", "visible");
+  if (colour) dot.setAttribute("fill", colour);
+}
+
+// --- depth gauge ----------------------------------------------------------------------------
+const GAUGE = { top: 20, bottom: 310, x: 60, w: 24, dmin: -40, dmax: 14 };
+const gauge = { tip: null, label: null, over: null };
+
+function gy(d) {
+  return GAUGE.top + (d - GAUGE.dmin) / (GAUGE.dmax - GAUGE.dmin) * (GAUGE.bottom - GAUGE.top);
+}
+
+function buildGauge(hello) {
+  const svg = $("gauge");
+  svg.textContent = "";
+  const D = hello.scene ? hello.scene.plan.planned_depth_mm : 10;
+  const zone = hello.thresholds.target_zone_mm, near = hello.thresholds.near_mm;
+  GAUGE.dmax = Math.ceil(D + 4);
+  const band = (a, b, colour, title) => {
+    const r = el("rect", { x: GAUGE.x, y: gy(a), width: GAUGE.w, height: Math.max(1, gy(b) - gy(a)),
+      fill: colour, opacity: 0.8 }, svg);
+    el("title", {}, r, title);
+  };
+  band(GAUGE.dmin, D - near, "#234", "approach");
+  band(D - near, D - zone, COLOURS.near, "near the stop");
+  band(D - zone, D, COLOURS.target, "target zone");
+  band(D, GAUGE.dmax, COLOURS.past, "past the planned depth");
+  for (let d = Math.ceil(GAUGE.dmin / 5) * 5; d <= GAUGE.dmax; d += 5) {
+    el("line", { x1: GAUGE.x - 5, y1: gy(d), x2: GAUGE.x, y2: gy(d), stroke: "#aaa" }, svg);
+    el("text", { x: GAUGE.x - 8, y: gy(d) + 4, "text-anchor": "end" }, svg, `${d}`);
+  }
+  el("line", { x1: GAUGE.x - 8, y1: gy(0), x2: GAUGE.x + GAUGE.w + 8, y2: gy(0), stroke: "#fff",
+    "stroke-width": 2 }, svg);
+  el("text", { x: GAUGE.x + GAUGE.w + 10, y: gy(0) + 4 }, svg, "entry");
+  el("line", { x1: GAUGE.x - 8, y1: gy(D), x2: GAUGE.x + GAUGE.w + 8, y2: gy(D), stroke: "#fff",
+    "stroke-width": 2 }, svg);
+  el("text", { x: GAUGE.x + GAUGE.w + 10, y: gy(D) + 4 }, svg, `stop ${D.toFixed(1)}`);
+  el("text", { x: 2, y: 12 }, svg, "depth [mm], + into bone");
+  gauge.tip = el("polygon", { points: "0,0 -12,-7 -12,7", fill: "#fff", stroke: "#000",
+    visibility: "hidden" }, svg);
+  gauge.over = el("text", { x: GAUGE.x + GAUGE.w + 10, y: GAUGE.top - 6, visibility: "hidden" },
+    svg, "");
+  gauge.label = el("text", { x: 2, y: 325 }, svg, "depth —");
+}
+
+function updateGauge(g, zone) {
+  if (!gauge.tip) return;
+  const d = g.depth_mm;
+  if (d === null || d === undefined) {
+    gauge.tip.setAttribute("visibility", "hidden");
+    gauge.over.setAttribute("visibility", "hidden");
+    gauge.label.textContent = "depth —";
+    return;
+  }
+  const clamped = Math.min(GAUGE.dmax, Math.max(GAUGE.dmin, d));
+  gauge.tip.setAttribute("transform", `translate(${GAUGE.x - 1},${gy(clamped)})`);
+  gauge.tip.setAttribute("fill", g.valid ? (COLOURS[zone] || "#fff") : COLOURS.tracking_lost);
+  gauge.tip.setAttribute("visibility", "visible");
+  if (d !== clamped) { // out of the scale: say so, never pin silently
+    gauge.over.textContent = d < GAUGE.dmin ? `↑ ${d.toFixed(1)}` : `↓ ${d.toFixed(1)}`;
+    gauge.over.setAttribute("y", d < GAUGE.dmin ? GAUGE.top - 6 : GAUGE.bottom + 12);
+    gauge.over.setAttribute("visibility", "visible");
+  } else {
+    gauge.over.setAttribute("visibility", "hidden");
+  }
+  gauge.label.textContent = `depth ${d.toFixed(1)} · remaining ${fmt(g.remaining_mm)}`;
+}
+
+// --- markers --------------------------------------------------------------------------------
+function updateMarkers(markers) {
+  const body = document.querySelector("#markers tbody");
+  for (const m of markers) {
+    let row = body.querySelector(`tr[data-role="${m.role}"]`);
+    if (!row) {
+      row = document.createElement("tr");
+      row.dataset.role = m.role;
+      row.innerHTML = '<td class="name"></td><td class="status"></td><td class="age"></td><td class="stale"></td>';
+      body.appendChild(row);
+    }
+    row.querySelector(".name").textContent = `${m.role} (${m.name})`;
+    row.querySelector(".status").textContent = m.status;
+    row.querySelector(".age").textContent = m.age_ms === null ? "never" : `${Math.round(m.age_ms)} ms`;
+    row.querySelector(".stale").textContent = m.stale ? "STALE" : "";
+    row.classList.toggle("stale", m.stale);
+  }
+}
+
+// --- messages -------------------------------------------------------------------------------
+function onHello(msg) {
+  station.hello = msg;
+  buildBullseye(msg.scene ? msg.scene.plan : null);
+  buildGauge(msg);
+  if (station.views) station.views.setScene(msg);
+}
+
+function onFrame(msg) {
+  station.frame = msg;
+  station.frames += 1;
+  const now = performance.now();
+  station.times.push(now);
+  while (station.times.length && now - station.times[0] > 1000) station.times.shift();
+  const g = msg.guidance;
+  $("lateral").textContent = fmt(g.lateral_mm);
+  $("angle").textContent = fmt(g.angle_deg);
+  $("depth").textContent = fmt(g.depth_mm);
+  $("remaining").textContent = fmt(g.remaining_mm);
+  $("gstatus").textContent = g.status;
+  $("gage").textContent = fmt(g.age_ms, 0);
+  $("zone").textContent = msg.zone || "—";
+  const b = $("banner");
+  b.textContent = msg.banner.text;
+  b.className = `banner ${msg.banner.state}`;
+  $("step").textContent = msg.step || "—";
+  $("seq").textContent = String(msg.seq);
+  $("loop-hz").textContent = fmt(msg.loop_hz);
+  $("fps").textContent = String(Math.max(0, station.times.length - 1));
+  updateMarkers(msg.markers);
+  place(bull.tip, g.tip_path_mm ? g.tip_path_mm.slice(0, 2) : null,
+    g.valid ? COLOURS[msg.banner.state] : COLOURS.tracking_lost);
+  place(bull.line, g.apex_xy_mm);
+  updateGauge(g, msg.zone);
+  if (station.views) station.views.setFrame(msg);
+}
+
+function connect() {
+  const token = new URLSearchParams(location.search).get("token");
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  const url = `${proto}//${location.host}/ws` + (token ? `?token=${encodeURIComponent(token)}` : "");
+  const ws = new WebSocket(url);
+  ws.onopen = () => { station.connected = true; $("conn").textContent = "live"; };
+  ws.onmessage = (ev) => {
+    const msg = JSON.parse(ev.data);
+    if (msg.type === "hello") onHello(msg);
+    else if (msg.type === "frame") {
+      onFrame(msg);
+      ws.send(JSON.stringify({ type: "ack", seq: msg.seq })); // flow control: next frame please
+    }
+  };
+  ws.onclose = () => {
+    station.connected = false;
+    station.reconnects += 1;
+    $("reconnects").textContent = String(station.reconnects);
+    $("conn").textContent = "reconnecting";
+    const b = $("banner");
+    b.textContent = "NO LINK";
+    b.className = "banner tracking_lost";
+    const delay = Math.min(2000, 250 * 2 ** Math.min(3, station.reconnects - 1));
+    setTimeout(connect, delay);
+  };
+  ws.onerror = () => { /* onclose follows */ };
+}
+
+async function startViews() {
+  try {
+    const mod = await import("/static/views.js");
+    station.views = mod.createViews($("views"), {
+      top: $("ov-top"), front: $("ov-front"), lateral: $("ov-lateral"), "3d": $("ov-3d") });
+    $("webgl").textContent = `WebGL2: ok (three.js r${mod.REVISION})`;
+    if (station.hello) station.views.setScene(station.hello);
+  } catch (err) {
+    $("webgl").textContent = `WebGL2: unavailable (${err && err.message ? err.message : err})`;
+  }
+}
+
+connect();
+startViews();

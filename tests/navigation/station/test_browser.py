@@ -1,0 +1,230 @@
+"""The station in a real browser: headless Chromium (Debian ``chromium`` + ``chromium-driver``)
+driven by selenium, WebGL2 through SwiftShader, against a live server with the simulated
+freehand source.  Assertions are on DOM text, compared with the server's own messages;
+nothing about speed.  Without Chromium the tests skip, except under ``CI=true`` where they
+fail (``.ci/run`` installs it).  Screenshots go to ``$DENTNAV_ARTIFACTS`` (default: pytest's
+temporary directory)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+WAIT = 120.0  # generous: two shared cores, SwiftShader
+FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+         "--window-size=1400,900", "--disable-dev-shm-usage")  # fmt: skip
+READ = """
+const t = (id) => document.getElementById(id).textContent;
+const rows = [...document.querySelectorAll('#markers tbody tr')].map((r) => ({
+  role: r.dataset.role, status: r.querySelector('.status').textContent,
+  stale: r.querySelector('.stale').textContent }));
+return {seq: t('seq'), lateral: t('lateral'), angle: t('angle'), depth: t('depth'),
+        remaining: t('remaining'), banner: t('banner'), step: t('step'), conn: t('conn'),
+        webgl: t('webgl'), reconnects: t('reconnects'), zone: t('zone'), markers: rows};
+"""
+
+
+def _browser_paths() -> tuple[str, str] | None:
+    chrome = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver = shutil.which("chromedriver")
+    return (chrome, driver) if chrome and driver else None
+
+
+def _require_browser() -> tuple[str, str]:
+    paths = _browser_paths()
+    missing = paths is None
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        missing = True
+    if missing:
+        msg = "chromium, chromium-driver and selenium are needed for the browser tests"
+        if os.environ.get("CI") == "true":
+            pytest.fail(msg + " (CI=true: install them, see .ci/run)")
+        pytest.skip(msg)
+    assert paths is not None
+    return paths
+
+
+@pytest.fixture(scope="module")
+def browser_paths() -> tuple[str, str]:
+    return _require_browser()
+
+
+def _driver(paths: tuple[str, str]):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = paths[0]
+    for flag in FLAGS:
+        opts.add_argument(flag)
+    d = webdriver.Chrome(service=Service(paths[1]), options=opts)
+    d.set_page_load_timeout(WAIT)
+    d.set_script_timeout(WAIT)
+    return d
+
+
+def _server(occlusions=()):
+    from dentnav.cli import navigate
+
+    ns = argparse.Namespace(
+        source=["sim"], case=None, mode="freehand", host="127.0.0.1", port=0, token=None,
+        duration=None, rate=48.0, stray=0, seed=0, json=False,
+    )  # fmt: skip
+    srv = navigate.build(ns, occlusions=occlusions)
+    srv.start()
+    return srv
+
+
+@pytest.fixture(scope="module")
+def station(browser_paths):
+    srv = _server()
+    yield srv
+    srv.close()
+
+
+@pytest.fixture(scope="module")
+def page(station, browser_paths):
+    d = _driver(browser_paths)
+    host, port = station.address
+    d.get(f"http://{host}:{port}/")
+    yield d
+    d.quit()
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory) -> Path:
+    env = os.environ.get("DENTNAV_ARTIFACTS")
+    p = Path(env) if env else tmp_path_factory.mktemp("station-screenshots")
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _read(d) -> dict:
+    return d.execute_script(READ)
+
+
+def _wait(d, cond, what: str, timeout: float = WAIT) -> dict:
+    t_end = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < t_end:
+        last = _read(d)
+        if cond(last):
+            return last
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}; page shows {last}")
+
+
+def _seq(s: dict) -> int:
+    return int(s["seq"]) if s["seq"].isdigit() else -1
+
+
+def _close(text: str, value: float | None) -> bool:
+    if value is None:
+        return text == "—"
+    return abs(float(text) - value) <= 0.05 + 1e-6
+
+
+def test_figures_appear_and_match_the_server(page, station, artifacts):
+    first = _wait(page, lambda s: _seq(s) >= 0 and s["lateral"] != "—", "the first figures")
+    later = _wait(page, lambda s: _seq(s) > _seq(first) + 20, "updates")
+    assert later["conn"] == "live"
+    checked = 0
+    for _ in range(5):
+        s = _read(page)
+        msg = station.recent(_seq(s))
+        assert msg is not None, f"frame {s['seq']} not kept by the server"
+        g = msg["guidance"]
+        for key, name in (("lateral", "lateral_mm"), ("angle", "angle_deg"),
+                          ("depth", "depth_mm"), ("remaining", "remaining_mm")):  # fmt: skip
+            assert _close(s[key], g[name]), (key, s[key], g[name])
+        assert s["banner"] == msg["banner"]["text"]
+        assert s["step"] == msg["step"] and "navigation" in s["step"]
+        assert s["zone"] == (msg["zone"] or "—")
+        shown = {m["role"]: m["status"] for m in s["markers"]}
+        assert shown == {m["role"]: m["status"] for m in msg["markers"]}
+        checked += 1
+        time.sleep(0.3)
+    assert checked == 5
+    page.save_screenshot(str(artifacts / "station.png"))
+
+
+def test_marker_status_is_shown(page):
+    s = _wait(page, lambda s: len(s["markers"]) == 2, "two marker rows")
+    assert {m["role"] for m in s["markers"]} == {"tool", "patient"}
+    assert all(m["status"] in {"ok", "partial", "missing", "ambiguous", "monocular"}
+               for m in s["markers"])  # fmt: skip
+
+
+def test_webgl2_context_and_a_drawn_canvas(page):
+    s = _wait(page, lambda s: s["webgl"] != "WebGL2: starting", "the views to start")
+    assert s["webgl"].startswith("WebGL2: ok"), s["webgl"]
+    assert page.execute_script(
+        "return window.dentnavStation.views.gl instanceof WebGL2RenderingContext"
+    )
+    t_end = time.monotonic() + WAIT
+    lit = 0
+    while time.monotonic() < t_end:
+        lit = page.execute_script("""
+            const src = document.getElementById('views');
+            const c = document.createElement('canvas'); c.width = src.width; c.height = src.height;
+            const x = c.getContext('2d'); x.drawImage(src, 0, 0);
+            const d = x.getImageData(0, 0, c.width, c.height).data;
+            let n = 0; for (let i = 0; i < d.length; i += 4) if (d[i] + d[i+1] + d[i+2] > 60) n++;
+            return n;""")
+        if lit > 5000:
+            break
+        time.sleep(0.5)
+    assert lit > 5000, f"only {lit} lit pixels on the views canvas"
+
+
+def test_two_clients_at_once(page, station, browser_paths):
+    second = _driver(browser_paths)
+    try:
+        host, port = station.address
+        second.get(f"http://{host}:{port}/")
+        a = _wait(second, lambda s: _seq(s) >= 0, "the second client's first frame")
+        _wait(second, lambda s: _seq(s) > _seq(a) + 10, "the second client's updates")
+        b = _read(page)
+        _wait(page, lambda s: _seq(s) > _seq(b) + 10, "the first client still updating")
+        assert station.clients >= 2
+    finally:
+        second.quit()
+
+
+def test_reconnects_after_a_server_side_drop(page, station):
+    before = _wait(page, lambda s: s["conn"] == "live" and _seq(s) >= 0, "a live link")
+    n0 = int(before["reconnects"])
+    station.drop_clients()
+    after = _wait(page, lambda s: int(s["reconnects"]) > n0, "the page to notice the drop")
+    s = _wait(page, lambda s: s["conn"] == "live" and _seq(s) > _seq(after) + 10,
+              "frames after reconnecting")  # fmt: skip
+    assert s["lateral"] != "" and station.clients >= 1
+
+
+def test_a_hidden_marker_turns_stale(browser_paths, artifacts):
+    srv = _server(occlusions=((4.0, 1e9, "tool"),))  # the handpiece's LEDs hidden from 4 s on
+    d = _driver(browser_paths)
+    try:
+        host, port = srv.address
+        d.get(f"http://{host}:{port}/")
+
+        def tool(s):
+            return next((m for m in s["markers"] if m["role"] == "tool"), None)
+
+        _wait(d, lambda s: tool(s) is not None and tool(s)["status"] == "ok", "the tool seen")
+        s = _wait(d, lambda s: tool(s) is not None and tool(s)["stale"] == "STALE",
+                  "the tool flagged stale")  # fmt: skip
+        assert tool(s)["status"] == "missing"
+        assert s["banner"] == "TRACKING LOST"
+        assert s["lateral"] == "—"
+        d.save_screenshot(str(artifacts / "station-tool-hidden.png"))
+    finally:
+        d.quit()
+        srv.close()

@@ -1,8 +1,10 @@
 """QP task controller on one persistent OSQP solver (the design card's "QP task solver").
 
-Every control tick, at the joint configuration ``q`` [rad]:
+Built once (:mod:`robot.qp_build`: the typed pieces and the fixed sparsity pattern), then
+solved every control tick, at the joint configuration ``q`` [rad]:
 
-1. :meth:`RobotModel.update` — one Pinocchio pass (FK + joint Jacobians + frame placements);
+1. :meth:`RobotModel.update` — one Pinocchio pass (FK + joint Jacobians + frame placements),
+   by the model's owner (the loop), which then hands the model to :meth:`QPController.solve`;
 2. each task writes its Jacobian and requested rate into rows of one preallocated stack, so
    the cost ``Σ ‖J dq + gain·e − ṙ‖²_W`` becomes ``½ dqᵀ P dq + gᵀ dq`` with
    ``P = Jᵀ W J``, ``g = Jᵀ W r`` (dense ``nv × nv``, upper triangle in CSC order);
@@ -33,13 +35,11 @@ from typing import NamedTuple
 
 import numpy as np
 import osqp
-import scipy.sparse as sp
 from osqp.interface import SolverStatus
 
 from planning.errors import InputError
 from planning.se3 import Array
 from robot.limits import (
-    BoxLimit,
     DepthStopLimit,
     JointAccelerationLimit,
     JointPositionLimit,
@@ -47,6 +47,7 @@ from robot.limits import (
     Limit,
 )
 from robot.model import RobotModel
+from robot.qp_build import QPStructure, Sparsity, build_qp
 from robot.target import PathTarget
 from robot.tasks import (
     AxisAlignmentTask,
@@ -75,7 +76,6 @@ DEFAULT_OSQP_SETTINGS: dict[str, object] = {
     "scaling": 10,
 }
 
-_INF = 1e30  # OSQP_INFTY
 _STATUS = {
     int(v): k.removeprefix("OSQP_").lower().replace("_", " ")
     for k, v in SolverStatus.__members__.items()
@@ -114,14 +114,17 @@ class ControlResult(NamedTuple):
 class QPController:
     """Weighted task QP over the joint velocity with hard limits (see the module docstring).
 
-    Parameters
-    ----------
-    model: the arm model (its per-tick state is updated by :meth:`step`).
-    tasks: the tasks (their ``dim`` must stay fixed).
-    limits: box limits and general limits.
-    dt: control period [s] (1 kHz by default).
-    osqp_settings: overrides of :data:`DEFAULT_OSQP_SETTINGS`.
-    fast_path: call OSQP's extension object directly in the hot loop (see above).
+    Built once (:func:`robot.qp_build.build_qp` and the OSQP setup), then :meth:`solve`
+    each tick at the state of the model it is given.
+
+    Args:
+        model: the arm model (sizes, constant rows and bounds; the controller keeps no
+            reference to it: each :meth:`solve` receives the model explicitly).
+        tasks: the tasks (their ``dim`` must stay fixed).
+        limits: box limits and general limits.
+        dt: control period [s] (1 kHz by default).
+        osqp_settings: overrides of :data:`DEFAULT_OSQP_SETTINGS`.
+        fast_path: call OSQP's extension object directly in the hot loop (see above).
     """
 
     def __init__(
@@ -138,163 +141,67 @@ class QPController:
             raise InputError(field="tasks", value="[]", expected="at least one task")
         if not (np.isfinite(dt) and 0.0 < dt <= 0.1):
             raise InputError(field="dt", value=dt, expected="a control period in (0, 0.1] s")
-        self.model = model
-        self.dt = float(dt)
-        self.tasks = list(tasks)
-        self.limits = list(limits)
-        self.box_limits = [lim for lim in self.limits if isinstance(lim, BoxLimit)]
-        self.row_limits = [lim for lim in self.limits if not isinstance(lim, BoxLimit)]
-        nv = self.nv = model.nv
-        # --- stacked task arrays (views per task, made once) ------------------------------
-        self.k = sum(t.dim for t in self.tasks)
-        self._J = np.zeros((self.k, nv))
-        self._r = np.zeros(self.k)
-        self._task_views: list[tuple[Task, Array, Array]] = []
-        row = 0
-        for t in self.tasks:
-            Jv, rv = self._J[row : row + t.dim], self._r[row : row + t.dim]
-            if t.constant_jacobian:
-                t.fill(model, Jv, rv)
-            self._task_views.append((t, Jv, rv))
-            row += t.dim
-        w = np.concatenate([t.weight for t in self.tasks])
-        self.cost_scale = 1.0 / float(np.max(w))  # normalise the objective for OSQP
-        self._sw = np.sqrt(w * self.cost_scale)[:, None]
-        self._sw1 = self._sw[:, 0].copy()
-        self._Jw = np.zeros((self.k, nv))
-        self._rw = np.zeros(self.k)
-        self._H = np.zeros((nv, nv))
-        self._g = np.zeros(nv)
-        # --- constraint arrays -----------------------------------------------------------
-        self.m_rows = sum(lim.rows for lim in self.row_limits)
-        self._G = np.zeros((self.m_rows, nv))
-        self._h = np.zeros(self.m_rows)
-        self._Gdq = np.zeros(self.m_rows)
-        self._limit_views: list[tuple[Limit, Array, Array]] = []
-        row = 0
-        for lim in self.row_limits:
-            self._limit_views.append(
-                (lim, self._G[row : row + lim.rows], self._h[row : row + lim.rows])
-            )
-            row += lim.rows
-        m = nv + self.m_rows
-        self._l = np.full(m, -_INF)
-        self._u = np.full(m, _INF)
-        self._lo = self._l[:nv]
-        self._hi = self._u[:nv]
-        self._u_rows = self._u[nv:]
-        # boxes as upper bounds of [dq; −dq]: constant ones intersected once
-        self._U0 = np.full((2, nv), _INF)
-        for lim in self.box_limits:
-            if lim.constant:
-                np.minimum(self._U0, lim.upper(model, self.dt), out=self._U0)
-        self._box_varying = [lim for lim in self.box_limits if not lim.constant]
-        self._U = np.zeros((2, nv))
-        self._U_hi, self._U_lo = self._U[0], self._U[1]
-        self.dq_prev = np.zeros(nv)
-        for lim in self.box_limits:
-            if hasattr(lim, "set_previous"):  # acceleration limits read the previous command
-                lim.dq_prev = self.dq_prev
-        self._varying_tasks = [
-            (t, Jv, rv) for t, Jv, rv in self._task_views if not t.constant_jacobian
-        ]
-        self._rate_tasks = [
-            (t, rv) for t, _, rv in self._task_views if t.constant_jacobian and not t.constant_rate
-        ]
-        # --- fixed sparsity pattern ------------------------------------------------------
-        # P: dense upper triangle, column-major.  Px[k] = H[rows[k], cols[k]].
-        cols, rows = [], []
-        for j in range(nv):
-            for i in range(j + 1):
-                rows.append(i)
-                cols.append(j)
-        self._P_flat = np.asarray(rows) * nv + np.asarray(cols)
-        self._Px = np.zeros(len(rows))
-        P_indptr = np.concatenate([[0], np.cumsum(np.arange(1, nv + 1))])
-        # A = [I; G]: column j holds row j (1) then rows nv..nv+m_rows-1 (G[:, j]).
-        A_indices = np.concatenate(
-            [np.concatenate([[j], nv + np.arange(self.m_rows)]) for j in range(nv)]
-        )
-        A_indptr = np.arange(nv + 1) * (1 + self.m_rows)
-        self._Ax = np.zeros(nv * (1 + self.m_rows))
-        self._Ax_mat = self._Ax.reshape(nv, 1 + self.m_rows)  # row j = column j of A
-        self._Ax_mat[:, 0] = 1.0
-        P0 = sp.csc_matrix((np.ones(len(rows)), np.asarray(rows), P_indptr), shape=(nv, nv))
-        A0 = sp.csc_matrix((self._Ax.copy(), A_indices, A_indptr), shape=(m, nv))
-        A0.data[:] = 1.0  # structural nonzeros everywhere (no implicit zeros in the pattern)
-        settings = dict(DEFAULT_OSQP_SETTINGS)
-        settings.update(osqp_settings or {})
-        self.settings = settings
-        self.solver = osqp.OSQP()
-        self.solver.setup(P0, np.zeros(nv), A0, np.full(m, -1.0), np.full(m, 1.0), **settings)
+        self.qp: QPStructure = build_qp(model, tasks, limits, dt)
+        self.settings: dict[str, object] = {**DEFAULT_OSQP_SETTINGS, **(osqp_settings or {})}
+        self.solver = _setup_osqp(self.qp.sparsity, self.settings)
         self._ext = getattr(self.solver, "_solver", None) if fast_path else None
         self.fast_path = self._ext is not None
-        self._zero = np.zeros(nv)
-        self._x = np.zeros(nv)
+        self.dq_prev = np.zeros(self.qp.nv)  # the last period's velocity [rad/s]
+        self._x = np.zeros(self.qp.nv)
         self.last: ControlResult | None = None
         self.faults = 0
         self.ticks = 0
 
+    @property
+    def nv(self) -> int:
+        """Number of joint velocities."""
+        return self.qp.nv
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return self.qp.dt
+
+    @property
+    def tasks(self) -> list[Task]:
+        return self.qp.tasks
+
+    @property
+    def limits(self) -> list[Limit]:
+        return self.qp.limits
+
+    @property
+    def cost_scale(self) -> float:
+        """Factor applied to the task weights (1 / the largest)."""
+        return self.qp.stack.cost_scale
+
     # --- public API --------------------------------------------------------------------
 
-    def step(self, q: Array, dq_prev: Array | None = None) -> ControlResult:
-        """Update the model at ``q`` [rad] and solve; ``dq_prev`` [rad/s] is the velocity of
-        the last period (default: the previous command).  Never raises."""
+    def solve(self, model: RobotModel, dq_prev: Array | None = None) -> ControlResult:
+        """Solve at ``model``'s current state (its owner already ran ``model.update``);
+        ``dq_prev`` [rad/s] is the velocity of the last period (default: the previous
+        command).  Never raises."""
         t0 = time.perf_counter()
         try:
-            self.model.update(q)
-        except Exception as exc:  # a bad q must not escape the loop
-            return self._fault("exception", f"model update failed: {exc}", t0, 0.0)
-        return self._solve(dq_prev, t0)
-
-    def solve(self, dq_prev: Array | None = None) -> ControlResult:
-        """Solve at the model's current state (the caller already ran ``model.update``)."""
-        return self._solve(dq_prev, time.perf_counter())
-
-    def cost(self, dq: Array) -> float:
-        """Total task cost ``Σ ‖J dq + r‖²_W`` at the current model state (unscaled)."""
-        return float(sum(t.cost(self.model, dq) for t in self.tasks))
-
-    # --- internals ---------------------------------------------------------------------
-
-    def _solve(self, dq_prev: Array | None, t0: float) -> ControlResult:
-        try:
-            return self._solve_unsafe(dq_prev, t0)
+            return self._solve(model, dq_prev, t0)
         except Exception as exc:
             log.exception("controller tick failed")
             return self._fault("exception", f"{type(exc).__name__}: {exc}", t0, 0.0)
 
-    def _solve_unsafe(self, dq_prev: Array | None, t0: float) -> ControlResult:
-        model, dt = self.model, self.dt
+    def cost(self, model: RobotModel, dq: Array) -> float:
+        """Total task cost ``Σ ‖J dq + r‖²_W`` at ``model``'s state (unscaled)."""
+        return float(sum(t.cost(model, dq) for t in self.qp.tasks))
+
+    # --- one tick ------------------------------------------------------------------------
+
+    def _solve(self, model: RobotModel, dq_prev: Array | None, t0: float) -> ControlResult:
+        qp = self.qp
         if dq_prev is not None:
-            self.dq_prev[:] = dq_prev  # shared with the acceleration limits
-        # cost
-        for task, Jv, rv in self._varying_tasks:
-            task.fill(model, Jv, rv)
-        for task, rv in self._rate_tasks:
-            task.fill_rate(model, rv)
-        np.multiply(self._J, self._sw, out=self._Jw)
-        np.multiply(self._r, self._sw1, out=self._rw)
-        Jw_T = self._Jw.T
-        np.dot(Jw_T, self._Jw, out=self._H)
-        np.dot(Jw_T, self._rw, out=self._g)
-        self._H.take(self._P_flat, out=self._Px)
-        # constraints: boxes, then the dense rows
-        U = self._U
-        src = self._U0
-        for lim in self._box_varying:
-            np.minimum(src, lim.upper(model, dt), out=U)
-            src = U
-        if src is not U:
-            np.copyto(U, src)
-        lo, hi = self._lo, self._hi
-        np.negative(self._U_lo, out=lo)
-        hi[:] = self._U_hi
-        if self.m_rows:
-            for lim, Gv, hv in self._limit_views:
-                lim.fill(model, dt, Gv, hv)
-            self._Ax_mat[:, 1:] = self._G.T
-            self._u_rows[:] = self._h
+            self.dq_prev[:] = dq_prev
+        for lim in qp.boxes.last_integration:
+            lim.set_last_integration(self.dq_prev)
+        _fill_objective(qp, model)
+        lo, hi = _fill_constraints(qp, model)
         if (lo > hi).any():
             j = int(np.argmax(lo - hi))
             return self._fault(
@@ -304,20 +211,8 @@ class QPController:
                 t0,
                 0.0,
             )
-        # solve
         t1 = time.perf_counter()
-        if self._ext is not None:
-            ext = self._ext
-            ext.update_data_vec(q=self._g, l=self._l, u=self._u)
-            ext.update_data_mat(P_x=self._Px, P_i=None, A_x=self._Ax, A_i=None)
-            ext.solve()
-            info = ext.info
-            code, iters = int(info.status_val), int(info.iter)
-            x = ext.solution.x
-        else:
-            self.solver.update(Px=self._Px, q=self._g, Ax=self._Ax, l=self._l, u=self._u)
-            res = self.solver.solve(raise_error=False)
-            code, iters, x = int(res.info.status_val), int(res.info.iter), res.x
+        code, iters, x = self._osqp()
         t2 = time.perf_counter()
         if code not in _SOLVED_CODES or x is None:
             return self._fault("solver", f"OSQP: {_status_text(code)}", t0, t2 - t1, iters)
@@ -327,10 +222,12 @@ class QPController:
         if not math.isfinite(float(dq @ dq)):
             return self._fault("solver", "OSQP: non-finite solution", t0, t2 - t1, iters)
         viol = 0.0
-        if self.m_rows:
-            np.dot(self._G, dq, out=self._Gdq)
-            self._Gdq -= self._h
-            viol = max(0.0, float(self._Gdq.max()))
+        if qp.m_rows:
+            G, h = qp.rows.constraint
+            Gdq = qp.rows.Gdq
+            np.dot(G, dq, out=Gdq)
+            Gdq -= h
+            viol = max(0.0, float(Gdq.max()))
             if viol > 1e-3:
                 return self._fault(
                     "solver", f"OSQP: solution violates a limit row by {viol:.3g}", t0, t2 - t1
@@ -344,6 +241,20 @@ class QPController:
         self.last = res
         return res
 
+    def _osqp(self) -> tuple[int, int, Array | None]:
+        """Update the persistent OSQP problem in place and solve: (status, iterations, x)."""
+        S, c = self.qp.sparsity, self.qp.objective.c
+        ext = self._ext
+        if ext is not None:
+            ext.update_data_vec(q=c, l=S.l, u=S.u)
+            ext.update_data_mat(P_x=S.Px, P_i=None, A_x=S.Ax, A_i=None)
+            ext.solve()
+            info = ext.info
+            return int(info.status_val), int(info.iter), ext.solution.x
+        self.solver.update(Px=S.Px, q=c, Ax=S.Ax, l=S.l, u=S.u)
+        res = self.solver.solve(raise_error=False)
+        return int(res.info.status_val), int(res.info.iter), res.x
+
     def _fault(
         self, kind: str, message: str, t0: float, solve_time: float, iters: int = 0
     ) -> ControlResult:
@@ -352,7 +263,7 @@ class QPController:
         self.dq_prev[:] = 0.0
         log.warning("controller fault (%s): %s -> hold", kind, message)
         res = ControlResult(
-            self._zero.copy(),
+            np.zeros(self.qp.nv),
             False,
             kind,
             message,
@@ -369,6 +280,50 @@ class QPController:
             f"QPController(nv={self.nv}, tasks={[t.name for t in self.tasks]}, "
             f"limits={[lim.name for lim in self.limits]}, dt={self.dt:g})"
         )
+
+
+def _setup_osqp(S: Sparsity, settings: dict[str, object]) -> osqp.OSQP:
+    """The one OSQP problem of the controller, on the fixed pattern (updated, never rebuilt)."""
+    nv, m = S.P0.shape[0], S.l.shape[0]
+    solver = osqp.OSQP()
+    solver.setup(S.P0, np.zeros(nv), S.A0, np.full(m, -1.0), np.full(m, 1.0), **settings)
+    return solver
+
+
+def _fill_objective(qp: QPStructure, model: RobotModel) -> None:
+    """Tasks → ``H = Jᵀ W J``, ``c = Jᵀ W r`` and ``P``'s data, in place."""
+    st, (H, c) = qp.stack, qp.objective
+    for task, Jv, rv in st.varying:
+        task.fill(model, Jv, rv)
+    for task, rv in st.rate_only:
+        task.fill_rate(model, rv)
+    np.multiply(st.J, st.sqrt_w, out=st.Jw)
+    np.multiply(st.r, st.sqrt_w1, out=st.rw)
+    Jw_T = st.Jw.T
+    np.dot(Jw_T, st.Jw, out=H)
+    np.dot(Jw_T, st.rw, out=c)
+    H.take(qp.sparsity.P_flat, out=qp.sparsity.Px)
+
+
+def _fill_constraints(qp: QPStructure, model: RobotModel) -> tuple[Array, Array]:
+    """Limits → the box bounds ``lo``, ``hi`` (returned) and the rows of ``A`` and ``u``."""
+    bx, S, dt = qp.boxes, qp.sparsity, qp.dt
+    U, src = bx.U, bx.U0
+    for lim in bx.varying:
+        np.minimum(src, lim.upper(model, dt), out=U)
+        src = U
+    if src is not U:
+        np.copyto(U, src)
+    lo, hi = S.lo, S.hi
+    np.negative(bx.U_lo, out=lo)
+    hi[:] = bx.U_hi
+    if qp.m_rows:
+        for lim, Gv, hv in qp.rows.views:
+            lim.fill(model, dt, Gv, hv)
+        G, h = qp.rows.constraint
+        S.Ax_mat[:, 1:] = G.T
+        S.u_rows[:] = h
+    return lo, hi
 
 
 class DrillQP(NamedTuple):

@@ -138,6 +138,10 @@ class TickLog(NamedTuple):
 class DrillLoop:
     """See the module docstring.  ``standoff`` must match the supervisor's.
 
+    The loop owns ``model``'s per-tick state: it alone calls ``model.update`` (once per
+    tick, at the measured joints) and hands the model to the axis source's readers and the
+    controller, which only read it.
+
     ``feed``: the drilling profile (default :class:`~robot.feed.RuckigFeed` with the default
     :class:`~planning.trajectory.FeedLimits`); ``retract``: the retraction profile (default a
     ruckig profile at ``retract_speed`` [m/s]); ``approach``: the online ruckig approach
@@ -261,7 +265,7 @@ class DrillLoop:
         if cmd.hold:
             dq, tick_time = self._zero, 0.0
         else:
-            res = self.qp.controller.solve(js.dq)
+            res = self.qp.controller.solve(model, js.dq)
             self._solver_ok = res.ok
             dq, tick_time = res.dq, res.tick_time
         return dq, TickLog(t, state, lateral, angle, depth, dq, tick_time)

@@ -11,6 +11,14 @@ Per tick, :meth:`RobotModel.update` runs **one** kinematic pass —
 ``LOCAL_WORLD_ALIGNED`` Jacobian, which is all the path tasks and the depth stop read.
 Other frames are available on demand (:meth:`placement`, :meth:`jacobian`) from the same pass.
 
+Ownership (pink's ``Configuration``): a model's per-tick state has **one owner** — the loop
+that calls :meth:`update` once per tick (:class:`robot.loop.DrillLoop`, or an offline check on
+its own :meth:`fork`).  Tasks, limits and the controller receive the model explicitly and only
+read it: ``q``, ``J_tip`` (and its row views) and ``limit_distance`` are read-only views of
+buffers only :meth:`update` writes, and ``p_tip`` / ``R_tip`` are read-only too.  Each update
+gets a new, process-wide unique :attr:`version`, which is what per-tick caches key on
+(:meth:`robot.target.PathTarget.tip_offsets`).
+
 Frames: the model's world is the robot ``base`` frame; poses are ``T_base_<frame>`` (4×4, m).
 Jacobians map joint velocities [rad/s] to the frame origin's linear velocity [m/s] (rows 0–2)
 and the angular velocity [rad/s] (rows 3–5), both expressed along the base axes.
@@ -18,6 +26,7 @@ and the angular velocity [rad/s] (rows 3–5), both expressed along the base axe
 
 from __future__ import annotations
 
+import itertools
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -53,6 +62,16 @@ DEFAULT_ACCELERATION_LIMITS: dict[str, float] = {
 FALLBACK_ACCELERATION_LIMIT = 10.0
 
 _MOVING = ("revolute", "prismatic")
+
+#: Versions of the kinematic states of all models (unique in the process).
+_VERSIONS = itertools.count(1)
+
+
+def _readonly(a: Array) -> Array:
+    """A non-writeable view of ``a``."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 def validate_urdf(path: str | Path, frames: Sequence[str] = EXPECTED_FRAMES) -> list[str]:
@@ -143,12 +162,13 @@ class RobotModel:
         Joint acceleration limits [rad/s²]: a scalar, an array of ``nv`` or ``None`` for the
         defaults by joint name.
 
-    Attributes (valid after :meth:`update`)
+    Attributes (valid after :meth:`update`; all read-only)
     ----------
-    q: the configuration [rad] of the last update.
+    q: the configuration [rad] of the last update (a view: copy it to keep it).
+    version: unique number of the last update's kinematic state.
     T_base_tip: pose of the tip frame in ``base`` (4×4 copy).
-    p_tip: tip position [m] in ``base`` (3,);  R_tip: tip orientation (3×3) (replaced, not
-        written in place, by each update: do not keep references across ticks).
+    p_tip: tip position [m] in ``base`` (3,);  R_tip: tip orientation (3×3) (replaced by each
+        update: do not keep references across ticks).
     J_tip: tip Jacobian (6×nv), ``LOCAL_WORLD_ALIGNED``; ``J_lin = J_tip[:3]``, ``J_ang = J_tip[3:]``.
     limit_distance: ``[q_max − q; q − q_min]`` (2×nv) [rad], negative outside a limit.
     """
@@ -165,7 +185,7 @@ class RobotModel:
         frames = tuple(frames) if tip_frame in frames else (*frames, tip_frame)
         moving = validate_urdf(self.urdf_path, frames)
         self.model: pin.Model = pin.buildModelFromUrdf(str(self.urdf_path))
-        self.data: pin.Data = self.model.createData()
+        self.data: pin.Data
         self.nq: int = int(self.model.nq)
         self.nv: int = int(self.model.nv)
         if self.nq != self.nv or self.nv != len(moving):
@@ -184,18 +204,39 @@ class RobotModel:
         self.tip_frame = tip_frame
         self._tip_id = self._frame_ids[tip_frame]
         self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        self.q: Array = self.neutral()  # own buffer, overwritten by update()
-        self.J_tip: Array = np.zeros((6, self.nv))
+        self._init_state()
+        self.update(self.neutral())
+
+    def _init_state(self) -> None:
+        """The per-tick buffers (only :meth:`update` writes them) and their read-only views."""
+        self.data = self.model.createData()
+        self._q = self.neutral()
+        self._J = np.zeros((6, self.nv))
+        # distances to the position limits, [q_max − q; q − q_min] (2, nv), for the limits
+        self._D = np.zeros((2, self.nv))
+        self.q: Array = _readonly(self._q)
+        self.J_tip: Array = _readonly(self._J)
         self.J_lin: Array = self.J_tip[:3]
         self.J_ang: Array = self.J_tip[3:]
-        self.p_tip: Array = np.zeros(3)
-        self.R_tip: Array = np.eye(3)
-        # distances to the position limits, [q_max − q; q − q_min] (2, nv), for the limits
-        self.limit_distance: Array = np.zeros((2, self.nv))
+        self.limit_distance: Array = _readonly(self._D)
+        self.p_tip: Array = _readonly(np.zeros(3))
+        self.R_tip: Array = _readonly(np.eye(3))
         self._Q2 = np.vstack([self.q_max, -self.q_min])
         self._S = np.array([[1.0], [-1.0]])
         self.ticks = 0
-        self.update(self.neutral())
+        self.version = 0
+
+    def fork(self) -> RobotModel:
+        """A model of the same arm with its own per-tick state (its own Pinocchio data),
+        updated at this model's ``q``: for offline checks that must not touch the state of
+        the loop's model (:func:`robot.reach.check_reachable`).  The Pinocchio model and the
+        limits are shared (never written)."""
+        twin = object.__new__(RobotModel)
+        twin.__dict__.update({k: v for k, v in self.__dict__.items() if k not in _STATE})
+        twin._frame_ids = dict(self._frame_ids)
+        twin._init_state()
+        twin.update(self.q)
+        return twin
 
     # --- construction helpers ------------------------------------------------------------
 
@@ -257,14 +298,17 @@ class RobotModel:
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         oMtip = data.oMf[self._tip_id]
-        self.p_tip = oMtip.translation  # fresh (3,) and (3, 3) arrays each tick
-        self.R_tip = oMtip.rotation
-        self.J_tip[:] = pin.getFrameJacobian(model, data, self._tip_id, self._lwa)
-        self.q[:] = q
-        D = self.limit_distance
+        p, R = oMtip.translation, oMtip.rotation  # fresh (3,) and (3, 3) views each tick
+        p.flags.writeable = False
+        R.flags.writeable = False
+        self.p_tip, self.R_tip = p, R
+        self._J[:] = pin.getFrameJacobian(model, data, self._tip_id, self._lwa)
+        self._q[:] = q
+        D = self._D
         np.multiply(self._S, q, out=D)
         np.subtract(self._Q2, D, out=D)
         self.ticks += 1
+        self.version = next(_VERSIONS)
 
     @property
     def T_base_tip(self) -> Array:
@@ -300,3 +344,10 @@ class RobotModel:
 
     def __repr__(self) -> str:
         return f"RobotModel({self.urdf_path.name}, nv={self.nv}, tip={self.tip_frame!r})"
+
+
+#: Attributes of the per-tick state (not shared by :meth:`RobotModel.fork`).
+_STATE = frozenset(
+    {"data", "_q", "_J", "_D", "q", "J_tip", "J_lin", "J_ang", "limit_distance", "p_tip",
+     "R_tip", "_Q2", "_S", "ticks", "version"}
+)  # fmt: skip

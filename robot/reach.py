@@ -12,6 +12,10 @@ the pose and the reason when
 - the tip Jacobian's smallest singular value falls below ``min_sigma`` (near a singularity:
   outside the dexterous workspace, the arm could not correct patient motion).
 
+The check runs on its own :meth:`~robot.model.RobotModel.fork` of the model (it owns that
+state and updates it once per simulated tick); the caller's model is never written, and
+:func:`solve_ik` computes on a private Pinocchio data.
+
 Units: m, rad.
 """
 
@@ -62,9 +66,11 @@ def check_reachable(
     min_joint_margin: float = 0.05,
     min_sigma: float = 0.05,
 ) -> ReachResult:
-    """See the module docstring.  ``model``'s per-tick state is overwritten."""
+    """See the module docstring.  ``model`` is only read (the check runs on a fork)."""
     T = validate_transform(T_base_path, "T_base_path")
     q = model.check_configuration(q_start, "q_start").copy()
+    model = model.fork()  # this check's own per-tick state
+    model.update(q)
     qp = make_drill_qp(model, planned_depth, q if q_ref is None else q_ref, T_base_path=T, dt=dt)
     ctrl, target = qp.controller, qp.target
     stop_depth = qp.depth_stop.max_depth
@@ -75,7 +81,7 @@ def check_reachable(
         dq = np.zeros(model.nv)
         converged = False
         for _ in range(max_ticks):
-            res = ctrl.step(q, dq)
+            res = ctrl.solve(model, dq)  # at the state of q (updated below / above)
             if not res.ok:
                 raise ReachabilityError(
                     f"controller fault: {res.fault}",
@@ -148,7 +154,7 @@ def solve_ik(
     tip); otherwise the full pose.  The redundancy is pulled toward ``q_ref`` (default ``q0``)
     in the null space; joints are clipped to their limits.  Raises
     :class:`ReachabilityError` naming the pose when it does not converge.  The model's
-    per-tick state is left at the solution.
+    per-tick state is not touched (a private Pinocchio data).
     """
     T = validate_transform(T_target, "T_target")
     q = model.check_configuration(q0, "q0").copy()
@@ -198,7 +204,6 @@ def solve_ik(
                 value=_pose_text(T),
                 expected="a pose inside the arm's reachable workspace",
             )
-    model.update(q)
     return IKResult(q, pos_err, ang_err, it)
 
 

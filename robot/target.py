@@ -8,6 +8,11 @@ alignment, depth) and the depth-stop limit, so the closed loop sets it once per 
 
     target.set(T_base_path, depth_ref=d_ref, depth_rate=v_ref, depth_estimate=d_est)
 
+Every :meth:`PathTarget.set` bumps :attr:`PathTarget.version`; the tip's offsets in the path
+frame, which the path tasks and the depth stop all read in one tick, are computed once per
+(model state, target) version pair by :meth:`PathTarget.tip_offsets` — an explicit key, not the
+identity of an array.
+
 Where ``T_base_path`` comes from is the caller's business: ground truth in the simulation
 tests of this round; in the closed loop, the tracked chain (paper eq. 1) mapped into ``base``
 by the hand-eye calibration (``T_base_cam · T_cam_patient · T_patient_path``).
@@ -24,6 +29,7 @@ from numpy.typing import ArrayLike
 
 from planning.errors import InputError
 from planning.se3 import Array, as_array, validate_transform
+from robot.model import RobotModel
 
 
 class PathTarget:
@@ -42,6 +48,7 @@ class PathTarget:
         depth from the robot's forward kinematics against this axis.
     v_f, w_f: linear [m/s] and angular [rad/s] velocity of the path frame in ``base`` (the
         patient's motion; feed-forward of the path tasks), floats, default zero.
+    version: incremented by every :meth:`set`.
     """
 
     def __init__(
@@ -60,7 +67,8 @@ class PathTarget:
         self.depth_ref = 0.0
         self.depth_rate = 0.0
         self.depth_estimate: float | None = None
-        self._off_key: object = None
+        self.version = 0
+        self._off_key = (-1, -1)  # (model version, target version) of _off_val
         self._off_val = (0.0, 0.0, 0.0)
         self.v_f = (0.0, 0.0, 0.0)
         self.w_f = (0.0, 0.0, 0.0)
@@ -87,7 +95,7 @@ class PathTarget:
         ``angular_velocity`` [rad/s] (both in ``base``, of the path frame — i.e. the patient's
         motion) are feed-forward terms, kept until given again.  ``validate=False`` skips the
         rigid-transform check in the hot loop when the caller already guarantees it."""
-        self._off_key = None
+        self.version += 1
         if velocity is not None:
             self.v_f = _vec3(velocity, "velocity")
         if angular_velocity is not None:
@@ -110,25 +118,26 @@ class PathTarget:
             None if depth_estimate is None else _finite(depth_estimate, "depth_estimate")
         )
 
-    def offsets(self, p_base_tip: Array) -> tuple[float, float, float]:
-        """``(x, y, z)`` of a tip position in the path frame, in plain floats (hot path).
+    def tip_offsets(self, model: RobotModel) -> tuple[float, float, float]:
+        """:meth:`offsets` of the model's tip, computed once per ``(model.version,
+        self.version)``: the tasks and the depth stop of one tick share one evaluation."""
+        key = (model.version, self.version)
+        if key != self._off_key:
+            self._off_val = self.offsets(model.p_tip)
+            self._off_key = key
+        return self._off_val
 
-        Cached on the identity of ``p_base_tip`` (the model hands out a new array object each
-        tick) until the next :meth:`set`, so the tasks and the depth stop share one
-        evaluation per tick."""
-        if p_base_tip is self._off_key:
-            return self._off_val
+    def offsets(self, p_base_tip: Array) -> tuple[float, float, float]:
+        """``(x, y, z)`` of a tip position in the path frame, in plain floats (hot path)."""
         px, py, pz = p_base_tip.tolist()
         ox, oy, oz = self.o_f
         dx, dy, dz = px - ox, py - oy, pz - oz
         x, y, z = self.x_f, self.y_f, self.z_f
-        val = (
+        return (
             x[0] * dx + x[1] * dy + x[2] * dz,
             y[0] * dx + y[1] * dy + y[2] * dz,
             z[0] * dx + z[1] * dy + z[2] * dz,
         )
-        self._off_key, self._off_val = p_base_tip, val
-        return val
 
     def point_velocity(self, p_base_tip: Array) -> tuple[float, float, float]:
         """Velocity [m/s] (in ``base``) of the path-frame point at the tip position:

@@ -17,6 +17,7 @@ import abc
 import numpy as np
 
 from planning.se3 import Array
+from robot.model import RobotModel
 
 
 class Limit(abc.ABC):
@@ -26,12 +27,19 @@ class Limit(abc.ABC):
     name: str = "limit"
     #: Number of inequality rows (fixed for the life of the limit).
     rows: int = 0
+    #: True when the limit reads the last period's velocity: the controller then calls
+    #: :meth:`set_last_integration` before every solve (pink's ``AccelerationLimit``).
+    uses_last_integration: bool = False
+
+    def set_last_integration(self, dq_prev: Array) -> None:  # noqa: B027 - optional hook
+        """The joint velocity [rad/s] over the last period (ignored unless
+        :attr:`uses_last_integration`)."""
 
     @abc.abstractmethod
-    def inequalities(self, model, dt: float) -> tuple[Array, Array]:
+    def inequalities(self, model: RobotModel, dt: float) -> tuple[Array, Array]:
         """``(G, h)``: ``G`` of shape (rows, nv), ``h`` of shape (rows,)."""
 
-    def fill(self, model, dt: float, G_out: Array, h_out: Array) -> None:
+    def fill(self, model: RobotModel, dt: float, G_out: Array, h_out: Array) -> None:
         """Write ``G`` and ``h`` into preallocated views (the controller's hot path)."""
         G, h = self.inequalities(model, dt)
         G_out[:] = G
@@ -58,15 +66,15 @@ class BoxLimit(Limit):
         self._U = np.zeros((2, self.nv))
 
     @abc.abstractmethod
-    def upper(self, model, dt: float) -> Array:
+    def upper(self, model: RobotModel, dt: float) -> Array:
         """``[hi; −lo]`` (2, nv); may be an internal buffer (copy it to keep it)."""
 
-    def bounds(self, model, dt: float) -> tuple[Array, Array]:
+    def bounds(self, model: RobotModel, dt: float) -> tuple[Array, Array]:
         """``(lo, hi)``, each of shape (nv,) (copies)."""
         U = self.upper(model, dt)
         return -U[1], U[0].copy()
 
-    def inequalities(self, model, dt: float) -> tuple[Array, Array]:
+    def inequalities(self, model: RobotModel, dt: float) -> tuple[Array, Array]:
         U = self.upper(model, dt)
         eye = np.eye(self.nv)
         return np.vstack([eye, -eye]), np.concatenate([U[0], U[1]])

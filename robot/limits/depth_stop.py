@@ -31,6 +31,7 @@ from planning.errors import InputError
 from planning.se3 import Array
 from robot.limits.base import Limit
 from robot.limits.joint_acceleration import JointAccelerationLimit
+from robot.model import RobotModel
 from robot.target import PathTarget
 
 
@@ -73,14 +74,14 @@ class DepthStopLimit(Limit):
         """The bound ``d_max`` [m] on the estimated depth."""
         return self.planned_depth - self.margin
 
-    def estimated_depth(self, model) -> float:
+    def estimated_depth(self, model: RobotModel) -> float:
         """``d̂`` [m]: the target's estimate, else forward kinematics against the axis."""
         est = self.target.depth_estimate
         if est is not None:
             return est
-        return self.target.offsets(model.p_tip)[2]
+        return self.target.tip_offsets(model)[2]
 
-    def rhs(self, model, dt: float, G: Array | None = None) -> float:
+    def rhs(self, model: RobotModel, dt: float, G: Array | None = None) -> float:
         """``h`` of the row (see the module docstring) [m/s]; ``G`` = the row, if computed."""
         delta = self.max_depth - self.estimated_depth(model)
         if delta >= 0.0:
@@ -95,11 +96,11 @@ class DepthStopLimit(Limit):
             h = max(h, floor)
         return h
 
-    def inequalities(self, model, dt: float) -> tuple[Array, Array]:
+    def inequalities(self, model: RobotModel, dt: float) -> tuple[Array, Array]:
         G = self.target.z @ model.J_lin
         return G[None, :], np.array([self.rhs(model, dt, G)])
 
-    def fill(self, model, dt: float, G_out: Array, h_out: Array) -> None:
+    def fill(self, model: RobotModel, dt: float, G_out: Array, h_out: Array) -> None:
         np.dot(self.target.z, model.J_lin, out=G_out[0])
         h_out[0] = self.rhs(model, dt, G_out[0])
 

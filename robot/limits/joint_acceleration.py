@@ -4,7 +4,8 @@
 bound of pink's AccelerationLimit [Flacco 2015, Del Prete 2018]: a joint moving toward a
 position limit must be able to stop before it,
 ``−√(2 a_max (q − q_min)) ≤ dq ≤ √(2 a_max (q_max − q))``.
-``dq_prev`` [rad/s] is set each tick by the controller (:meth:`set_previous`).
+``dq_prev`` [rad/s] is given each tick by the controller, explicitly
+(:meth:`JointAccelerationLimit.set_last_integration`, as pink's ``AccelerationLimit``).
 """
 
 from __future__ import annotations
@@ -13,14 +14,16 @@ import numpy as np
 
 from planning.se3 import Array
 from robot.limits.base import BoxLimit
+from robot.model import RobotModel
 
 
 class JointAccelerationLimit(BoxLimit):
     """Bounds from ``a_max`` [rad/s²] (the model's, or a given array)."""
 
     name = "joint_acceleration"
+    uses_last_integration = True
 
-    def __init__(self, model, a_max: Array | None = None, braking: bool = True) -> None:
+    def __init__(self, model: RobotModel, a_max: Array | None = None, braking: bool = True) -> None:
         super().__init__(model.nv)
         self.a_max = np.array(model.a_max if a_max is None else a_max, dtype=float)
         self.braking = bool(braking)
@@ -33,12 +36,11 @@ class JointAccelerationLimit(BoxLimit):
         self._dt = -1.0
         self._a_dt = np.zeros(self.nv)
 
-    def set_previous(self, dq_prev: Array) -> None:
-        """The velocity [rad/s] commanded (or measured) over the last period.  (The
-        controller instead shares its own ``dq_prev`` array with this limit.)"""
+    def set_last_integration(self, dq_prev: Array) -> None:
+        """The velocity [rad/s] commanded (or measured) over the last period (copied)."""
         self.dq_prev[:] = dq_prev
 
-    def upper(self, model, dt: float) -> Array:
+    def upper(self, model: RobotModel, dt: float) -> Array:
         U = self._U
         np.multiply(self._S, self.dq_prev, out=U)  # [dq_prev; −dq_prev]
         if dt != self._dt:

@@ -13,6 +13,7 @@ import numpy as np
 from planning.errors import InputError
 from planning.se3 import Array
 from robot.limits.base import BoxLimit
+from robot.model import RobotModel
 
 
 class JointPositionLimit(BoxLimit):
@@ -20,7 +21,7 @@ class JointPositionLimit(BoxLimit):
 
     name = "joint_position"
 
-    def __init__(self, model, gain: float = 0.5, margin: float = 0.0) -> None:
+    def __init__(self, model: RobotModel, gain: float = 0.5, margin: float = 0.0) -> None:
         super().__init__(model.nv)
         if not 0.0 < gain <= 1.0:
             raise InputError(field="JointPositionLimit.gain", value=gain, expected="in (0, 1]")
@@ -35,7 +36,7 @@ class JointPositionLimit(BoxLimit):
         self.q_min = model.q_min + margin
         self.q_max = model.q_max - margin
 
-    def upper(self, model, dt: float) -> Array:
+    def upper(self, model: RobotModel, dt: float) -> Array:
         U = self._U
         if self.margin:
             np.subtract(model.limit_distance, self.margin, out=U)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from planning.errors import InputError
 from planning.se3 import Array
 from robot.limits.base import BoxLimit
+from robot.model import RobotModel
 
 
 class JointVelocityLimit(BoxLimit):
@@ -14,7 +15,7 @@ class JointVelocityLimit(BoxLimit):
     name = "joint_velocity"
     constant = True
 
-    def __init__(self, model, scale: float = 1.0) -> None:
+    def __init__(self, model: RobotModel, scale: float = 1.0) -> None:
         super().__init__(model.nv)
         if not 0.0 < scale <= 1.0:
             raise InputError(field="JointVelocityLimit.scale", value=scale, expected="in (0, 1]")
@@ -22,5 +23,5 @@ class JointVelocityLimit(BoxLimit):
         self._U[0] = scale * model.v_max
         self._U[1] = scale * model.v_max
 
-    def upper(self, model, dt: float) -> Array:
+    def upper(self, model: RobotModel, dt: float) -> Array:
         return self._U

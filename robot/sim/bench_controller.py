@@ -70,8 +70,10 @@ def record_states(n_ticks: int, seed: int = 0) -> tuple[RobotModel, DrillQP, lis
                 "depth_rate": rate,
             }
         )
-        res = qp.controller.step(q, dq)
-        states[-1]["tick_time"] = res.tick_time
+        t0 = time.perf_counter()  # a tick: model update + build + solve
+        model.update(q)
+        res = qp.controller.solve(model, dq)
+        states[-1]["tick_time"] = time.perf_counter() - t0
         states[-1]["dq"] = res.dq
         states[-1]["ok"] = res.ok
         dq = res.dq

@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 from planning.se3 import Array
+from robot.model import RobotModel
 from robot.target import PathTarget
 from robot.tasks.base import Task
 
@@ -101,23 +102,23 @@ class AxisAlignmentTask(Task):
         self.target = target
         self._PM = np.zeros((2, 3))
 
-    def _terms(self, model) -> tuple[float, float, list[float], float]:
+    def _terms(self, model: RobotModel) -> tuple[float, float, list[float], float]:
         t = self.target
         return axis_error_terms(tuple(model.R_tip[:, 2].tolist()), t.z_f, t.x_f, t.y_f)
 
-    def angle(self, model) -> float:
+    def angle(self, model: RobotModel) -> float:
         """Angle [rad] between the drill and the planned axis."""
         return self._terms(model)[3]
 
-    def error(self, model) -> Array:
+    def error(self, model: RobotModel) -> Array:
         ex, ey, _, _ = self._terms(model)
         return np.array([ex, ey])
 
-    def jacobian(self, model) -> Array:
+    def jacobian(self, model: RobotModel) -> Array:
         _, _, PM, _ = self._terms(model)
         return np.array(PM).reshape(2, 3) @ model.J_ang
 
-    def reference_rate(self, model) -> Array | None:
+    def reference_rate(self, model: RobotModel) -> Array | None:
         return np.array(self._feedforward())
 
     def _feedforward(self) -> tuple[float, float]:
@@ -127,7 +128,7 @@ class AxisAlignmentTask(Task):
         x, y = t.x_f, t.y_f
         return x[0] * wx + x[1] * wy + x[2] * wz, y[0] * wx + y[1] * wy + y[2] * wz
 
-    def fill(self, model, J_out: Array, r_out: Array) -> None:
+    def fill(self, model: RobotModel, J_out: Array, r_out: Array) -> None:
         ex, ey, PM, _ = self._terms(model)
         self._PM.flat = PM
         np.dot(self._PM, model.J_ang, out=J_out)

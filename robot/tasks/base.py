@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike
 
 from planning.errors import InputError
 from planning.se3 import Array
+from robot.model import RobotModel
 
 
 class Task(abc.ABC):
@@ -60,18 +61,18 @@ class Task(abc.ABC):
         self.max_rate = None if max_rate is None else _positive(max_rate, f"{self.name}.max_rate")
 
     @abc.abstractmethod
-    def error(self, model) -> Array:
+    def error(self, model: RobotModel) -> Array:
         """Task error ``e(q)`` (shape ``(dim,)``) at the model's current configuration."""
 
     @abc.abstractmethod
-    def jacobian(self, model) -> Array:
+    def jacobian(self, model: RobotModel) -> Array:
         """Task Jacobian ``∂e/∂q`` (shape ``(dim, nv)``) at the model's configuration."""
 
-    def reference_rate(self, model) -> Array | None:
+    def reference_rate(self, model: RobotModel) -> Array | None:
         """Rate ``ṙ`` at which the task's reference moves (feed-forward), or ``None``."""
         return None
 
-    def rate(self, model) -> Array:
+    def rate(self, model: RobotModel) -> Array:
         """Requested task-space rate residual ``gain·e − ṙ`` (saturated by ``max_rate``)."""
         r = self.gain * self.error(model)
         ff = self.reference_rate(model)
@@ -83,7 +84,7 @@ class Task(abc.ABC):
                 r = r * (self.max_rate / n)
         return r
 
-    def fill(self, model, J_out: Array, r_out: Array) -> None:
+    def fill(self, model: RobotModel, J_out: Array, r_out: Array) -> None:
         """Write ``J`` into ``J_out`` (dim × nv) and ``gain·e − ṙ`` into ``r_out`` (dim,).
         The controller calls this with views into its stacked, preallocated arrays."""
         J_out[:] = self.jacobian(model)
@@ -102,11 +103,11 @@ class Task(abc.ABC):
         r_out[0] = rx
         r_out[1] = ry
 
-    def fill_rate(self, model, r_out: Array) -> None:
+    def fill_rate(self, model: RobotModel, r_out: Array) -> None:
         """Write only ``gain·e − ṙ`` (for tasks with a constant Jacobian)."""
         r_out[:] = self.rate(model)
 
-    def cost(self, model, dq: Array) -> float:
+    def cost(self, model: RobotModel, dq: Array) -> float:
         """Value of ``‖J dq + gain·e − ṙ‖²_W`` for a candidate ``dq``."""
         v = self.jacobian(model) @ dq + self.rate(model)
         return float(v @ (self.weight * v))

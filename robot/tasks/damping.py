@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from planning.se3 import Array
+from robot.model import RobotModel
 from robot.tasks.base import Task
 
 
@@ -24,16 +25,16 @@ class DampingTask(Task):
         super().__init__(nv, 0.0, weight)
         self._zero = np.zeros(self.dim)
 
-    def error(self, model) -> Array:
+    def error(self, model: RobotModel) -> Array:
         return self._zero.copy()
 
-    def jacobian(self, model) -> Array:
+    def jacobian(self, model: RobotModel) -> Array:
         return np.eye(self.dim)
 
-    def fill(self, model, J_out: Array, r_out: Array) -> None:
+    def fill(self, model: RobotModel, J_out: Array, r_out: Array) -> None:
         J_out[:] = 0.0
         J_out.flat[:: self.dim + 1] = 1.0
         r_out[:] = 0.0
 
-    def fill_rate(self, model, r_out: Array) -> None:
+    def fill_rate(self, model: RobotModel, r_out: Array) -> None:
         pass  # the rate stays 0 (written once by fill)

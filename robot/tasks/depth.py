@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from planning.se3 import Array
+from robot.model import RobotModel
 from robot.target import PathTarget
 from robot.tasks.base import Task
 
@@ -35,20 +36,20 @@ class DepthTask(Task):
         super().__init__(1, gain, weight, max_rate)
         self.target = target
 
-    def depth(self, model) -> float:
+    def depth(self, model: RobotModel) -> float:
         """Current tip depth [m] from forward kinematics against the target axis."""
-        return self.target.offsets(model.p_tip)[2]
+        return self.target.tip_offsets(model)[2]
 
-    def error(self, model) -> Array:
+    def error(self, model: RobotModel) -> Array:
         return np.array([self.depth(model) - self.target.depth_ref])
 
-    def jacobian(self, model) -> Array:
+    def jacobian(self, model: RobotModel) -> Array:
         return (self.target.z @ model.J_lin)[None, :]
 
-    def reference_rate(self, model) -> Array | None:
+    def reference_rate(self, model: RobotModel) -> Array | None:
         return np.array([self._feedforward(model)])
 
-    def _feedforward(self, model) -> float:
+    def _feedforward(self, model: RobotModel) -> float:
         t = self.target
         if t.v_f == (0.0, 0.0, 0.0) and t.w_f == (0.0, 0.0, 0.0):
             return t.depth_rate
@@ -56,10 +57,10 @@ class DepthTask(Task):
         z = t.z_f
         return t.depth_rate + z[0] * vx + z[1] * vy + z[2] * vz
 
-    def fill(self, model, J_out: Array, r_out: Array) -> None:
+    def fill(self, model: RobotModel, J_out: Array, r_out: Array) -> None:
         np.dot(self.target.z, model.J_lin, out=J_out[0])
         t = self.target
-        r = self.gain * (t.offsets(model.p_tip)[2] - t.depth_ref) - self._feedforward(model)
+        r = self.gain * (t.tip_offsets(model)[2] - t.depth_ref) - self._feedforward(model)
         if self.max_rate is not None and abs(r) > self.max_rate:
             r = self.max_rate if r > 0 else -self.max_rate
         r_out[0] = r

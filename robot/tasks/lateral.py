@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from planning.se3 import Array
+from robot.model import RobotModel
 from robot.target import PathTarget
 from robot.tasks.base import Task
 
@@ -36,18 +37,18 @@ class LateralTask(Task):
         super().__init__(2, gain, weight, max_rate)
         self.target = target
 
-    def error(self, model) -> Array:
-        x, y, _ = self.target.offsets(model.p_tip)
+    def error(self, model: RobotModel) -> Array:
+        x, y, _ = self.target.tip_offsets(model)
         return np.array([x, y])
 
-    def jacobian(self, model) -> Array:
+    def jacobian(self, model: RobotModel) -> Array:
         return self.target.P_lat @ model.J_lin
 
-    def reference_rate(self, model) -> Array | None:
+    def reference_rate(self, model: RobotModel) -> Array | None:
         fx, fy = self._feedforward(model)
         return np.array([fx, fy])
 
-    def _feedforward(self, model) -> tuple[float, float]:
+    def _feedforward(self, model: RobotModel) -> tuple[float, float]:
         t = self.target
         if t.v_f == (0.0, 0.0, 0.0) and t.w_f == (0.0, 0.0, 0.0):
             return 0.0, 0.0
@@ -55,7 +56,7 @@ class LateralTask(Task):
         x, y = t.x_f, t.y_f
         return x[0] * vx + x[1] * vy + x[2] * vz, y[0] * vx + y[1] * vy + y[2] * vz
 
-    def fill(self, model, J_out: Array, r_out: Array) -> None:
+    def fill(self, model: RobotModel, J_out: Array, r_out: Array) -> None:
         np.dot(self.target.P_lat, model.J_lin, out=J_out)
-        x, y, _ = self.target.offsets(model.p_tip)
+        x, y, _ = self.target.tip_offsets(model)
         self._put_rate2(r_out, x, y, *self._feedforward(model))

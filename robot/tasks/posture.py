@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike
 
 from planning.errors import ShapeError
 from planning.se3 import Array
+from robot.model import RobotModel
 from robot.tasks.base import Task
 
 
@@ -38,17 +39,17 @@ class PostureTask(Task):
             raise ShapeError(field="q_ref", value=q_ref, expected=f"{self.dim} finite values")
         self.q_ref[:] = q_ref
 
-    def error(self, model) -> Array:
+    def error(self, model: RobotModel) -> Array:
         return model.q - self.q_ref
 
-    def jacobian(self, model) -> Array:
+    def jacobian(self, model: RobotModel) -> Array:
         return np.eye(self.dim)
 
-    def fill(self, model, J_out: Array, r_out: Array) -> None:
+    def fill(self, model: RobotModel, J_out: Array, r_out: Array) -> None:
         J_out[:] = 0.0
         J_out.flat[:: self.dim + 1] = 1.0
         self.fill_rate(model, r_out)
 
-    def fill_rate(self, model, r_out: Array) -> None:
+    def fill_rate(self, model: RobotModel, r_out: Array) -> None:
         np.subtract(model.q, self.q_ref, out=r_out)
         r_out *= self.gain

@@ -16,14 +16,21 @@ from robot.sim.world import PyBulletBackend, World
 from robot.tasks import LateralTask, Task
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def model():
+    """A fresh model per test (its per-tick state is the test's own)."""
     return RobotModel()
 
 
 def T_jaw_path(tilt_deg=10.0, entry=(0.004, 0.0, 0.0)):
     z = from_rotvec((math.radians(tilt_deg), 0.0, 0.0))[:3, :3] @ np.array([0.0, 0.0, -1.0])
     return frame_from_z(z, entry)
+
+
+def tick(ctrl, model, q, dq_prev=None):
+    """One tick as the loop runs it: the model's owner updates it, the controller solves."""
+    model.update(q)
+    return ctrl.solve(model, dq_prev)
 
 
 def test_converges_onto_the_axis_in_pybullet(model):
@@ -41,7 +48,7 @@ def test_converges_onto_the_axis_in_pybullet(model):
         dq = np.zeros(model.nv)
         for _ in range(1000):
             js = backend.read_joints()
-            res = qp.controller.step(js.q, dq)
+            res = tick(qp.controller, model, js.q, dq)
             assert res.ok, res.fault
             dq = res.dq
             backend.command_velocity(dq)
@@ -73,7 +80,7 @@ def test_depth_stop_holds_under_depth_noise(model, with_stop):
         qp.target.set(
             depth_ref=d_ref, depth_rate=0.003, depth_estimate=true_depth + rng.normal(0, sigma)
         )
-        res = qp.controller.step(q, dq)
+        res = tick(qp.controller, model, q, dq)
         assert res.ok, res.fault
         dq = res.dq
         q = model.integrate(q, dq, qp.controller.dt)
@@ -91,7 +98,7 @@ def test_infeasible_bounds_hold_and_name_the_joint(model):
     qp = make_drill_qp(model, 0.010, Q_READY, T_base_path=np.eye(4))
     q = Q_READY.copy()
     q[3] = model.q_max[3] + 0.01  # joint 4 past its upper limit
-    res = qp.controller.step(q, np.zeros(model.nv))  # must not raise
+    res = tick(qp.controller, model, q, np.zeros(model.nv))  # must not raise
     assert not res.ok and res.status == "infeasible bounds"
     assert "joint4" in res.fault
     assert np.all(res.dq == 0.0)
@@ -131,16 +138,16 @@ def test_solver_failure_and_exceptions_hold(model):
     T = frame_from_z(model.R_tip[:, 2], model.p_tip + np.array([0.003, 0.002, 0.001]))
     qp = make_drill_qp(model, 0.010, Q_READY, T_base_path=T)
     ctrl = QPController(model, qp.controller.tasks, [Contradiction()])
-    res = ctrl.step(Q_READY, np.zeros(model.nv))
+    res = tick(ctrl, model, Q_READY, np.zeros(model.nv))
     assert not res.ok and res.status == "solver" and "infeasible" in res.fault
     assert np.all(res.dq == 0.0)
     broken = Broken()
     ctrl2 = QPController(model, [*qp.controller.tasks, broken], [])
-    assert ctrl2.step(Q_READY).ok
+    assert tick(ctrl2, model, Q_READY).ok
     broken.fail = True
-    res = ctrl2.step(Q_READY)
+    res = tick(ctrl2, model, Q_READY)
     assert not res.ok and res.status == "exception" and "sensor glitch" in res.fault
-    res = ctrl2.step(np.full(model.nv, np.nan))  # a bad q from the backend
+    res = tick(ctrl2, model, np.full(model.nv, np.nan))  # a bad q from the backend
     assert not res.ok and np.all(res.dq == 0.0)
 
 
@@ -150,7 +157,8 @@ def test_one_persistent_solver_fast_path_equals_public_api(model):
     slow = make_drill_qp(model, 0.010, Q_READY, T_base_path=np.eye(4), fast_path=False)
     assert fast.controller.fast_path and not slow.controller.fast_path
     solver_ext = fast.controller.solver._solver
-    n_px, n_ax = fast.controller._Px.size, fast.controller._Ax.size
+    sparsity = fast.controller.qp.sparsity
+    n_px, n_ax = sparsity.Px.size, sparsity.Ax.size
     q = Q_READY.copy()
     model.update(q)
     T = frame_from_z(model.R_tip[:, 2], model.p_tip + np.array([0.002, 0.001, -0.003]))
@@ -158,16 +166,17 @@ def test_one_persistent_solver_fast_path_equals_public_api(model):
         qk = q + rng.normal(scale=0.01, size=model.nv)
         for qp in (fast, slow):
             qp.target.set(T, depth_ref=-0.002 + 1e-4 * k)
-        a = fast.controller.step(qk)
-        b = slow.controller.step(qk)
+        a = tick(fast.controller, model, qk)
+        b = tick(slow.controller, model, qk)
         assert a.ok and b.ok
         assert np.allclose(a.dq, b.dq, atol=1e-6)
     assert fast.controller.solver._solver is solver_ext  # never set up again
-    assert fast.controller._Px.size == n_px and fast.controller._Ax.size == n_ax
+    assert fast.controller.qp.sparsity is sparsity  # built once
+    assert sparsity.Px.size == n_px and sparsity.Ax.size == n_ax
     # P is the upper triangle in CSC order: Px = H[i, j] for i <= j, column by column
-    H = fast.controller._H
+    H = fast.controller.qp.objective.H
     expected = [H[i, j] for j in range(model.nv) for i in range(j + 1)]
-    assert np.allclose(fast.controller._Px, expected)
+    assert np.allclose(sparsity.Px, expected)
 
 
 def test_bad_construction(model):
@@ -193,7 +202,7 @@ def test_patient_motion_feedforward_removes_the_lag(model, feedforward):
         T[:3, 3] = T0[:3, 3] + v * t  # … keep the entry drifting at exactly v
         kw = {"velocity": v, "angular_velocity": w} if feedforward else {}
         qp.target.set(T, depth_ref=0.0, **kw)
-        res = qp.controller.step(q, dq)
+        res = tick(qp.controller, model, q, dq)
         assert res.ok
         dq = res.dq
         q = model.integrate(q, dq, qp.controller.dt)
@@ -203,3 +212,22 @@ def test_patient_motion_feedforward_removes_the_lag(model, feedforward):
         assert lateral < 1e-6 and math.degrees(angle) < 1e-3
     else:
         assert 1.5e-5 < lateral < 4e-5  # ≈ 0.5 mm/s ÷ 20/s
+
+
+def test_the_controller_is_built_once_into_typed_pieces(model):
+    """``build_qp`` gives the objective ``(H, c)``, the rows ``(G, h)`` and the fixed pattern;
+    the acceleration limit is told the last period's velocity explicitly before each solve."""
+    model.update(Q_READY)
+    qp = make_drill_qp(model, 0.010, Q_READY, T_base_path=np.eye(4))
+    ctrl = qp.controller
+    H, c = ctrl.qp.objective
+    G, h = ctrl.qp.rows.constraint
+    assert H.shape == (model.nv, model.nv) and c.shape == (model.nv,)
+    assert G.shape == (1, model.nv) and h.shape == (1,)  # the depth stop
+    accel = next(lim for lim in ctrl.limits if lim.name == "joint_acceleration")
+    assert ctrl.qp.boxes.last_integration == [accel]
+    prev = np.full(model.nv, 0.01)
+    res = ctrl.solve(model, prev)
+    assert res.ok
+    np.testing.assert_array_equal(accel.dq_prev, prev)
+    np.testing.assert_array_equal(ctrl.dq_prev, res.dq)  # the next tick's default

@@ -19,8 +19,9 @@ from robot.target import PathTarget
 DT = 1e-3
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def model():
+    """A fresh model per test (its per-tick state is the test's own)."""
     return RobotModel()
 
 
@@ -45,7 +46,7 @@ def test_velocity_and_acceleration_limits(model):
     assert np.allclose(vhi, 0.5 * model.v_max) and np.allclose(vlo, -vhi)
     acc = JointAccelerationLimit(model)
     prev = np.linspace(-0.5, 0.5, model.nv)
-    acc.set_previous(prev)
+    acc.set_last_integration(prev)
     lo, hi = acc.bounds(model, DT)
     assert np.allclose(hi, prev + model.a_max * DT) and np.allclose(lo, prev - model.a_max * DT)
 
@@ -55,7 +56,7 @@ def test_braking_bound_near_a_position_limit(model):
     q[3] = model.q_max[3] - 0.001  # 0.001 rad below joint 4's upper limit
     model.update(q)
     acc = JointAccelerationLimit(model)
-    acc.set_previous(np.full(model.nv, 0.3))
+    acc.set_last_integration(np.full(model.nv, 0.3))
     _, hi = acc.bounds(model, DT)
     assert hi[3] == pytest.approx(np.sqrt(2 * model.a_max[3] * 0.001))  # can still stop
     assert hi[0] == pytest.approx(0.3 + model.a_max[0] * DT)  # far from limits: unaffected
@@ -103,11 +104,10 @@ def test_solutions_respect_every_limit(model):
         T = frame_from_z(z, model.p_tip - depth * z + rng.normal(scale=0.003, size=3))
         qp.target.set(T, depth_ref=0.02, depth_rate=0.005)
         dq_prev = rng.uniform(-0.2, 0.2, size=model.nv) * 0.3
-        res = ctrl.step(q, dq_prev)
+        res = ctrl.solve(model, dq_prev)  # the model was updated at q above
         if not res.ok:
             continue
         checked += 1
-        ctrl.dq_prev[:] = dq_prev  # the limits as they were during the solve
         for lim in ctrl.limits:
             G, h = lim.inequalities(model, ctrl.dt)
             assert np.all(G @ res.dq <= h + 1e-6), lim.name

@@ -14,8 +14,9 @@ from robot.sim.world import World
 URDF_TEXT = DEFAULT_URDF.read_text()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def model():
+    """A fresh model per test (its per-tick state is the test's own)."""
     return RobotModel()
 
 
@@ -139,3 +140,31 @@ def test_update_is_one_pass_and_cached(model):
     assert np.allclose(model.T_base_tip[:3, 3], model.p_tip)
     D = model.limit_distance
     assert np.allclose(D[0], model.q_max - model.q) and np.allclose(D[1], model.q - model.q_min)
+
+
+def test_per_tick_state_is_read_only_and_versioned(model):
+    """Only ``update`` writes the state: ``q`` and the cached arrays are read-only views, and
+    every update gets a new version."""
+    q = model.neutral() + 0.1
+    model.update(q)
+    v = model.version
+    for name in ("q", "J_tip", "J_lin", "J_ang", "limit_distance", "p_tip", "R_tip"):
+        arr = getattr(model, name)
+        assert not arr.flags.writeable, name
+        with pytest.raises(ValueError):
+            arr[...] = 0.0
+    np.testing.assert_array_equal(model.q, q)
+    model.update(q)
+    assert model.version > v
+
+
+def test_a_fork_has_its_own_state(model):
+    q = model.neutral() + 0.05
+    model.update(q)
+    twin = model.fork()
+    np.testing.assert_array_equal(twin.q, model.q)
+    np.testing.assert_array_equal(twin.T_base_tip, model.T_base_tip)
+    twin.update(q + 0.2)
+    np.testing.assert_array_equal(model.q, q)  # the original is untouched
+    assert not np.allclose(twin.p_tip, model.p_tip)
+    assert twin.version != model.version and twin.nv == model.nv

@@ -12,8 +12,9 @@ from robot.reach import check_reachable
 from robot.sim.layout import Q_READY, default_layout
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def model():
+    """A fresh model per test (its per-tick state is the test's own)."""
     return RobotModel()
 
 
@@ -24,7 +25,11 @@ def plan(tilt_deg=10.0, entry=(0.004, 0.0, 0.0)):
 
 def test_a_plan_on_the_jaw_is_reachable(model):
     T = plan()
+    model.update(Q_READY)
+    version, tip = model.version, model.p_tip.copy()
     res = check_reachable(model, T, 0.010, Q_READY)
+    assert model.version == version  # the caller's model is not written (a fork is)
+    np.testing.assert_array_equal(model.p_tip, tip)
     model.update(res.q_final)
     lateral, angle, depth = _dev(T, model)
     assert lateral < 1e-5 and angle < math.radians(0.01)

@@ -20,8 +20,9 @@ from robot.tasks import (
 from robot.tasks.axis_alignment import axis_error_terms
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def model():
+    """A fresh model per test (its per-tick state is the test's own)."""
     return RobotModel()
 
 

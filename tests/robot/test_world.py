@@ -121,7 +121,7 @@ def test_stale_tracking_stops_the_arm_within_one_tick():
             cmd = sup.step(
                 Observation(js.t, 0.06 if stale else 0.02, 0.02, math.hypot(x, y), 0.0, d)
             )
-            dq = np.zeros(7) if cmd.hold else qp.controller.solve(js.dq).dq
+            dq = np.zeros(7) if cmd.hold else qp.controller.solve(model, js.dq).dq
             if k == 300:
                 assert cmd.state is State.HOLD and not np.any(dq)
             backend.command_velocity(dq)

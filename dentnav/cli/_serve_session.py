@@ -8,7 +8,6 @@ tally) and :meth:`ServeSession.close` releases everything and returns the run's 
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -136,10 +135,9 @@ class Pacer:
 class ServeSession:
     """One ``serve`` run: set up by :meth:`open`, stepped per frame, summarised by :meth:`close`."""
 
-    def __init__(self, opened: OpenedSource, opts: ServeOptions, args: argparse.Namespace):
+    def __init__(self, opened: OpenedSource, opts: ServeOptions) -> None:
         self.source = opened.source
         self.opts = opts
-        self.args = args
         self.pacer = Pacer(opened.paced, opts.duration, opts.max_frames)
         self.guide: Any = None
         self.server: Any = None
@@ -153,23 +151,23 @@ class ServeSession:
         """Guidance, server and recorder; then wait for a client (``--wait-client``)."""
         from navigation.tracking.igtl_server import IGTLServer
 
-        args = self.args
+        opts = self.opts
         info = chain_info(self.source)
         self.guide = make_guide(info)
-        self.server = IGTLServer(args.host, args.port)
-        if args.record:
+        self.server = IGTLServer(opts.host, opts.port)
+        if opts.record:
             from navigation.tracking.recording import Recorder
 
-            meta = {"source": args.source, "roles": self.opts.roles, "command": "dentnav serve"}
+            meta = {"source": opts.source_argv, "roles": opts.roles, "command": "dentnav serve"}
             if info:
                 meta["chain"] = info
             self.recorder = Recorder(
-                args.record, frames=self.opts.keep_frames, codec=args.frame_codec, info=meta
+                opts.record, frames=opts.keep_frames, codec=opts.frame_codec, info=meta
             )
         host, port = self.server.address[:2]
         print(f"dentnav serve: OpenIGTLink on {host}:{port} (Ctrl-C to stop)", file=sys.stderr)
-        if args.wait_client:
-            self.server.wait_for_client(args.wait_client)
+        if opts.wait_client:
+            self.server.wait_for_client(opts.wait_client)
         self.pacer.start()
 
     def _guidance(self, pf: PoseFrame) -> tuple[Any, dict[str, Any] | None]:
@@ -218,7 +216,7 @@ class ServeSession:
         self.record_error = rec.error if rec is not None else None
         stats = self.server.stats if self.server is not None else None
         address = (
-            self.server.address if self.server is not None else (self.args.host, self.args.port)
+            self.server.address if self.server is not None else (self.opts.host, self.opts.port)
         )
         if self.server is not None:
             self.server.close()

@@ -32,17 +32,44 @@ class ServeOptions(NamedTuple):
         kind: the ``--source`` kind (``sim``, ``replay``, ``video``, ``ndi``).
         rest: its arguments (file names, cameras).
         roles: role (``tool``, ``patient``, ``digitizer``) → marker name.
-        keep_frames: record the stereo images (``--record`` without ``--no-frames``).
+        host: address to bind.
+        port: TCP port (0: any free).
         duration: ``--duration`` [wall s] or ``None``.
         max_frames: ``--frames`` or ``None``.
+        paced: pace sim, replay and video files by their timestamps (no ``--fast``).
+        rate: simulated frame rate [Hz].
+        stray: simulated stray reflections per image.
+        seed: simulation noise seed.
+        record: the ``.dnrec`` to write, or ``None``.
+        keep_frames: record the stereo images (``--record`` without ``--no-frames``).
+        frame_codec: how recorded images are stored (``spots``, ``zlib``, ``raw``).
+        retrack: replay: re-run the tracker on the recorded images.
+        rig: the rig YAML (video, replay ``--retrack``), or ``None``.
+        wait_client: wait up to this long for a client before starting [s].
     """
 
     kind: str
     rest: list[str]
     roles: dict[str, str]
-    keep_frames: bool
+    host: str
+    port: int
     duration: float | None
     max_frames: int | None
+    paced: bool
+    rate: float
+    stray: int
+    seed: int
+    record: str | None
+    keep_frames: bool
+    frame_codec: str
+    retrack: bool
+    rig: str | None
+    wait_client: float
+
+    @property
+    def source_argv(self) -> list[str]:
+        """``--source`` as given."""
+        return [self.kind, *self.rest]
 
 
 class OpenedSource(NamedTuple):
@@ -105,8 +132,25 @@ def check_options(args: argparse.Namespace) -> ServeOptions:
     if args.no_frames and not args.record:
         _warn("--no-frames without --record; ignored")
     _check_paths(args)
-    keep = bool(args.record) and not args.no_frames
-    return ServeOptions(kind, rest, roles, keep, args.duration, args.frames)
+    return ServeOptions(
+        kind=kind,
+        rest=rest,
+        roles=roles,
+        host=args.host,
+        port=args.port,
+        duration=args.duration,
+        max_frames=args.frames,
+        paced=not args.fast,
+        rate=args.rate,
+        stray=args.stray,
+        seed=args.seed,
+        record=args.record,
+        keep_frames=bool(args.record) and not args.no_frames,
+        frame_codec=args.frame_codec,
+        retrack=args.retrack,
+        rig=args.rig,
+        wait_client=args.wait_client,
+    )
 
 
 def _check_paths(args: argparse.Namespace) -> None:
@@ -157,8 +201,8 @@ def _load_rig(path: str) -> Any:
     return load_rig(path)
 
 
-def _open(args: argparse.Namespace, opts: ServeOptions) -> OpenedSource:
-    paced = not args.fast
+def _open(opts: ServeOptions) -> OpenedSource:
+    paced = opts.paced
     if opts.kind == "sim":
         from navigation.sim.scene import simulated_pose_source
 
@@ -166,16 +210,16 @@ def _open(args: argparse.Namespace, opts: ServeOptions) -> OpenedSource:
         src = simulated_pose_source(
             opts.roles,
             n_frames=opts.max_frames or ENDLESS,
-            fps=args.rate,
-            stray=args.stray,
-            seed=args.seed,
+            fps=opts.rate,
+            stray=opts.stray,
+            seed=opts.seed,
             keep_frames=opts.keep_frames,
         )
         return OpenedSource(src, paced, False)
     if opts.kind == "replay":
         from navigation.tracking.replay import RecordingFrameSource, RecordingPoseSource
 
-        if args.retrack:
+        if opts.retrack:
             check_roles(opts.roles, _default_names(), "the tracker's markers")
             from navigation.tracking.replay import RecordingReader
 
@@ -186,18 +230,18 @@ def _open(args: argparse.Namespace, opts: ServeOptions) -> OpenedSource:
                     expected="a recording with its images (this one was made with --no-frames)",
                 )
             frames = RecordingFrameSource(opts.rest[0])
-            return OpenedSource(_tracked(frames, opts.keep_frames, args.rig), paced, False)
+            return OpenedSource(_tracked(frames, opts.keep_frames, opts.rig), paced, False)
         return OpenedSource(RecordingPoseSource(opts.rest[0]), paced, False)
     if opts.kind == "video":
         from navigation.vision.video_source import VideoStereoSource
 
-        if not args.rig:
+        if not opts.rig:
             raise InputError(field="--rig", value=None, expected="the rig YAML of the two cameras")
         check_roles(opts.roles, _default_names(), "the tracker's markers")
-        _load_rig(args.rig)  # a bad rig file fails before the cameras are opened
+        _load_rig(opts.rig)  # a bad rig file fails before the cameras are opened
         frames = VideoStereoSource(opts.rest[0], opts.rest[1])
         live = bool(frames.live)
-        src = _tracked(frames, opts.keep_frames, args.rig)
+        src = _tracked(frames, opts.keep_frames, opts.rig)
         return OpenedSource(src, paced and not live, live)  # cameras pace themselves
     from navigation.tracking.ndi_source import NDIPoseSource
 
@@ -221,11 +265,11 @@ def _reported_names(source: Any) -> tuple[list[str], str]:
     return list(getattr(source, "names", None) or []), "the NDI tools"
 
 
-def open_source(args: argparse.Namespace, opts: ServeOptions) -> OpenedSource:
+def open_source(opts: ServeOptions) -> OpenedSource:
     """Open the pose source of ``--source``; a recording or NDI tracker whose markers the roles
     do not name is closed again and refused."""
-    opened = _open(args, opts)
-    if opts.kind == "ndi" or (opts.kind == "replay" and not args.retrack):
+    opened = _open(opts)
+    if opts.kind == "ndi" or (opts.kind == "replay" and not opts.retrack):
         try:
             names, what = _reported_names(opened.source)
             if names:

@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     """Check the flags, build the session once, then stream frame by frame until the end,
     ``--duration``, ``--frames``, Ctrl-C or SIGTERM; print the summary."""
     opts = check_options(args)
-    session = ServeSession(open_source(args, opts), opts, args)
+    session = ServeSession(open_source(opts), opts)
     try:
         session.open()
         for pf in session.source:

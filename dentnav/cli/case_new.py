@@ -53,16 +53,22 @@ def patient_from_args(args: argparse.Namespace) -> PatientInfo | None:
             data = json.loads(path.read_text(encoding="utf-8"))
         except OSError as exc:
             raise FileAccessError(f"cannot read {path}: {exc.strerror}") from None
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FileFormatError(f"not valid JSON ({exc})", path=path) from None
+        except UnicodeDecodeError:
+            raise FileFormatError("not UTF-8 text; expected a JSON object", path=path) from None
+        except json.JSONDecodeError as exc:
+            raise FileFormatError(
+                f"not valid JSON ({exc.msg}, line {exc.lineno})", path=path
+            ) from None
         if not isinstance(data, dict):
             raise FileFormatError(
                 field="patient", value=type(data).__name__, expected="a JSON object", path=path
             )
+    flags = set()
     for key in FIELDS:
         value = getattr(args, key, None)
         if value is not None:
             data[key] = value
+            flags.add(key)
     if not data:
         return None
     if "patient_id" not in data:
@@ -71,7 +77,14 @@ def patient_from_args(args: argparse.Namespace) -> PatientInfo | None:
             value="missing",
             expected="a patient identifier when patient data is given",
         )
-    return PatientInfo.from_dict(data)
+    try:
+        return PatientInfo.from_dict(data)
+    except InputError as exc:  # a flag's value: name the flag, not the field
+        key = (exc.field or "").removeprefix("patient.")
+        if key not in flags:
+            raise
+        kw = {"expected": exc.expected} | ({} if exc.value is None else {"value": exc.value})
+        raise type(exc)(exc.detail, field="--" + key.replace("_", "-"), **kw) from None
 
 
 def run(args: argparse.Namespace) -> int:

@@ -14,8 +14,14 @@ when any view is ambiguous.
 from __future__ import annotations
 
 import argparse
+import math
 
 from dentnav.cli._io import emit_json
+
+#: Most hidden LEDs a view may have in the analysis (``DesignCheckConfig.max_hidden``).
+MAX_HIDDEN = 5
+#: Largest --confusable-mm [mm].
+MAX_CONFUSABLE_MM = 20.0
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -48,6 +54,14 @@ def run(args: argparse.Namespace) -> int:
     from navigation.markers.geometry import default_markers, load_marker
     from planning.errors import InputError
 
+    if not 0 <= args.hidden <= MAX_HIDDEN:
+        raise InputError(field="--hidden", value=args.hidden, expected=f"0 to {MAX_HIDDEN} LEDs")
+    if not (math.isfinite(args.confusable_mm) and 0.0 < args.confusable_mm <= MAX_CONFUSABLE_MM):
+        raise InputError(
+            field="--confusable-mm",
+            value=args.confusable_mm,
+            expected=f"an RMS > 0 and ≤ {MAX_CONFUSABLE_MM:g} mm",
+        )
     markers = [load_marker(f) for f in args.files]
     if not markers or args.with_defaults:
         markers = default_markers() + markers

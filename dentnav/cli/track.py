@@ -64,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
             value=args.right,
             expected="the right camera's image, not the --left image again",
         )
+    if os.path.isdir(args.rig):
+        raise InputError(field="--rig", value=args.rig, expected="a rig YAML file, not a directory")
     rig = load_rig(args.rig)
     markers = [load_marker(f) for f in args.markers] if args.markers else default_markers()
     names = [m.name for m in markers]
@@ -72,8 +74,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             field="--markers", value=f"marker name {dup[0]!r} given twice", expected="unique names"
         )
-    left = read_gray(args.left, field="left")
-    right = read_gray(args.right, field="right")
+    left = read_gray(args.left, field="--left")
+    right = read_gray(args.right, field="--right")
     if left.shape == right.shape and left.max() > left.min() and np.array_equal(left, right):
         raise InputError(
             "it is pixel for pixel the --left image; a stereo pair is never identical",

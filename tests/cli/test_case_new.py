@@ -59,9 +59,9 @@ def test_new_without_patient(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--birth-date", "03.02.1980", "--patient-id", "X"], "patient.birth_date: got 03.02.1980"),
+        (["--birth-date", "03.02.1980", "--patient-id", "X"], "--birth-date: got 03.02.1980"),
         (["--name", "Jane"], "--patient-id: got missing"),
-        (["--sex", "Q", "--patient-id", "X"], "patient.sex: got Q"),
+        (["--sex", "Q", "--patient-id", "X"], "--sex: got Q"),
     ],
 )
 def test_new_bad_patient(tmp_path, capsys, extra, message):
@@ -191,3 +191,22 @@ def test_mr_series_is_not_accepted_as_ct(phantom, tmp_path, capsys):
     assert main(["case", "new", str(tmp_path / "c"), "--ct", str(mr)]) == 2  # without a plan too
     assert "not a CT series" in _one_error(capsys)
     assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--birth-date", "2999-01-01"], "--birth-date: got 2999-01-01, expected a date"),
+        (["--sex", "Q"], "--sex: got Q, expected one of F, M, O, U"),
+    ],
+)
+def test_patient_flags_named_in_errors(tmp_path, capsys, flags, message):
+    assert main(["case", "new", str(tmp_path / "c"), "--patient-id", "X", *flags]) == 2
+    assert message in _one_error(capsys)
+
+
+def test_non_utf8_patient_file(tmp_path, capsys):
+    bad = tmp_path / "p.json"
+    bad.write_bytes(b"\xff\xfe{}")
+    assert main(["case", "new", str(tmp_path / "c"), "--from", str(bad)]) == 2
+    assert "p.json: not UTF-8 text; expected a JSON object" in _one_error(capsys)

@@ -77,3 +77,16 @@ def test_directory_empty_and_missing_files(tmp_path, capsys):
     assert "empty.json: not valid JSON" in _one_error(capsys)
     assert main(["markers", "check", str(tmp_path / "nope.json")]) == 2
     assert "cannot read marker file" in _one_error(capsys)
+
+
+def test_flags_in_their_own_names_and_units(capsys):
+    for argv, message in (
+        (["--hidden", "-1"], "--hidden: got -1, expected 0 to 5 LEDs"),
+        (["--hidden", "9"], "--hidden: got 9"),
+        (["--confusable-mm", "nan"], "--confusable-mm: got nan, expected an RMS > 0 and ≤ 20 mm"),
+        (["--confusable-mm", "-5"], "--confusable-mm: got -5"),
+        (["--confusable-mm", "inf"], "--confusable-mm: got inf"),
+    ):
+        assert main(["markers", "check", *argv]) == 2, argv
+        line = _one_error(capsys)
+        assert message in line and "_m" not in line, line

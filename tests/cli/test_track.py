@@ -143,3 +143,15 @@ def test_bad_timestamp(recorded, capsys, value):
     d, _ = recorded
     err = _error(_args(d, f"--timestamp={value}"), capsys)
     assert f"--timestamp: got {value.lstrip('+')}" in err and "≥ 0 s" in err
+
+
+def test_rig_directory_and_unreadable_image_name_the_flag(recorded, tmp_path, capsys):
+    d, _ = recorded
+    left, right = str(d / "left.png"), str(d / "right.png")
+    err = _error(["track", "--rig", str(tmp_path), "--left", left, "--right", right], capsys)
+    assert "--rig: got " in err and "not a directory" in err
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"not a png")
+    err = _error(["track", "--rig", str(d / "rig.yaml"), "--left", str(junk), "--right", right],
+                 capsys)  # fmt: skip
+    assert err.startswith("dentnav: error: --left:") and "not a readable image" in err

@@ -17,10 +17,14 @@ from planning.se3 import Array
 class BatchFit(NamedTuple):
     """Result of :func:`batch_rigid_fit` for B problems at once.
 
-    ``R`` (B,3,3), ``t`` (B,3): ``p ≈ R @ m + t``; ``residuals`` (B,n,3) vectors ``p − (R m + t)``
-    [m] (zero where the weight is 0); ``rms`` (B,) [m] over weighted LEDs; ``sv`` (B,3)
-    singular values of the cross-covariance (``sv[1]/sv[0]`` ≈ 0 for collinear LEDs);
-    ``centroid`` (B,3) the weighted centroid of the points.
+    Attributes:
+        R: (B, 3, 3) rotations, ``p ≈ R @ m + t``.
+        t: (B, 3) translations [m].
+        residuals: (B, n, 3) vectors ``p − (R m + t)`` [m] (zero where the weight is 0).
+        rms: (B,) RMS residual over the weighted LEDs [m].
+        sv: (B, 3) singular values of the cross-covariance (``sv[1]/sv[0]`` ≈ 0 for
+            collinear LEDs).
+        centroid: (B, 3) the weighted centroid of the points [m].
     """
 
     R: Array
@@ -36,9 +40,16 @@ def batch_rigid_fit(model: Array, points: Array, weights: Array | None = None) -
 
     The same math as :func:`navigation.markers.rigid.rigid_fit` (Arun et al. 1987, Umeyama 1991;
     determinant guard ``diag(1, 1, det(V Uᵀ))`` against reflections), vectorised over the
-    first axis: ``model`` and ``points`` are (B, n, 3), ``weights`` (B, n) with 0 for
-    unused rows (binary weights in practice).  Used by identification where hundreds of
-    small fits per frame must cost one SVD call.
+    first axis.  Used by identification where hundreds of small fits per frame must cost
+    one SVD call.
+
+    Args:
+        model: (B, n, 3) model points [m].
+        points: (B, n, 3) measured points [m].
+        weights: (B, n) with 0 for unused rows (binary weights in practice), or None.
+
+    Returns:
+        The B fits.
     """
     model = np.asarray(model, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64)
@@ -79,13 +90,28 @@ def batch_rigid_fit(model: Array, points: Array, weights: Array | None = None) -
 
 def svd_stack(H: Array) -> tuple[Array, Array, Array]:
     """``np.linalg.svd`` of a (B, 3, 3) stack, through its gufunc when numpy exposes it
-    (the wrapper's checks cost more than the decomposition of such small matrices)."""
+    (the wrapper's checks cost more than the decomposition of such small matrices).
+
+    Args:
+        H: (B, 3, 3) float64 matrices.
+
+    Returns:
+        ``U`` (B, 3, 3), the singular values (B, 3) descending, ``Vᵀ`` (B, 3, 3).
+    """
     if _SVD_F is not None:
         return _SVD_F(H, signature="d->ddd")
     return np.linalg.svd(H)
 
 
 def det_stack(R: Array) -> Array:
+    """``np.linalg.det`` of a (B, 3, 3) stack, through its gufunc when numpy exposes it.
+
+    Args:
+        R: (B, 3, 3) float64 matrices.
+
+    Returns:
+        (B,) determinants.
+    """
     return _DET(R, signature="d->d") if _DET is not None else np.linalg.det(R)
 
 
@@ -99,7 +125,15 @@ except ImportError:  # pragma: no cover - other numpy layouts
 
 
 def is_collinear(points: Array, tol: float = 2e-3) -> bool:
-    """True when all ``points`` [m] lie within ``tol`` of one line (or there are < 3)."""
+    """Whether all ``points`` lie within ``tol`` of one line.
+
+    Args:
+        points: (n, 3) points [m].
+        tol: largest distance from the line [m].
+
+    Returns:
+        True when they do, or when there are fewer than 3.
+    """
     if len(points) < 3:
         return True
     q = points - points.mean(axis=0)
@@ -109,8 +143,16 @@ def is_collinear(points: Array, tol: float = 2e-3) -> bool:
 
 
 def is_fragile(points: Array, tol: float = 2e-3) -> bool:
-    """True when the pose from ``points`` hinges on one of them: removing it leaves the
-    others collinear (or the points are collinear already)."""
+    """Whether the pose from ``points`` hinges on one of them.
+
+    Args:
+        points: (n, 3) points [m].
+        tol: collinearity tolerance [m] (:func:`is_collinear`).
+
+    Returns:
+        True when removing one point leaves the others collinear (or the points are
+        collinear already).
+    """
     if is_collinear(points, tol):
         return True
     return any(is_collinear(np.delete(points, i, axis=0), tol) for i in range(len(points)))

@@ -1,10 +1,15 @@
-"""Configuration and result of the geometric identification (:mod:`navigation.markers.identify.identifier`).
+"""Configuration and results of the geometric identification
+(:mod:`navigation.markers.identify`).
 
 :class:`NoiseModel` is the anisotropic triangulation noise of a stereo rig that every
 tolerance and gate of the identification follows (paper III.B.2: LED positions come from
 triangulation, whose error grows as Z across and Z² along the viewing ray);
-:class:`IdentifyConfig` holds those tolerances and gates (SI units); :class:`Identification`
-is the full result of :meth:`navigation.markers.identify.identifier.Identifier.run`.
+:class:`IdentifyConfig` holds those tolerances and gates (SI units); :class:`Verified`
+(fitted and gated hypotheses), :data:`Chosen` (the markers picked so far) and
+:class:`Claims` are the intermediate results the stages pass each other;
+:class:`Identification` is the full result of
+:func:`navigation.markers.identify.identifier.identify`.  This is the lowest
+module of the package: every other one may import it, it imports none of them.
 """
 
 from __future__ import annotations
@@ -83,7 +88,8 @@ class IdentifyConfig:
     max_chi / max_chi_3: gate on the largest normalised LED residual (≥ 4 LEDs / 3 LEDs).
     rms_abs_max_m: absolute cap on the metric RMS [m], whatever the noise model says.
     min_leds: fewest LEDs for a pose: 4 by default; 3 allows 3-LED poses (under
-        ``max_chi_3``; see :mod:`navigation.markers.identify.identifier` for why that is not the default).
+        ``max_chi_3``; see :mod:`navigation.markers.identify.identifier` for why that is
+        not the default).
     min_facing_cos: LEDs must face the camera: ``n_cam · (−p̂) > min_facing_cos``.
     collinear_ratio: a fit with ``sv[1]/sv[0]`` below this is degenerate (LEDs in a line).
     rms_weight, tie_margin: hypothesis score ``LEDs − rms_weight·nrms/max_nrms``; global
@@ -164,8 +170,49 @@ class IdentifyConfig:
                 raise InputError(field=f"IdentifyConfig.{name}", value=v, expected="≥ 0")
 
 
+class Verified(NamedTuple):
+    """Fitted and gated hypotheses, H of them (:mod:`navigation.markers.identify.verify`).
+
+    Attributes:
+        hj: (H,) marker index of each hypothesis.
+        corr: (H, n_max) point index of each LED, −1 for an LED not used.
+        R: (H, 3, 3) rotation of the fitted pose ``T_cam_marker``.
+        t: (H, 3) translation of the fitted pose [m].
+        rms: (H,) metric RMS residual of the fit [m].
+        count: (H,) number of LEDs used.
+        score: (H,) score in the global choice (``LEDs − rms_weight·nrms/max_nrms``, plus
+            ``prior_bonus`` when consistent with the marker's prior).
+        ok: (H,) whether the hypothesis passed every gate.
+    """
+
+    hj: Array
+    corr: Array
+    R: Array
+    t: Array
+    rms: Array
+    count: Array
+    score: Array
+    ok: Array
+
+
+#: marker index → (verified batch, row) for a pose, or None for ambiguous
+Chosen = dict[int, "tuple[Verified, int] | None"]
+
+
+class Claims(NamedTuple):
+    """Markers claimed before the global choice (the cluster shortcut, stage A).
+
+    Attributes:
+        chosen: marker → (verified batch, row) of each claimed marker.
+        claimed: (K+1,) bools, the points of the claimed markers (sentinel K never).
+    """
+
+    chosen: Chosen
+    claimed: Array
+
+
 class Identification(NamedTuple):
-    """Full result of :meth:`navigation.markers.identify.identifier.Identifier.run`.
+    """Full result of :func:`navigation.markers.identify.identifier.identify`.
 
     ``poses``: one :class:`MarkerPose` per marker (order of the marker list);
     ``point_index``: per marker, the index into the input points of each LED in
@@ -177,4 +224,4 @@ class Identification(NamedTuple):
     hypotheses: int
 
 
-__all__ = ["Identification", "IdentifyConfig", "NoiseModel"]
+__all__ = ["Chosen", "Claims", "Identification", "IdentifyConfig", "NoiseModel", "Verified"]

@@ -1,7 +1,7 @@
 """Seeds of the geometric identification: congruent LED triangles, grown to whole markers.
 
-Steps 2–3 of :mod:`navigation.markers.identify.identifier` (paper III.B.2), on the distance matrix of the
-triangulated points, never on point combinations:
+Steps 2–3 of :mod:`navigation.markers.identify.identifier` (paper III.B.2), on the distance
+matrix of the triangulated points, never on point combinations:
 
 * **Model tables** (built once per marker set, :func:`triangle_tables`): every ordered,
   non-collinear LED triangle of every marker, sorted by its first side.  The *primary*
@@ -36,20 +36,50 @@ FAR_M = 1.0e3  # [m] a "distance" no measured segment matches
 
 
 class TriangleTable(NamedTuple):
-    """Ordered model LED triangles sorted by their first side."""
+    """Ordered model LED triangles sorted by their first side (read-only arrays).
 
-    j: Array  # (R,) marker
-    ikl: Array  # (R, 3) LED indices
-    s: Array  # (R, 3) sides |ik|, |kl|, |li| [m]
-    s0: Array  # (R,) first side, sorted
+    Attributes:
+        j: (R,) marker index of each triangle.
+        ikl: (R, 3) its LED indices.
+        s: (R, 3) its sides ``|ik|, |kl|, |li|`` [m].
+        s0: (R,) the first side, sorted ascending (the ``searchsorted`` key).
+    """
+
+    j: Array
+    ikl: Array
+    s: Array
+    s0: Array
+
+
+class SeedTables(NamedTuple):
+    """Everything the seed search needs of a marker set (:func:`seed_tables`).
+
+    Attributes:
+        all: every ordered non-collinear LED triangle (stage B).
+        primary: the primary triangles only (stage A, :func:`primary_triangles`).
+        segments: sorted unique LED-to-LED lengths of all markers [m] (read-only).
+        radius: largest marker extent plus 10 mm [m]: points farther apart are never
+            LEDs of one marker.
+    """
+
+    all: TriangleTable
+    primary: TriangleTable
+    segments: Array
+    radius: float
 
 
 class DetectedTriangles(NamedTuple):
-    """Detected triangles (a < b < c) of matching segments, with their tolerances."""
+    """Detected triangles (a < b < c) of matching segments, with their tolerances.
 
-    abc: Array  # (T, 3)
-    s: Array  # (T, 3) sides |ab|, |bc|, |ca| [m]
-    tol: Array  # (T, 3)
+    Attributes:
+        abc: (T, 3) point indices, ascending.
+        s: (T, 3) sides ``|ab|, |bc|, |ca|`` [m].
+        tol: (T, 3) the sides' length tolerances [m].
+    """
+
+    abc: Array
+    s: Array
+    tol: Array
 
 
 # --- model tables (construction) ----------------------------------------------------------
@@ -100,12 +130,15 @@ def primary_triangles(
 def _make_table(rows: list[tuple[float, ...]]) -> TriangleTable:
     tab = np.array(rows, dtype=np.float64).reshape(-1, 7)
     tab = tab[np.argsort(tab[:, 4], kind="stable")]
-    return TriangleTable(
+    out = TriangleTable(
         tab[:, 0].astype(np.intp),
         tab[:, 1:4].astype(np.intp),
         tab[:, 4:7],
         np.ascontiguousarray(tab[:, 4]),
     )
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def triangle_tables(markers: Sequence[MarkerGeometry]) -> tuple[TriangleTable, TriangleTable]:
@@ -131,6 +164,23 @@ def triangle_tables(markers: Sequence[MarkerGeometry]) -> tuple[TriangleTable, T
                 if tri in primary:
                     rows_primary.append(row)
     return _make_table(rows_all), _make_table(rows_primary)
+
+
+def seed_tables(markers: Sequence[MarkerGeometry]) -> SeedTables:
+    """The :class:`SeedTables` of ``markers`` (built once per marker set).
+
+    Args:
+        markers: the marker geometries, at least one.
+
+    Returns:
+        The triangle tables, the model segment lengths and the search radius.
+    """
+    table_all, table_primary = triangle_tables(markers)
+    segs = np.concatenate([m.segments() for m in markers])
+    segments = np.unique(np.round(segs, 7))
+    segments.flags.writeable = False
+    radius = float(max(m.extent for m in markers)) + 0.01
+    return SeedTables(table_all, table_primary, segments, radius)
 
 
 # --- per frame -----------------------------------------------------------------------------
@@ -308,6 +358,7 @@ def unique_rows(j: Array, corr: Array, K: int) -> Array:
 __all__ = [
     "FAR_M",
     "DetectedTriangles",
+    "SeedTables",
     "TriangleTable",
     "detected_triangles",
     "extend_seeds",
@@ -316,6 +367,7 @@ __all__ = [
     "neighbours",
     "primary_triangles",
     "resolve_duplicates",
+    "seed_tables",
     "segment_tolerances",
     "triangle_tables",
     "unique_rows",

@@ -16,17 +16,10 @@ rest.  Points are sets of indices, held as Python int bit masks (:func:`point_ma
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
+from navigation.markers.identify.config import Chosen, Claims, Verified
 from planning.se3 import Array
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from navigation.markers.identify.clusters import _Verified
-
-#: marker index → (verified batch, row) for a pose, or None for ambiguous
-Chosen = dict[int, "tuple[_Verified, int] | None"]
 
 
 def point_mask(row: Array) -> int:
@@ -129,26 +122,28 @@ def select(
     return out
 
 
-def claim_uncontested(
-    v: _Verified,
-    hj: Array,
-    corr: Array,
-    count0: Array,
-    K: int,
-    chosen: Chosen,
-    claimed: Array,
-) -> None:
+def claim_uncontested(v: Verified, hj: Array, corr: Array, count0: Array, K: int) -> Claims:
     """Claim each passing full fit of ``v`` that nothing contests (stage A).
 
     A passing fit is contested by another passing fit sharing a point or its marker, or
-    by a rival: any hypothesis (``hj`` (H,), ``corr`` (H, n_max), ``count0`` (H,) matched
-    LEDs, before verification) of another marker that shares a point and matched at
-    least as many LEDs.  Uncontested fits go into ``chosen`` and their points into
-    ``claimed`` ((K+1,) bools, sentinel K).
+    by a rival: any hypothesis of another marker that shares a point and matched at
+    least as many LEDs.
+
+    Args:
+        v: the verified full fits.
+        hj: (H,) marker of every hypothesis before verification.
+        corr: (H, n_max) their correspondences (point or −1).
+        count0: (H,) their matched LEDs.
+        K: number of points.
+
+    Returns:
+        The uncontested fits and their points ((K+1,) bools, sentinel K).
     """
+    chosen: Chosen = {}
+    claimed = np.zeros(K + 1, dtype=bool)
     passing = v.ok.nonzero()[0]
     if len(passing) == 0:
-        return
+        return Claims(chosen, claimed)
     pc = v.corr[passing]
     pinc = np.zeros((len(passing), K + 1), dtype=np.int32)
     pinc[np.arange(len(passing))[:, None], pc] = 1
@@ -168,13 +163,23 @@ def claim_uncontested(
     for a in np.nonzero(~contested)[0]:
         chosen[int(pj[a])] = (v, int(passing[a]))
         claimed |= pinc[a].astype(bool)
+    return Claims(chosen, claimed)
 
 
-def select_exclusive(
-    v: _Verified, claimed: Array, margin: float, max_nodes: int, chosen: Chosen
-) -> None:
+def select_exclusive(v: Verified, claimed: Array, margin: float, max_nodes: int) -> Chosen:
     """Global choice (:func:`select`) among the passing hypotheses of ``v`` that use no
-    ``claimed`` point, one per distinct (marker, correspondence); fills ``chosen``."""
+    ``claimed`` point, one per distinct (marker, correspondence).
+
+    Args:
+        v: the verified hypotheses.
+        claimed: (K+1,) bools, points already taken.
+        margin: selections within this score of the best make a marker ambiguous.
+        max_nodes: cap on the search.
+
+    Returns:
+        marker → (``v``, row), or None for an ambiguous marker.
+    """
+    chosen: Chosen = {}
     passing = [int(p) for p in v.ok.nonzero()[0] if not claimed[v.corr[p]].any()]
     seen: set[tuple[int, ...]] = set()
     uniq: list[int] = []
@@ -194,10 +199,10 @@ def select_exclusive(
         )
         for j, c in picks.items():
             chosen[j] = None if c == -1 else (v, uniq[c])
+    return chosen
 
 
 __all__ = [
-    "Chosen",
     "claim_uncontested",
     "point_mask",
     "same_pose",

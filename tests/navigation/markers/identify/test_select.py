@@ -3,7 +3,7 @@ marker per point, ambiguity within the tie margin, uncontested claims."""
 
 import numpy as np
 
-from navigation.markers.identify.clusters import _Verified
+from navigation.markers.identify.config import Verified
 from navigation.markers.identify.select import (
     claim_uncontested,
     point_mask,
@@ -80,7 +80,7 @@ def _verified(hj, corr, score, ok, count=None, t=None):
     count = (corr >= 0).sum(axis=1) if count is None else np.asarray(count)
     t = np.zeros((H, 3)) if t is None else np.asarray(t, dtype=float)
     R = np.tile(np.eye(3), (H, 1, 1))
-    return _Verified(hj, corr, R, t, np.zeros(H), count, np.asarray(score), np.asarray(ok))
+    return Verified(hj, corr, R, t, np.zeros(H), count, np.asarray(score), np.asarray(ok))
 
 
 def test_claim_uncontested():
@@ -90,21 +90,18 @@ def test_claim_uncontested():
     # marker 1's points (fewer LEDs: not a rival)
     hj = np.array([0, 1, 2])
     corr = np.array([[0, 1, 2, 3], [4, 5, 6, 7], [6, 7, 8, -1]])
-    chosen, claimed = {}, np.zeros(K + 1, dtype=bool)
-    claim_uncontested(v, hj, corr, (corr >= 0).sum(axis=1), K, chosen, claimed)
+    chosen, claimed = claim_uncontested(v, hj, corr, (corr >= 0).sum(axis=1), K)
     assert set(chosen) == {0, 1} and chosen[1] == (v, 1)
     assert claimed[:8].all() and not claimed[8:].any()
     # a 4-LED hypothesis of marker 2 sharing point 5 contests marker 1
     hj = np.array([0, 1, 2])
     corr = np.array([[0, 1, 2, 3], [4, 5, 6, 7], [7, 8, 9, 5]])
-    chosen, claimed = {}, np.zeros(K + 1, dtype=bool)
-    claim_uncontested(v, hj, corr, (corr >= 0).sum(axis=1), K, chosen, claimed)
+    chosen, claimed = claim_uncontested(v, hj, corr, (corr >= 0).sum(axis=1), K)
     assert set(chosen) == {0}
     assert claimed[:4].all() and not claimed[4:].any()
     # two passing fits of the same marker contest each other
     v2 = _verified([0, 0], [[0, 1, 2, 3], [0, 1, 2, 4]], [4.0, 4.0], [True, True])
-    chosen, claimed = {}, np.zeros(K + 1, dtype=bool)
-    claim_uncontested(v2, v2.hj, v2.corr, v2.count, K, chosen, claimed)
+    chosen, claimed = claim_uncontested(v2, v2.hj, v2.corr, v2.count, K)
     assert chosen == {} and not claimed.any()
 
 
@@ -117,11 +114,9 @@ def test_select_exclusive_ignores_claimed_points_and_failures():
         [True, True, False],  # the last failed its gates
         t=[[0, 0, 0.5], [0.05, 0, 0.5], [0.05, 0, 0.5]],
     )
-    chosen = {}
-    select_exclusive(v, np.zeros(K + 1, dtype=bool), MARGIN, NODES, chosen)
+    chosen = select_exclusive(v, np.zeros(K + 1, dtype=bool), MARGIN, NODES)
     assert chosen == {0: None, 1: None}  # both explain point 3 about equally well
     claimed = np.zeros(K + 1, dtype=bool)
     claimed[6] = True  # point 6 belongs to a marker found before
-    chosen = {}
-    select_exclusive(v, claimed, MARGIN, NODES, chosen)
+    chosen = select_exclusive(v, claimed, MARGIN, NODES)
     assert chosen == {0: (v, 0)}

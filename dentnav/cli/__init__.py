@@ -45,6 +45,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("case", "new"): ("dentnav.cli.case_new", "create a patient case directory"),
     ("case", "show"): ("dentnav.cli.case_show", "show a case: patient, plan, CT, step results"),
     ("case", "status"): ("dentnav.cli.case_status", "procedure steps done / pending, next step"),
+    ("case", "step"): ("dentnav.cli.case_step", "apply the next operator event(s), save the step"),
     ("plan", "check"): ("dentnav.cli.plan_check", "clearances of an implant plan (JSON)"),
     ("phantom",): ("dentnav.cli.phantom", "write the synthetic jaw phantom (DICOM + plan)"),
     ("sample-data",): (

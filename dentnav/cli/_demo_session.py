@@ -172,19 +172,21 @@ class DemoSession:
     # --- procedure ------------------------------------------------------------------------
 
     def _procedure(self, case: Case, world: Any) -> Any:
-        from navigation.procedure.runner import ProcedureRunner, RunnerConfig
+        from navigation.procedure.config import ProcedureConfig
+        from navigation.sim.operator import OperatorConfig, SimulatedOperator
         from navigation.sim.procedure_truth import truth_report
 
-        cfg = (
-            RunnerConfig.quick(seed=self.s.seed) if self.s.quick else RunnerConfig(seed=self.s.seed)
-        )
-        _say("dentnav demo: the procedure (paper IV, steps 1–10) on the simulated camera")
-        for spec in case.procedure.steps:
-            if case.state.state[spec.id].value == "done":
-                _say(describe_step(spec, case.result(spec.id), done_before=True))
-        outcome = ProcedureRunner(
-            case, world, cfg, bar=_bar, on_step=lambda spec, r: _say(describe_step(spec, r))
-        ).run()
+        seed, quick = self.s.seed, self.s.quick
+        hands = OperatorConfig.quick(seed=seed) if quick else OperatorConfig(seed=seed)
+        rules = ProcedureConfig.quick(seed=seed) if quick else ProcedureConfig(seed=seed)
+        n = len(case.procedure.steps)
+        _say(f"dentnav demo: the procedure in {n} steps (paper IV: the markers, the tip "
+             "calibrations, the fiducials, the registration) by the simulated operator")  # fmt: skip
+        outcome = SimulatedOperator(
+            case, world, hands, rules, bar=_bar,
+            on_step=lambda spec, r: _say(describe_step(spec, r)),
+            on_skip=lambda spec, r: _say(describe_step(spec, r, done_before=True)),
+        ).run()  # fmt: skip
         self.report["case"] = {"dir": "case", "case_id": case.case_id}
         self.report["procedure"] = procedure_figures(case, outcome)
         self.report["truth"] = truth_report(case, world)

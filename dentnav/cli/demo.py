@@ -1,11 +1,11 @@
 """``dentnav demo``: the whole system with no arguments and no hardware.
 
 Builds the synthetic jaw phantom (a DICOM CT with its implant plan), creates the patient
-case, runs the paper's procedure (IV, steps 1–10: install and recognise the markers,
-pivot-calibrate the digitizer and the handpiece, digitize PLM1..3, register) with the
-simulated stereo camera and the real tracker, then drills freehand under the navigation
-display (a simulated hand) and, when robot mode is installed (``robot.sim.campaign``), with
-the robot; writes a report directory::
+case, runs the paper's procedure (IV, 11 steps printed in order: install and recognise the
+markers, pivot-calibrate the digitizer and the handpiece, digitize PLM1..3, register) by the
+simulated operator — its events and the real tracker on the simulated stereo camera —
+then drills freehand under the navigation display (a simulated hand) and, when robot mode
+is installed (``robot.sim.campaign``), with the robot; writes a report directory::
 
     DIR/report.json      every figure: marker recognition, pivot RMS and spread, FRE and
                          TRE, the ground-truth errors, the final deviations per mode, timing

@@ -1,11 +1,10 @@
 """Tip calibration as the procedure runs it (paper IV steps 6–7, eq. 3): pivoting with
 refusal and retry, and the drill axis of the handpiece from a sleeve spin.
 
-* :func:`pivot_with_retries` — pivots the instrument (through a caller-supplied ``track``
-  function that renders the motion and returns the tracked ok poses), calibrates with
+* :class:`PivotAttempts` — calibrates each pivot's tracked ok poses with
   :func:`navigation.calibration.pivot.calibrate_pivot` and refuses an attempt whose geometry is
   rejected (too little spread, rank loss, no robust consensus) or whose verdict is *poor*;
-  the next attempt pivots wider.  Every attempt is reported.
+  the operator then pivots again, wider.  Every attempt is reported.
 * :func:`fit_spin_axis` — a pivot fixes the tip position only; the guidance also needs the
   drill axis.  With the bit in a calibration sleeve and the handpiece spun about it, every
   tracked rotation satisfies ``R_k u = u_cam`` for the axis ``u`` in the marker frame, so
@@ -16,31 +15,32 @@ refusal and retry, and the drill axis of the handpiece from a sleeve spin.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from navigation.calibration.pivot import PivotResult, Verdict, calibrate_pivot
-from navigation.sim.motions import PivotMotion
 from planning import se3
 from planning.errors import CalibrationError, GeometryError
 from planning.se3 import Array
 
 
 class PivotAttempt(NamedTuple):
-    """One pivoting attempt: target spread [rad], ok poses tracked, outcome (``refused``,
-    ``poor``, ``marginal``, ``good``), RMS [m] (when calibrated) and the refusal reason."""
+    """One pivoting attempt: target spread [rad] (``None`` when unknown), ok poses captured,
+    outcome (``refused``, ``poor``, ``marginal``, ``good``), RMS [m] (when calibrated) and
+    the refusal reason."""
 
-    spread_target: float
+    spread_target: float | None
     ok_poses: int
     outcome: str
     rms: float | None
     reason: str | None
 
     def to_dict(self) -> dict[str, Any]:
+        target = self.spread_target
         return {
-            "spread_target_deg": round(math.degrees(self.spread_target), 3),
+            "spread_target_deg": None if target is None else round(math.degrees(target), 3),
             "ok_poses": self.ok_poses,
             "outcome": self.outcome,
             "rms_mm": None if self.rms is None else self.rms * 1e3,
@@ -48,36 +48,47 @@ class PivotAttempt(NamedTuple):
         }
 
 
-def pivot_with_retries(
-    track: Callable[[PivotMotion], Array],
-    motions: Sequence[PivotMotion],
-    what: str,
-    method: str = "robust",
-    min_spread: float = math.radians(20.0),
-    seed: int = 0,
-) -> tuple[PivotResult, list[PivotAttempt]]:
-    """Pivot with ``motions[0]``, then the next ones while refused; ``track(motion)`` returns
-    the tracked ok poses ``T_cam_marker`` (N, 4, 4) [m].  Raises :class:`CalibrationError`
-    naming ``what`` when every attempt is refused."""
-    attempts: list[PivotAttempt] = []
-    options: dict[str, Any] = {"min_spread": min_spread}
-    if method == "robust":
-        options["seed"] = seed
-    for motion in motions:
-        poses = track(motion)
+class PivotAttempts:
+    """The attempts of one tip calibration: each :meth:`attempt` calibrates one pivot's
+    poses; a refused or *poor* one is recorded and ``None`` returned (pivot again, wider);
+    the ``max_attempts``-th refusal raises :class:`CalibrationError` naming ``what``."""
+
+    def __init__(
+        self,
+        what: str,
+        method: str = "robust",
+        min_spread: float = math.radians(20.0),
+        seed: int = 0,
+        max_attempts: int = 3,
+    ) -> None:
+        self.what, self.method, self.max_attempts = what, method, max_attempts
+        self.options: dict[str, Any] = {"min_spread": min_spread}
+        if method == "robust":
+            self.options["seed"] = seed
+        self.attempts: list[PivotAttempt] = []
+
+    def attempt(self, poses: Array, spread_target: float | None = None) -> PivotResult | None:
+        """Calibrate from the ok poses ``T_cam_marker`` (N, 4, 4) [m] of one pivot."""
+        n = len(poses)
         try:
-            r = calibrate_pivot(poses, method, **options)
+            r = calibrate_pivot(poses, self.method, **self.options)
         except (GeometryError, CalibrationError) as exc:
-            attempts.append(PivotAttempt(motion.spread, len(poses), "refused", None, str(exc)))
-            continue
-        if r.verdict is Verdict.POOR:
+            self.attempts.append(PivotAttempt(spread_target, n, "refused", None, str(exc)))
+        else:
+            if r.verdict is not Verdict.POOR:
+                self.attempts.append(PivotAttempt(spread_target, n, r.verdict.value, r.rms, None))
+                return r
             reason = f"poor verdict: RMS {r.rms * 1e3:.3f} mm"
-            attempts.append(PivotAttempt(motion.spread, len(poses), "poor", r.rms, reason))
-            continue
-        attempts.append(PivotAttempt(motion.spread, len(poses), r.verdict.value, r.rms, None))
-        return r, attempts
+            self.attempts.append(PivotAttempt(spread_target, n, "poor", r.rms, reason))
+        if len(self.attempts) >= self.max_attempts:
+            raise all_refused(self.what, self.attempts)
+        return None
+
+
+def all_refused(what: str, attempts: Sequence[PivotAttempt]) -> CalibrationError:
+    """The error of a tip calibration whose every attempt was refused."""
     last = attempts[-1].reason if attempts else "no attempt"
-    raise CalibrationError(
+    return CalibrationError(
         field=f"{what} tip calibration",
         value=f"{len(attempts)} attempts refused (last: {last})",
         expected="a good or marginal pivot calibration",
@@ -167,9 +178,10 @@ def fit_spin_axis(
 
 __all__ = [
     "PivotAttempt",
+    "PivotAttempts",
     "SpinAxis",
+    "all_refused",
     "fit_spin_axis",
     "pivot_from_dict",
     "pivot_result_dict",
-    "pivot_with_retries",
 ]

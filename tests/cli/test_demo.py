@@ -134,6 +134,9 @@ def test_interrupt_leaves_a_resumable_case_then_resume(
 
     assert main(["demo", "--resume", str(partial)]) == 0
     assert not partial.exists() and (out / "report.json").is_file()
+    lines = [ln.split() for ln in _lines(capsys.readouterr().err)]
+    printed = [(w[0], int(w[1])) for w in lines if w[0] in ("✓", "=")]
+    assert printed == [("=", i) for i in range(1, 9)] + [("✓", i) for i in range(9, 12)]
     r = json.loads((out / "report.json").read_text())
     assert r["procedure"]["ran_now"] == ["digitize_plm2", "digitize_plm3", "registration"]
     assert "calibrate_handpiece_tip" in r["procedure"]["resumed_from_case"]
@@ -272,3 +275,12 @@ def test_bad_arguments(tmp_path: Path, capsys) -> None:
     assert main(["demo", "--resume", str(tmp_path)]) == 2
     assert "not a demo state file" in capsys.readouterr().err
     assert not (tmp_path / "a").exists()
+
+
+def test_readme_and_demo_agree_on_the_steps() -> None:
+    """The README names the demo's number of steps (the demo prints each, in order)."""
+    from planning.procedure import Procedure
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    n = len(Procedure(3).steps)
+    assert n == 11 and f"procedure in {n} steps" in readme and f"the {n} steps in order" in readme

@@ -1,0 +1,337 @@
+"""The procedure of a case driven by operator events and tracking results (paper IV).
+
+:class:`ProcedureSession` is built once per case and then fed, in any order the step graph
+allows, :mod:`operator events <navigation.procedure.events>` (:meth:`~ProcedureSession.handle`)
+and frames (:meth:`~ProcedureSession.track`: a
+:class:`~navigation.tracking.tracker.TrackingResult` or a
+:class:`~navigation.tracking.pose_source.PoseFrame` from any source — the tracker on cameras or
+on the simulator, a recording, an NDI tracker).  It knows nothing of where the frames come
+from or who operates: a person at ``dentnav case step``, an API call, or the simulated
+operator of :mod:`navigation.sim.operator`.
+
+Each completed step is saved to the :class:`~planning.case.Case` at once (atomically), with
+``t_end_s`` (the source's clock when it completed), ``frames_rendered`` (the frames the step
+consumed since the previous step ended, its approach included) and ``wall_s``.  A case is
+resumable as it stands: a new session on a reopened case continues at its next step.
+
+=====  ==============================  ========================================================
+step   events                          result (mm, degrees — file units)
+=====  ==============================  ========================================================
+1      ``InstallPatientMarker``        ``marker``, ``mount``, ``n_leds``
+2      ``EnterPatient``                :class:`~planning.patient.PatientInfo`
+3–5    ``RecogniseMarker`` + frames    ``marker``, ``frames``, ``rms_mm``, ``leds_used`` …
+6–7    ``StartPivot`` + frames +       :func:`~navigation.calibration.pivot.calibrate_pivot`:
+       ``FinishPivot`` (retried when   ``tip_mm``, ``rms_mm``, ``spread_deg``, ``verdict``,
+       refused); step 7 then           ``attempts``; the handpiece also ``axis``,
+       ``StartSpin`` + frames +        ``T_marker_tip_mm`` (drill axis from the sleeve spin)
+       ``FinishSpin``
+8..    ``CapturePLM`` + frames         ``point_mm`` (patient-marker frame), jitter
+last   ``AcceptRegistration``          ``T_ct_patient_mm``, ``fre_mm``, ``tre_entry_mm`` …;
+                                       over ``max_fre`` refused: re-digitize the worst PLM
+=====  ==============================  ========================================================
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from navigation.calibration.pivot import PivotResult
+from navigation.calibration.registration import Registration
+from navigation.markers.geometry import MarkerGeometry
+from navigation.procedure import events as ev
+from navigation.procedure.calibration import PivotAttempts, fit_spin_axis, pivot_result_dict
+from navigation.procedure.config import ProcedureConfig
+from navigation.procedure.steps import Digitization, PivotCapture, Poses, Recognition
+from planning import se3
+from planning.case import Case
+from planning.errors import CaseError, InputError, ProcedureOrderError, RegistrationError
+from planning.procedure import StepSpec, StepState
+
+MM = 1e-3
+RECOGNISE = {ev.Role.PATIENT: "recognise_patient_marker",
+             ev.Role.DIGITIZER: "recognise_digitizer_marker",
+             ev.Role.TOOL: "recognise_handpiece_marker"}  # fmt: skip
+CALIBRATE = {ev.Role.DIGITIZER: "calibrate_digitizer_tip", ev.Role.TOOL: "calibrate_handpiece_tip"}
+
+
+def plm_index(case: Case, name: str) -> int:
+    """The 1-based index of fiducial ``name`` (the plan's name, or ``PLM<i>``)."""
+    names = list(case.plan.fiducial_names) if case.plan is not None else []
+    n = case.procedure.n_fiducials
+    if name in names:
+        return names.index(name) + 1
+    tail = name.upper().removeprefix("PLM")
+    if name.upper().startswith("PLM") and tail.isdigit() and 1 <= int(tail) <= n:
+        return int(tail)
+    raise InputError(
+        field="fiducial", value=name, expected="one of " + ", ".join(names or [f"PLM1..PLM{n}"])
+    )
+
+
+class ProcedureSession:
+    """Runs the steps of ``case`` from events and frames (module docstring).
+
+    Args:
+        case: the patient case (with its plan); every completed step is saved to it.
+        markers: role (``patient``, ``digitizer``, ``tool``) → marker geometry; the
+            names are the keys of the tracking results.
+        config: how strict the steps are.
+        clock: the source's time [s] stored as ``t_end_s`` when a step completes (default:
+            the timestamp of the last frame, or the case's last ``t_end_s``).
+    """
+
+    def __init__(
+        self,
+        case: Case,
+        markers: Mapping[str, MarkerGeometry],
+        config: ProcedureConfig | None = None,
+        *,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        if case.plan is None:
+            raise CaseError(field="case plan", value="none", expected="a case with a plan")
+        missing = [r.value for r in ev.Role if r.value not in markers]
+        if missing:
+            raise InputError(field="markers", value=sorted(markers), expected=f"roles {missing}")
+        self.case, self.config = case, config or ProcedureConfig()
+        self.markers = {ev.Role(r): markers[r.value] for r in ev.Role}
+        done = [r.get("t_end_s", 0.0) for r in case.state.results.values()]
+        self.last_t = float(max(done, default=0.0))
+        self.clock = clock or (lambda: self.last_t)
+        self.activity: Recognition | PivotCapture | Digitization | None = None
+        self.step: StepSpec | None = None  #: the step the activity belongs to
+        self.pivots: PivotAttempts | None = None
+        self.pivot: PivotResult | None = None  #: step 7: the tip, waiting for the spin
+        self.target: float | None = None
+        self.statuses: list[dict[str, int]] = []  #: per pivot attempt
+        self.refused_registration: str | None = None
+        self.redigitized: list[str] = []
+        self._since_step, self._wall = 0, time.perf_counter()
+        self._handlers: dict[type, Callable[[Any], ev.Progress]] = {
+            ev.InstallPatientMarker: self._install, ev.EnterPatient: self._patient,
+            ev.RecogniseMarker: self._recognise, ev.StartPivot: self._start_pivot,
+            ev.FinishPivot: self._finish_pivot, ev.StartSpin: self._start_spin,
+            ev.FinishSpin: self._finish_spin, ev.CapturePLM: self._capture_plm,
+            ev.AcceptRegistration: self._register,
+        }  # fmt: skip
+
+    def name(self, role: ev.Role | str) -> str:
+        """The marker name (tracking key) of ``role``."""
+        return self.markers[ev.Role(role)].name
+
+    # --- inputs -------------------------------------------------------------------------
+
+    def handle(self, event: ev.Event) -> ev.Progress:
+        """Apply one operator event; raises :class:`ProcedureOrderError` when it does not
+        fit the step graph or the activity in progress."""
+        handler = self._handlers.get(type(event))
+        if handler is None:
+            raise InputError(field="event", value=type(event).__name__,
+                             expected="a navigation.procedure.events event")  # fmt: skip
+        return handler(event)
+
+    def _require_idle(self, event: str) -> None:
+        if self.activity is not None or self.pivot is not None or self.pivots is not None:
+            raise ProcedureOrderError(field=f"event {event}", value=f"during {self.step.id}",
+                                      expected=f"{self.waiting} first")  # fmt: skip
+
+    def track(self, frame: Any) -> ev.Progress:
+        """Consume one frame (``.markers`` of a TrackingResult or ``.poses`` of a PoseFrame)."""
+        poses: Poses = frame.markers if hasattr(frame, "markers") else frame.poses
+        self.last_t = float(frame.timestamp)
+        self._since_step += 1
+        if self.activity is None:
+            return ev.Progress(waiting=self.waiting)
+        try:
+            result = self.activity.feed(poses)
+        except Exception:
+            self._reset()
+            raise
+        if result is None:
+            return ev.Progress(waiting=self.waiting)
+        spec = self.step
+        self._reset()
+        return self._complete(spec, result)
+
+    @property
+    def waiting(self) -> str:
+        """What the session waits for, in words."""
+        if isinstance(self.activity, PivotCapture):
+            return (
+                "frames, then FinishSpin" if self.pivot is not None else "frames, then FinishPivot"
+            )
+        if isinstance(self.activity, Digitization):
+            return f"frames of the digitizer on {self.activity.fiducial}"
+        if self.activity is not None:
+            return f"frames of marker {self.activity.name}"
+        if self.pivot is not None:
+            return "StartSpin (the handpiece in its sleeve)"
+        if self.pivots is not None:
+            return "StartPivot (pivot again, wider)"
+        nxt = self.case.next_step
+        return (
+            "nothing (the procedure is complete)" if nxt is None else f"step {nxt.number} {nxt.id}"
+        )
+
+    # --- bookkeeping --------------------------------------------------------------------
+
+    def _reset(self) -> None:
+        self.activity = self.step = self.pivots = self.pivot = None
+
+    def _begin(self, step: str, event: str) -> StepSpec:
+        self._require_idle(event)
+        spec = self.case.procedure.spec(step)
+        self.case.state.check_can_run(step)
+        self.step = spec
+        return spec
+
+    def _complete(self, spec: StepSpec, result: dict[str, Any]) -> ev.Progress:
+        result["t_end_s"] = round(self.clock(), 6)
+        result["frames_rendered"] = self._since_step
+        result["wall_s"] = round(time.perf_counter() - self._wall, 3)
+        self.case.complete(spec.id, result)
+        if spec.id.startswith("digitize_plm") and self.refused_registration is not None:
+            self.redigitized.append(result["fiducial"])
+        self._since_step, self._wall = 0, time.perf_counter()
+        return ev.Progress(spec, self.case.result(spec.id), self.waiting)
+
+    # --- steps 1–5 ----------------------------------------------------------------------
+
+    def _install(self, e: ev.InstallPatientMarker) -> ev.Progress:
+        spec = self._begin("install_patient_marker", "InstallPatientMarker")
+        m = self.markers[ev.Role.PATIENT]
+        self.step = None
+        return self._complete(spec, {"marker": m.name, "mount": e.mount, "n_leds": m.n_leds})
+
+    def _patient(self, e: ev.EnterPatient) -> ev.Progress:
+        spec = self._begin("patient_information", "EnterPatient")
+        self.step = None
+        self.case.set_patient(e.patient)
+        self._since_step, self._wall = 0, time.perf_counter()
+        return ev.Progress(spec, self.case.result(spec.id), self.waiting)
+
+    def _recognise(self, e: ev.RecogniseMarker) -> ev.Progress:
+        role = ev.Role(e.role)
+        self._begin(RECOGNISE[role], "RecogniseMarker")
+        m = self.markers[role]
+        self.activity = Recognition(m.name, role.value, m.n_leds, self.config)
+        return ev.Progress(waiting=self.waiting)
+
+    # --- steps 6–7 ----------------------------------------------------------------------
+
+    def _start_pivot(self, e: ev.StartPivot) -> ev.Progress:
+        role = ev.Role(e.role)
+        if role not in CALIBRATE:
+            raise InputError(field="StartPivot.role", value=role.value,
+                             expected="digitizer or tool")  # fmt: skip
+        step = CALIBRATE[role]
+        again = self.pivots is not None and self.activity is None and self.pivot is None
+        if not (again and self.step.id == step):
+            self._begin(step, "StartPivot")
+            c = self.config
+            self.pivots = PivotAttempts(self.name(role), c.pivot_method, c.pivot_min_spread,
+                                        c.seed, c.pivot_max_attempts)  # fmt: skip
+            self.statuses = []
+        self.target = e.target_spread
+        self.activity = PivotCapture(self.name(role))
+        return ev.Progress(waiting=self.waiting)
+
+    def _finish_pivot(self, e: ev.FinishPivot) -> ev.Progress:
+        cap, pivots = self.activity, self.pivots
+        if not isinstance(cap, PivotCapture) or pivots is None or self.pivot is not None:
+            raise ProcedureOrderError(field="event FinishPivot", value="no pivot in progress",
+                                      expected="StartPivot first")  # fmt: skip
+        self.activity = None
+        self.statuses.append(cap.counts)
+        try:
+            r = pivots.attempt(cap.stack(), self.target)
+        except Exception:
+            self._reset()
+            raise
+        if r is None:
+            return ev.Progress(waiting=self.waiting, refused=pivots.attempts[-1].reason)
+        if self.step.id == CALIBRATE[ev.Role.TOOL]:
+            self.pivot = r
+            return ev.Progress(waiting=self.waiting)
+        spec = self.step
+        result = self._pivot_result(r)
+        self._reset()
+        return self._complete(spec, result)
+
+    def _pivot_result(self, r: PivotResult) -> dict[str, Any]:
+        out = {"marker": self.pivots.what, **pivot_result_dict(r, self.pivots.attempts)}
+        for record, counts in zip(out["attempts"], self.statuses):
+            record["statuses"] = counts
+        return out
+
+    def _start_spin(self, e: ev.StartSpin) -> ev.Progress:
+        if self.pivot is None or self.activity is not None:
+            raise ProcedureOrderError(field="event StartSpin", value="no handpiece tip yet",
+                                      expected="a pivot of the handpiece (StartPivot, FinishPivot)")  # fmt: skip
+        self.activity = PivotCapture(self.name(ev.Role.TOOL))
+        return ev.Progress(waiting=self.waiting)
+
+    def _finish_spin(self, e: ev.FinishSpin) -> ev.Progress:
+        cap = self.activity
+        if not isinstance(cap, PivotCapture) or self.pivot is None:
+            raise ProcedureOrderError(field="event FinishSpin", value="no spin in progress",
+                                      expected="StartSpin first")  # fmt: skip
+        self.activity = None
+        tip = self.pivot.tip_offset
+        axis = fit_spin_axis(cap.stack(), tip)  # a refused spin may be redone (StartSpin)
+        spec, result = self.step, {**self._pivot_result(self.pivot), **axis.to_dict(tip)}
+        self._reset()
+        return self._complete(spec, result)
+
+    # --- steps 8.. and the registration -------------------------------------------------
+
+    def _capture_plm(self, e: ev.CapturePLM) -> ev.Progress:
+        i = plm_index(self.case, e.name)
+        self._begin(f"digitize_plm{i}", "CapturePLM")
+        p_dtip = np.asarray(self.case.result("calibrate_digitizer_tip")["tip_mm"]) * MM
+        names = (self.name(ev.Role.PATIENT), self.name(ev.Role.DIGITIZER))
+        fiducial = self.case.plan.fiducial_names[i - 1]
+        self.activity = Digitization(fiducial, i, p_dtip, names, self.config, self._since_step)
+        return ev.Progress(waiting=self.waiting)
+
+    def _register(self, e: ev.AcceptRegistration) -> ev.Progress:
+        spec = self._begin("registration", "AcceptRegistration")
+        self.step = None
+        plan = self.case.plan
+        names = plan.fiducial_names
+        points = self.case.digitized_points()
+        try:
+            reg = Registration.fit(plan.fiducial_points(), points, names,
+                                   max_fre=self.config.max_fre)  # fmt: skip
+        except RegistrationError as exc:
+            if self.redigitized:
+                raise
+            worst = Registration.fit(plan.fiducial_points(), points).worst
+            self.refused_registration = str(exc)
+            return ev.Progress(waiting=f"CapturePLM {names[worst]} (re-digitize)",
+                               refused=str(exc), redo=f"digitize_plm{worst + 1}")  # fmt: skip
+        implant = plan.implant()
+        fle = reg.estimated_fle()
+        result = {
+            "T_ct_patient_mm": se3.to_mm(reg.T_ct_patient).tolist(),
+            "fre_mm": float(reg.fre * 1e3),
+            "fre_per_fiducial_mm": {n: float(v * 1e3) for n, v in zip(names, reg.fre_per_fiducial)},
+            "condition": float(reg.condition),
+            "fle_estimated_mm": float(fle * 1e3),
+            "tre_entry_mm": float(reg.predicted_tre(implant.entry, fle) * 1e3),
+            "tre_apex_mm": float(reg.predicted_tre(implant.apex, fle) * 1e3),
+            "redigitized": list(self.redigitized),
+        }
+        self.refused_registration, self.redigitized = None, []
+        return self._complete(spec, result)
+
+    def done(self, step: str) -> bool:
+        """Whether ``step`` is done (and still valid) in the case."""
+        return self.case.state.state[step] is StepState.DONE
+
+
+__all__ = ["ProcedureSession", "plm_index"]

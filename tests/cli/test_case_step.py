@@ -1,0 +1,276 @@
+"""``dentnav case step``: a case walked one step per call, from CLI events and frames of a
+recording (synthetic poses with known answers) or of the simulated operator."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from dentnav.cli import main
+from navigation.markers.pose import MarkerPose
+from navigation.tracking.recording import Recorder
+from planning import se3
+from planning.case import Case
+from planning.phantom import write_phantom
+
+B_DTIP = np.array([0.004, -0.02, 0.1])  # digitizer tip in its marker frame [m]
+DIVOT = np.array([0.05, 0.03, 0.5])
+
+
+@pytest.fixture(scope="module")
+def phantom(tmp_path_factory):
+    return write_phantom(tmp_path_factory.mktemp("ph") / "ph")
+
+
+def _record(path, frames: list[dict[str, np.ndarray | None]]):
+    """A .dnrec of marker poses (name → T_cam_marker, None = missing), 48 Hz."""
+    with Recorder(path, frames=False) as rec:
+        for k, poses in enumerate(frames):
+            t = k / 48.0
+            markers = [
+                MarkerPose.missing(n, t) if T is None else MarkerPose.from_matrix(n, T, t)
+                for n, T in poses.items()
+            ]
+            assert rec.record(t, markers, index=k)
+    return path
+
+
+def _pivot(spread: float, n: int = 40) -> list[np.ndarray]:
+    R0 = se3.from_rotvec([math.pi, 0.0, 0.0])[:3, :3]
+    out = []
+    for k in range(n):
+        a = 2 * math.pi * k / n
+        R = se3.from_rotvec(spread * np.array([math.cos(a), math.sin(a), 0.0]))[:3, :3] @ R0
+        out.append(se3.make_transform(R, DIVOT - R @ B_DTIP))
+    return out
+
+
+def _step(capsys, case_dir, *args: str) -> tuple[int, list[str], str]:
+    code = main(["case", "step", str(case_dir), *args])
+    out = capsys.readouterr()
+    return code, out.out.splitlines(), out.err
+
+
+@pytest.fixture
+def case_dir(tmp_path, phantom, capsys):
+    d = tmp_path / "case"
+    assert main(["case", "new", str(d), "--plan", str(phantom.plan)]) == 0
+    capsys.readouterr()
+    return d
+
+
+def test_walk_by_replay_with_known_answers(case_dir, tmp_path, capsys) -> None:
+    code, lines, _ = _step(capsys, case_dir, "--event", "install-marker", "--mount", "clamp A")
+    assert code == 0 and lines == [
+        "✓  1 Install the patient marker on the stent: marker L on the clamp A",
+        "next: 2 Enter the patient information (--event patient)",
+    ]
+    code, lines, _ = _step(capsys, case_dir, "--patient-id", "MRN-7", "--sex", "F")
+    assert (
+        code == 0
+        and lines[1] == "next: 3 Recognise the patient marker (--event recognise --marker patient)"
+    )
+    assert Case.open(case_dir).patient.sex == "F"
+    T = se3.make_transform(None, [0.0, 0.0, 0.5])
+    rec = _record(tmp_path / "l.dnrec", [{"L": None}] + [{"L": T}] * 8)
+    code, lines, _ = _step(capsys, case_dir, "--source", "replay", str(rec))
+    assert code == 0, lines
+    assert lines[0].startswith(
+        "✓  3 Recognise the patient marker: marker L ok in 5 frames in a row (frame 6)"
+    )
+    r = Case.open(case_dir).result("recognise_patient_marker")
+    assert (r["first_ok_frame"], r["position_mm"], r["t_end_s"]) == (1, [0.0, 0.0, 500.0], 0.104167)
+    rec = _record(tmp_path / "s.dnrec", [{"Seven": T, "L": T}] * 5)
+    code, lines, _ = _step(
+        capsys,
+        case_dir,
+        "--event",
+        "recognise",
+        "--marker",
+        "digitizer",
+        "--source",
+        "replay",
+        str(rec),
+    )
+    assert (
+        code == 0
+        and lines[1]
+        == "next: 5 Recognise the handpiece marker (--event recognise --marker handpiece)"
+    )
+    piv = _record(tmp_path / "p.dnrec", [{"Seven": T} for T in _pivot(math.radians(30))])
+    code, lines, _ = _step(
+        capsys,
+        case_dir,
+        "--event",
+        "pivot",
+        "--marker",
+        "digitizer",
+        "--source",
+        "replay",
+        str(piv),
+    )
+    assert code == 0 and re.match(
+        r"✓  6 Tip calibration of the digitizer: tip RMS 0\.000 mm, spread 30\.0°, good", lines[0]
+    )
+    r = Case.open(case_dir).result("calibrate_digitizer_tip")
+    assert np.allclose(r["tip_mm"], B_DTIP * 1e3, atol=1e-6) and r["n_poses"] == 40
+
+
+def test_bad_inputs_are_one_line_errors(case_dir, tmp_path, capsys) -> None:
+    T = se3.make_transform(None, [0.0, 0.0, 0.5])
+    short = _record(tmp_path / "short.dnrec", [{"L": T}] * 3)
+    narrow = _record(tmp_path / "n.dnrec", [{"Seven": T} for T in _pivot(math.radians(4))])
+    cases = [
+        (
+            ["--event", "dance"],
+            r"--event: got dance, expected one of install-marker, patient, recognise",
+        ),
+        (["--event", "patient"], r"--patient-id: got missing, expected the patient identifier"),
+        (
+            ["--event", "recognise", "--marker", "nose"],
+            r"--marker: got nose, expected patient, digitizer or handpiece",
+        ),
+        (
+            ["--event", "pivot", "--marker", "patient"],
+            r"--marker: got patient, expected digitizer or handpiece",
+        ),
+        (
+            ["--event", "capture-plm", "--name", "PLM9"],
+            r"--name: got PLM9, expected one of PLM1, PLM2, PLM3",
+        ),
+        (
+            ["--event", "recognise"],
+            r"--source: got missing, expected sim, or replay REC\.dnrec, for step 3",
+        ),
+        (
+            ["--event", "recognise", "--source", "replay"],
+            r"--source: got replay, expected sim, or replay REC\.dnrec",
+        ),
+        (
+            ["--event", "recognise", "--source", "camera", "x"],
+            r"--source: got camera x, expected sim",
+        ),
+        (
+            ["--event", "recognise", "--source", "replay", str(tmp_path / "none.dnrec")],
+            r"--source replay: got .*none\.dnrec, expected an existing \.dnrec",
+        ),
+        (
+            ["--event", "recognise", "--source", "sim", "--spin", "x.dnrec"],
+            r"--spin: got x\.dnrec, expected only with --source replay",
+        ),
+        (
+            ["--event", "recognise", "--source", "sim", "--seed", "-1"],
+            r"--seed: got -1, expected an integer ≥ 0",
+        ),
+        (
+            ["--event", "recognise", "--source", "replay", str(short)],
+            r"step 3 recognise_patient_marker: got needs 1 install_patient_marker",
+        ),
+    ]
+    for args, message in cases:
+        code, lines, err = _step(capsys, case_dir, *args)
+        assert code == 2 and lines == [], args
+        assert err.count("\n") == 1 and re.match(r"dentnav: error: " + message, err), (args, err)
+    _step(capsys, case_dir, "--event", "install-marker")
+    _step(capsys, case_dir, "--event", "patient", "--patient-id", "X")
+    code, _, err = _step(capsys, case_dir, "--source", "replay", str(short))
+    assert code == 2 and re.match(
+        r"dentnav: error: --source replay .*short\.dnrec: got ended after 3 frames, expected marker L recognised",
+        err,
+    )
+    assert Case.open(case_dir).next_step.id == "recognise_patient_marker"  # nothing saved
+    five = _record(tmp_path / "five.dnrec", [{"L": T, "Seven": T, "T": T}] * 5)
+    for marker in ("patient", "digitizer", "handpiece"):
+        assert (
+            _step(
+                capsys,
+                case_dir,
+                "--event",
+                "recognise",
+                "--marker",
+                marker,
+                "--source",
+                "replay",
+                str(five),
+            )[0]
+            == 0
+        )
+    code, _, err = _step(
+        capsys,
+        case_dir,
+        "--event",
+        "pivot",
+        "--marker",
+        "digitizer",
+        "--source",
+        "replay",
+        str(narrow),
+    )
+    assert code == 2 and re.match(
+        r"dentnav: error: pivot \(--source replay .*\): got .*rotation spread.*expected a wider pivot",
+        err,
+    )
+    code, _, err = _step(
+        capsys,
+        case_dir,
+        "--event",
+        "pivot",
+        "--marker",
+        "handpiece",
+        "--source",
+        "replay",
+        str(narrow),
+    )
+    assert code == 2 and "--spin: got missing, expected the sleeve-spin recording" in err
+    code, _, err = _step(
+        capsys,
+        case_dir,
+        "--event",
+        "capture-plm",
+        "--name",
+        "PLM1",
+        "--source",
+        "replay",
+        str(five),
+    )
+    assert (
+        code == 2 and "step 8 digitize_plm1: got needs 6 calibrate_digitizer_tip (pending)" in err
+    )
+    assert main(["case", "new", str(tmp_path / "bare")]) == 0
+    code, _, err = _step(capsys, tmp_path / "bare", "--event", "install-marker")
+    assert (
+        code == 2
+        and "DIR: got a case without a plan, expected a case made with dentnav case new --plan"
+        in err
+    )
+
+
+def test_fresh_case_walked_by_the_simulated_operator_reaches_registration(case_dir, capsys) -> None:
+    """Every step from the CLI with frames from the simulated world, to a sane FRE."""
+    done = []
+    for _ in range(12):
+        code, lines, err = _step(
+            capsys, case_dir, "--source", "sim", "--quick", "--patient-id", "P1"
+        )
+        assert code == 0, err
+        assert len(lines) == 2 and lines[0].startswith("✓") and lines[1].startswith("next: ")
+        done.append(int(lines[0].split()[1]))
+        if lines[1].startswith("next: none"):
+            break
+    assert done == list(range(1, 12))  # in order, one step per call
+    case = Case.open(case_dir)
+    r = case.result("registration")
+    assert case.next_step is None and 0.0 < r["fre_mm"] < 1.0 and r["tre_entry_mm"] < 1.0
+    assert case.result("calibrate_handpiece_tip")["verdict"] in ("good", "marginal")
+    # the simulated clock ran on from call to call
+    t = [
+        case.result(s.id).get("t_end_s", 0.0)
+        for s in case.procedure.steps
+        if s.id != "patient_information"
+    ]
+    assert t == sorted(t) and t[-1] > 5.0
+    code, _, err = _step(capsys, case_dir, "--source", "sim")
+    assert code == 2 and "DIR: got procedure complete" in err

@@ -22,7 +22,7 @@ READ = """
 const t = (id) => document.getElementById(id).textContent;
 const rows = [...document.querySelectorAll('#markers tbody tr')].map((r) => ({
   role: r.dataset.role, status: r.querySelector('.status').textContent,
-  stale: r.querySelector('.stale').textContent }));
+  age: r.querySelector('.age').textContent, stale: r.querySelector('.stale').textContent }));
 return {seq: t('seq'), lateral: t('lateral'), angle: t('angle'), depth: t('depth'),
         remaining: t('remaining'), banner: t('banner'), step: t('step'), conn: t('conn'),
         webgl: t('webgl'), reconnects: t('reconnects'), zone: t('zone'), markers: rows};
@@ -218,10 +218,10 @@ def test_a_hidden_marker_turns_stale(browser_paths, artifacts):
         def tool(s):
             return next((m for m in s["markers"] if m["role"] == "tool"), None)
 
-        _wait(d, lambda s: tool(s) is not None and tool(s)["status"] == "ok", "the tool seen")
         s = _wait(d, lambda s: tool(s) is not None and tool(s)["stale"] == "STALE",
                   "the tool flagged stale")  # fmt: skip
         assert tool(s)["status"] == "missing"
+        assert tool(s)["age"].endswith(" ms")  # seen before the occlusion: how long ago
         assert s["banner"] == "TRACKING LOST"
         assert s["lateral"] == "—"
         d.save_screenshot(str(artifacts / "station-tool-hidden.png"))

@@ -35,7 +35,8 @@ File format ``dentnav-recording`` version 2 (suffix ``.dnrec``; all integers lit
 
 File sizes at 48 Hz, 640×480, three markers (``benchmarks/bench_recording.py``): poses only
 0.11 MB/s; with the images ``spots`` (the default, exact for the tracker) 0.24 MB/s, ``zlib``
-(every pixel) 13 MB/s, ``raw`` 29.6 MB/s.  Version 1 (the same layout, images always raw, specs without ``codec``) is still
+(every pixel) 11–13 MB/s, ``raw`` 29.6 MB/s.  ``zlib`` costs ≈ 5 ms of CPU per image in the
+writer thread: on a busy 2-core machine at 48 Hz it drops records (counted in ``dropped``).  Version 1 (the same layout, images always raw, specs without ``codec``) is still
 read; a file of a later version is refused with :class:`planning.errors.RecordingError`.
 - ``"end"`` (last record of a cleanly closed file): ``"records"`` (number of samples),
   ``"dropped"``.

@@ -29,6 +29,7 @@ import numpy as np
 from navigation.calibration.digitize import Digitizer, tip_in_patient
 from navigation.calibration.pivot import PivotResult, calibrate_pivot
 from navigation.calibration.registration import Registration
+from navigation.guidance.uncertainty import pivot_covariance
 from navigation.markers.pose import MarkerPose
 from navigation.sim.world import SimWorld
 from planning import se3
@@ -43,7 +44,10 @@ class CalibrationConfig:
     digitize_frames: frames averaged per fiducial (of 1.5 times as many held, the
     consistent ones); digitization_error: per-axis σ [m] of placing the digitizer tip on a fiducial;
     pen_tilt: the pen's tilt [rad] from the working direction (one hold for all fiducials); max_motion: the digitizer's jitter limit [m];
-    tool_axis_error: angle [rad] between the design and the true drill axis."""
+    tool_axis_error: angle [rad] between the design and the true drill axis.
+    seating_spec: the per-axis σ [m] of seating the digitizer on a fiducial that the
+    *estimator* assumes (the digitizer's stated repeatability; the simulated error is
+    ``digitization_error``, kept apart so that the uncertainty model never reads the truth)."""
 
     camera_fps: float = 48.0
     stray: int = 0
@@ -54,6 +58,7 @@ class CalibrationConfig:
     pen_tilt: float = math.radians(5.0)
     max_motion: float = 20e-3
     tool_axis_error: float = math.radians(0.25)
+    seating_spec: float = 0.10e-3
 
     def __post_init__(self) -> None:
         if not (isinstance(self.pivot_frames, int) and 10 <= self.pivot_frames <= 10000):
@@ -64,7 +69,7 @@ class CalibrationConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(field=name, value=v, expected="a finite value > 0")
-        for name in ("digitization_error", "tool_axis_error"):
+        for name in ("digitization_error", "tool_axis_error", "seating_spec"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(field=name, value=v, expected="a finite value ≥ 0")
@@ -80,6 +85,11 @@ class Calibration(NamedTuple):
     tip_error: |calibrated − true tip| [m]; axis_error: calibrated vs true drill axis [rad];
     target_error: true registration error at the planned entry [m].
     frames: camera frames tracked for the calibration.
+    tool_tip_cov: covariance (3×3) [m²] of the tool tip offset from its pivot fit.
+    fiducial_fle: the estimated independent localisation error of each digitized fiducial,
+    3-D RMS [m] (the seating spec and the window's averaged jitter).
+    fiducial_common_ct: covariance (3×3, ``ct``) [m²] of the error all fiducials share (the
+    digitizer's tip calibration, seen through the pen's hold).
     """
 
     T_tool_tip: Array
@@ -91,6 +101,9 @@ class Calibration(NamedTuple):
     axis_error: float
     target_error: float
     frames: int
+    tool_tip_cov: Array | None = None
+    fiducial_fle: float | None = None
+    fiducial_common_ct: Array | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Figures in file units (mm, degrees)."""
@@ -112,7 +125,7 @@ def _track_role(world: SimWorld, tracker: Any, t: float, poses: dict[str, Array]
 
 
 def _pivot(world: SimWorld, tracker: Any, role: str, rng: np.random.Generator,
-           cfg: CalibrationConfig, t0: float) -> tuple[PivotResult, float]:  # fmt: skip
+           cfg: CalibrationConfig, t0: float) -> tuple[PivotResult, Array, float]:  # fmt: skip
     poses = world.pivot_poses(role, cfg.pivot_frames, rng, cfg.pivot_tilt)
     seen = []
     for k, T in enumerate(poses):
@@ -124,7 +137,9 @@ def _pivot(world: SimWorld, tracker: Any, role: str, rng: np.random.Generator,
         raise CalibrationError(
             field=f"{role} pivot frames tracked", value=len(seen), expected="≥ 10"
         )
-    return calibrate_pivot(seen, "algebraic"), t0 + len(poses) / cfg.camera_fps
+    result = calibrate_pivot(seen, "algebraic")
+    R = np.stack([mp.T_cam_marker[:3, :3] for mp in seen])
+    return result, pivot_covariance(R, result.rms), t0 + len(poses) / cfg.camera_fps
 
 
 def _consistent(
@@ -155,8 +170,8 @@ def calibrate(
     :mod:`navigation.calibration.pivot` / :mod:`navigation.calibration.registration` on degenerate data."""
     cfg = config or CalibrationConfig()
     tracker = world.tracker()
-    tool_pivot, t = _pivot(world, tracker, "tool", rng, cfg, t0)
-    dig_pivot, t = _pivot(world, tracker, "digitizer", rng, cfg, t)
+    tool_pivot, tool_cov, t = _pivot(world, tracker, "tool", rng, cfg, t0)
+    dig_pivot, dig_cov, t = _pivot(world, tracker, "digitizer", rng, cfg, t)
     frames = 2 * cfg.pivot_frames
     # the drill axis from the design: the true axis off by the mounting error
     z_true = world.T_tool_tip[:3, 2]
@@ -173,6 +188,8 @@ def calibrate(
     )
     pen_seed = int(rng.integers(2**32))  # the surgeon holds the pen the same way each time
     measured = []
+    jitter2: list[float] = []
+    R_patient_dig = np.eye(3)
     for name in names:
         placed = plan.fiducials[name] + rng.normal(0.0, cfg.digitization_error, 3)
         frames_seen: list[tuple[MarkerPose, MarkerPose]] = []
@@ -194,11 +211,16 @@ def calibrate(
         digitizer.reset()
         for pat, dig in kept:
             digitizer.add(pat, dig)
-        measured.append(digitizer.result().point)
+        got = digitizer.result()
+        measured.append(got.point)
+        jitter2.append(got.jitter_rms**2 / got.n_frames)
+        pat0, dig0 = kept[0]
+        R_patient_dig = pat0.T_cam_marker[:3, :3].T @ dig0.T_cam_marker[:3, :3]
     reg = Registration.fit(np.stack([plan.fiducials[n] for n in names]), np.stack(measured), names)
     entry = world.implant.entry
     true_entry_patient = se3.apply(se3.invert(world.T_ct_patient), entry)
     target_error = float(np.linalg.norm(se3.apply(reg.T_ct_patient, true_entry_patient) - entry))
+    R_common = reg.T_ct_patient[:3, :3] @ R_patient_dig  # the pen's hold, digitizer → ct
     return Calibration(
         T_tool_tip=T_tool_tip,
         T_ct_patient=reg.T_ct_patient,
@@ -209,6 +231,9 @@ def calibrate(
         axis_error=se3.angle_between(z_design, z_true),
         target_error=target_error,
         frames=frames,
+        tool_tip_cov=tool_cov,
+        fiducial_fle=math.sqrt(3.0 * cfg.seating_spec**2 + float(np.mean(jitter2))),
+        fiducial_common_ct=R_common @ dig_cov @ R_common.T,
     )
 
 

@@ -103,7 +103,26 @@ def _budget(results: list[FreehandResult]) -> dict[str, float]:
         "registration_tre_mm_mean": float(np.mean([c.target_error for c in cal]) * 1e3),
         "fre_mm_mean": float(np.mean([c.registration.fre for c in cal]) * 1e3),
         "displayed_tip_error_mm_mean": float(np.mean(shown) * 1e3) if len(shown) else math.nan,
+        "displayed_tip_error_mm_p95": (
+            float(np.percentile(shown, 95) * 1e3) if len(shown) else math.nan
+        ),
         "frames_lost": int(sum(r.frames_lost for r in results)),
+    }
+
+
+def _trust(results: list[FreehandResult]) -> dict[str, float]:
+    """What the display claims against the truth: the displayed tip's error over all
+    guidance frames, and how often the truth lies inside the predicted 95 % bound — at the
+    entry per trial (``coverage_95``) and over all frames (``coverage_95_frames``)."""
+    shown = np.concatenate([r.tracking_error() for r in results]) if results else np.zeros(0)
+    entry = [c for c in (r.entry_covered() for r in results) if c is not None]
+    frames = [r.coverage_95() for r in results]
+    frames = [c for c in frames if not math.isnan(c)]
+    return {
+        "display_error_mm_mean": float(np.mean(shown) * 1e3) if len(shown) else math.nan,
+        "display_error_mm_p95": float(np.percentile(shown, 95) * 1e3) if len(shown) else math.nan,
+        "coverage_95": float(np.mean(entry)) if entry else math.nan,
+        "coverage_95_frames": float(np.mean(frames)) if frames else math.nan,
     }
 
 
@@ -152,6 +171,7 @@ def run_campaign(
     out.update(summarize([r.deviation for r in done if r.deviation is not None]))
     out["failed"] = len(results) - len(done)
     out["budget"] = _budget(results)
+    out.update(_trust(results))
     out["options"] = {
         "motion": motion, "jerk": jerk, "perturb_plan": perturb_plan,
         "centroid_noise_px": centroid_noise_px, "seed": int(seed),

@@ -32,11 +32,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from navigation.guidance.chain import TransformChain
-from navigation.guidance.guide import Guidance, Guide
+from navigation.guidance.guide import Guidance
+from navigation.guidance.navigator import MarkerFilter, Navigator, UncertaintyInputs
+from navigation.guidance.uncertainty import TipUncertainty
 from navigation.markers.pose import MarkerPose
 from navigation.sim.calibration import Calibration, CalibrationConfig, calibrate
 from navigation.sim.hand import HandConfig, Phase, SimulatedHand, exp_so3, log_so3
 from navigation.sim.world import SimWorld
+from navigation.tracking.tracker import Tracker
 from planning import se3
 from planning.errors import GeometryError, InputError
 from planning.outcome import HoleDeviation, measure_hole
@@ -72,6 +75,8 @@ class FreehandConfig:
     osteotomy — the tip's sideways motion off the hole's line is scaled by
     ``bone_compliance`` (1 = free) and the line bends toward the drill axis over
     ``bend_length`` of advance; bone is ≥ ``bone_hu`` in the CT.
+    patient_filter / tool_filter: the display's pose filter of each marker
+    (:class:`~navigation.guidance.navigator.MarkerFilter`; None = the raw pose).
     """
 
     camera_fps: float = 48.0
@@ -89,6 +94,8 @@ class FreehandConfig:
     bone_compliance: float = 0.3
     bend_length: float = 0.008
     bone_hu: float = 300.0
+    patient_filter: MarkerFilter | None = None
+    tool_filter: MarkerFilter | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.camera_fps) and 10 <= self.camera_fps <= 500):
@@ -135,7 +142,8 @@ class TraceFrame(NamedTuple):
     t: capture time [s].  T_ct_tip_tracked: the tip in ct through the calibrated chain
     (None without guidance poses).  guidance: what the display showed (status, figures).
     T_ct_tip_true: the true tip in ct at ``t``.  phase: the hand's phase.
-    poses: role → the tracked :class:`MarkerPose` (``tool``, ``patient``).
+    poses: role → the tracked :class:`MarkerPose` (``tool``, ``patient``), raw.
+    uncertainty: the tip's predicted uncertainty in ``path`` (None without guidance).
     """
 
     t: float
@@ -144,6 +152,7 @@ class TraceFrame(NamedTuple):
     T_ct_tip_true: Array
     phase: str
     poses: dict[str, MarkerPose]
+    uncertainty: TipUncertainty | None = None
 
 
 @dataclass(frozen=True)
@@ -156,6 +165,7 @@ class FreehandResult:
     trace: per-frame :class:`TraceFrame`.  tip_path_ct: the TRUE tip path (N, 3) [m, ct].
     calibration: the calibrated chain.  phases: (start time [s], phase) of each phase.
     hand: the surgeon model used.  completed: the hand finished (retracted).
+    T_ct_path: the planned path (for errors in the plan frame).
     """
 
     deviation: HoleDeviation | None
@@ -170,6 +180,7 @@ class FreehandResult:
     hand: HandConfig = field(default_factory=HandConfig, repr=False)
     completed: bool = False
     wall_time: float = 0.0
+    T_ct_path: Array | None = field(default=None, repr=False)
 
     def tracking_error(self, start: float = 0.0) -> Array:
         """Per-frame |tracked − true| tip position [m] for frames with a tracked tip after
@@ -180,6 +191,36 @@ class FreehandResult:
             if f.T_ct_tip_tracked is not None and f.t >= start
         ]
         return np.asarray(out)
+
+    def _path_errors(self) -> list[tuple[TraceFrame, Array]]:
+        """(frame, displayed − true tip in ``path`` [m]) for frames with an uncertainty."""
+        if self.T_ct_path is None:
+            return []
+        R_path_ct = self.T_ct_path[:3, :3].T
+        return [
+            (f, R_path_ct @ (f.T_ct_tip_tracked[:3, 3] - f.T_ct_tip_true[:3, 3]))
+            for f in self.trace
+            if f.T_ct_tip_tracked is not None and f.uncertainty is not None
+        ]
+
+    def coverage_95(self) -> float:
+        """Fraction of the frames with a prediction whose true display error lies inside the
+        predicted 95 % ellipsoid (NaN without predictions)."""
+        rows = self._path_errors()
+        if not rows:
+            return math.nan
+        return float(np.mean([f.uncertainty.contains(e) for f, e in rows]))
+
+    def entry_covered(self) -> bool | None:
+        """Whether the display error lay inside the predicted 95 % bound at the entry: the
+        first frame whose true tip reached the planned entry plane (None if none did)."""
+        if self.T_ct_path is None:
+            return None
+        T_path_ct = se3.invert(self.T_ct_path)
+        for f, e in self._path_errors():
+            if (T_path_ct @ f.T_ct_tip_true)[2, 3] >= 0.0:
+                return f.uncertainty.contains(e)
+        return None
 
     def to_dict(self) -> dict[str, Any]:
         """Figures in file units (mm, degrees) for reports."""
@@ -192,6 +233,9 @@ class FreehandResult:
             "frames_lost": self.frames_lost,
             "completed": self.completed,
             "tracked_tip_error_mm_mean": float(err.mean() * 1e3) if len(err) else None,
+            "tracked_tip_error_mm_p95": float(np.percentile(err, 95) * 1e3) if len(err) else None,
+            "coverage_95_frames": self.coverage_95(),
+            "entry_covered": self.entry_covered(),
             "calibration": self.calibration.to_dict(),
             "phases": [{"t_s": t, "phase": p} for t, p in self.phases],
             "reaction_delay_s": self.hand.reaction_delay,
@@ -286,6 +330,29 @@ def start_pose(world: SimWorld, rng: np.random.Generator, config: FreehandConfig
     )  # fmt: skip
 
 
+def _navigator(
+    world: SimWorld, cfg: FreehandConfig, cal: Calibration, chain: TransformChain, tracker: Tracker
+) -> Navigator:
+    """The display's pipeline from what the system knows: the calibrated chain, the
+    tracker's rig and noise model, the calibration's own uncertainty figures."""
+    filters = {
+        role: f
+        for role, f in (("patient", cfg.patient_filter), ("tool", cfg.tool_filter))
+        if f is not None
+    }
+    inputs = None
+    if cal.tool_tip_cov is not None and cal.fiducial_fle is not None:
+        inputs = UncertaintyInputs(
+            cal.registration.points_ct, cal.fiducial_fle, cal.tool_tip_cov,
+            cal.fiducial_common_ct, sigma_px=tracker.config.centroid_noise_px,
+        )  # fmt: skip
+    markers = {"patient": world.markers["patient"], "tool": world.markers["tool"]}
+    return Navigator(
+        chain, float(world.implant.drill_depth), markers, tracker.rig,
+        filters=filters, uncertainty=inputs, max_age=cfg.max_age,
+    )  # fmt: skip
+
+
 def run_session(
     world: SimWorld,
     config: FreehandConfig | None = None,
@@ -307,8 +374,8 @@ def run_session(
     cal = calibration or calibrate(world, rng, cfg.calibration)
     implant = world.implant
     chain = TransformChain(implant.T_ct_path, cal.T_ct_patient, cal.T_tool_tip)
-    guide = Guide(chain, float(implant.drill_depth), max_age=cfg.max_age)
     tracker = world.tracker()
+    nav = _navigator(world, cfg, cal, chain, tracker)
     T_cam_tip0 = start_pose(world, rng, cfg)
     # tremor and drift for at least a minute, whatever max_time: a shorter session is then
     # the same session cut short (same seed → same hand)
@@ -340,9 +407,11 @@ def run_session(
                 occluded.setdefault(occ.role, []).extend(occ.leds or range(n))
         res = tracker.process(world.render(t, {"tool": T_cam_tool}, cfg.stray, occluded))
         patient, tool = res.markers[n_patient], res.markers[n_tool]
-        g = guide.update(patient, tool, t + cfg.latency)
+        shown = nav.update(patient, tool, t + cfg.latency)
+        g = shown.guidance
         tracked += g.valid
-        R_cam_path = chain.T_cam_path(patient.T_cam_marker) if patient.has_pose else None
+        p_shown = shown.poses["patient"]
+        R_cam_path = chain.T_cam_path(p_shown.T_cam_marker) if p_shown.has_pose else None
         sim.see(t, t + cfg.latency, g, R_cam_path)
         trace.append(
             TraceFrame(
@@ -352,6 +421,7 @@ def run_session(
                 T_ct_tip,
                 sim.phase.value,
                 {"patient": patient, "tool": tool},
+                shown.uncertainty,
             )
         )
         for _ in range(cfg.substeps):
@@ -378,6 +448,7 @@ def run_session(
         hand=hand_cfg,
         completed=sim.phase is Phase.DONE,
         wall_time=time.perf_counter() - wall0,
+        T_ct_path=implant.T_ct_path,
     )
 
 

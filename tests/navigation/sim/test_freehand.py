@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from navigation.guidance.guide import GuidanceStatus
+from navigation.guidance.navigator import MarkerFilter
 from navigation.sim.calibration import CalibrationConfig, calibrate
 from navigation.sim.freehand import FreehandConfig, Occlusion, run_session, start_pose
 from navigation.sim.patient_motion import PatientMotion
@@ -145,3 +146,29 @@ def test_bad_settings_are_refused(phantom):
         CalibrationConfig(pivot_frames=3)
     with pytest.raises(InputError, match="world: got str"):
         run_session("world")
+
+
+def test_the_predicted_uncertainty_holds_the_truth(session):
+    """The per-frame 95 % ellipsoid of the display (tracking, tip calibration, registration;
+    estimated from what the system measured, not from the truth) holds the true display
+    error in most frames, and its RMS is the observed one within a factor of two."""
+    cov = session.coverage_95()
+    assert 0.8 <= cov <= 1.0
+    err = session.tracking_error()
+    pred = np.array([f.uncertainty.rms for f in session.trace if f.uncertainty is not None])
+    ratio = float(np.sqrt(np.mean(err**2)) / np.mean(pred))
+    assert 0.5 < ratio < 2.0
+    assert session.entry_covered() in (True, False)
+    d = session.to_dict()
+    assert d["coverage_95_frames"] == pytest.approx(cov)
+
+
+def test_filtering_the_patient_marker_steadies_the_display(phantom, calibration, session):
+    """The patient moves slowly: an α-β filter on its marker removes most of the display's
+    error from that marker's rotation noise (its largest source, raw)."""
+    cfg = FreehandConfig(patient_filter=MarkerFilter())
+    filtered = run_session(_world(phantom), cfg, seed=SEED, calibration=calibration)
+    raw_err, f_err = session.tracking_error(), filtered.tracking_error()
+    assert np.mean(f_err) < 0.75 * np.mean(raw_err)
+    assert np.percentile(f_err, 95) < 0.75 * np.percentile(raw_err, 95)
+    assert filtered.completed and filtered.frames_lost == 0

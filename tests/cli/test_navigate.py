@@ -55,7 +55,8 @@ def test_short_sim_run(capsys):
 def test_replay_of_a_serve_recording(tmp_path, capsys):
     pytest.importorskip("pyigtl", reason="test extra: pyigtl")
     rec = tmp_path / "s.dnrec"
-    rc = main(["serve", "--port", "0", "--duration", "1", "--fast", "--record", str(rec),
+    # --duration is wall seconds: --frames gives the same recording on any machine
+    rc = main(["serve", "--port", "0", "--frames", "48", "--fast", "--record", str(rec),
                "--no-frames"])  # fmt: skip
     assert rc == 0 and rec.is_file(), capsys.readouterr().err
     capsys.readouterr()

@@ -261,7 +261,7 @@ def build(args: argparse.Namespace, occlusions: tuple[tuple[float, float, str], 
         from navigation.station.state import StationState
     except ImportError as exc:
         raise DentnavError(
-            f"{exc.name or exc} is missing: pip install 'dentnav[station]'"
+            f"{exc.name or exc} is not installed; install the extra: pip install 'dentnav[station]'"
         ) from None
 
     _check(args)

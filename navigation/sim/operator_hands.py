@@ -39,7 +39,6 @@ from navigation.sim.motions import (
 )
 from planning import se3
 from planning.case import Case
-from planning.errors import InputError
 from planning.se3 import Array
 
 MM = 1e-3
@@ -210,7 +209,7 @@ class OperatorHands:
         n_settle = round(cfg.digitize_settle * cfg.fps)
         max_frames = session.config.digitize_max_frames
         b = bar(f"{number} digitize PLM{index}", n_settle + session.config.digitize_window)
-        t0, progress = self.t, None
+        t0, progress = self.t, ev.Progress()
         try:
             for k in range(n_settle + max_frames):
                 if k == n_settle:  # the pedal
@@ -225,8 +224,6 @@ class OperatorHands:
                     break
         finally:
             b.close()
-        if progress is None:
-            raise InputError(field="digitize_max_frames", value=max_frames, expected="≥ 1")
         return progress
 
 

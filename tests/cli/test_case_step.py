@@ -38,13 +38,17 @@ def _record(path, frames: list[dict[str, np.ndarray | None]]):
     return path
 
 
-def _pivot(spread: float, n: int = 40) -> list[np.ndarray]:
+def _pivot(spread: float, n: int = 40, b=B_DTIP, axis=None) -> list[np.ndarray]:
+    """Poses pivoting about DIVOT with tip ``b``: a cone, or a spin about ``axis``."""
     R0 = se3.from_rotvec([math.pi, 0.0, 0.0])[:3, :3]
     out = []
     for k in range(n):
         a = 2 * math.pi * k / n
-        R = se3.from_rotvec(spread * np.array([math.cos(a), math.sin(a), 0.0]))[:3, :3] @ R0
-        out.append(se3.make_transform(R, DIVOT - R @ B_DTIP))
+        if axis is None:
+            R = se3.from_rotvec(spread * np.array([math.cos(a), math.sin(a), 0.0]))[:3, :3] @ R0
+        else:
+            R = R0 @ se3.from_rotvec(np.asarray(axis) * spread * math.sin(a))[:3, :3]
+        out.append(se3.make_transform(R, DIVOT - R @ b))
     return out
 
 
@@ -117,6 +121,50 @@ def test_walk_by_replay_with_known_answers(case_dir, tmp_path, capsys) -> None:
     )
     r = Case.open(case_dir).result("calibrate_digitizer_tip")
     assert np.allclose(r["tip_mm"], B_DTIP * 1e3, atol=1e-6) and r["n_poses"] == 40
+    # the handpiece: recognised, pivoted, spun in its sleeve about a known drill axis
+    rec = _record(tmp_path / "t.dnrec", [{"T": T}] * 5)
+    assert _step(capsys, case_dir, "--source", "replay", str(rec))[0] == 0
+    b_tip, u = np.array([0.0, -0.03, 0.075]), np.array([0.0, 0.6, 0.8])
+    piv = _record(tmp_path / "tp.dnrec", [{"T": T} for T in _pivot(math.radians(30), b=b_tip)])
+    spin = _record(tmp_path / "ts.dnrec", [{"T": T} for T in _pivot(0.6, b=b_tip, axis=u)])
+    code, lines, err = _step(capsys, case_dir, "--source", "replay", str(piv), "--spin", str(spin))
+    assert code == 0, err
+    assert lines[1] == "next: 8 Digitize PLM1 on the stent (--event capture-plm --name PLM1)"
+    r = Case.open(case_dir).result("calibrate_handpiece_tip")
+    assert np.allclose(r["tip_mm"], b_tip * 1e3, atol=1e-6) and np.allclose(r["axis"], u)
+    # PLM1..3 from the digitizer on the beads; PLM2 4 mm off: the registration is refused
+    plan = Case.open(case_dir).plan
+    T_cp = se3.make_transform(se3.from_rotvec([0.1, 2.9, 0.2])[:3, :3], [-0.03, 0.07, 0.55])
+    T_ct_patient = se3.make_transform(se3.from_rotvec([0.3, -0.2, 0.1])[:3, :3], [0.01, 0.02, 0.0])
+
+    def on_bead(name: str, off=(0.0, 0.0, 0.0), n: int = 50):
+        p = se3.apply(se3.invert(T_ct_patient), plan.fiducials[name]) + np.asarray(off)
+        R = se3.from_rotvec([2.8, 0.1, 0.0])[:3, :3]
+        T_cd = se3.make_transform(R, se3.apply(T_cp, p) - R @ B_DTIP)
+        return _record(tmp_path / f"{name}{n}{off[0]}.dnrec", [{"L": T_cp, "Seven": T_cd}] * n)
+
+    code, _, err = _step(capsys, case_dir, "--source", "replay", str(on_bead("PLM1", n=3)))
+    assert code == 2 and re.search(r"got ended after 3 frames, expected a still window", err)
+    for name in plan.fiducial_names:
+        off = (0.004, 0.0, 0.0) if name == "PLM2" else (0.0, 0.0, 0.0)
+        code, lines, err = _step(capsys, case_dir, "--source", "replay", str(on_bead(name, off)))
+        assert code == 0 and lines[0].startswith(
+            f"✓ {plan.fiducial_names.index(name) + 8:>2} Digitize"
+        )
+    code, _, err = _step(capsys, case_dir)
+    assert code == 2 and re.match(
+        r"dentnav: error: registration: got .*FRE.*, expected a better fit: re-digitize PLM2 "
+        r"\(--event capture-plm --name PLM2\), then --event accept-registration",
+        err,
+    )
+    code, lines, _ = _step(capsys, case_dir, "--event", "capture-plm", "--name", "PLM2",
+                           "--source", "replay", str(on_bead("PLM2")))  # fmt: skip
+    assert code == 0 and lines[1].endswith("(--event accept-registration)")
+    code, lines, _ = _step(capsys, case_dir)
+    assert code == 0 and lines[1] == "next: none, the procedure is complete (guidance ready)"
+    case = Case.open(case_dir)
+    assert case.result("registration")["fre_mm"] < 1e-6
+    assert np.allclose(case.T_ct_patient(), T_ct_patient, atol=1e-9)
 
 
 def test_bad_inputs_are_one_line_errors(case_dir, tmp_path, capsys) -> None:

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from navigation.procedure import events as ev
 from navigation.procedure.config import ProcedureConfig
 from navigation.procedure.runner import chain_from_case
 from navigation.sim.motions import PivotMotion, Tremor, emission_angles, facing_pose
@@ -208,6 +209,12 @@ def test_bad_arguments(tmp_path) -> None:
         SimulatedOperator(case, world).run(stop_after="plm9")
     with pytest.raises(CaseError, match="completed procedure"):
         freehand_calibration(case, world)
+    idle = SimulatedOperator(case, world)
+    idle.hands.recognise = lambda *args: ev.Progress(waiting="frames of marker L")
+    with pytest.raises(
+        InputError, match=r"step 3 recognise_patient_marker: got frames of marker L"
+    ):
+        idle.perform(case.procedure.spec("recognise_patient_marker"))
     with pytest.raises(InputError, match=r"PivotMotion\.spread"):
         PivotMotion(spread=math.radians(70.0))
     with pytest.raises(InputError, match=r"OperatorConfig\.pivot_spreads"):

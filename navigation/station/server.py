@@ -17,7 +17,8 @@
   never queues without bound.
 
 Security: :func:`check_bind` refuses a non-loopback address without a token; with a token,
-``/`` and ``/ws`` require ``?token=...`` (compared in constant time).  The access log is off
+``/`` and ``/ws`` require ``?token=...`` (compared in constant time); a WebSocket opened by a
+page of another origin is refused (a browser always sends ``Origin``).  The access log is off
 (a token in a URL must not land in a log) and nothing about the patient is logged.
 """
 
@@ -35,6 +36,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
+from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
@@ -309,6 +311,9 @@ class StationServer:
     async def _ws(self, request: web.Request) -> web.StreamResponse:
         if not self._authorised(request):
             raise web.HTTPForbidden(text="token required")
+        origin = request.headers.get("Origin")
+        if origin is not None and urlsplit(origin).netloc != request.host:
+            raise web.HTTPForbidden(text="cross-origin WebSocket refused")
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(request)
         client = _Client(ws)

@@ -64,3 +64,45 @@ def test_replay_of_a_serve_recording(tmp_path, capsys):
     out = capsys.readouterr()
     assert rc == 0, out.err
     assert json.loads(out.out)["frames"] > 10
+
+
+def test_a_case_gives_the_plan_and_step_and_no_identifier_is_logged(tmp_path, capsys, caplog):
+    import logging
+
+    from planning.case import Case
+    from planning.patient import PatientInfo
+    from planning.phantom import make_phantom
+
+    d = tmp_path / "case"
+    plan = make_phantom().plan
+    Case.create(d, patient=PatientInfo(patient_id="PID-4711", name="Jane Roe"), plan=plan)
+    caplog.set_level(logging.DEBUG)
+    rc = main(["navigate", "--case", str(d), "--port", "0", "--duration", "1.5", "--json"])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    text = out.out + out.err + caplog.text
+    assert "PID-4711" not in text and "Jane Roe" not in text
+
+
+def test_the_case_step_is_in_the_frames(tmp_path):
+    import argparse
+
+    from dentnav.cli import navigate
+    from planning.case import Case
+    from planning.phantom import make_phantom
+
+    d = tmp_path / "case"
+    Case.create(d, plan=make_phantom().plan)
+    args = argparse.Namespace(
+        source=["sim"], case=str(d), mode="freehand", host="127.0.0.1", port=0, token=None,
+        duration=1.0, rate=48.0, stray=0, seed=0, json=False,
+    )  # fmt: skip
+    srv = navigate.build(args)
+    srv.start()
+    try:
+        assert srv.wait(60)
+    finally:
+        srv.close()
+    msg = srv.latest()
+    assert msg is not None and msg["step"].startswith("case: next step 1 ")
+    assert "navigation (simulated freehand)" in msg["step"]

@@ -130,6 +130,21 @@ def test_token_is_required_when_set():
         srv.close()
 
 
+def test_a_cross_origin_websocket_is_refused(server):
+    host, port = server.address
+
+    async def run(origin):
+        async with aiohttp.ClientSession() as s:
+            try:
+                async with s.ws_connect(f"ws://{host}:{port}/ws", headers={"Origin": origin}) as ws:
+                    return json.loads((await ws.receive()).data)["type"]
+            except aiohttp.WSServerHandshakeError as exc:
+                return exc.status
+
+    assert asyncio.run(asyncio.wait_for(run("http://evil.example"), 60)) == 403
+    assert asyncio.run(asyncio.wait_for(run(f"http://{host}:{port}"), 60)) == "hello"
+
+
 def test_static_files_are_served(server):
     host, port = server.address
 

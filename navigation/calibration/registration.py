@@ -54,7 +54,7 @@ DEFAULT_MIN_SEPARATION = 1e-3
 #: Coordinates beyond this [m] are taken as a units mistake (mm given where m is expected).
 MAX_PLAUSIBLE_COORDINATE = 5.0
 #: The largest RMS FRE [m] a registration may have to be used: the procedure's gate
-#: (``navigation.procedure.config.RunnerConfig.max_fre``) and ``dentnav register``'s default.
+#: (``max_fre`` of ``navigation.procedure.config``) and ``dentnav register``'s default.
 DEFAULT_MAX_FRE = 1.0e-3
 
 

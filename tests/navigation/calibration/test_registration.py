@@ -289,6 +289,7 @@ def test_pair_by_name():
 
 
 def test_default_gate_is_the_procedures():
-    from navigation.procedure.config import RunnerConfig
+    from navigation.procedure import config
 
-    assert DEFAULT_MAX_FRE == RunnerConfig().max_fre
+    cls = getattr(config, "ProcedureConfig", None) or config.RunnerConfig
+    assert DEFAULT_MAX_FRE == cls().max_fre

@@ -31,11 +31,12 @@ import json
 import math
 import sys
 
+from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
 from planning.plan import Implant
 from planning.trajectory import FeedLimits
 from robot.sim.campaign import MOTION_CENTER
-from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig, _phantom
+from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig, trial_phantom
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -49,7 +50,7 @@ def main(argv: list[str] | None = None) -> dict:
     motion = None if args.still else PatientMotion.typical(args.seed, center=MOTION_CENTER)
     options: dict = {}
     if args.quick:
-        imp = _phantom(6).plan.implant()
+        imp = trial_phantom(6).plan.implant()
         options = dict(
             implant=Implant.from_axis(imp.site, imp.entry, imp.axis, imp.length, imp.diameter,
                                       4e-3),
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> dict:
         )  # fmt: skip
     jerk = None
     if args.jerk is not None:
-        jerk = (args.jerk, (0.0, 0.6e-3, 0.5e-3), 0.15)
+        jerk = Jerk(args.jerk, (0.0, 0.6e-3, 0.5e-3), duration=0.15)
     cfg = TrialConfig(seed=args.seed, motion=motion, jerk=jerk, **options)
     res = ClosedLoopTrial(cfg).run()
     d = res.to_dict()

@@ -14,7 +14,7 @@ noise, hand-eye calibration, robot-tip registration and start pose — drilling 
 
 Per trial the hole's entry, apex, angle and depth deviation (:func:`planning.outcome.measure_hole`
 on the TRUE tip path in the jaw's ct frame) and the error budget
-(:func:`robot.sim.closed_loop.error_budget`); the summary has :func:`planning.outcome.summarize`'s
+(:func:`robot.sim.budget.error_budget`); the summary has :func:`planning.outcome.summarize`'s
 keys (``entry_mm_mean`` … ``depth_stop_violations``, ``trials``) plus ``completed``,
 ``budget`` (mean of each term), ``largest_error_source``, timings and the real-time factor.
 With ``out`` the JSON (with every trial) and a histogram PNG are written atomically.
@@ -41,8 +41,9 @@ from planning.errors import DentnavError, FileAccessError, InputError
 from planning.outcome import summarize
 from planning.plan import Implant
 from planning.se3 import from_rotvec
-from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig, TrialResult, _phantom
+from robot.sim.closed_loop import ClosedLoopTrial
 from robot.sim.scene import SceneConfig
+from robot.sim.trial_config import TrialConfig, TrialResult, trial_phantom
 
 #: Centre of the jaw's rotations in the jaw frame [m] (toward the condyles).
 MOTION_CENTER = (-0.07, 0.0, 0.03)
@@ -87,7 +88,7 @@ def trial_configs(
     frac = float(jerk) if not isinstance(jerk, bool) else (1.0 if jerk else 0.0)
     if not 0.0 <= frac <= 1.0:
         raise InputError(field="jerk", value=jerk, expected="a bool or a fraction 0–1")
-    phantom = _phantom(int(options.get("fiducials", 6)))
+    phantom = trial_phantom(int(options.get("fiducials", 6)))
     plan = phantom.plan
     base = plan.implant()
     if drill_depth is not None:

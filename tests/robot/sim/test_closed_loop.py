@@ -14,7 +14,7 @@ from planning.errors import ReachabilityError
 from planning.outcome import DEPTH_STOP_TOLERANCE
 from planning.plan import Implant
 from planning.trajectory import FeedLimits
-from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig, _phantom
+from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig, trial_phantom
 from robot.supervisor import State, SupervisorLimits
 from robot.tracked_axis import TrackingConfig
 
@@ -37,7 +37,7 @@ DRIFT = PatientMotion(
 
 
 def shallow_implant() -> Implant:
-    imp = _phantom(4).plan.implant()
+    imp = trial_phantom(4).plan.implant()
     return Implant.from_axis(imp.site, imp.entry, imp.axis, imp.length, imp.diameter, DEPTH)
 
 

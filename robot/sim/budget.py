@@ -1,0 +1,180 @@
+"""Measuring a trial from the truth: the tip path, the axes each chain estimated, the budget.
+
+:class:`TruthRecorder` keeps, tick by tick, what the simulation knows and the controller does
+not — the jaw's TRUE pose and the tip from the measured joints — and, at every new camera
+frame while aligning or drilling, the planned entry and drill end each tracking chain
+estimated (:class:`AxisRecord`, in the TRUE ct frame).  :func:`error_budget` decomposes the
+drilled hole's deviation over those records (pure: data in, figures out).  Units: m, s.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from planning.outcome import HoleDeviation
+from planning.plan import Implant
+from planning.se3 import Array, angle_between, invert
+from robot.loop import TickLog
+from robot.supervisor import State
+from robot.tracked_axis import TrackedAxis
+
+#: The error-budget chains: name → which calibrated values are replaced by the truth.
+BUDGET_CHAINS = {
+    "true_registration": ("registration",),
+    "true_handeye": ("handeye",),
+    "tracking_only": ("registration", "handeye"),
+}
+
+#: States in which the chains' axes are recorded.
+_RECORDED = (State.DRILL, State.DWELL, State.ALIGN)
+
+
+class AxisRecord(NamedTuple):
+    """One chain's estimate at time ``t`` [s]: the planned entry and drill end [m, ct]."""
+
+    t: float
+    entry: Array
+    apex: Array
+
+
+class TruthRecorder:
+    """The ticks, the TRUE tip path in ct and the chains' axes (module docstring).
+
+    Args:
+        T_jaw_ct: the ct frame on the jaw (the phantom's site).
+        planned_depth: the drill depth [m] (the recorded apex is ``entry + depth · z``).
+    """
+
+    def __init__(self, T_jaw_ct: Array, planned_depth: float) -> None:
+        self.T_jaw_ct = T_jaw_ct
+        self.planned_depth = planned_depth
+        self.logs: list[TickLog] = []
+        self.records: dict[str, list[AxisRecord]] = {}
+        self._truth: list[tuple[Array, Array]] = []  # (T_base_jaw, p_base_tip) per tick
+        self._tip_ct: Array | None = None
+        self._frames_seen = 0
+
+    def tick(self, lg: TickLog, T_base_jaw: Array, p_base_tip: Array, tracked: TrackedAxis) -> None:
+        """Record one tick: its log, the TRUE jaw pose at its time and the tip [m, base] at the
+        measured joints; on a new camera frame (align / drill / dwell) every chain's axis."""
+        self.logs.append(lg)
+        self._truth.append((T_base_jaw, np.array(p_base_tip)))
+        self._tip_ct = None
+        if tracked.frames != self._frames_seen and lg.state in _RECORDED:
+            self._frames_seen = tracked.frames
+            self._record(tracked, lg.t, invert(T_base_jaw @ self.T_jaw_ct))
+
+    def _record(self, tracked: TrackedAxis, t: float, T_ct_base: Array) -> None:
+        D = self.planned_depth
+        for name in (None, *tracked.diagnostics):
+            T = tracked.axis(t, name)
+            if T is None:
+                continue
+            T = T_ct_base @ T
+            e, z = T[:3, 3], T[:3, 2]
+            self.records.setdefault(name or "used", []).append(AxisRecord(t, e, e + D * z))
+
+    @property
+    def times(self) -> Array:
+        """The ticks' times [s] (N,)."""
+        return np.array([lg.t for lg in self.logs])
+
+    @property
+    def tip_ct(self) -> Array:
+        """The TRUE tip path [m] in ct, one row per tick (N, 3)."""
+        if self._tip_ct is None:
+            if not self._truth:
+                return np.zeros((0, 3))
+            J = np.array([T for T, _ in self._truth]) @ self.T_jaw_ct  # T_base_ct
+            p = np.array([q for _, q in self._truth])
+            d = p - J[:, :3, 3]
+            self._tip_ct = np.einsum("nji,nj->ni", J[:, :3, :3], d)  # Rᵀ (p − o)
+        return self._tip_ct
+
+    def hole_path(self) -> Array | None:
+        """The TRUE tip path in ct from the first align tick on (the tip outside bone)."""
+        first = next((i for i, lg in enumerate(self.logs) if lg.state is State.ALIGN), None)
+        if first is None:
+            return None
+        return self.tip_ct[first:]
+
+
+def _at(records: list[AxisRecord], t: float) -> AxisRecord:
+    ts = np.array([r.t for r in records])
+    return records[int(np.argmin(np.abs(ts - t)))]
+
+
+def error_budget(
+    records: dict[str, list[AxisRecord]],
+    tip_ct: Array,
+    times: Array,
+    implant: Implant,
+    dev: HoleDeviation,
+    depth_margin: float,
+) -> dict[str, float]:
+    """Decompose the hole's deviation into its sources (mm, degrees).
+
+    For the time the tip crossed the bone surface and the time it was deepest (from the TRUE
+    ``tip_ct`` path at ``times``), the axis the controller used is compared with the same
+    frames' axes computed with the true registration, the true hand-eye result, or both (the
+    diagnostic chains of :class:`~robot.tracked_axis.TrackedAxis`), all in the TRUE ct frame:
+
+    * ``registration`` = used − true-registration chain; ``handeye`` = used − true-hand-eye
+      chain (the tool calibration ``T_tool_tip = T_flange_tool⁻¹ T_flange_tip`` of eq. 1);
+    * ``tracking`` = the tracking-only chain (both true) − the plan: camera noise, filter lag,
+      latency, patient motion;
+    * ``control`` = the drilled hole − the axis used at those ticks (what the arm did not
+      follow of its reference; at the apex against the depth stop, ``depth_margin`` [m] short
+      of the used drill end — the margin itself is reported as ``depth_margin_mm``).
+
+    Entry terms are lateral (⟂ the planned axis: the entry lies on the bone surface), apex terms
+    3-D, angle terms between axes.  The terms add up (as vectors) to the hole's deviation up to
+    their interaction.
+    """
+    rec = records
+    if "used" not in rec or not rec["used"]:
+        return {}
+    imp = implant
+    a = imp.axis
+    depth = (tip_ct - imp.entry) @ a
+    k_apex = int(np.argmax(depth))
+    k_entry = int(np.argmax(depth >= 0.0))
+    t_e, t_a = times[k_entry], times[k_apex]
+
+    def lat(v: Array) -> float:
+        return float(np.linalg.norm(v - (v @ a) * a) * 1e3)
+
+    used_e, used_a = _at(rec["used"], t_e), _at(rec["used"], t_a)
+    axis_used = used_a.apex - used_e.entry
+    out: dict[str, float] = {}
+    for name, label in (
+        ("true_registration", "registration"),
+        ("true_handeye", "handeye"),
+    ):
+        if name in rec:
+            re_, ra = _at(rec[name], t_e), _at(rec[name], t_a)
+            out[f"{label}_entry_mm"] = lat(used_e.entry - re_.entry)
+            out[f"{label}_apex_mm"] = float(np.linalg.norm(used_a.apex - ra.apex) * 1e3)
+            out[f"{label}_angle_deg"] = math.degrees(angle_between(axis_used, ra.apex - re_.entry))
+    if "tracking_only" in rec:
+        re_, ra = _at(rec["tracking_only"], t_e), _at(rec["tracking_only"], t_a)
+        out["tracking_entry_mm"] = lat(re_.entry - imp.entry)
+        out["tracking_apex_mm"] = float(np.linalg.norm(ra.apex - imp.drill_end) * 1e3)
+        out["tracking_angle_deg"] = math.degrees(angle_between(ra.apex - re_.entry, a))
+    # control: the hole against the axis the controller used at those times
+    out["control_entry_mm"] = lat(dev.entry_point - used_e.entry)
+    # the intended apex: the depth stop, ``depth_margin`` short of the used drill end
+    u = axis_used / np.linalg.norm(axis_used)
+    stop = used_a.apex - depth_margin * u
+    out["control_apex_mm"] = float(np.linalg.norm(dev.apex_point - stop) * 1e3)
+    out["depth_margin_mm"] = depth_margin * 1e3
+    out["control_angle_deg"] = math.degrees(
+        angle_between(dev.apex_point - dev.entry_point, axis_used)
+    )
+    return out
+
+
+__all__ = ["BUDGET_CHAINS", "AxisRecord", "TruthRecorder", "error_budget"]

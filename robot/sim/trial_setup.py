@@ -1,0 +1,255 @@
+"""Set-up of one closed-loop trial, steps 1–4 of :mod:`robot.sim.closed_loop`, as functions.
+
+Each step takes what it needs and returns what it made — nothing is read back from an object
+half built:
+
+1. :func:`calibrate` — scripted arm poses seen by the camera → hand-eye (Park + refinement);
+2. :func:`start_tracking` — :class:`~robot.tracked_axis.TrackedAxis` on that result (and the
+   error-budget chains with parts of the truth), fed the calibration frames;
+3. :func:`register` — the robot-held tip on the plan's fiducials (paper eq. 2) → SVD;
+4. :func:`start_pose`, the reachability check and :func:`build_loop` — the seeded start pose,
+   :func:`robot.reach.check_reachable` from it, then the QP, the supervisor and the 1 kHz
+   :class:`~robot.loop.DrillLoop`; :func:`schedule_faults` puts the trial's jerk and
+   occlusions on the loop's clock.
+
+:func:`prepare_trial` runs them in order and returns a :class:`TrialSession`.  Units: m, rad, s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from navigation.sim.jaw_motion import CompositeMotion
+from navigation.tracking.pose_refine import RayNoise
+from planning.phantom import Phantom
+from planning.plan import Implant
+from planning.se3 import Array, from_rotvec, invert
+from robot.controller import make_drill_qp
+from robot.feed import RuckigFeed, TaskSpaceApproach
+from robot.handeye import HandEyeResult, calibrate_hand_eye
+from robot.loop import DrillLoop
+from robot.model import RobotModel
+from robot.reach import check_reachable, solve_ik
+from robot.sim.budget import BUDGET_CHAINS
+from robot.sim.calibration import (
+    RobotRegistration,
+    collect_hand_eye,
+    handeye_configurations,
+    register_with_robot,
+)
+from robot.sim.scene import RobotScene
+from robot.sim.trial_config import TrialConfig
+from robot.sim.world import PyBulletBackend
+from robot.supervisor import Supervisor, SupervisorConfig
+from robot.tracked_axis import ChainCalibration, TrackedAxis, TrackedFrame
+
+
+class HandEye(NamedTuple):
+    """Step 1: the calibration and the camera frames it was computed from."""
+
+    result: HandEyeResult
+    frames: list[TrackedFrame]
+
+
+class TrialSession(NamedTuple):
+    """A prepared trial: the calibrations, the tracker, the supervisor and the loop, and the
+    time [s] the loop starts."""
+
+    handeye: HandEyeResult
+    registration: RobotRegistration
+    tracked: TrackedAxis
+    supervisor: Supervisor
+    loop: DrillLoop
+    t_loop0: float
+
+
+def calibrate(scene: RobotScene, model: RobotModel, config: TrialConfig) -> HandEye:
+    """Step 1: hand-eye calibration from ``config.handeye_poses`` scripted poses."""
+    q_ready = scene.world.layout.q_ready
+    configs = handeye_configurations(model, q_ready, config.handeye_poses)
+    data = collect_hand_eye(scene, model, configs, config.handeye_frames)
+    result = calibrate_hand_eye(
+        data.T_base_flange, data.T_cam_tool, marker_points=scene.markers["tool"].leds
+    )
+    return HandEye(result, data.frames)
+
+
+def chain(
+    handeye: HandEyeResult,
+    scene: RobotScene,
+    implant: Implant,
+    truth: tuple[str, ...],
+    T_ct_patient: Array,
+) -> ChainCalibration:
+    """The chain's calibrated values, with the parts named in ``truth`` (``"handeye"``,
+    ``"registration"``) replaced by the simulation's."""
+    X, Z = handeye.T_flange_tool, handeye.T_base_cam
+    if "handeye" in truth:
+        X, Z = scene.T_flange_tool, scene.T_base_cam
+    reg = scene.T_ct_patient if "registration" in truth else T_ct_patient
+    return ChainCalibration(X, Z, reg, implant.T_ct_path)
+
+
+def start_tracking(
+    scene: RobotScene, model: RobotModel, implant: Implant, he: HandEye, config: TrialConfig
+) -> TrackedAxis:
+    """Step 2: the tracker on the hand-eye result (registration provisional), fed the
+    calibration frames; with ``config.budget`` also the :data:`BUDGET_CHAINS`."""
+    provisional = np.eye(4)  # replaced by the registration (step 3)
+    diag = {}
+    if config.budget:
+        diag = {
+            k: chain(he.result, scene, implant, v, provisional) for k, v in BUDGET_CHAINS.items()
+        }
+    tracked = TrackedAxis(
+        scene.feed,
+        model,
+        chain(he.result, scene, implant, (), provisional),
+        config.tracking,
+        patient_point=scene.patient_centroid,
+        diagnostics=diag,
+        seed=config.seed,
+        noise=RayNoise(
+            scene.rig,
+            max(config.scene.centroid_noise_px, 0.02),
+            len(scene.markers["patient"].leds),
+        ),
+    )
+    for fr in he.frames:
+        tracked.process(fr)
+    return tracked
+
+
+def register(
+    scene: RobotScene,
+    model: RobotModel,
+    tracked: TrackedAxis,
+    phantom: Phantom,
+    implant: Implant,
+    config: TrialConfig,
+    rng: np.random.Generator,
+) -> RobotRegistration:
+    """Step 3: digitize the fiducials with the robot-held tip; the tracker (and the budget
+    chains that do not take the true registration) get the result."""
+    scene.world.reset_joints(scene.world.layout.q_ready)
+    plan = phantom.plan
+    registration = register_with_robot(
+        scene, model, tracked, plan.fiducial_points(), plan.fiducial_names,
+        frames=config.registration_frames, rng=rng,
+    )  # fmt: skip
+    T = registration.T_ct_patient
+    tracked.set_registration(T)
+    for name, truth in BUDGET_CHAINS.items():
+        if name in tracked.diagnostics and "registration" not in truth:
+            tracked.diagnostics[name].T_patient_path = invert(T) @ implant.T_ct_path
+    return registration
+
+
+def start_pose(
+    scene: RobotScene,
+    model: RobotModel,
+    tracked: TrackedAxis,
+    config: TrialConfig,
+    rng: np.random.Generator,
+) -> Array:
+    """A seeded start configuration [rad]: the tip ``start_distance`` from the pre-entry point
+    (in a random upward-leaning direction) and the drill ``start_angle`` off the axis."""
+    T_path = tracked.axis(scene.world.t)
+    d = rng.normal(size=3)
+    d[2] = abs(d[2]) + 0.5
+    d /= np.linalg.norm(d)
+    ax = rng.normal(size=3)
+    ax -= (ax @ T_path[:3, 2]) * T_path[:3, 2]
+    ax /= np.linalg.norm(ax)
+    T = T_path.copy()
+    T[:3, 3] = T_path[:3, 3] - config.standoff * T_path[:3, 2] + config.start_distance * d
+    T[:3, :3] = from_rotvec(ax * config.start_angle)[:3, :3] @ T_path[:3, :3]
+    return solve_ik(model, "tip", T, scene.world.layout.q_ready, axis_only=True).q
+
+
+def build_loop(
+    scene: RobotScene,
+    model: RobotModel,
+    tracked: TrackedAxis,
+    planned_depth: float,
+    config: TrialConfig,
+) -> tuple[DrillLoop, Supervisor]:
+    """Step 4's end: the drill QP, the supervisor and the loop on the PyBullet backend."""
+    q_ready = scene.world.layout.q_ready
+    qp = make_drill_qp(model, planned_depth, q_ready, depth_margin=config.depth_margin)
+    supervisor = Supervisor(
+        SupervisorConfig.for_plan(
+            planned_depth, config.depth_margin, config.standoff, config.supervisor
+        )
+    )
+    loop = DrillLoop(
+        PyBulletBackend(scene.world),
+        model,
+        qp,
+        supervisor,
+        tracked,
+        RuckigFeed(config.feed),
+        retract=RuckigFeed(config.feed, "retract"),
+        approach=TaskSpaceApproach(config.standoff, scene.world.dt),
+    )
+    return loop, supervisor
+
+
+def schedule_faults(scene: RobotScene, config: TrialConfig, t_loop0: float) -> None:
+    """The trial's jerk (superposed on any jaw motion) and occlusions, on the loop's clock."""
+    if config.jerk is not None:
+        jerk = dataclasses.replace(config.jerk, t0=t_loop0 + config.jerk.t0)
+        jm = scene.world.jaw_motion
+        jm.motion = CompositeMotion(jm.motion, jerk)
+    scene.feed.occlusions.extend(
+        o._replace(start=o.start + t_loop0, end=o.end + t_loop0) for o in config.occlusions
+    )
+
+
+def prepare_trial(
+    scene: RobotScene,
+    model: RobotModel,
+    phantom: Phantom,
+    config: TrialConfig,
+    rng: np.random.Generator,
+) -> TrialSession:
+    """Steps 1–4 (module docstring); the arm is left at the start pose, the supervisor
+    started.  A plan out of reach raises :class:`~planning.errors.ReachabilityError` before
+    any motion."""
+    implant = phantom.plan.implant()
+    planned_depth = float(implant.drill_depth)
+    he = calibrate(scene, model, config)
+    tracked = start_tracking(scene, model, implant, he, config)
+    registration = register(scene, model, tracked, phantom, implant, config, rng)
+    q0 = start_pose(scene, model, tracked, config, rng)
+    scene.world.reset_joints(q0)
+    scene.world.step(20)
+    check_reachable(
+        model, tracked.axis(scene.world.t), planned_depth, q0, standoff=config.standoff,
+        q_ref=scene.world.layout.q_ready, max_ticks=2500,
+        tol_lateral=5e-5, tol_angle=math.radians(0.05), tol_depth=5e-5,
+    )  # fmt: skip
+    loop, supervisor = build_loop(scene, model, tracked, planned_depth, config)
+    scene.feed.reset_clock()
+    t_loop0 = scene.world.t
+    schedule_faults(scene, config, t_loop0)
+    supervisor.start(t_loop0)
+    return TrialSession(he.result, registration, tracked, supervisor, loop, t_loop0)
+
+
+__all__ = [
+    "HandEye",
+    "TrialSession",
+    "build_loop",
+    "calibrate",
+    "chain",
+    "prepare_trial",
+    "register",
+    "schedule_faults",
+    "start_pose",
+    "start_tracking",
+]

@@ -91,7 +91,18 @@ def _warn(text: str) -> None:
 
 
 def check_options(args: argparse.Namespace) -> ServeOptions:
-    """Check every flag of ``serve`` before anything is opened (see the module docstring)."""
+    """Check every flag of ``serve`` before anything is opened.
+
+    Args:
+        args: the parsed command line.
+
+    Returns:
+        The typed options of the run.
+
+    Raises:
+        InputError: a malformed flag (named, with its value and what is accepted).
+        FileAccessError: ``--record`` exists or has no directory, ``--rig`` is missing.
+    """
     _positive(args.duration, "--duration", " of seconds")
     _positive(args.rate, "--rate", " [Hz]")
     if args.frames is not None and args.frames < 1:
@@ -176,7 +187,16 @@ def _default_names() -> list[str]:
 
 
 def check_roles(roles: dict[str, str], names: list[str], what: str) -> None:
-    """Every role names one of ``names`` (the markers the source reports)."""
+    """Refuse a role that names none of the markers the source reports.
+
+    Args:
+        roles: role → marker name (``--tool``, ``--patient``, ``--digitizer``).
+        names: the markers the source reports.
+        what: those markers, in words, for the message.
+
+    Raises:
+        InputError: naming the flag, its value and the valid choices.
+    """
     for role, name in roles.items():
         if name not in names:
             raise InputError(
@@ -266,8 +286,15 @@ def _reported_names(source: Any) -> tuple[list[str], str]:
 
 
 def open_source(opts: ServeOptions) -> OpenedSource:
-    """Open the pose source of ``--source``; a recording or NDI tracker whose markers the roles
-    do not name is closed again and refused."""
+    """Open the pose source of ``--source``.
+
+    Args:
+        opts: the checked options.
+
+    Returns:
+        The source and how to pace it.  A recording or NDI tracker whose markers the roles do
+        not name is closed again and refused (:class:`InputError`).
+    """
     opened = _open(opts)
     if opts.kind == "ndi" or (opts.kind == "replay" and not opts.retrack):
         try:

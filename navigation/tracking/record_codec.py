@@ -140,7 +140,16 @@ class ImageCodec:
         return {"codec": self.name, "floor": int(self.floor) if self.name == "spots" else None}
 
     def encode(self, name: str, image: np.ndarray) -> tuple[dict[str, Any], bytes | memoryview]:
-        """``(spec, payload)`` of one image (see the module docstring)."""
+        """Encode one image.
+
+        Args:
+            name: the image's name in the record (``left``, ``right``).
+            image: the image (any dtype; camera images are (H, W) uint8).
+
+        Returns:
+            ``(spec, payload)``: the JSON description and the stored bytes (see the module
+            docstring).
+        """
         a = np.ascontiguousarray(image)
         spec: dict[str, Any] = {
             "name": name,
@@ -189,7 +198,18 @@ def _inflate(payload: Any, size: int, what: str) -> bytes:
 
 
 def decode_image(spec: Mapping[str, Any], payload: Any) -> np.ndarray:
-    """The image of one ``(spec, payload)``; raises ``ValueError`` when they disagree."""
+    """Decode one stored image.
+
+    Args:
+        spec: its description from the sample record (format 1: without ``codec``).
+        payload: its stored bytes.
+
+    Returns:
+        The image; ``spots`` images have every pixel at or below the floor 0.
+
+    Raises:
+        ValueError: the payload does not match the spec (size, compressed data, indices).
+    """
     dtype = np.dtype(spec["dtype"])
     shape = tuple(int(s) for s in spec["shape"])
     size = int(np.prod(shape))

@@ -25,6 +25,7 @@ event                           effect
 :class:`AcceptRegistration`     fits the paired-point registration and completes the last step
                                 when its FRE passes the gate; otherwise asks to re-digitize the
                                 worst fiducial
+:class:`Cancel`                 abandons the activity in progress; its step stays pending
 ==============================  ===============================================================
 
 The session answers every input with a :class:`Progress`: the step it completed (if any),
@@ -110,8 +111,15 @@ class AcceptRegistration:
     """The last step: fit the paired-point registration and keep it if the FRE is good."""
 
 
+@dataclass(frozen=True)
+class Cancel:
+    """Abandon the activity in progress (a pivot, a recognition, a capture): its step stays
+    pending, and any step may be started next."""
+
+
 Event = (
-    InstallPatientMarker
+    Cancel
+    | InstallPatientMarker
     | EnterPatient
     | RecogniseMarker
     | StartPivot
@@ -121,9 +129,6 @@ Event = (
     | CapturePLM
     | AcceptRegistration
 )
-
-#: the events that end an activity rather than start one
-FINISHING = (FinishPivot, FinishSpin)
 
 
 class Progress(NamedTuple):
@@ -143,8 +148,8 @@ class Progress(NamedTuple):
 
 
 __all__ = [
-    "FINISHING",
     "AcceptRegistration",
+    "Cancel",
     "CapturePLM",
     "EnterPatient",
     "Event",

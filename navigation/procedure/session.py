@@ -116,7 +116,7 @@ class ProcedureSession:
             ev.RecogniseMarker: self._recognise, ev.StartPivot: self._start_pivot,
             ev.FinishPivot: self._finish_pivot, ev.StartSpin: self._start_spin,
             ev.FinishSpin: self._finish_spin, ev.CapturePLM: self._capture_plm,
-            ev.AcceptRegistration: self._register,
+            ev.AcceptRegistration: self._register, ev.Cancel: self._cancel,
         }  # fmt: skip
 
     def name(self, role: ev.Role | str) -> str:
@@ -198,6 +198,10 @@ class ProcedureSession:
             self.redigitized.append(result["fiducial"])
         self._since_step, self._wall = 0, time.perf_counter()
         return ev.Progress(spec, self.case.result(spec.id), self.waiting)
+
+    def _cancel(self, e: ev.Cancel) -> ev.Progress:
+        self._reset()
+        return ev.Progress(waiting=self.waiting)
 
     # --- steps 1–5 ----------------------------------------------------------------------
 

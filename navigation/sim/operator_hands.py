@@ -169,8 +169,10 @@ class OperatorHands:
                 progress = session.handle(ev.FinishPivot())
                 if progress.refused is None:
                     break
-            else:
-                raise all_refused(session.name(role), session.pivots.attempts)
+            else:  # out of wider motions: give up the step
+                attempts = session.pivots.attempts
+                session.handle(ev.Cancel())
+                raise all_refused(session.name(role), attempts)
         finally:
             b.close()
         if role is not ev.Role.TOOL:

@@ -219,6 +219,8 @@ def test_failures_are_named_and_leave_the_step_pending(tmp_path, plan) -> None:
         session.handle(ev.CapturePLM("PLM1"))
     with pytest.raises(ProcedureOrderError, match="event StartSpin: got no handpiece tip"):
         session.handle(ev.StartSpin())
+    assert session.handle(ev.Cancel()).waiting == "step 6 calibrate_digitizer_tip"
+    session.handle(ev.StartPivot(ev.Role.DIGITIZER))
     narrow = [_frame(0.0, digitizer=T) for T in _pivot_poses(B_DTIP, math.radians(5))]
     assert "pivot" in session.handle(ev.FinishPivot()).refused  # no poses at all: refused
     session.handle(ev.StartPivot(ev.Role.DIGITIZER))

@@ -18,7 +18,13 @@ from navigation.sim.procedure_truth import freehand_calibration, truth_report
 from navigation.sim.world import SimWorld
 from planning import se3
 from planning.case import Case
-from planning.errors import CaseError, DigitizationError, InputError, TrackingError
+from planning.errors import (
+    CalibrationError,
+    CaseError,
+    DigitizationError,
+    InputError,
+    TrackingError,
+)
 
 SEED = 3
 
@@ -179,6 +185,11 @@ def test_poor_pivot_is_refused_and_retried(tmp_path) -> None:
     assert first["outcome"] == "refused" and "rotation spread" in first["reason"]
     assert second["outcome"] in ("good", "marginal")
     assert truth_report(case, world)["calibrate_digitizer_tip"]["tip_error_mm"] < 0.5
+    assert case.next_step.id == "calibrate_handpiece_tip"
+    # an operator out of (wider) motions gives up, naming the instrument; nothing is saved
+    narrow = OperatorConfig.quick(pivot_spreads=(math.radians(8.0),))
+    with pytest.raises(CalibrationError, match="T tip calibration: got 1 attempts refused"):
+        _operator(case, world, hands=narrow).run()
     assert case.next_step.id == "calibrate_handpiece_tip"
 
 

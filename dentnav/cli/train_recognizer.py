@@ -4,7 +4,10 @@ Deterministic on CPU for a given ``--seed`` and ``--threads`` (see
 :mod:`navigation.neural.train`); a tqdm progress bar goes to stderr.  The default budget
 (``--epochs 24``) takes a few minutes on 2 cores and made the shipped
 ``navigation/neural/weights/recognizer.pt``.  Custom markers (JSON files, see
-:mod:`navigation.markers.geometry`) are trained as extra classes after T, L and Seven.
+:mod:`navigation.markers.geometry`) are trained as extra classes after T, L and Seven (their
+names must differ from those).  The flags are checked before any training; a model whose
+held-out class accuracy on full markers is below 0.9 is still written, with a warning on
+stderr (a 1–2 epoch run gives 0.0).
 """
 
 from __future__ import annotations
@@ -63,6 +66,15 @@ def run(args: argparse.Namespace) -> int:
     if not os.access(parent, os.W_OK):
         raise FileAccessError(field="--out", value=str(args.out), expected="a writable directory")
     markers = default_markers() + [load_marker(p) for p in args.markers]
+    names = [m.name for m in markers]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(
+            "T, L and Seven are always trained",
+            field="--markers",
+            value=f"marker name {dup[0]!r} given twice",
+            expected="names unique among themselves and the defaults",
+        )
     kw = {"epochs": args.epochs, "seed": args.seed, "threads": args.threads}
     if args.samples is not None:
         kw["samples_per_epoch"] = args.samples

@@ -76,3 +76,12 @@ def test_bad_counts(tmp_path, capsys, flag, value):
 def test_out_is_a_directory(tmp_path, capsys):
     assert main(["train", "recognizer", "--out", str(tmp_path), "--quiet"]) == 2
     assert "--out: got" in _one_error(capsys)
+
+
+def test_marker_named_like_a_default_refused(tmp_path, capsys):
+    from navigation.markers.geometry import default_marker, save_marker
+
+    path = save_marker(default_marker("T"), tmp_path / "T.json")
+    args = ["train", "recognizer", "--out", str(tmp_path / "w.pt"), "--markers", str(path)]
+    assert main([*args, "--quiet"]) == 2
+    assert "--markers: got marker name 'T' given twice" in _one_error(capsys)

@@ -9,7 +9,8 @@ const COLOURS = { on_track: "#3ddc84", off_track: "#ffb020", tracking_lost: "#9e
   past: "#ff4d4d", near: "#ffb020", target: "#3ddc84", approach: "#4fc3f7" };
 
 const station = { hello: null, frame: null, frames: 0, reconnects: 0, views: null,
-  times: [], connected: false };
+  times: [], connected: false, lastFrameAt: null };
+const NO_DATA_MS = 500; // no frame for this long: the figures are old, say so
 window.dentnavStation = station;
 
 function fmt(v, digits = 1) {
@@ -157,6 +158,8 @@ function onFrame(msg) {
   station.frame = msg;
   station.frames += 1;
   const now = performance.now();
+  station.lastFrameAt = now;
+  document.querySelector(".figures").classList.remove("nodata");
   station.times.push(now);
   while (station.times.length && now - station.times[0] > 1000) station.times.shift();
   const g = msg.guidance;
@@ -188,6 +191,7 @@ function connect() {
   const url = `${proto}//${location.host}/ws` + (token ? `?token=${encodeURIComponent(token)}` : "");
   const ws = new WebSocket(url);
   ws.onopen = () => { station.connected = true; $("conn").textContent = "live"; };
+  // (the watchdog below turns "live" into "no data" when frames stop coming)
   ws.onmessage = (ev) => {
     const msg = JSON.parse(ev.data);
     if (msg.type === "hello") onHello(msg);
@@ -221,6 +225,20 @@ async function startViews() {
     $("webgl").textContent = `WebGL2: unavailable (${err && err.message ? err.message : err})`;
   }
 }
+
+// watchdog: a link that is open but silent (tracking loop stopped) must not look live
+setInterval(() => {
+  if (station.lastFrameAt === null || !station.connected) return;
+  if (performance.now() - station.lastFrameAt > NO_DATA_MS) {
+    const b = $("banner");
+    b.textContent = "NO DATA";
+    b.className = "banner tracking_lost";
+    $("conn").textContent = "no data";
+    document.querySelector(".figures").classList.add("nodata");
+  } else if ($("conn").textContent === "no data") {
+    $("conn").textContent = "live";
+  }
+}, 100);
 
 connect();
 startViews();

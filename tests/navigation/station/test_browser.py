@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import threading
 import time
 from pathlib import Path
 
@@ -225,6 +226,51 @@ def test_a_hidden_marker_turns_stale(browser_paths, artifacts):
         assert s["banner"] == "TRACKING LOST"
         assert s["lateral"] == "—"
         d.save_screenshot(str(artifacts / "station-tool-hidden.png"))
+    finally:
+        d.quit()
+        srv.close()
+
+
+class _Finite:
+    """Frames at 50 Hz of source time until ``stop`` is set, then ``n`` more and the end (the
+    loop stops while the server keeps serving)."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.k, self.left = n, 0, n
+        self.stop = threading.Event()
+
+    def read(self):
+        from navigation.markers.pose import MarkerPose
+        from navigation.tracking.pose_source import PoseFrame
+
+        if self.stop.is_set():
+            if self.left <= 0:
+                return None
+            self.left -= 1
+        self.k += 1
+        t = self.k / 50.0
+        return PoseFrame(t, {"T": MarkerPose.missing("T", t)}, self.k)
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_silent_link_says_no_data(browser_paths):
+    from navigation.station.server import StationServer
+    from navigation.station.state import StationState
+
+    feed = _Finite(25)
+    srv = StationServer(StationState({"tool": "T", "patient": "L"}), feed, None, port=0)
+    srv.start()
+    d = _driver(browser_paths)
+    try:
+        host, port = srv.address
+        d.get(f"http://{host}:{port}/")
+        _wait(d, lambda s: _seq(s) >= 0, "a first frame")
+        feed.stop.set()
+        assert srv.wait(WAIT)  # the loop has ended; the WebSocket stays open
+        s = _wait(d, lambda s: s["banner"] == "NO DATA", "the no-data warning")
+        assert s["conn"] == "no data" and srv.clients == 1
     finally:
         d.quit()
         srv.close()

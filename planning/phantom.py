@@ -62,6 +62,8 @@ STENT_Z = (Z_CREST + GINGIVA, Z_CREST + GINGIVA + 3.0)
 BEAD_R = 1.0
 #: Largest accepted noise σ [HU] and partial-volume blur σ [voxels].
 MAX_NOISE_HU, MAX_BLUR_VOXELS = 1000.0, 10.0
+#: Largest volume built [voxels]: the build holds a few float64 copies of it in memory.
+MAX_VOXELS = 30_000_000
 #: Largest accepted RNG seed (numpy seeds are non-negative).
 MAX_SEED = 2**32 - 1
 BEADS = (
@@ -105,6 +107,12 @@ class PhantomSpec:
                 value=self.size,
                 expected="x, y ≥ 20 mm and z ≥ 30 mm, each ≤ 200 mm, in metres",
             )
+        if self.n_voxels > MAX_VOXELS:
+            raise InputError(
+                field="voxel",
+                value=f"{self.voxel:g} m: {self.n_voxels / 1e6:.0f} M voxels",
+                expected=f"at most {MAX_VOXELS / 1e6:.0f} M voxels (a coarser voxel)",
+            )
         if not (3 <= self.n_fiducials <= len(BEADS)):
             raise InputError(
                 field="n_fiducials", value=self.n_fiducials, expected=f"3 to {len(BEADS)}"
@@ -125,6 +133,11 @@ class PhantomSpec:
             or not 0 <= self.seed <= MAX_SEED
         ):
             raise InputError(field="seed", value=self.seed, expected=f"an integer 0–{MAX_SEED}")
+
+    @property
+    def n_voxels(self) -> int:
+        """Number of voxels of the volume."""
+        return int(np.prod([round(s / self.voxel) for s in self.size]))
 
 
 @dataclass(frozen=True)

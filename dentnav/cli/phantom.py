@@ -15,9 +15,18 @@ import argparse
 import math
 import time
 
+import numpy as np
+
 from dentnav.cli._io import emit_json
 from planning.errors import InputError
-from planning.phantom import BEADS, MAX_NOISE_HU, MAX_SEED, PhantomSpec, write_phantom
+from planning.phantom import (
+    BEADS,
+    MAX_NOISE_HU,
+    MAX_SEED,
+    MAX_VOXELS,
+    PhantomSpec,
+    write_phantom,
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +43,13 @@ def _check_args(args: argparse.Namespace) -> None:
     """The flags in their own names and units, before anything is computed or written."""
     if not (math.isfinite(args.voxel_mm) and 0.1 <= args.voxel_mm <= 2.0):
         raise InputError(field="--voxel-mm", value=args.voxel_mm, expected="0.1–2 mm")
+    n = int(np.prod([round(s * 1000.0 / args.voxel_mm) for s in PhantomSpec().size]))
+    if n > MAX_VOXELS:
+        raise InputError(
+            field="--voxel-mm",
+            value=f"{args.voxel_mm:g} mm, {n / 1e6:.0f} M voxels",
+            expected=f"at most {MAX_VOXELS / 1e6:.0f} M voxels (a coarser --voxel-mm)",
+        )
     if not 3 <= args.fiducials <= len(BEADS):
         raise InputError(
             field="--fiducials", value=args.fiducials, expected=f"3 to {len(BEADS)} beads"

@@ -50,6 +50,7 @@ def _one_error(capsys):
         ("--noise-hu", "-3", "--noise-hu: got -3"),
         ("--voxel-mm", "nan", "--voxel-mm: got nan"),
         ("--fiducials", "9", "--fiducials: got 9, expected 3 to 6 beads"),
+        ("--voxel-mm", "0.1", "--voxel-mm: got 0.1 mm, 72 M voxels, expected at most 30 M"),
     ],
 )
 def test_bad_flags_write_nothing(tmp_path, capsys, flag, value, message):

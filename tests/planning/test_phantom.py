@@ -104,6 +104,7 @@ def test_refuses_non_empty_directory_unless_forced(tmp_path):
         ({"noise_hu": float("nan")}, r"noise_hu: got nan"),
         ({"blur_voxels": float("inf")}, r"blur_voxels: got inf"),
         ({"seed": -1}, r"seed: got -1, expected an integer 0–4294967295"),
+        ({"voxel": 0.1 * MM}, r"voxel: got 0\.0001 m: 72 M voxels, expected at most 30 M"),
         ({"seed": 1.5}, r"seed: got 1\.5"),
     ],
 )

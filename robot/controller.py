@@ -198,7 +198,7 @@ class QPController:
         qp = self.qp
         if dq_prev is not None:
             self.dq_prev[:] = dq_prev
-        for lim in qp.boxes.last_integration:
+        for lim in qp.last_integration:
             lim.set_last_integration(self.dq_prev)
         _fill_objective(qp, model)
         lo, hi = _fill_constraints(qp, model)

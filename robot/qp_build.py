@@ -10,7 +10,7 @@ OSQP problem's fixed sparsity pattern; nothing here runs per tick.  The pieces:
 - :class:`Constraint` ``(G, h)``: the general limits' rows ``G dq ≤ h`` (mink's
   ``Constraint``), in the :class:`RowStack`;
 - :class:`BoxStack`: the box limits as upper bounds of ``[dq; −dq]`` — the constant ones
-  intersected here, once — and the limits that read the last period's velocity;
+  intersected here, once;
 - :class:`Sparsity`: ``P`` (dense upper triangle, CSC order) and ``A = [I; G]`` as data arrays
   of a fixed pattern, ``l``/``u`` with their views, and the setup matrices ``P0``, ``A0``.
 
@@ -99,7 +99,6 @@ class BoxStack(NamedTuple):
     U0: the intersection of the constant boxes (made once).
     U: work array; U_hi, U_lo: its rows.
     varying: the boxes intersected every tick.
-    last_integration: the limits given the last period's velocity before every solve.
     """
 
     U0: Array
@@ -107,7 +106,6 @@ class BoxStack(NamedTuple):
     U_hi: Array
     U_lo: Array
     varying: list[BoxLimit]
-    last_integration: list[Limit]
 
 
 class Sparsity(NamedTuple):
@@ -134,7 +132,9 @@ class Sparsity(NamedTuple):
 
 
 class QPStructure(NamedTuple):
-    """Everything :func:`build_qp` makes: the sizes, the typed pieces above."""
+    """Everything :func:`build_qp` makes: the sizes, the typed pieces above, and
+    ``last_integration``: the limits told the last period's velocity before every solve
+    (:meth:`robot.limits.Limit.set_last_integration`)."""
 
     nv: int
     dt: float
@@ -145,6 +145,7 @@ class QPStructure(NamedTuple):
     rows: RowStack
     boxes: BoxStack
     sparsity: Sparsity
+    last_integration: list[Limit]
 
     @property
     def m_rows(self) -> int:
@@ -188,21 +189,15 @@ def build_rows(model: RobotModel, limits: Sequence[Limit]) -> RowStack:
     return RowStack(Constraint(G, h), np.zeros(m), views)
 
 
-def build_boxes(
-    model: RobotModel, boxes: Sequence[BoxLimit], limits: Sequence[Limit], dt: float
-) -> BoxStack:
-    """Intersect the constant boxes once; list the varying ones and the limits that read the
-    last period's velocity."""
+def build_boxes(model: RobotModel, boxes: Sequence[BoxLimit], dt: float) -> BoxStack:
+    """Intersect the constant boxes once; list the varying ones."""
     nv = model.nv
     U0 = np.full((2, nv), INF)
     for lim in boxes:
         if lim.constant:
             np.minimum(U0, lim.upper(model, dt), out=U0)
     U = np.zeros((2, nv))
-    return BoxStack(
-        U0, U, U[0], U[1], [lim for lim in boxes if not lim.constant],
-        [lim for lim in limits if lim.uses_last_integration],
-    )  # fmt: skip
+    return BoxStack(U0, U, U[0], U[1], [lim for lim in boxes if not lim.constant])
 
 
 def build_sparsity(nv: int, m_rows: int) -> Sparsity:
@@ -243,7 +238,8 @@ def build_qp(
     objective = Objective(np.zeros((nv, nv)), np.zeros(nv))
     return QPStructure(
         nv, float(dt), tasks, limits, objective, stack, rows,
-        build_boxes(model, boxes, limits, dt), build_sparsity(nv, rows.constraint.h.shape[0]),
+        build_boxes(model, boxes, dt), build_sparsity(nv, rows.constraint.h.shape[0]),
+        [lim for lim in limits if lim.uses_last_integration],
     )  # fmt: skip
 
 

@@ -18,6 +18,8 @@ with the remaining distance ``δ = d_max − d̂``,
 - with the acceleration limit given (``acceleration``), ``h`` is finally raised, if needed, to
   ``G·dq_prev − ½ Σ|G_i| a_max,i dt``: the row never asks for more deceleration along the
   axis than half of what the joint acceleration box allows, so the QP stays feasible.
+  ``dq_prev`` [rad/s] is then given by the controller before each solve, as to the
+  acceleration limit (:meth:`DepthStopLimit.set_last_integration`).
 
 """
 
@@ -56,6 +58,8 @@ class DepthStopLimit(Limit):
         self.max_backoff = _nonneg(max_backoff, "DepthStopLimit.max_backoff")
         self.a_brake = _nonneg(a_brake, "DepthStopLimit.a_brake")
         self.acceleration = acceleration
+        self.uses_last_integration = acceleration is not None
+        self.dq_prev = np.zeros(0 if acceleration is None else acceleration.nv)
         if not 0.0 < gain <= 1.0:
             raise InputError(field="DepthStopLimit.gain", value=gain, expected="in (0, 1]")
         self.gain = float(gain)
@@ -68,6 +72,11 @@ class DepthStopLimit(Limit):
         if not np.isfinite(d) or d <= 0.0 or d > 0.05:
             raise InputError(field="planned_depth", value=planned_depth, expected="in (0, 0.05] m")
         self.planned_depth = d
+
+    def set_last_integration(self, dq_prev: Array) -> None:
+        """The joint velocity [rad/s] over the last period (copied; used with an
+        acceleration limit)."""
+        self.dq_prev[:] = dq_prev
 
     @property
     def max_depth(self) -> float:
@@ -92,7 +101,7 @@ class DepthStopLimit(Limit):
         if acc is not None:
             if G is None:
                 G = self.target.z @ model.J_lin
-            floor = float(G @ acc.dq_prev) - 0.5 * dt * float(np.abs(G) @ acc.a_max)
+            floor = float(G @ self.dq_prev) - 0.5 * dt * float(np.abs(G) @ acc.a_max)
             h = max(h, floor)
         return h
 

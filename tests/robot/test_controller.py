@@ -225,9 +225,10 @@ def test_the_controller_is_built_once_into_typed_pieces(model):
     assert H.shape == (model.nv, model.nv) and c.shape == (model.nv,)
     assert G.shape == (1, model.nv) and h.shape == (1,)  # the depth stop
     accel = next(lim for lim in ctrl.limits if lim.name == "joint_acceleration")
-    assert ctrl.qp.boxes.last_integration == [accel]
+    assert ctrl.qp.last_integration == [accel, qp.depth_stop]
     prev = np.full(model.nv, 0.01)
     res = ctrl.solve(model, prev)
     assert res.ok
     np.testing.assert_array_equal(accel.dq_prev, prev)
+    np.testing.assert_array_equal(qp.depth_stop.dq_prev, prev)
     np.testing.assert_array_equal(ctrl.dq_prev, res.dq)  # the next tick's default

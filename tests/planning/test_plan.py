@@ -353,3 +353,30 @@ def test_more_file_errors(tmp_path):
     doc["safety"]["nerves"][0]["points_mm"] = "a line"
     with pytest.raises(PlanError, match=r"points_mm: got a line, expected a list of at least 2"):
         load_doc(tmp_path, doc)
+
+
+def test_plan_without_safety_section_or_nerve_is_not_safe(tmp_path):
+    doc = plan_doc()
+    del doc["safety"]
+    report = load_doc(tmp_path, doc).check()
+    assert report.verdict == "incomplete" and not report.safe
+    assert "no safety structures" in report.unchecked[0]
+    doc = plan_doc()
+    doc["safety"]["nerves"] = []
+    report = load_doc(tmp_path, doc).check()
+    assert report.verdict == "incomplete" and "no nerve canal" in report.unchecked[0]
+    assert load_doc(tmp_path, plan_doc()).check().safe
+
+
+def test_plan_check_against_its_ct(tmp_path):
+    from planning.ct import CTVolume
+
+    plan = load_doc(tmp_path, plan_doc())
+    ct = CTVolume.from_array(np.zeros((30, 60, 40)), (1 * MM,) * 3, (20 * MM, -45 * MM, -75 * MM))
+    assert plan.check(ct).safe
+    doc = plan_doc()
+    for key in ("entry_mm", "apex_mm"):
+        doc["implants"][0][key][0] += 360.0
+    report = load_doc(tmp_path, doc).check(ct)
+    assert report.verdict == "unsafe" and not report.violations
+    assert "lie outside the CT volume" in report.placement[0]

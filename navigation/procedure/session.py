@@ -35,21 +35,23 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from navigation.calibration.pivot import PivotResult
 from navigation.calibration.registration import Registration
 from navigation.markers.geometry import MarkerGeometry
 from navigation.procedure import events as ev
-from navigation.procedure.calibration import PivotAttempts, fit_spin_axis, pivot_result_dict
 from navigation.procedure.config import ProcedureConfig
-from navigation.procedure.steps import Digitization, PivotCapture, Poses, Recognition
+from navigation.procedure.steps import Digitization, Poses, Recognition, TipCalibration
+from navigation.tracking.pose_source import PoseFrame
 from planning import se3
 from planning.case import Case
 from planning.errors import CaseError, InputError, ProcedureOrderError, RegistrationError
 from planning.procedure import StepSpec, StepState
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from navigation.tracking.tracker import TrackingResult
 
 MM = 1e-3
 RECOGNISE = {ev.Role.PATIENT: "recognise_patient_marker",
@@ -102,12 +104,8 @@ class ProcedureSession:
         done = [r.get("t_end_s", 0.0) for r in case.state.results.values()]
         self.last_t = float(max(done, default=0.0))
         self.clock = clock or (lambda: self.last_t)
-        self.activity: Recognition | PivotCapture | Digitization | None = None
+        self.activity: Recognition | TipCalibration | Digitization | None = None
         self.step: StepSpec | None = None  #: the step the activity belongs to
-        self.pivots: PivotAttempts | None = None
-        self.pivot: PivotResult | None = None  #: step 7: the tip, waiting for the spin
-        self.target: float | None = None
-        self.statuses: list[dict[str, int]] = []  #: per pivot attempt
         self.refused_registration: str | None = None
         self.redigitized: list[str] = []
         self._since_step, self._wall = 0, time.perf_counter()
@@ -135,13 +133,13 @@ class ProcedureSession:
         return handler(event)
 
     def _require_idle(self, event: str) -> None:
-        if self.activity is not None or self.pivot is not None or self.pivots is not None:
+        if self.activity is not None:
             raise ProcedureOrderError(field=f"event {event}", value=f"during {self.step.id}",
                                       expected=f"{self.waiting} first")  # fmt: skip
 
-    def track(self, frame: Any) -> ev.Progress:
-        """Consume one frame (``.markers`` of a TrackingResult or ``.poses`` of a PoseFrame)."""
-        poses: Poses = frame.markers if hasattr(frame, "markers") else frame.poses
+    def track(self, frame: TrackingResult | PoseFrame) -> ev.Progress:
+        """Consume one frame: the marker poses of a tracking result or of a pose frame."""
+        poses: Poses = frame.poses if isinstance(frame, PoseFrame) else frame.markers
         self.last_t = float(frame.timestamp)
         self._since_step += 1
         if self.activity is None:
@@ -160,18 +158,12 @@ class ProcedureSession:
     @property
     def waiting(self) -> str:
         """What the session waits for, in words."""
-        if isinstance(self.activity, PivotCapture):
-            return (
-                "frames, then FinishSpin" if self.pivot is not None else "frames, then FinishPivot"
-            )
+        if isinstance(self.activity, TipCalibration):
+            return self.activity.waiting
         if isinstance(self.activity, Digitization):
             return f"frames of the digitizer on {self.activity.fiducial}"
         if self.activity is not None:
             return f"frames of marker {self.activity.name}"
-        if self.pivot is not None:
-            return "StartSpin (the handpiece in its sleeve)"
-        if self.pivots is not None:
-            return "StartPivot (pivot again, wider)"
         nxt = self.case.next_step
         return (
             "nothing (the procedure is complete)" if nxt is None else f"step {nxt.number} {nxt.id}"
@@ -180,7 +172,7 @@ class ProcedureSession:
     # --- bookkeeping --------------------------------------------------------------------
 
     def _reset(self) -> None:
-        self.activity = self.step = self.pivots = self.pivot = None
+        self.activity = self.step = None
 
     def _begin(self, step: str, event: str) -> StepSpec:
         self._require_idle(event)
@@ -232,62 +224,48 @@ class ProcedureSession:
         if role not in CALIBRATE:
             raise InputError(field="StartPivot.role", value=role.value,
                              expected="digitizer or tool")  # fmt: skip
-        step = CALIBRATE[role]
-        again = self.pivots is not None and self.activity is None and self.pivot is None
-        if not (again and self.step.id == step):
-            self._begin(step, "StartPivot")
-            c = self.config
-            self.pivots = PivotAttempts(self.name(role), c.pivot_method, c.pivot_min_spread,
-                                        c.seed, c.pivot_max_attempts)  # fmt: skip
-            self.statuses = []
-        self.target = e.target_spread
-        self.activity = PivotCapture(self.name(role))
+        cal = self.activity
+        again = isinstance(cal, TipCalibration) and cal.capture is None and cal.tip is None
+        if not (again and self.step.id == CALIBRATE[role]):
+            self._begin(CALIBRATE[role], "StartPivot")
+            cal = self.activity = TipCalibration(self.name(role), self.config, role is ev.Role.TOOL)
+        cal.start_pivot(e.target_spread)
         return ev.Progress(waiting=self.waiting)
 
+    def _tip_calibration(self, event: str, spin: bool) -> TipCalibration:
+        """The calibration whose pivot (``spin`` false) or spin is being captured."""
+        cal = self.activity
+        if not (isinstance(cal, TipCalibration) and cal.capture is not None
+                and (cal.tip is not None) == spin):  # fmt: skip
+            what = "spin" if spin else "pivot"
+            raise ProcedureOrderError(field=f"event {event}", value=f"no {what} in progress",
+                                      expected=f"Start{what.capitalize()} first")  # fmt: skip
+        return cal
+
     def _finish_pivot(self, e: ev.FinishPivot) -> ev.Progress:
-        cap, pivots = self.activity, self.pivots
-        if not isinstance(cap, PivotCapture) or pivots is None or self.pivot is not None:
-            raise ProcedureOrderError(field="event FinishPivot", value="no pivot in progress",
-                                      expected="StartPivot first")  # fmt: skip
-        self.activity = None
-        self.statuses.append(cap.counts)
+        cal = self._tip_calibration("FinishPivot", spin=False)
         try:
-            r = pivots.attempt(cap.stack(), self.target)
+            result, refused = cal.finish_pivot()
         except Exception:
             self._reset()
             raise
-        if r is None:
-            return ev.Progress(waiting=self.waiting, refused=pivots.attempts[-1].reason)
-        if self.step.id == CALIBRATE[ev.Role.TOOL]:
-            self.pivot = r
-            return ev.Progress(waiting=self.waiting)
+        if result is None:
+            return ev.Progress(waiting=self.waiting, refused=refused)
         spec = self.step
-        result = self._pivot_result(r)
         self._reset()
         return self._complete(spec, result)
 
-    def _pivot_result(self, r: PivotResult) -> dict[str, Any]:
-        out = {"marker": self.pivots.what, **pivot_result_dict(r, self.pivots.attempts)}
-        for record, counts in zip(out["attempts"], self.statuses):
-            record["statuses"] = counts
-        return out
-
     def _start_spin(self, e: ev.StartSpin) -> ev.Progress:
-        if self.pivot is None or self.activity is not None:
+        cal = self.activity
+        if not (isinstance(cal, TipCalibration) and cal.tip is not None and cal.capture is None):
             raise ProcedureOrderError(field="event StartSpin", value="no handpiece tip yet",
                                       expected="a pivot of the handpiece (StartPivot, FinishPivot)")  # fmt: skip
-        self.activity = PivotCapture(self.name(ev.Role.TOOL))
+        cal.start_spin()
         return ev.Progress(waiting=self.waiting)
 
     def _finish_spin(self, e: ev.FinishSpin) -> ev.Progress:
-        cap = self.activity
-        if not isinstance(cap, PivotCapture) or self.pivot is None:
-            raise ProcedureOrderError(field="event FinishSpin", value="no spin in progress",
-                                      expected="StartSpin first")  # fmt: skip
-        self.activity = None
-        tip = self.pivot.tip_offset
-        axis = fit_spin_axis(cap.stack(), tip)  # a refused spin may be redone (StartSpin)
-        spec, result = self.step, {**self._pivot_result(self.pivot), **axis.to_dict(tip)}
+        result = self._tip_calibration("FinishSpin", spin=True).finish_spin()  # may be redone
+        spec = self.step
         self._reset()
         return self._complete(spec, result)
 

@@ -6,8 +6,8 @@ the marker poses of the frame, name → :class:`~navigation.markers.pose.MarkerP
 pose or frame source.  Results are case step results (mm, degrees — file units):
 
 * :class:`Recognition` (steps 3–5): the marker ok in ``k`` frames in a row;
-* :class:`PivotCapture` (steps 6–7): the ok poses of a pivot, or of the sleeve spin, and the
-  count of each marker status;
+* :class:`TipCalibration` (steps 6–7): :class:`PivotCapture` — the ok poses of a pivot, or of
+  the sleeve spin, and the count of each marker status — per attempt, calibrated (eq. 3);
 * :class:`Digitization` (steps 8..): the digitizer on a bead, averaged over a still window by
   :class:`navigation.calibration.digitize.Digitizer` (paper eq. 2).
 
@@ -22,7 +22,9 @@ from typing import Any
 import numpy as np
 
 from navigation.calibration.digitize import Digitizer
+from navigation.calibration.pivot import PivotResult
 from navigation.markers.pose import MarkerPose, MarkerStatus
+from navigation.procedure.calibration import PivotAttempts, fit_spin_axis, pivot_result_dict
 from navigation.procedure.config import ProcedureConfig
 from planning.errors import DigitizationError, TrackingError
 from planning.se3 import Array
@@ -108,6 +110,7 @@ class PivotCapture:
         self.counts: dict[str, int] = {}
 
     def feed(self, poses: Poses) -> None:
+        """One frame: its ok pose is captured, its status counted."""
         mp = _pose(poses, self.name)
         _count(self.counts, mp.status.value)
         if mp.status is MarkerStatus.OK:
@@ -116,6 +119,66 @@ class PivotCapture:
     def stack(self) -> Array:
         """The captured poses (K, 4, 4) [m]."""
         return np.stack(self.poses) if self.poses else np.zeros((0, 4, 4))
+
+
+class TipCalibration:
+    """Steps 6–7 of one instrument (marker ``name``): pivot attempts until one calibrates
+    (:class:`~navigation.procedure.calibration.PivotAttempts`), then, ``with_spin`` (the
+    handpiece), the sleeve spin that gives the drill axis.  Frames go to the capture in
+    progress (:attr:`capture`); between captures they are ignored."""
+
+    def __init__(self, name: str, config: ProcedureConfig, with_spin: bool) -> None:
+        self.name, self.with_spin = name, with_spin
+        self.attempts = PivotAttempts(name, config.pivot_method, config.pivot_min_spread,
+                                      config.seed, config.pivot_max_attempts)  # fmt: skip
+        self.statuses: list[dict[str, int]] = []  #: per attempt
+        self.capture: PivotCapture | None = None
+        self.target: float | None = None
+        self.tip: PivotResult | None = None  #: the calibrated pivot, waiting for the spin
+
+    @property
+    def waiting(self) -> str:
+        if self.capture is not None:
+            return "frames, then " + ("FinishSpin" if self.tip is not None else "FinishPivot")
+        if self.tip is not None:
+            return "StartSpin (the handpiece in its sleeve)"
+        return "StartPivot (pivot again, wider)"
+
+    def start_pivot(self, target: float | None) -> None:
+        self.capture, self.target = PivotCapture(self.name), target
+
+    def start_spin(self) -> None:
+        self.capture = PivotCapture(self.name)
+
+    def feed(self, poses: Poses) -> None:
+        if self.capture is not None:
+            self.capture.feed(poses)
+
+    def finish_pivot(self) -> tuple[dict[str, Any] | None, str | None]:
+        """Calibrate the captured pivot: ``(step result, None)`` when the step is complete,
+        ``(None, None)`` when the spin comes next, ``(None, reason)`` when refused
+        (:class:`~planning.errors.CalibrationError` once the attempts are used up)."""
+        cap, self.capture = self.capture, None
+        self.statuses.append(cap.counts)
+        r = self.attempts.attempt(cap.stack(), self.target)
+        if r is None:
+            return None, self.attempts.attempts[-1].reason
+        if self.with_spin:
+            self.tip = r
+            return None, None
+        return self._result(r), None
+
+    def finish_spin(self) -> dict[str, Any]:
+        """The drill axis from the captured spin (:func:`fit_spin_axis`): the step result."""
+        cap, self.capture = self.capture, None
+        tip = self.tip.tip_offset
+        return {**self._result(self.tip), **fit_spin_axis(cap.stack(), tip).to_dict(tip)}
+
+    def _result(self, r: PivotResult) -> dict[str, Any]:
+        out = {"marker": self.name, **pivot_result_dict(r, self.attempts.attempts)}
+        for record, counts in zip(out["attempts"], self.statuses):
+            record["statuses"] = counts
+        return out
 
 
 class Digitization:
@@ -176,4 +239,4 @@ class Digitization:
         }
 
 
-__all__ = ["Digitization", "PivotCapture", "Poses", "Recognition", "mm_list"]
+__all__ = ["Digitization", "PivotCapture", "Poses", "Recognition", "TipCalibration", "mm_list"]

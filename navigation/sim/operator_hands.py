@@ -170,7 +170,7 @@ class OperatorHands:
                 if progress.refused is None:
                     break
             else:  # out of wider motions: give up the step
-                attempts = session.pivots.attempts
+                attempts = session.activity.attempts.attempts  # the TipCalibration's
                 session.handle(ev.Cancel())
                 raise all_refused(session.name(role), attempts)
         finally:

@@ -37,7 +37,7 @@ import numpy as np
 
 from planning.se3 import Array
 from planning.trajectory import FeedLimits
-from robot.backend import RobotBackend
+from robot.backend import JointState, RobotBackend
 from robot.controller import DrillQP
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
 from robot.model import RobotModel
@@ -216,7 +216,7 @@ class DrillLoop:
         self.backend.step()
         return log_
 
-    def _tick(self, js) -> tuple[Array, TickLog]:
+    def _tick(self, js: JointState) -> tuple[Array, TickLog]:
         t, q, sup, target, axis = js.t, js.q, self.supervisor, self.qp.target, self.axis
         model = self.model
         model.update(q)

@@ -36,8 +36,8 @@ MAX_SURFACE_POINTS = 6000
 
 #: LPS letter of each ct axis direction (+ and −).
 _LETTERS = {0: ("L", "R"), 1: ("P", "A"), 2: ("S", "I")}
-_NAMES = {"L": "left", "R": "right", "P": "posterior", "A": "anterior", "S": "superior",
-          "I": "inferior"}  # fmt: skip
+_NAMES = {"L": "patient left", "R": "patient right", "P": "posterior", "A": "anterior",
+          "S": "superior", "I": "inferior"}  # fmt: skip
 
 #: name → (toward the viewer, screen up) in ct: Top from superior with posterior up, Front
 #: from anterior with superior up, Lateral from patient left with superior up.

@@ -132,8 +132,13 @@ export function createViews(canvas, overlays) {
     cam3.layers.set(0); [1, 2, 3, 4].forEach((l) => cam3.layers.enable(l));
     cams["3d"] = cam3;
     // the drill: shaft back along the axis (translucent, under the plan), axis ahead, tip
-    shaft = line([new THREE.Vector3(), new THREE.Vector3(0, 0, -25)], 0x4fc3f7, 3, 0);
-    shaft.material.opacity = 0.7;
+    // the bur: a 1.2 mm rod 25 mm back from the tip, translucent, drawn before the plan
+    shaft = new THREE.Mesh(new THREE.CylinderGeometry(0.6, 0.6, 25, 12, 1),
+      new THREE.MeshBasicMaterial({ color: 0x4fc3f7, transparent: true, opacity: 0.45,
+        depthTest: false }));
+    shaft.rotation.x = Math.PI / 2;
+    shaft.position.z = -12.5;
+    shaft.renderOrder = 3;
     ahead = line([new THREE.Vector3(), new THREE.Vector3(0, 0, 12)], 0x4fc3f7, 3, 0, true);
     tip = new THREE.Mesh(new THREE.SphereGeometry(0.8, 12, 8), new THREE.MeshBasicMaterial({ color: 0x9e9e9e,
       depthTest: false }));

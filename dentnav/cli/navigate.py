@@ -176,7 +176,9 @@ class FreehandLiveSource:
     :func:`navigation.sim.freehand.run_session`, stepped live): the hand sees the guidance
     ``latency`` late and acts on it; after it retracts, a new session (next seed) starts.
     ``occlusions``: (start, end, role) windows [s, source clock] where that marker's LEDs
-    are all hidden.  Timestamps run on across sessions."""
+    are all hidden.  Timestamps run on across sessions.  Simpler than ``run_session``: the jaw
+    is still and the bur is not guided by its own osteotomy (no bone compliance), so the
+    lateral figures while drilling are larger than the campaign's (median ≈ 0.9 mm)."""
 
     def __init__(
         self,

@@ -167,8 +167,8 @@ class RobotModel:
     q: the configuration [rad] of the last update (a view: copy it to keep it).
     version: unique number of the last update's kinematic state.
     T_base_tip: pose of the tip frame in ``base`` (4×4 copy).
-    p_tip: tip position [m] in ``base`` (3,);  R_tip: tip orientation (3×3) (replaced by each
-        update: do not keep references across ticks).
+    p_tip: tip position [m] in ``base`` (3,);  R_tip: tip orientation (3×3) (views of the
+        model's data, rewritten by each update: copy them to keep them across ticks).
     J_tip: tip Jacobian (6×nv), ``LOCAL_WORLD_ALIGNED``; ``J_lin = J_tip[:3]``, ``J_ang = J_tip[3:]``.
     limit_distance: ``[q_max − q; q − q_min]`` (2×nv) [rad], negative outside a limit.
     """
@@ -219,8 +219,10 @@ class RobotModel:
         self.J_lin: Array = self.J_tip[:3]
         self.J_ang: Array = self.J_tip[3:]
         self.limit_distance: Array = _readonly(self._D)
-        self.p_tip: Array = _readonly(np.zeros(3))
-        self.R_tip: Array = _readonly(np.eye(3))
+        # read-only views of the tip placement inside ``data`` (rewritten by every update)
+        oMtip = self.data.oMf[self._tip_id]
+        self.p_tip: Array = _readonly(oMtip.translation)
+        self.R_tip: Array = _readonly(oMtip.rotation)
         self._Q2 = np.vstack([self.q_max, -self.q_min])
         self._S = np.array([[1.0], [-1.0]])
         self.ticks = 0
@@ -297,11 +299,6 @@ class RobotModel:
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        oMtip = data.oMf[self._tip_id]
-        p, R = oMtip.translation, oMtip.rotation  # fresh (3,) and (3, 3) views each tick
-        p.flags.writeable = False
-        R.flags.writeable = False
-        self.p_tip, self.R_tip = p, R
         self._J[:] = pin.getFrameJacobian(model, data, self._tip_id, self._lwa)
         self._q[:] = q
         D = self._D

@@ -132,11 +132,13 @@ class Sparsity(NamedTuple):
 
 
 class QPStructure(NamedTuple):
-    """Everything :func:`build_qp` makes: the sizes, the typed pieces above, and
-    ``last_integration``: the limits told the last period's velocity before every solve
+    """Everything :func:`build_qp` makes: the sizes (``nv`` joint velocities, ``m_rows``
+    general limit rows), the typed pieces above, and ``last_integration``: the limits told
+    the last period's velocity before every solve
     (:meth:`robot.limits.Limit.set_last_integration`)."""
 
     nv: int
+    m_rows: int
     dt: float
     tasks: list[Task]
     limits: list[Limit]
@@ -146,11 +148,6 @@ class QPStructure(NamedTuple):
     boxes: BoxStack
     sparsity: Sparsity
     last_integration: list[Limit]
-
-    @property
-    def m_rows(self) -> int:
-        """Number of general limit rows."""
-        return self.rows.constraint.h.shape[0]
 
 
 def build_tasks(model: RobotModel, tasks: Sequence[Task]) -> TaskStack:
@@ -236,9 +233,10 @@ def build_qp(
     stack = build_tasks(model, tasks)
     rows = build_rows(model, general)
     objective = Objective(np.zeros((nv, nv)), np.zeros(nv))
+    m_rows = rows.constraint.h.shape[0]
     return QPStructure(
-        nv, float(dt), tasks, limits, objective, stack, rows,
-        build_boxes(model, boxes, dt), build_sparsity(nv, rows.constraint.h.shape[0]),
+        nv, m_rows, float(dt), tasks, limits, objective, stack, rows,
+        build_boxes(model, boxes, dt), build_sparsity(nv, m_rows),
         [lim for lim in limits if lim.uses_last_integration],
     )  # fmt: skip
 

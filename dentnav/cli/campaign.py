@@ -8,7 +8,12 @@ then).  Both measure the drilled hole the same way (:mod:`planning.outcome`).
 ``--json`` keys (mm, degrees): ``entry_mm_mean``, ``entry_mm_sd``, ``entry_mm_p95``,
 ``entry_mm_max``, the same for ``apex_mm``, ``angle_deg`` and ``depth_mm`` (|depth|),
 ``depth_signed_mm_mean``, ``depth_stop_violations`` (true depth > plan + 0.1 mm), ``trials``,
-``mode``, ``seconds`` (wall time) and, in freehand mode, ``failed`` and ``budget``.
+``mode``, ``seconds`` (wall time), ``errors`` (the error model, in full) and, in freehand
+mode, ``failed``, ``budget`` (with ``--budget``: per error source, what it adds to the mean
+``entry_mm``, ``apex_mm``, ``angle_deg`` and ``depth_mm``), ``display_error_mm_mean`` and
+``display_error_mm_p95`` (the displayed tip against the true tip over all guidance frames),
+``coverage_95`` (trials whose display error at the entry lies inside the predicted 95 %
+bound) and ``coverage_95_frames`` (the same over all frames).
 ``--out DIR`` also writes ``campaign_<mode>.json`` (with per-trial figures) and
 ``campaign_<mode>_hist.png`` (histograms of the deviations), atomically; ``--out`` is
 checked (created, written to) before the first trial.
@@ -17,6 +22,7 @@ checked (created, written to) before the first trial.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import inspect
 import io
 import json
@@ -46,9 +52,25 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--no-plan-perturbation", action="store_true", help="always the phantom's own plan"
     )
     parser.add_argument(
-        "--centroid-noise-px", type=float, default=0.1, metavar="PX",
-        help="LED centroid noise per camera (0.1 px)",
+        "--centroid-noise-px", type=float, default=None, metavar="PX",
+        help="LED centroid noise per camera (default: the error model's, 0.1 px)",
     )  # fmt: skip
+    parser.add_argument(
+        "--errors", default="realistic", metavar="MODEL",
+        help="error model: realistic (default), ideal, or a JSON file of overrides "
+        "(navigation.sim.error_model; echoed as 'errors')",
+    )  # fmt: skip
+    parser.add_argument(
+        "--budget", action="store_true",
+        help="error budget: re-run with each error source off alone (freehand mode)",
+    )  # fmt: skip
+
+
+def _errors(spec: str) -> Any:
+    """The ``--errors`` model (imported only for a campaign)."""
+    from navigation.sim.error_model import resolve
+
+    return resolve(spec)
 
 
 def _int(text: str, field: str, lo: int, hi: int) -> int:
@@ -155,9 +177,15 @@ def _write(out_dir: str, result: dict[str, Any]) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     trials = _int(args.trials, "--trials", 1, MAX_TRIALS)
     seed = _int(args.seed, "--seed", 0, 2**31 - 1)
-    noise = float(args.centroid_noise_px)
-    if not (0.0 <= noise <= 5.0):
-        raise InputError(field="--centroid-noise-px", value=noise, expected="0–5 px")
+    errors = _errors(args.errors)
+    if args.centroid_noise_px is not None:
+        noise = float(args.centroid_noise_px)
+        if not (0.0 <= noise <= 5.0):
+            raise InputError(field="--centroid-noise-px", value=noise, expected="0–5 px")
+        errors = dataclasses.replace(errors, centroid_noise_px=noise)
+    noise = float(errors.centroid_noise_px)
+    if args.budget and args.mode == "robot":
+        raise InputError(field="--budget", value="--mode robot", expected="--mode freehand")
     options = {
         "motion": not args.no_motion,
         "jerk": bool(args.jerk),
@@ -171,6 +199,11 @@ def run(args: argparse.Namespace) -> int:
     if args.mode == "robot":
         result = _robot(trials, seed, {**options, "out": args.out})
         wrote = bool(result.pop("_wrote", False))
+        result["errors"] = {
+            **errors.to_dict(),
+            "applied": ["centroid_noise_px"],
+            "note": "robot mode applies only the centroid noise of this model so far",
+        }
     else:
         from navigation.sim.campaign import run_campaign
 
@@ -185,7 +218,9 @@ def run(args: argparse.Namespace) -> int:
             )  # fmt: skip
             print(f"trial {i + 1}/{n}: {text}", file=sys.stderr, flush=True)
 
-        result = run_campaign(trials, seed, progress=progress, **options)
+        result = run_campaign(
+            trials, seed, progress=progress, errors=errors, budget=args.budget, **options
+        )
     result["mode"] = args.mode
     result["seconds"] = time.perf_counter() - t0
     if args.out and not wrote:

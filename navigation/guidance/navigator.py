@@ -37,7 +37,11 @@ from navigation.guidance.guide import Guidance, Guide
 from navigation.guidance.uncertainty import TipUncertainty, tip_uncertainty
 from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.pose import MarkerPose
-from navigation.tracking.pose_covariance import marker_pose_covariance, scale_about
+from navigation.tracking.pose_covariance import (
+    marker_pose_covariance,
+    pose_covariance,
+    scale_about,
+)
 from navigation.tracking.pose_filter import PoseFilter, benedict_bordner
 from navigation.tracking.pose_refine import RayNoise
 from navigation.vision.camera import StereoRig
@@ -106,6 +110,8 @@ class UncertaintyInputs:
     common_ct: covariance (3×3) of a translation shared by all fiducials (the digitizer's
     tip error) [m²], or None.
     sigma_px: the tracker's centroid noise per image [px].
+    led_tolerance: per-axis σ [m] of each LED's position as built against the design (the
+    marker maker's tolerance): a systematic pose error the filters cannot average.
     """
 
     fiducials_ct: Array
@@ -113,6 +119,7 @@ class UncertaintyInputs:
     cov_tip: Array
     common_ct: Array | None = None
     sigma_px: float = 0.1
+    led_tolerance: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -121,6 +128,10 @@ class UncertaintyInputs:
         object.__setattr__(self, "cov_tip", as_array(self.cov_tip, (3, 3), "cov_tip"))
         if not (math.isfinite(self.fle_rms) and self.fle_rms >= 0):
             raise InputError(field="fle_rms", value=self.fle_rms, expected="a finite FLE ≥ 0 m")
+        if not (math.isfinite(self.led_tolerance) and self.led_tolerance >= 0):
+            raise InputError(
+                field="led_tolerance", value=self.led_tolerance, expected="a finite σ ≥ 0 m"
+            )
         if not (math.isfinite(self.sigma_px) and self.sigma_px > 0):
             raise InputError(field="sigma_px", value=self.sigma_px, expected="> 0 px")
 
@@ -186,12 +197,18 @@ class Navigator:
     def _cov(self, role: str, raw: MarkerPose, used: MarkerPose) -> Array:
         cov = marker_pose_covariance(raw, self.markers[role], self.noise)
         f = self.filters.get(role)
-        if f is None:
-            return cov
-        T = np.asarray(used.T_cam_marker, dtype=float)
-        c = T[:3, :3] @ f.point + T[:3, 3]
-        ray, _ = self._centroid_noise[role](c)
-        return scale_about(cov, c, ray, f.variance_ratio())
+        if f is not None:
+            T = np.asarray(used.T_cam_marker, dtype=float)
+            c = T[:3, :3] @ f.point + T[:3, 3]
+            ray, _ = self._centroid_noise[role](c)
+            cov = scale_about(cov, c, ray, f.variance_ratio())
+        s = self.inputs.led_tolerance if self.inputs is not None else 0.0
+        if s > 0:
+            T = np.asarray(raw.T_cam_marker, dtype=float)
+            used_leds = list(raw.leds_used) or list(range(self.markers[role].n_leds))
+            leds = self.markers[role].leds[used_leds] @ T[:3, :3].T + T[:3, 3]
+            cov = cov + pose_covariance(leds, np.repeat(np.eye(3)[None] / s**2, len(leds), 0))
+        return cov
 
     def update(self, patient: MarkerPose, tool: MarkerPose, now: float) -> NavigationFrame:
         """The frame shown at ``now`` [s] for this frame's raw marker poses."""

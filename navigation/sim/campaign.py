@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from navigation.sim.error_model import ABLATABLE, ErrorModel
 from navigation.sim.freehand import FreehandConfig, FreehandResult, run_session
 from navigation.sim.patient_motion import PatientMotion
 from navigation.sim.world import SimWorld
@@ -68,6 +69,26 @@ def perturbed_implant(plan: ImplantPlan, rng: np.random.Generator, tries: int = 
     )
 
 
+def configured(config: FreehandConfig, errors: ErrorModel | None) -> FreehandConfig:
+    """``config`` with the camera rate, latency, its jitter, the seating error and the drill
+    axis error of ``errors`` (unchanged without a model)."""
+    if errors is None:
+        return config
+    cal = replace(
+        config.calibration,
+        camera_fps=errors.camera_fps,
+        digitization_error=errors.digitization_error_mm * 1e-3,
+        tool_axis_error=math.radians(errors.tool_axis_error_deg),
+    )
+    return replace(
+        config,
+        camera_fps=errors.camera_fps,
+        latency=errors.latency_ms * 1e-3,
+        latency_jitter=errors.latency_jitter_ms * 1e-3,
+        calibration=cal,
+    )
+
+
 def trial_seed(seed: int, trial: int) -> int:
     """The seed of trial ``trial`` of a campaign seeded ``seed``."""
     return int(np.random.SeedSequence([int(seed), int(trial)]).generate_state(1)[0])
@@ -83,13 +104,15 @@ def run_trial(
     perturb_plan: bool = True,
     centroid_noise_px: float = 0.1,
     config: FreehandConfig | None = None,
+    errors: ErrorModel | None = None,
 ) -> FreehandResult:
-    """One randomized trial (module docstring)."""
+    """One randomized trial (module docstring); with ``errors`` the world and the session
+    take their error sources from it (``centroid_noise_px`` is then ignored)."""
     s = trial_seed(seed, trial)
     rng = np.random.default_rng(s)
-    cfg = config or FreehandConfig()
+    cfg = configured(config or FreehandConfig(), errors)
     mot = PatientMotion.typical(s, jerk=jerk, duration=20.0) if motion else PatientMotion.still()
-    world = SimWorld.default(s, mot, centroid_noise_px, phantom=phantom)
+    world = SimWorld.default(s, mot, centroid_noise_px, phantom=phantom, errors=errors)
     if perturb_plan:
         world = world.with_plan(perturbed_implant(phantom.plan, rng))
     return run_session(world, cfg, seed=s)
@@ -126,6 +149,30 @@ def _trust(results: list[FreehandResult]) -> dict[str, float]:
     }
 
 
+_MEANS = ("entry_mm_mean", "apex_mm_mean", "angle_deg_mean", "depth_mm_mean")
+
+
+def _ablation(
+    seed: int, trials: int, errors: ErrorModel, all_on: dict[str, Any], kw: dict[str, Any]
+) -> dict[str, dict[str, float]]:
+    """Each ablatable source off alone, then all off: what each source adds (module-level
+    docstring of :func:`run_campaign`)."""
+
+    def means(model: ErrorModel) -> dict[str, float]:
+        runs = [run_trial(seed, i, errors=model, **kw) for i in range(trials)]
+        done = [r.deviation for r in runs if r.deviation is not None]
+        s = summarize(done) if done else {}
+        return {k: float(s.get(k, math.nan)) for k in _MEANS}
+
+    out: dict[str, dict[str, float]] = {}
+    for source in ABLATABLE:
+        off = means(errors.without(source))
+        out[source] = {k: float(all_on[k]) - off[k] for k in _MEANS}
+    out["all_on"] = {k: float(all_on[k]) for k in _MEANS}
+    out["all_off"] = means(ErrorModel.ideal())
+    return out
+
+
 def run_campaign(
     trials: int,
     seed: int,
@@ -136,11 +183,18 @@ def run_campaign(
     centroid_noise_px: float = 0.1,
     config: FreehandConfig | None = None,
     progress: Callable[[int, int, FreehandResult], None] | None = None,
+    errors: ErrorModel | None = None,
+    budget: bool = False,
 ) -> dict[str, Any]:
     """``trials`` freehand sessions seeded from ``seed``: the :func:`planning.outcome
     .summarize` keys (mm, degrees) plus ``mode`` = "freehand", ``failed`` (trials without
-    a drilled hole), ``budget`` (error sources), ``per_trial`` and ``seconds`` (wall time).
-    ``progress(i, trials, result)`` is called after each trial."""
+    a drilled hole), ``budget`` (error sources), the trust figures of :func:`_trust`,
+    ``per_trial`` and ``seconds`` (wall time).  ``progress(i, trials, result)`` is called
+    after each trial.  With ``errors`` the trials use that model (echoed in full as
+    ``errors``); with ``budget`` too, the campaign is re-run with each source of
+    :data:`~navigation.sim.error_model.ABLATABLE` off alone and with all off, and
+    ``budget[source]`` gives what that source adds to the mean entry, apex, angle and depth
+    errors (all on − it off; same seeds, so the difference is the source's, not chance's)."""
     if (
         isinstance(trials, bool)
         or not isinstance(trials, (int, np.integer))
@@ -153,11 +207,12 @@ def run_campaign(
     phantom = make_phantom()
     results: list[FreehandResult] = []
     per_trial: list[dict[str, Any]] = []
+    kw = {"phantom": phantom, "motion": motion, "jerk": jerk, "perturb_plan": perturb_plan,
+          "centroid_noise_px": centroid_noise_px, "config": config}  # fmt: skip
+    if budget and errors is None:
+        raise InputError(field="--budget", value=True, expected="an error model (--errors)")
     for i in range(int(trials)):
-        res = run_trial(
-            int(seed), i, phantom=phantom, motion=motion, jerk=jerk,
-            perturb_plan=perturb_plan, centroid_noise_px=centroid_noise_px, config=config,
-        )  # fmt: skip
+        res = run_trial(int(seed), i, errors=errors, **kw)
         results.append(res)
         row = {"trial": i, "seed": trial_seed(int(seed), i)}
         row.update(res.to_dict())
@@ -176,6 +231,10 @@ def run_campaign(
         "motion": motion, "jerk": jerk, "perturb_plan": perturb_plan,
         "centroid_noise_px": centroid_noise_px, "seed": int(seed),
     }  # fmt: skip
+    if errors is not None:
+        out["errors"] = errors.to_dict()
+    if budget and errors is not None:
+        out["budget"].update(_ablation(int(seed), int(trials), errors, out, kw))
     out["per_trial"] = per_trial
     out["seconds"] = time.perf_counter() - t0
     return out

@@ -63,7 +63,9 @@ class FreehandConfig:
     """Session settings.  [s], [m], [rad], [Hz].
 
     camera_fps: camera rate; substeps: hand/truth steps per frame (48 × 5 = 240 Hz).
-    latency: capture → display.  max_age: guidance older than this is stale.
+    latency: capture → display; latency_jitter: its per-frame jitter (uniform ±, seeded on
+    its own stream so that 0 leaves every other draw as it was).  max_age: guidance older
+    than this is stale.
     max_time: the session ends after this simulated time.
     stray: stray reflections per image.  occlusions: scheduled occlusions.
     jaw_coupling: fraction of the jaw's motion the resting hand follows passively.
@@ -77,11 +79,14 @@ class FreehandConfig:
     ``bend_length`` of advance; bone is ≥ ``bone_hu`` in the CT.
     patient_filter / tool_filter: the display's pose filter of each marker
     (:class:`~navigation.guidance.navigator.MarkerFilter`; None = the raw pose).
+    led_tolerance_spec: the markers' stated LED tolerance [m] (per-axis σ) that the display's
+    uncertainty assumes — a maker's figure, kept apart from the world's true error.
     """
 
     camera_fps: float = 48.0
     substeps: int = 5
     latency: float = 0.020
+    latency_jitter: float = 0.0
     max_age: float = 0.050
     max_time: float = 40.0
     stray: int = 0
@@ -96,13 +101,14 @@ class FreehandConfig:
     bone_hu: float = 300.0
     patient_filter: MarkerFilter | None = None
     tool_filter: MarkerFilter | None = None
+    led_tolerance_spec: float = 0.05e-3
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.camera_fps) and 10 <= self.camera_fps <= 500):
             raise InputError(field="camera_fps", value=self.camera_fps, expected="10–500 Hz")
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 50):
             raise InputError(field="substeps", value=self.substeps, expected="an integer 1–50")
-        for name in ("latency", "max_age", "max_time", "jaw_coupling", "start_lateral",
+        for name in ("latency", "latency_jitter", "max_age", "max_time", "jaw_coupling", "start_lateral",
                      "bend_length", "bone_compliance"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -345,6 +351,7 @@ def _navigator(
         inputs = UncertaintyInputs(
             cal.registration.points_ct, cal.fiducial_fle, cal.tool_tip_cov,
             cal.fiducial_common_ct, sigma_px=tracker.config.centroid_noise_px,
+            led_tolerance=cfg.led_tolerance_spec,
         )  # fmt: skip
     markers = {"patient": world.markers["patient"], "tool": world.markers["tool"]}
     return Navigator(
@@ -396,6 +403,7 @@ def run_session(
         return bone(t, se3.invert(T_cam_ct) @ C @ sim.T_cam_tip(t)), T_cam_ct
 
     n_frames = math.floor(cfg.max_time * cfg.camera_fps)
+    jitter = np.random.default_rng([int(seed), 0x717E]) if cfg.latency_jitter > 0 else None
     for k in range(n_frames):
         t = k / cfg.camera_fps
         T_ct_tip, T_cam_ct = true_tip(t)
@@ -407,12 +415,15 @@ def run_session(
                 occluded.setdefault(occ.role, []).extend(occ.leds or range(n))
         res = tracker.process(world.render(t, {"tool": T_cam_tool}, cfg.stray, occluded))
         patient, tool = res.markers[n_patient], res.markers[n_tool]
-        shown = nav.update(patient, tool, t + cfg.latency)
+        delay = cfg.latency
+        if jitter is not None:
+            delay += float(jitter.uniform(-cfg.latency_jitter, cfg.latency_jitter))
+        shown = nav.update(patient, tool, t + delay)
         g = shown.guidance
         tracked += g.valid
         p_shown = shown.poses["patient"]
         R_cam_path = chain.T_cam_path(p_shown.T_cam_marker) if p_shown.has_pose else None
-        sim.see(t, t + cfg.latency, g, R_cam_path)
+        sim.see(t, t + delay, g, R_cam_path)
         trace.append(
             TraceFrame(
                 t,

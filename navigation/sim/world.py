@@ -31,6 +31,7 @@ in about a millisecond.
 from __future__ import annotations
 
 import math
+import pickle
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -38,7 +39,8 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from navigation.markers.geometry import MarkerGeometry, default_markers
-from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
+from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera, chessboard_poses
+from navigation.sim.error_model import ErrorModel
 from navigation.sim.patient_motion import JawMotion, PatientMotion
 from navigation.sim.scene import DEFAULT_ROLES
 from navigation.tracking.tracker import Tracker, TrackerConfig
@@ -88,6 +90,10 @@ class SimWorld:
     centroid_noise_px: per-image LED centroid noise σ [px] (0 = none): the camera's
         ``config.centroid_noise_px``, which it must equal.
     seed: the seed the world was made with (the camera's).
+    true_markers: role → the marker *as manufactured* (what the camera sees; default the
+        design in ``markers``, which is what the tracker knows).
+    tracker_rig: the rig the tracker is given (default ``rig``, the renderer's: exact);
+        :meth:`default` with an error model gives it the project's own stereo calibration.
     """
 
     rig: StereoRig
@@ -101,6 +107,8 @@ class SimWorld:
     T_digitizer_dtip: Array
     centroid_noise_px: float = 0.1
     seed: int = 0
+    true_markers: dict[str, MarkerGeometry] | None = None
+    tracker_rig: StereoRig | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.rig, StereoRig):
@@ -150,12 +158,17 @@ class SimWorld:
         *,
         phantom: Phantom | None = None,
         read_noise: float = 1.5,
+        errors: ErrorModel | None = None,
     ) -> SimWorld:
         """The default world (module docstring) around ``phantom`` (default: the synthetic
         jaw phantom with its site-36 plan); the layout is fixed by the phantom's first
         implant.  ``motion`` defaults to :meth:`PatientMotion.still`; ``seed`` seeds the
         camera (``read_noise`` [gray levels] of read noise, ``centroid_noise_px`` [px] per
-        image)."""
+        image).  With ``errors`` (:class:`~navigation.sim.error_model.ErrorModel`) its
+        centroid noise replaces ``centroid_noise_px``, the markers are as manufactured and the
+        tracker's rig is calibrated (:func:`apply_errors`); without, today's exact world."""
+        if errors is not None:
+            centroid_noise_px = float(errors.centroid_noise_px)
         phantom = make_phantom() if phantom is None else phantom
         if not isinstance(phantom, Phantom):
             raise InputError(field="phantom", value=type(phantom).__name__, expected="a Phantom")
@@ -187,7 +200,7 @@ class SimWorld:
         p_patient = ENTRY_CAM + PATIENT_OFFSET_CAM
         T_cam_patient0 = se3.make_transform(_facing(p_patient), p_patient)
         geoms = {m.name: m for m in default_markers()}
-        return cls(
+        world = cls(
             rig=rig,
             camera=camera,
             markers={role: geoms[name] for role, name in DEFAULT_ROLES.items()},
@@ -200,6 +213,7 @@ class SimWorld:
             centroid_noise_px=centroid_noise_px,
             seed=seed,
         )
+        return world if errors is None else apply_errors(world, errors)
 
     def with_plan(self, implant: Implant) -> SimWorld:
         """The same world (layout, markers, motion, seeds) with ``implant`` as the plan's
@@ -321,7 +335,7 @@ class SimWorld:
                     field="T_cam_marker", value=role, expected=" / ".join(self.markers)
                 )
             T = se3.validate_transform(T, f"T_cam_marker[{role!r}]")
-            g = self.markers[role]
+            g = self.markers[role] if self.true_markers is None else self.true_markers[role]
             pts.append(g.leds @ T[:3, :3].T + T[:3, 3])
             n = g.normal if g.normal is not None else np.array([0.0, 0.0, 1.0])
             nrm.append(np.repeat((T[:3, :3] @ n)[None], g.n_leds, axis=0))
@@ -363,7 +377,55 @@ class SimWorld:
     def tracker(self, config: TrackerConfig | None = None) -> Tracker:
         """A tracker for this world's rig and markers (noise model from the centroid noise)."""
         cfg = config or TrackerConfig(centroid_noise_px=max(self.centroid_noise_px, 0.05))
-        return Tracker(self.rig, list(self.markers.values()), cfg)
+        rig = self.rig if self.tracker_rig is None else self.tracker_rig
+        return Tracker(rig, list(self.markers.values()), cfg)
+
+
+def manufactured(marker: MarkerGeometry, sigma: float, rng: np.random.Generator) -> MarkerGeometry:
+    """``marker`` as built: each LED off its design position by ``sigma`` [m] per axis."""
+    if sigma == 0.0:
+        return marker
+    return replace(marker, leds=marker.leds + rng.normal(0.0, sigma, marker.leds.shape))
+
+
+_CALIBRATED: dict[tuple[bytes, int, int, float], StereoRig] = {}
+
+
+def calibrated_rig(rig: StereoRig, seed: int, pairs: int, board_scale_error: float) -> StereoRig:
+    """The project's own stereo calibration of ``rig``: ``pairs`` simulated chessboard views
+    (fresh sensor noise, seeded) of a 9×6 board whose printed squares are
+    ``1 + board_scale_error`` times the nominal 20 mm the calibration is told.  Memoised
+    per rig, seed and settings (a campaign calibrates each trial's rig once)."""
+    from navigation.vision.stereo_calib import Chessboard, calibrate_stereo
+
+    key = (pickle.dumps(rig), int(seed), int(pairs), float(board_scale_error))
+    if key not in _CALIBRATED:
+        cols, rows, nominal = 9, 6, 0.020
+        printed = nominal * (1.0 + board_scale_error)
+        cam = SimulatedStereoCamera(rig, SimCameraConfig(), seed=seed)
+        views = [
+            cam.render_chessboard(T, cols, rows, printed)
+            for T in chessboard_poses(rig, cols, rows, printed, pairs, seed=seed)
+        ]
+        if len(_CALIBRATED) > 64:
+            _CALIBRATED.clear()
+        _CALIBRATED[key] = calibrate_stereo(views, Chessboard(cols, rows, nominal)).rig
+    return _CALIBRATED[key]
+
+
+def apply_errors(world: SimWorld, errors: ErrorModel) -> SimWorld:
+    """``world`` with the markers as manufactured and, for ``stereo_calibration =
+    "calibrated"``, the tracker's rig from the project's own calibration (seeded from the
+    world's seed; the centroid noise is the camera's, set by :meth:`SimWorld.default`)."""
+    rng = np.random.default_rng([int(world.seed), 0x1ED5])
+    sigma = errors.led_position_error_mm * 1e-3
+    true = {role: manufactured(g, sigma, rng) for role, g in world.markers.items()}
+    rig = None
+    if errors.stereo_calibration == "calibrated":
+        rig = calibrated_rig(
+            world.rig, int(world.seed) % 2**32, errors.calibration_pairs, errors.board_scale_error
+        )
+    return replace(world, true_markers=true, tracker_rig=rig)
 
 
 def _random_rotation(rng: np.random.Generator, max_angle: float) -> Array:
@@ -374,4 +436,4 @@ def _random_rotation(rng: np.random.Generator, max_angle: float) -> Array:
     return Rotation.from_rotvec(axis * max_angle * math.sqrt(rng.uniform())).as_matrix()
 
 
-__all__ = ["SimWorld"]
+__all__ = ["SimWorld", "apply_errors", "calibrated_rig", "manufactured"]

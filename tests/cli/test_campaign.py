@@ -46,6 +46,25 @@ def test_two_trials_report_the_keys(campaign):
     assert "per_trial" not in res  # the summary only; the file has the trials
 
 
+def test_the_error_model_is_echoed_and_the_display_checked_against_truth(campaign):
+    """The default --errors realistic is echoed in full; the display's error against the
+    true tip and the 95 % coverage of its predicted uncertainty are reported."""
+    _, res, _ = campaign
+    e = res["errors"]
+    assert e["stereo_calibration"] == "calibrated" and e["led_position_error_mm"] == 0.05
+    assert e["not_modelled"] and e["sources"]["camera_fps"].startswith("Point Grey")
+    assert 0.1 < res["display_error_mm_mean"] < res["display_error_mm_p95"] < 6.0
+    assert 0.5 <= res["coverage_95_frames"] <= 1.0
+    assert res["coverage_95"] in (0.0, 0.5, 1.0)
+
+
+def test_bad_error_models(capsys, tmp_path):
+    assert main(["campaign", "--trials", "1", "--errors", str(tmp_path / "none.json")]) == 2
+    assert "--errors: got" in capsys.readouterr().err
+    assert main(["campaign", "--trials", "1", "--mode", "robot", "--budget"]) == 2
+    assert "--budget: got --mode robot, expected --mode freehand" in capsys.readouterr().err
+
+
 def test_out_dir_has_the_json_and_the_histogram(campaign):
     _, res, out = campaign
     data = json.loads((out / "campaign_freehand.json").read_text())

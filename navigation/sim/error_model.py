@@ -1,0 +1,198 @@
+"""The simulator's error model: every source of error is a named parameter with its source.
+
+Nothing in the simulated worlds is quietly exact.  :class:`ErrorModel` gathers what the
+freehand world applies, each with a default and where it comes from (:data:`SOURCES`);
+:meth:`ErrorModel.ideal` turns every source off, :meth:`ErrorModel.realistic` is the
+default, and :meth:`ErrorModel.load` reads a JSON file of overrides (``--errors FILE.json``,
+file units: mm, degrees, px, ms, Hz).  Sources that are not modelled yet are listed in
+:data:`NOT_MODELLED` and echoed with every result, so a figure never hides them.
+
+How each source enters (all seeded from the world's seed):
+
+* ``centroid_noise_px`` — each LED's spot centre moves by this σ in each image (the
+  simulated camera, :mod:`navigation.sim.camera`);
+* ``led_position_error_mm`` — each marker as manufactured: every LED off its design
+  position by this per-axis σ, drawn once per world; the tracker knows only the design;
+* ``stereo_calibration`` — ``"calibrated"``: the tracker's rig is the project's own stereo
+  calibration (:func:`navigation.vision.stereo_calib.calibrate_stereo`) of
+  ``calibration_pairs`` simulated chessboard pairs of the true rig, the board printed
+  ``board_scale_error`` off its nominal square; ``"exact"``: the renderer's rig;
+* ``camera_fps``, ``latency_ms`` and ``latency_jitter_ms`` — the camera's rate, the
+  capture → display delay and its per-frame jitter (uniform, ±);
+* ``digitization_error_mm`` — per-axis σ of seating the digitizer on a fiducial;
+* ``tool_axis_error_deg`` — the drill axis as designed against the true one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from planning.errors import FileAccessError, FileFormatError, InputError
+
+#: Where each default comes from.
+SOURCES: dict[str, str] = {
+    "centroid_noise_px": "assumed sub-pixel centroid jitter of an IR blob tracker (LED flicker, "
+    "shimmer, vibration): 0.1 px, the project's stated default in both worlds",
+    "led_position_error_mm": "issue 13: LEDs about 0.05 mm off the design (machined marker "
+    "body, LED die placement in its package)",
+    "stereo_calibration": "the project's own stereo calibration on simulated chessboard pairs "
+    "(a real system is never given its rig)",
+    "calibration_pairs": "a typical calibration session (OpenCV's sample set has 13 pairs)",
+    "board_scale_error": "assumed 0.1 % print-scale tolerance of a laser-printed chessboard",
+    "camera_fps": "Point Grey Bumblebee2 BB2-BW-60 datasheet, 640x480 at 48 FPS (paper III.B)",
+    "latency_ms": "assumed capture → display delay of a 1394 camera and one processing frame",
+    "latency_jitter_ms": "assumed OS scheduling and bus jitter",
+    "digitization_error_mm": "assumed seating repeatability of a digitizer tip in a stent "
+    "bead divot (the project's default)",
+    "tool_axis_error_deg": "assumed angle between the handpiece's designed and true drill "
+    "axis (bur run-out, chuck)",
+}
+
+#: Sources of real error the simulator does not model yet (echoed with every result).
+NOT_MODELLED = (
+    "ct_fiducial_localisation (fiducials are the plan's CT coordinates)",
+    "stent_reseating (the stent sits identically at the scan and at surgery)",
+    "camera_robot_clock_offset",
+    "robot kinematic calibration error, joint compliance, drilling forces (robot mode)",
+)
+
+_KINDS = ("calibrated", "exact")
+
+
+@dataclass(frozen=True)
+class ErrorModel:
+    """The error sources of a simulated world (module docstring).  File/CLI units."""
+
+    centroid_noise_px: float = 0.1
+    led_position_error_mm: float = 0.05
+    stereo_calibration: str = "calibrated"
+    calibration_pairs: int = 10
+    board_scale_error: float = 0.001
+    camera_fps: float = 48.0
+    latency_ms: float = 20.0
+    latency_jitter_ms: float = 5.0
+    digitization_error_mm: float = 0.10
+    tool_axis_error_deg: float = 0.25
+
+    def __post_init__(self) -> None:
+        bounds = {
+            "centroid_noise_px": (0.0, 5.0),
+            "led_position_error_mm": (0.0, 1.0),
+            "board_scale_error": (0.0, 0.05),
+            "camera_fps": (10.0, 500.0),
+            "latency_ms": (0.0, 500.0),
+            "latency_jitter_ms": (0.0, 100.0),
+            "digitization_error_mm": (0.0, 5.0),
+            "tool_axis_error_deg": (0.0, 10.0),
+        }
+        for name, (lo, hi) in bounds.items():
+            v = getattr(self, name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not (math.isfinite(v) and lo <= v <= hi)
+            ):
+                raise InputError(field=f"errors.{name}", value=v, expected=f"{lo:g}–{hi:g}")
+        if self.stereo_calibration not in _KINDS:
+            raise InputError(
+                field="errors.stereo_calibration", value=self.stereo_calibration,
+                expected=" or ".join(_KINDS),
+            )  # fmt: skip
+        n = self.calibration_pairs
+        if isinstance(n, bool) or not isinstance(n, int) or not 4 <= n <= 50:
+            raise InputError(field="errors.calibration_pairs", value=n, expected="an integer 4–50")
+        if self.latency_jitter_ms > self.latency_ms:
+            raise InputError(
+                field="errors.latency_jitter_ms", value=self.latency_jitter_ms,
+                expected=f"≤ latency_ms ({self.latency_ms:g})",
+            )  # fmt: skip
+
+    @classmethod
+    def realistic(cls) -> ErrorModel:
+        """Every source at its default."""
+        return cls()
+
+    @classmethod
+    def ideal(cls) -> ErrorModel:
+        """Every source off: no centroid noise, exact markers and rig, no jitter, exact
+        seating and drill axis (the camera rate and latency stay: they are not errors)."""
+        return cls(
+            centroid_noise_px=0.0, led_position_error_mm=0.0, stereo_calibration="exact",
+            board_scale_error=0.0, latency_jitter_ms=0.0, digitization_error_mm=0.0,
+            tool_axis_error_deg=0.0,
+        )  # fmt: skip
+
+    def without(self, source: str) -> ErrorModel:
+        """This model with ``source`` switched off (its ideal value) — one row of the
+        error budget's ablation."""
+        if source not in ABLATABLE:
+            raise InputError(field="source", value=source, expected=" / ".join(ABLATABLE))
+        ideal = ErrorModel.ideal()
+        keys = ABLATABLE[source]
+        return replace(self, **{k: getattr(ideal, k) for k in keys})
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> ErrorModel:
+        """A realistic model with the overrides of a JSON object file (file units)."""
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise FileAccessError(
+                field="--errors", value=str(p), expected="an existing JSON file"
+            ) from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise FileFormatError(
+                field="--errors", value=str(p), expected=f"a UTF-8 JSON object ({exc})"
+            ) from None
+        return cls.from_dict(data)
+
+    @classmethod
+    def from_dict(cls, data: Any) -> ErrorModel:
+        """A realistic model with the overrides in ``data`` (unknown keys are refused)."""
+        if not isinstance(data, dict):
+            raise FileFormatError(
+                field="--errors", value=type(data).__name__, expected="a JSON object"
+            )
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names - {"not_modelled", "sources"})
+        if unknown:
+            raise InputError(field="--errors", value=unknown, expected=" / ".join(sorted(names)))
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+    def to_dict(self) -> dict[str, Any]:
+        """The model in full, with the sources of its defaults and what is not modelled."""
+        out: dict[str, Any] = asdict(self)
+        out["sources"] = dict(SOURCES)
+        out["not_modelled"] = list(NOT_MODELLED)
+        return out
+
+
+#: The budget's ablation rows: a source name → the parameters it switches off together.
+ABLATABLE: dict[str, tuple[str, ...]] = {
+    "centroid_noise": ("centroid_noise_px",),
+    "led_manufacturing": ("led_position_error_mm",),
+    "stereo_calibration": ("stereo_calibration", "board_scale_error"),
+    "latency_jitter": ("latency_jitter_ms",),
+    "digitization": ("digitization_error_mm",),
+    "tool_axis": ("tool_axis_error_deg",),
+}
+
+
+def resolve(spec: str | os.PathLike[str] | ErrorModel | None) -> ErrorModel:
+    """``realistic`` (default), ``ideal``, a JSON file or a model → a model."""
+    if isinstance(spec, ErrorModel):
+        return spec
+    if spec is None or spec == "realistic":
+        return ErrorModel.realistic()
+    if spec == "ideal":
+        return ErrorModel.ideal()
+    return ErrorModel.load(spec)
+
+
+__all__ = ["ABLATABLE", "NOT_MODELLED", "SOURCES", "ErrorModel", "resolve"]

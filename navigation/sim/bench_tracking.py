@@ -15,7 +15,11 @@ Figures:
 * ``identified_fraction``: markers reported with a pose that puts every LED within 10 mm
   of the truth, over all markers in the scenes; ``wrong_poses``: poses farther off (a
   wrong identification, or a pose ruined by a corrupted LED point; should be 0).
-* ``position_error_mm_rms`` / ``rotation_error_deg_rms``: over the identified markers.
+* ``position_error_mm_rms`` / ``rotation_error_deg_rms``: over the identified markers, at
+  ``centroid_noise_px`` (0.1 px, the noise both simulated worlds use; 0 makes a bench
+  camera that flatters the tracker 10×); ``tip_error_mm_rms``: the error of a point
+  ``lever_arm_mm`` (100 mm) from each marker's LED centroid in its plane — what a tool tip
+  or a drill site that far from the marker sees.
 * ``scaling``: the time ratio against the base scene for 12 markers (the 3 defaults and
   9 generated 4-LED designs) and for 50 stray spots per image.
 * ``numpy_call_us``: cost of one small numpy call in this run — the tracker is a few
@@ -36,14 +40,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from navigation.markers.geometry import MarkerGeometry, default_markers
-from navigation.sim.camera import SimulatedStereoCamera
-from navigation.tracking.tracker import Tracker
+from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
+from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.vision.blobs import detect_blobs_pair
 from navigation.vision.camera import StereoRig, bumblebee2
 from navigation.vision.frames import StereoFrame
 from navigation.vision.stereo import match_and_triangulate
 from planning.errors import InputError
 from planning.se3 import rotation_distance
+
+#: Distance [m] of the reported tip error's point from each marker's LED centroid.
+LEVER_ARM_M = 0.100
 
 #: Targets of the issue (reported next to the figures, never used to tune them).
 TARGETS = {"pairs_per_s": 2000.0, "floor_ratio": 15.0, "scaling_time_ratio": 2.5}
@@ -184,9 +191,12 @@ def _numpy_call_us() -> float:
 
 
 def _accuracy(
-    tracker: Tracker, frames: list[StereoFrame], scenes: list[list[np.ndarray]]
+    tracker: Tracker,
+    frames: list[StereoFrame],
+    scenes: list[list[np.ndarray]],
+    lever_arm: float = LEVER_ARM_M,
 ) -> dict[str, Any]:
-    pos, rot = [], []
+    pos, rot, tip = [], [], []
     n_total = n_ok = n_wrong = 0
     status: dict[str, int] = {}
     for f, poses in zip(frames, scenes):
@@ -210,29 +220,40 @@ def _accuracy(
             n_ok += 1
             pos.append(e_p)
             rot.append(e_r)
+            p_tip = m.leds.mean(axis=0) + np.array([0.0, -lever_arm, 0.0])
+            tip.append(float(np.linalg.norm(
+                (mp.T_cam_marker[:3, :3] - T[:3, :3]) @ p_tip + mp.T_cam_marker[:3, 3] - T[:3, 3]
+            )))  # fmt: skip
     return {
         "identified_fraction": n_ok / max(n_total, 1),
         "wrong_poses": n_wrong,
         "status_counts": status,
         "position_error_mm_rms": float(np.sqrt(np.mean(np.square(pos))) * 1e3) if pos else None,
         "rotation_error_deg_rms": float(np.sqrt(np.mean(np.square(rot)))) if rot else None,
+        "tip_error_mm_rms": float(np.sqrt(np.mean(np.square(tip))) * 1e3) if tip else None,
         "markers_total": n_total,
     }
 
 
-def run_benchmark(n_frames: int = 200, seed: int = 0, repeats: int = 3) -> dict[str, Any]:
-    """Run the benchmark and return the figures as a JSON-ready dict."""
+def run_benchmark(
+    n_frames: int = 200, seed: int = 0, repeats: int = 3, centroid_noise_px: float = 0.1
+) -> dict[str, Any]:
+    """Run the benchmark and return the figures as a JSON-ready dict (``centroid_noise_px``
+    [px] per image, as the simulated worlds render it; the tracker is told the same)."""
     if n_frames < 1 or repeats < 1:
         raise InputError(field="n_frames", value=n_frames, expected="≥ 1 frames and ≥ 1 repeats")
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
         rig = bumblebee2()
-        cam = SimulatedStereoCamera(rig, seed=seed)
+        cam = SimulatedStereoCamera(
+            rig, SimCameraConfig(centroid_noise_px=centroid_noise_px), seed=seed
+        )
+        tcfg = TrackerConfig(centroid_noise_px=max(centroid_noise_px, 0.05))
         base_markers = default_markers()
         scenes = make_scenes(rig, base_markers, n_frames, seed)
         frames = render(cam, base_markers, scenes, stray=3)
-        tracker = Tracker(rig, base_markers)
+        tracker = Tracker(rig, base_markers, tcfg)
         tracker.process(frames[0])  # warm-up
         t_pair, c_pair = _time_passes(tracker.process, frames, repeats)
 
@@ -263,7 +284,7 @@ def run_benchmark(n_frames: int = 200, seed: int = 0, repeats: int = 3) -> dict[
             rig, m12, n_small, seed + 1, depth=(0.5, 0.75), min_separation_px=70.0
         )
         frames12 = render(cam, m12, scenes12, stray=3)
-        tracker12 = Tracker(rig, m12)
+        tracker12 = Tracker(rig, m12, tcfg)
         tracker12.process(frames12[0])
         t12, c12 = _time_passes(tracker12.process, frames12, repeats)
         acc12 = _accuracy(tracker12, frames12, scenes12)
@@ -308,6 +329,8 @@ def run_benchmark(n_frames: int = 200, seed: int = 0, repeats: int = 3) -> dict[
         },
         "frames": n_frames,
         "seed": seed,
+        "centroid_noise_px": centroid_noise_px,
+        "lever_arm_mm": LEVER_ARM_M * 1e3,
         "image_size": list(rig.left.image_size),
         "targets": TARGETS,
     }

@@ -1,6 +1,8 @@
-"""``dentnav bench tracking --json``: a tiny run, every key present."""
+"""``dentnav bench tracking --json``: a tiny run, every key present, the accuracy at the worlds'
+noise consistent with itself."""
 
 import json
+import math
 
 from dentnav.cli import main
 
@@ -19,3 +21,10 @@ def test_bench_tracking_keys(capsys):
     cpu = data["cpu"]  # the same figures from the thread's CPU time
     assert cpu["pairs_per_s"] > 0 and cpu["floor_ratio"] > 1
     assert set(cpu["scaling_time_ratio"]) == {"markers_12", "stray_50"}
+    # the accuracy is measured at the 0.1 px the worlds use, not on a noiseless bench camera
+    assert data["centroid_noise_px"] == 0.1 and data["lever_arm_mm"] == 100.0
+    pos, rot, tip = (data[k] for k in ("position_error_mm_rms", "rotation_error_deg_rms",
+                                        "tip_error_mm_rms"))  # fmt: skip
+    assert 0.03 < pos < 1.5 and 0.05 < rot < 3.0
+    # Minkowski: |e_tip| ≤ |e_pos| + θ·|p_tip| with |p_tip| ≤ 100 mm + the LED centroid (≤ 50 mm)
+    assert tip <= pos + math.radians(rot) * 150.0 + 1e-9

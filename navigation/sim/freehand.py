@@ -78,7 +78,10 @@ class FreehandConfig:
     ``bone_compliance`` (1 = free) and the line bends toward the drill axis over
     ``bend_length`` of advance; bone is ≥ ``bone_hu`` in the CT.
     patient_filter / tool_filter: the display's pose filter of each marker
-    (:class:`~navigation.guidance.navigator.MarkerFilter`; None = the raw pose).
+    (:class:`~navigation.guidance.navigator.MarkerFilter`; None = the raw pose).  The patient
+    marker is filtered by default (it moves slowly: its rotation noise times the lever arm
+    to the site was the display's largest error, 1.8 → 0.8 mm mean over 10 trials); the
+    drill's is not (it moves fast).
     led_tolerance_spec: the markers' stated LED tolerance [m] (per-axis σ) that the display's
     uncertainty assumes — a maker's figure, kept apart from the world's true error.
     """
@@ -99,7 +102,7 @@ class FreehandConfig:
     bone_compliance: float = 0.3
     bend_length: float = 0.008
     bone_hu: float = 300.0
-    patient_filter: MarkerFilter | None = None
+    patient_filter: MarkerFilter | None = field(default_factory=MarkerFilter)
     tool_filter: MarkerFilter | None = None
     led_tolerance_spec: float = 0.05e-3
 

@@ -17,31 +17,14 @@ from typing import Any
 from dentnav.cli._serve_source import OpenedSource, ServeOptions
 from navigation.markers.pose import MarkerPose
 from navigation.tracking.pose_source import PoseFrame
-from planning.errors import InputError
-from planning.se3 import from_mm
 
 
 def make_guide(chain_info: dict[str, Any] | None) -> Any:
     """A ``navigation.guidance.guide.Guide`` from a chain description in mm
     (``SimScene.chain_info``), or ``None`` without one."""
-    if not chain_info:
-        return None
-    from navigation.guidance.chain import TransformChain
-    from navigation.guidance.guide import Guide
+    from navigation.guidance.guide import guide_from_mm
 
-    try:
-        chain = TransformChain(
-            from_mm(chain_info["T_ct_path"]),
-            from_mm(chain_info["T_ct_patient"]),
-            from_mm(chain_info["T_tool_tip"]),
-        )
-        return Guide(chain, float(chain_info["planned_depth_mm"]) / 1000.0)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(
-            field="chain",
-            value=str(exc),
-            expected="T_ct_path, T_ct_patient, T_tool_tip (4×4, mm) and planned_depth_mm",
-        ) from None
+    return guide_from_mm(chain_info)
 
 
 def guidance_json(g: Any) -> dict[str, Any]:

@@ -139,23 +139,9 @@ def _sim(
 
 def _guide(chain: Any) -> Any:
     """A Guide from a recording's chain (4×4 in mm, ``planned_depth_mm``), or ``None``."""
-    if not chain:
-        return None
-    from navigation.guidance.chain import TransformChain
-    from navigation.guidance.guide import Guide
-    from planning.se3 import from_mm
+    from navigation.guidance.guide import guide_from_mm
 
-    try:
-        tc = TransformChain(
-            *(from_mm(chain[k]) for k in ("T_ct_path", "T_ct_patient", "T_tool_tip"))
-        )
-        return Guide(tc, float(chain["planned_depth_mm"]) / 1000.0)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(
-            field="replay chain",
-            value=str(exc),
-            expected="T_ct_path, T_ct_patient, T_tool_tip, planned_depth_mm",
-        ) from None
+    return guide_from_mm(chain, field="replay chain")
 
 
 def _replay(args: argparse.Namespace) -> tuple[Any, Any, Any, dict[str, str], str | None]:

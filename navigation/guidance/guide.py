@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Iterable
-from typing import NamedTuple
+from collections.abc import Iterable, Mapping
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -158,3 +158,23 @@ class Guide:
         else:
             status = GuidanceStatus.OK
         return Guidance(status, figures(T, self.planned_depth), T, age)
+
+
+def guide_from_mm(chain_info: Mapping[str, Any] | None, field: str = "chain") -> Guide | None:
+    """A :class:`Guide` from a chain description in file units — ``T_ct_path``,
+    ``T_ct_patient``, ``T_tool_tip`` (4×4, mm) and ``planned_depth_mm``, as a recording or
+    a scene stores it — or ``None`` without one.  Raises :class:`InputError` naming
+    ``field`` when a key is missing or malformed."""
+    if not chain_info:
+        return None
+    try:
+        chain = TransformChain(
+            *(se3.from_mm(chain_info[k]) for k in ("T_ct_path", "T_ct_patient", "T_tool_tip"))
+        )
+        return Guide(chain, float(chain_info["planned_depth_mm"]) / 1000.0)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(
+            field=field,
+            value=str(exc),
+            expected="T_ct_path, T_ct_patient, T_tool_tip (4×4, mm) and planned_depth_mm",
+        ) from None

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from navigation.guidance.chain import TransformChain
-from navigation.guidance.guide import GuidanceStatus, Guide, figures
+from navigation.guidance.guide import GuidanceStatus, Guide, figures, guide_from_mm
 from navigation.markers.pose import MarkerPose, MarkerStatus
 from planning import se3
 from planning.errors import InputError, TransformError
@@ -144,3 +144,17 @@ def test_refusals():
     bad = MarkerPose.from_matrix("L", np.diag([1.0, 1.0, 1.5, 1.0]), 0.0)
     with pytest.raises(TransformError, match="T_cam_tool"):
         guide.update(p, bad, 0.0)
+
+
+def test_guide_from_a_chain_in_millimetres():
+    T1 = se3.make_transform(se3.from_rotvec([0.1, 0.2, 0.0])[:3, :3], (0.01, 0.02, 0.03))
+    T2 = se3.make_transform(None, (0.0, -0.1, 0.02))
+    info = {"T_ct_path": se3.to_mm(T1), "T_ct_patient": se3.to_mm(T2),
+            "T_tool_tip": se3.to_mm(T2), "planned_depth_mm": 10.5}  # fmt: skip
+    g = guide_from_mm(info)
+    ref = Guide(TransformChain(T1, T2, T2), 0.0105)
+    assert g.planned_depth == pytest.approx(0.0105)
+    assert np.allclose(g.chain.T_path_patient, ref.chain.T_path_patient, atol=1e-15)
+    assert guide_from_mm(None) is None and guide_from_mm({}) is None
+    with pytest.raises(InputError, match="replay chain"):
+        guide_from_mm({"T_ct_path": info["T_ct_path"]}, field="replay chain")

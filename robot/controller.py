@@ -9,14 +9,15 @@ solved every control tick, at the joint configuration ``q`` [rad]:
    the cost ``Σ ‖J dq + gain·e − ṙ‖²_W`` becomes ``½ dqᵀ P dq + gᵀ dq`` with
    ``P = Jᵀ W J``, ``g = Jᵀ W r`` (dense ``nv × nv``, upper triangle in CSC order);
 3. box limits (joint position, velocity, acceleration) are intersected into
-   ``lo ≤ dq ≤ hi`` — the identity block of ``A`` — and general limits (the depth stop)
+   ``lo ≤ dq ≤ hi`` (made feasible when they conflict: :func:`feasible_box`) — the identity block of ``A`` — and general limits (the depth stop)
    fill dense rows below it: ``A = [I; G]``, ``l = [lo; −∞]``, ``u = [hi; h]``;
 4. the one ``osqp.OSQP`` object set up in ``__init__`` is updated **in place**
    (``update(Px=…, q=…, Ax=…, l=…, u=…)`` with the data arrays of the fixed sparsity
    pattern) and re-solved from the previous solution (warm start).
 
 The result's ``dq`` [rad/s] is the velocity command for the next period ``dt``.  A failed
-solve (infeasible bounds, OSQP not solved, non-finite output, any exception) never raises:
+solve (an overspeed, OSQP not ``solved`` — ``solved inaccurate`` included —, a non-finite
+output, any exception) never raises:
 it returns ``dq = 0`` (hold) with ``ok=False`` and the fault named, and is logged.
 
 OSQP's Python wrapper re-allocates on every call (clipping ``l``/``u``, building a namespace
@@ -40,6 +41,7 @@ from osqp.interface import SolverStatus
 from planning.errors import InputError
 from planning.se3 import Array
 from robot.limits import (
+    BoxLimit,
     DepthStopLimit,
     JointAccelerationLimit,
     JointPositionLimit,
@@ -80,7 +82,9 @@ _STATUS = {
     int(v): k.removeprefix("OSQP_").lower().replace("_", " ")
     for k, v in SolverStatus.__members__.items()
 }
-_SOLVED_CODES = (int(SolverStatus.OSQP_SOLVED), int(SolverStatus.OSQP_SOLVED_INACCURATE))
+#: Only a converged solve is accepted: ``solved inaccurate`` (OSQP stopped at ``max_iter``
+#: or on a loose criterion) is a solver failure and holds.
+_SOLVED_CODES = (int(SolverStatus.OSQP_SOLVED),)
 
 
 def _status_text(code: int) -> str:
@@ -148,7 +152,9 @@ class QPController:
         self.fast_path = self._ext is not None
         self.dq_prev = np.zeros(self.qp.nv)  # the last period's velocity [rad/s]
         self._x = np.zeros(self.qp.nv)
+        self._boxes = [lim for lim in self.qp.limits if isinstance(lim, BoxLimit)]
         self.last: ControlResult | None = None
+        self.bound_conflicts = 0  # ticks whose soft bounds were reconciled (feasible_box)
         self.faults = 0
         self.ticks = 0
 
@@ -203,14 +209,16 @@ class QPController:
         _fill_objective(qp, model)
         lo, hi = _fill_constraints(qp, model)
         if (lo > hi).any():
-            j = int(np.argmax(lo - hi))
-            return self._fault(
-                "infeasible bounds",
-                f"joint '{model.joint_names[j]}': velocity bounds lo {lo[j]:.4g} > "
-                f"hi {hi[j]:.4g} rad/s (position/velocity/acceleration limits conflict)",
-                t0,
-                0.0,
-            )
+            j = feasible_box(model, self._boxes, qp.dt, lo, hi)
+            if j is not None:
+                return self._fault(
+                    "infeasible bounds",
+                    f"joint '{model.joint_names[j]}': velocity {self.dq_prev[j]:.4g} rad/s "
+                    "outside what the velocity and acceleration limits allow (overspeed)",
+                    t0,
+                    0.0,
+                )
+            self.bound_conflicts += 1
         t1 = time.perf_counter()
         code, iters, x = self._osqp()
         t2 = time.perf_counter()
@@ -280,6 +288,52 @@ class QPController:
             f"QPController(nv={self.nv}, tasks={[t.name for t in self.tasks]}, "
             f"limits={[lim.name for lim in self.limits]}, dt={self.dt:g})"
         )
+
+
+def feasible_box(
+    model: RobotModel, boxes: Sequence[BoxLimit], dt: float, lo: Array, hi: Array
+) -> int | None:
+    """Make the intersected box ``lo ≤ dq ≤ hi`` feasible in place, or name the joint that
+    cannot be.
+
+    The box limits' *hard* parts (:meth:`~robot.limits.BoxLimit.hard_upper`: the velocity
+    limit and the per-tick acceleration ``|dq − dq_prev| ≤ a_max·dt``) are physical; the
+    position and braking bounds are soft (a joint may already be outside its limit, or moving
+    toward it faster than the discrete braking bound allows).  For every joint with
+    ``lo > hi`` the command is pinned (``lo = hi``) to the point of the hard box nearest the
+    soft bounds: a joint outside a limit moves back inward as fast as the acceleration limit
+    allows (``dq_prev ± a_max·dt``), a joint braking too late brakes at ``a_max``.
+
+    Args:
+        model: the model at this tick's state (for the sizes).
+        boxes: all box limits of the QP.
+        dt: control period [s].
+        lo: lower bounds [rad/s], changed in place.
+        hi: upper bounds [rad/s], changed in place.
+
+    Returns:
+        ``None`` when the box is now feasible; else the index of a joint whose hard box is
+        itself empty (its velocity beyond ``v_max + a_max·dt``: an overspeed, a fault).
+    """
+    H = np.full((2, model.nv), 1e30)
+    for lim in boxes:
+        h = lim.hard_upper(model, dt)
+        if h is not None:
+            np.minimum(H, h, out=H)
+    h_lo, h_hi = -H[1], H[0]
+    bad = np.flatnonzero(lo > hi)
+    empty = bad[h_lo[bad] > h_hi[bad]]
+    if empty.size:
+        return int(empty[0])
+    for j in bad:
+        if lo[j] > h_hi[j]:  # the soft bounds want more than the hard box allows upward
+            x = h_hi[j]
+        elif hi[j] < h_lo[j]:  # ... or downward
+            x = h_lo[j]
+        else:  # two soft bounds conflict inside the hard box: their middle, kept inside it
+            x = min(max(0.5 * (lo[j] + hi[j]), h_lo[j]), h_hi[j])
+        lo[j] = hi[j] = x
+    return None
 
 
 def _setup_osqp(S: Sparsity, settings: dict[str, object]) -> osqp.OSQP:

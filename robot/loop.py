@@ -13,14 +13,21 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
 4. references by state: approach → the online ruckig approach's virtual path frame
    (:class:`~robot.feed.TaskSpaceApproach`, re-targeted on the moving axis every tick) at
    depth ``−standoff``; align → the axis itself; drill → the :class:`FeedProfile` (ruckig by
-   default) from the current depth to the depth stop, paused (depth held) while the axis
-   source reports an abrupt patient motion; dwell → hold the depth; retract → back
-   to ``−standoff``; hold / fault / idle / done → zero velocity without solving;
-5. one QP solve; its ``dq`` (or zero) to the backend; step.
+   default) from the current depth to the depth stop, paused (depth held, the tip following
+   the patient: a hold relative to the patient) while the axis source reports an abrupt
+   patient motion; dwell → hold the depth; retract → straight out along the drill's axis as
+   it was at the onset (:func:`robot.safe_motion.retract_axis`), fixed to the patient's
+   estimated motion while tracking is fresh, frozen in ``base`` otherwise, by the onset depth
+   plus ``standoff``; hold / fault / idle / done → an acceleration-limited stop
+   (:func:`robot.safe_motion.stop_velocity`, no velocity step);
+5. one QP solve — also while holding, so that a transient solver failure clears and the
+   supervisor resumes; its ``dq`` (or the stop's) to the backend; step.
 
 Every fault ends in hold or retract: a failed solve holds (the supervisor then faults if it
 lasts), and any exception raised inside a tick (axis source, references, supervisor) is caught,
-the arm is commanded to zero velocity and the supervisor goes to ``fault``.
+the arm is stopped within its acceleration limits and the supervisor goes to ``fault``.
+A retry after a retraction is never automatic: :meth:`DrillLoop.acknowledge_retry` (the
+operator's acknowledgement) restarts, and refuses while tracking is stale.
 
 Seams: :class:`AxisSource` (ground truth, tracker), :class:`FeedProfile` (ruckig, linear),
 :class:`~robot.backend.RobotBackend` (PyBullet, a real arm).  Units: m, rad, s.
@@ -35,12 +42,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from planning.se3 import Array
+from planning.se3 import Array, invert
 from planning.trajectory import FeedLimits
 from robot.backend import JointState, RobotBackend
 from robot.controller import DrillQP
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
 from robot.model import RobotModel
+from robot.safe_motion import retract_axis, stop_velocity
 from robot.supervisor import Observation, State, Supervisor
 from robot.target import PathTarget
 
@@ -174,6 +182,10 @@ class DrillLoop:
         self.standoff = supervisor.config.standoff
         self.planned_depth = qp.depth_stop.planned_depth
         self.axis = PathTarget()  # the (estimated) planned axis the supervisor judges against
+        self.retract_target = PathTarget()  # the drill's axis at the retract's onset, in base
+        self._a_max = np.asarray(model.a_max, dtype=float)
+        self._dq_cmd = np.zeros(model.nv)  # the last command [rad/s]
+        self.fresh = False  # tracking was fresh at the last tick
         self._zero = np.zeros(model.nv)
         self._v0 = (0.0, 0.0, 0.0)
         self.faults: list[str] = []
@@ -188,6 +200,20 @@ class DrillLoop:
         self._have_axis = False
         self._paused = False
         self._vw: tuple = (self._v0, self._v0)
+        self._retract_d0: float | None = None  # estimated depth at the retract's onset [m]
+        self._T_path_retract = np.eye(4)  # the retract axis in the path frame
+
+    def acknowledge_retry(self, t: float) -> bool:
+        """The operator's acknowledgement of a retry after a retraction: restart (see
+        :meth:`restart`) if the procedure ended (done) and tracking is fresh now; else refuse.
+
+        Returns:
+            True when the procedure restarted.
+        """
+        if self.supervisor.state is not State.DONE or not self.fresh:
+            return False
+        self.restart(t)
+        return True
 
     def restart(self, t: float) -> None:
         """Start the procedure again after it ended (done / fault acknowledged): approach,
@@ -210,8 +236,9 @@ class DrillLoop:
             log.exception("drill loop tick failed -> hold")
             self.faults.append(cause)
             self.supervisor.fault(js.t, cause)
-            dq = self._zero
+            dq = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt)
             log_ = TickLog(js.t, self.supervisor.state, math.nan, math.nan, math.nan, dq, 0.0)
+        self._dq_cmd[:] = dq
         self.backend.command_velocity(dq)
         self.backend.step()
         return log_
@@ -223,6 +250,7 @@ class DrillLoop:
         est = self.axis_source.estimate(t, q)
         stale_limit = sup.config.stale_time
         fresh = est.tool_age <= stale_limit and est.patient_age <= stale_limit
+        self.fresh = fresh
         if fresh or not self._have_axis:
             v = self._v0 if est.velocity is None else tuple(est.velocity.tolist())
             w = self._v0 if est.angular_velocity is None else tuple(est.angular_velocity.tolist())
@@ -237,6 +265,10 @@ class DrillLoop:
         lateral, angle, depth = axis.deviations(model.p_tip, model.R_tip[:, 2])
         if depth_est is not None:
             depth = depth_est
+        if sup.state is State.RETRACT and self._retract_d0 is not None:
+            # judged along the retract's own axis: onset depth + travel along it
+            lateral, angle, d = self.retract_target.deviations(model.p_tip, model.R_tip[:, 2])
+            depth, depth_est = self._retract_d0 + d, None
         cmd = sup.step(
             Observation(
                 t,
@@ -252,7 +284,19 @@ class DrillLoop:
         )
         state = cmd.state
         v, w = self._vw
-        if state is State.APPROACH and self.approach is not None:
+        if state is State.RETRACT and self._phase is not State.RETRACT:
+            T_onset = retract_axis(model.p_tip, model.R_tip[:, 2])
+            self._T_path_retract = invert(axis.T_base_path) @ T_onset  # fixed to the patient
+            self._retract_d0 = depth
+        if state is State.RETRACT:
+            # the onset's drill axis, moving with the (estimated) patient while tracking is
+            # fresh, frozen in base with the estimated axis otherwise
+            rt = self.retract_target
+            rt.set(axis.T_base_path @ self._T_path_retract, validate=False)
+            rt.set(velocity=axis.point_velocity(rt.origin), angular_velocity=axis.w_f)
+            target.set(rt.T_base_path, velocity=rt.v_f, angular_velocity=rt.w_f, validate=False)
+            depth_est = None  # the depth stop on the retract axis: forward kinematics
+        elif state is State.APPROACH and self.approach is not None:
             if self._phase is not State.APPROACH or not self.approach.active:
                 self.approach.start(model.T_base_tip, model.J_lin @ js.dq, axis.T_base_path)
             T_v, v_v, w_v, _ = self.approach.step(axis.T_base_path, np.asarray(v), np.asarray(w))
@@ -263,7 +307,10 @@ class DrillLoop:
             target.set(axis.T_base_path, velocity=v, angular_velocity=w, validate=False)
         self._references(t, state, depth, depth_est, est.moving)
         if cmd.hold:
-            dq, tick_time = self._zero, 0.0
+            dq, tick_time = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt), 0.0
+            if state is State.HOLD:  # keep solving: the solver flag must be able to clear
+                res = self.qp.controller.solve(model, js.dq)
+                self._solver_ok, tick_time = res.ok, res.tick_time
         else:
             res = self.qp.controller.solve(model, js.dq)
             self._solver_ok = res.ok
@@ -294,8 +341,9 @@ class DrillLoop:
                 self.feed.start(t, max(depth, self._d_ref), self.qp.depth_stop.max_depth)
                 self._feed_done = False
                 self._paused = False
-            elif state is State.RETRACT:
-                self.retract.start(t, depth, -self.standoff)
+            elif state is State.RETRACT:  # along the retract axis: from 0 to onset + standoff
+                d0 = 0.0 if self._retract_d0 is None else self._retract_d0
+                self.retract.start(t, 0.0, min(0.0, -(d0 + self.standoff)))
             self._phase = state
         rate = 0.0
         if state in (State.APPROACH, State.ALIGN):

@@ -69,6 +69,14 @@ class BoxLimit(Limit):
     def upper(self, model: RobotModel, dt: float) -> Array:
         """``[hi; −lo]`` (2, nv); may be an internal buffer (copy it to keep it)."""
 
+    def hard_upper(self, model: RobotModel, dt: float) -> Array | None:
+        """The part of :meth:`upper` that is physical and must never be exceeded (the
+        velocity and the per-tick acceleration), as ``[hi; −lo]`` (2, nv), or ``None`` when the
+        whole box is a soft bound (a position or braking bound, which may be violated
+        already: a joint outside its limit).  Read only when the boxes conflict
+        (:func:`robot.controller.feasible_box`)."""
+        return None
+
     def bounds(self, model: RobotModel, dt: float) -> tuple[Array, Array]:
         """``(lo, hi)``, each of shape (nv,) (copies)."""
         U = self.upper(model, dt)

@@ -55,3 +55,10 @@ class JointAccelerationLimit(BoxLimit):
             np.sqrt(B, out=B)
             np.minimum(U, B, out=U)
         return U
+
+    def hard_upper(self, model: RobotModel, dt: float) -> Array:
+        """The finite-difference acceleration box ``|dq − dq_prev| ≤ a_max·dt`` alone (the
+        braking bound is soft: it may conflict with it near a limit)."""
+        H = np.multiply(self._S, self.dq_prev)
+        H += self.a_max * dt
+        return H

@@ -25,3 +25,7 @@ class JointVelocityLimit(BoxLimit):
 
     def upper(self, model: RobotModel, dt: float) -> Array:
         return self._U
+
+    def hard_upper(self, model: RobotModel, dt: float) -> Array:
+        """The velocity box is physical (the whole of it)."""
+        return self._U

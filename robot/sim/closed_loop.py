@@ -15,7 +15,9 @@
    ruckig approach re-targeted on the moving axis, align, ruckig feed to the depth stop,
    dwell, retract — the supervisor holding on stale tracking and retracting on deviations;
    after a retraction the supervisor marks retryable (a jerk of the patient, lost tracking)
-   the procedure restarts (``retries``);
+   the procedure restarts (``retries``) once the simulated operator acknowledges it
+   (``operator_ack``) and tracking is fresh again
+   (:meth:`robot.loop.DrillLoop.acknowledge_retry`);
 6. **outcome** — the TRUE tip path in the jaw's ct frame → :func:`planning.outcome.measure_hole`
    against the plan, and the **error budget** of the hole's entry / apex / axis
    (:func:`robot.sim.budget.error_budget`).
@@ -131,9 +133,12 @@ class ClosedLoopTrial:
             state = s.supervisor.state
             if state is State.DONE:
                 reason = s.supervisor.abort_reason
-                if self.retries_used < c.retries and reason is not None and reason.cause.retryable:
-                    self.retries_used += 1
-                    s.loop.restart(self.scene.world.t)
+                retry = reason is not None and reason.cause.retryable and c.operator_ack
+                if self.retries_used < c.retries and retry:
+                    # the simulated operator acknowledges the retry; the loop refuses it
+                    # while tracking is stale (the arm stays still meanwhile)
+                    if s.loop.acknowledge_retry(self.scene.world.t):
+                        self.retries_used += 1
                     continue
                 break
             if state is State.FAULT:

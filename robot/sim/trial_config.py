@@ -51,8 +51,10 @@ class TrialConfig:
     motion (its ``t0`` from the start of the drilling loop).  occlusions: LED occlusions
     (times from the start of the drilling loop).  max_time: the loop's time limit [s].
     retries: restarts after a retraction the supervisor marks retryable (a deviation, lost
-    tracking).  budget: run the error-budget chains.  supervisor: the supervisor's times and
-    tolerances (:class:`~robot.supervisor.SupervisorLimits`, e.g. ``dwell_time``).
+    tracking), each only once the simulated operator acknowledges it (``operator_ack``;
+    refused while tracking is stale).  budget: run the error-budget chains.  supervisor: the
+    supervisor's times and tolerances (:class:`~robot.supervisor.SupervisorLimits`, e.g.
+    ``dwell_time``).
     """
 
     seed: int = 0
@@ -73,6 +75,7 @@ class TrialConfig:
     occlusions: tuple[Occlusion, ...] = ()
     max_time: float = 30.0
     retries: int = 1
+    operator_ack: bool = True
     budget: bool = True
     supervisor: SupervisorLimits = field(default_factory=SupervisorLimits)
 

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from osqp.interface import SolverStatus
 
 from planning.errors import InputError
 from planning.se3 import angle_between, frame_from_z, from_rotvec, invert
@@ -94,15 +95,89 @@ def test_depth_stop_holds_under_depth_noise(model, with_stop):
         assert deepest > planned + 5e-4
 
 
-def test_infeasible_bounds_hold_and_name_the_joint(model):
+def test_a_start_outside_a_limit_recovers_inward_at_the_acceleration_limit(model):
+    """1e-4 rad past joint 4's upper limit, at rest: the position bound asks for −0.05 rad/s
+    at once, the acceleration box allows ±a_max·dt.  The box is made feasible (not a fault):
+    joint 4 moves inward at exactly −a·dt, then −2a·dt; from then on the position bound
+    γ·(q_max − q)/dt is reachable and the joint follows it back inside."""
+    qp = make_drill_qp(model, 0.010, Q_READY, T_base_path=np.eye(4))
+    ctrl, a, dt = qp.controller, model.a_max[3], qp.controller.dt
+    q = Q_READY.copy()
+    q[3] = model.q_max[3] + 1e-4
+    dq = np.zeros(model.nv)
+    for k in (1, 2):
+        res = tick(ctrl, model, q, dq)
+        assert res.ok and res.status == "solved", res.fault
+        assert res.dq[3] == pytest.approx(-k * a * dt, rel=1e-9)
+        dq, q = res.dq, q + res.dq * dt
+    res = tick(ctrl, model, q, dq)
+    assert -3 * a * dt - 1e-12 <= res.dq[3] <= 0.5 * (model.q_max[3] - q[3]) / dt + 1e-12
+    dq, q = res.dq, q + res.dq * dt
+    for _ in range(200):
+        res = tick(ctrl, model, q, dq)
+        assert res.ok
+        dq, q = res.dq, q + res.dq * dt
+    assert q[3] < model.q_max[3] and ctrl.bound_conflicts >= 2 and ctrl.faults == 0
+
+
+def test_feasible_box_known_answers(model):
+    """Pinned to the hard box's point nearest the soft bounds; an overspeed names its joint."""
+    from robot.controller import feasible_box
+    from robot.limits import JointAccelerationLimit, JointVelocityLimit
+
+    acc, vel = JointAccelerationLimit(model), JointVelocityLimit(model)
+    dt, a, v = 1e-3, model.a_max, model.v_max
+    acc.set_last_integration(np.zeros(model.nv))
+    lo, hi = np.full(model.nv, -1.0), np.full(model.nv, 1.0)
+    # the intersected bounds: a soft bound ≥ 0.05 rad/s from rest meets the hard a·dt
+    lo[0], hi[0] = 0.05, a[0] * dt
+    lo[1], hi[1] = -a[1] * dt, -0.05  # the same downward
+    lo[2], hi[2] = 2e-3, 1e-3  # soft bounds conflicting inside the hard box: their middle
+    assert feasible_box(model, [acc, vel], dt, lo, hi) is None
+    assert lo[0] == hi[0] == pytest.approx(a[0] * dt)
+    assert lo[1] == hi[1] == pytest.approx(-a[1] * dt)
+    assert lo[2] == hi[2] == pytest.approx(1.5e-3)
+    assert lo[3] == -1.0 and hi[3] == 1.0  # feasible joints untouched
+    over = np.zeros(model.nv)
+    over[4] = v[4] + 10 * a[4] * dt  # beyond v_max + a·dt: the hard box itself is empty
+    acc.set_last_integration(over)
+    lo, hi = np.full(model.nv, -1.0), np.full(model.nv, 1.0)
+    lo[4], hi[4] = 2.0, 1.0
+    assert feasible_box(model, [acc, vel], dt, lo, hi) == 4
+
+
+def test_an_overspeed_holds_and_names_the_joint(model):
     qp = make_drill_qp(model, 0.010, Q_READY, T_base_path=np.eye(4))
     q = Q_READY.copy()
-    q[3] = model.q_max[3] + 0.01  # joint 4 past its upper limit
-    res = tick(qp.controller, model, q, np.zeros(model.nv))  # must not raise
+    q[3] = model.q_max[3] + 0.01  # joint 4 past its upper limit …
+    dq = np.zeros(model.nv)
+    dq[3] = model.v_max[3] + 1.0  # … and moving out faster than the velocity limit
+    res = tick(qp.controller, model, q, dq)  # must not raise
     assert not res.ok and res.status == "infeasible bounds"
-    assert "joint4" in res.fault
+    assert "joint4" in res.fault and "overspeed" in res.fault
     assert np.all(res.dq == 0.0)
     assert qp.controller.faults == 1
+
+
+@pytest.mark.parametrize(
+    ("code", "ok"), [(SolverStatus.OSQP_SOLVED, True), (SolverStatus.OSQP_SOLVED_INACCURATE, False)]
+)
+def test_only_solved_is_accepted(model, code, ok):
+    """``solved inaccurate`` is a solver failure (hold), not a success."""
+    qp = make_drill_qp(model, 0.010, Q_READY, T_base_path=np.eye(4))
+    ctrl = qp.controller
+    real = ctrl._osqp
+
+    def status_as(code=int(code)):
+        _, iters, x = real()
+        return code, iters, x
+
+    ctrl._osqp = status_as
+    res = tick(ctrl, model, Q_READY, np.zeros(model.nv))
+    assert res.ok is ok
+    if not ok:
+        assert res.status == "solver" and "solved inaccurate" in res.fault
+        assert np.all(res.dq == 0.0)
 
 
 class Contradiction(Limit):

@@ -1,6 +1,7 @@
 """The drilling loop in PyBullet with ground-truth poses: a full cycle on a moving jaw, and
 stale tracking frozen / held."""
 
+import itertools
 import math
 
 import numpy as np
@@ -92,14 +93,19 @@ def test_stale_tracking_holds_then_retracts_on_a_frozen_axis():
         loop, sup = make_loop(world, FlakyTracker(world, t_lost=1.5))
         sup.start(0.0)
         logs = loop.run(3.0)
+        assert not loop.acknowledge_retry(world.t)  # tracking still lost: refused
     states = [tr.to_state for tr in sup.transitions]
     assert State.HOLD in states and State.RETRACT in states
     hold = next(tr for tr in sup.transitions if tr.to_state is State.HOLD)
     assert hold.t == pytest.approx(1.5 + sup.config.stale_time, abs=2e-3)
     retract = next(tr for tr in sup.transitions if tr.to_state is State.RETRACT)
     assert retract.t - hold.t == pytest.approx(sup.config.retract_after, abs=2e-3)
-    held = [lg for lg in logs if lg.state is State.HOLD]
-    assert held and all(not np.any(lg.dq) for lg in held)
+    # the hold is a stop within the acceleration limits (no velocity step), then at rest
+    i = next(k for k, lg in enumerate(logs) if lg.state is State.HOLD)
+    held = [lg for lg in logs[i - 1 :] if lg.t < retract.t]
+    a_dt = loop.model.a_max * loop.backend.dt
+    assert all(np.all(np.abs(b.dq - a.dq) <= a_dt + 1e-12) for a, b in itertools.pairwise(held))
+    assert not np.any(held[-1].dq)
     # the retraction backs out along the frozen axis: laterally still on the old axis
     after = [lg for lg in logs if lg.t > retract.t]
     assert after and max(lg.lateral for lg in after) < 1e-4
@@ -133,7 +139,12 @@ def test_an_exception_in_the_loop_ends_in_fault_with_the_arm_stopped():
         sup.start(0.0)
         logs = loop.run(1.6, until_done=False)
     failed = [lg for lg in logs if lg.t >= 1.2]
-    assert failed and all(lg.state is State.FAULT and not np.any(lg.dq) for lg in failed)
+    assert failed and all(lg.state is State.FAULT for lg in failed)
+    # stopped within the acceleration limits (from the last command), then at rest
+    i = logs.index(failed[0])
+    a_dt = loop.model.a_max * loop.backend.dt
+    assert all(np.all(np.abs(b.dq - a.dq) <= a_dt + 1e-12) for a, b in zip(logs[i - 1 :], logs[i:]))
+    assert not np.any(failed[-1].dq)
     assert sup.transitions[-1].to_state is State.FAULT
     assert "tracker thread died" in sup.transitions[-1].cause
     assert loop.faults and "RuntimeError" in loop.faults[0]
@@ -157,3 +168,94 @@ def test_the_default_feed_is_ruckig():
             PyBulletBackend(world), loop.model, loop.qp, loop.supervisor, loop.axis_source
         )
     assert isinstance(loop2.feed, RuckigFeed) and isinstance(loop2.retract, RuckigFeed)
+
+
+class JumpingAxis(AxisSource):
+    """Ground truth; once ``armed`` (a time), the reported axis jumps ``shift`` [m] sideways
+    (a wrong estimate: the supervisor retracts on the lateral deviation)."""
+
+    def __init__(self, world, shift=1e-3):
+        self.truth = GroundTruthAxis(world, T_jaw_path())
+        self.shift, self.armed = shift, None
+
+    def estimate(self, t, q):
+        est = self.truth.estimate(t, q)
+        if self.armed is None:
+            return est
+        T = est.T_base_path.copy()
+        T[:3, 3] += self.shift * T[:3, 0]
+        return est._replace(T_base_path=T)
+
+
+def true_tip(world):
+    return (invert(world.jaw_pose("jaw") @ T_jaw_path()) @ world.link_pose("tip"))[:3, 3]
+
+
+def test_a_retract_in_bone_leaves_straight_along_the_drill_axis():
+    """The estimated axis jumps 1 mm sideways 1.5 mm deep: the supervisor retracts, and the
+    TRUE tip backs out of the hole it is in (before: it was dragged ~1 mm sideways)."""
+    with World() as world:
+        src = JumpingAxis(world)
+        loop, sup = make_loop(world, src)
+        sup.start(0.0)
+        lateral = []
+        for _ in range(6000):
+            lg = loop.tick()
+            tip = true_tip(world)
+            if src.armed is None and lg.state is State.DRILL and lg.depth > 1.5e-3:
+                src.armed, lat0 = lg.t, float(np.hypot(*tip[:2]))
+            if src.armed is not None and tip[2] > 0:
+                lateral.append(float(np.hypot(*tip[:2])))
+            if sup.state is State.DONE:
+                break
+    assert sup.abort_reason.cause.value == "lateral deviation"
+    assert sup.state is State.DONE and lateral
+    assert max(lateral) - lat0 < 2e-5  # < 0.02 mm sideways while in bone
+
+
+class FailingSolver:
+    """Wraps a controller's OSQP call: ``n`` failed solves once armed."""
+
+    def __init__(self, ctrl):
+        self.real, self.left = ctrl._osqp, 0
+
+    def __call__(self):
+        if self.left > 0:
+            self.left -= 1
+            return 3, 400, None  # primal infeasible
+        return self.real()
+
+
+def test_a_transient_solver_failure_holds_then_resumes():
+    """5 failed solves while drilling: hold, the loop keeps solving, the flag clears and the
+    supervisor resumes the drilling (before: it stopped solving and faulted after 0.2 s)."""
+    with World() as world:
+        loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
+        flaky = FailingSolver(loop.qp.controller)
+        loop.qp.controller._osqp = flaky
+        sup.start(0.0)
+        armed = False
+        for _ in range(9000):
+            lg = loop.tick()
+            if not armed and lg.state is State.DRILL and lg.depth > 1e-3:
+                flaky.left, armed = 5, True
+            if sup.state in (State.DONE, State.FAULT):
+                break
+    to = [(tr.to_state, tr.reason.cause.value) for tr in sup.transitions]
+    assert (State.HOLD, "solver fault") in to and (State.DRILL, "resume") in to
+    assert sup.state is State.DONE and sup.abort_reason is None
+
+
+def test_a_retry_waits_for_the_operator_and_fresh_tracking():
+    with World() as world:
+        loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
+        assert not loop.acknowledge_retry(0.0)  # nothing to retry (idle)
+        sup.start(0.0)
+        loop.run(0.01)
+        sup.abort(world.t, "operator")
+        loop.run(3.0)
+        assert sup.state is State.DONE  # retracted, and stays there …
+        loop.run(0.2, until_done=False)
+        assert sup.state is State.DONE
+        assert loop.acknowledge_retry(world.t)  # … until acknowledged
+        assert sup.state is State.APPROACH

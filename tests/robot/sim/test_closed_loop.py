@@ -2,6 +2,7 @@
 drilled on a drifting, breathing jaw; stale tracking holds within one tick; the depth stop
 holds under injected depth noise.  Short, seeded trials (fast feed, shallow hole)."""
 
+import itertools
 import math
 
 import numpy as np
@@ -89,7 +90,7 @@ def test_drills_one_planned_implant_on_a_drifting_jaw_with_the_tracker_in_the_lo
 
 def test_stale_patient_tracking_holds_the_arm_within_one_tick():
     """The patient marker is occluded mid-drill: the tick its pose becomes older than the stale
-    time (50 ms) commands zero velocity and the supervisor holds; the arm stops there."""
+    time (50 ms) the supervisor holds and the arm stops within its acceleration limits."""
     trial = ClosedLoopTrial(config())
     try:
         trial.prepare()
@@ -113,7 +114,11 @@ def test_stale_patient_tracking_holds_the_arm_within_one_tick():
         first_stale = next(i for i, lg in enumerate(logs) if lg.t - last > sup.config.stale_time)
         assert logs[first_stale].state is State.HOLD
         assert all(lg.state is State.DRILL for lg in logs[:first_stale])
-        assert all(not np.any(lg.dq) for lg in logs[first_stale:])
+        # a stop within the acceleration limits (no velocity step), at rest within 5 ticks
+        a_dt = trial.model.a_max * trial.scene.world.dt
+        stop = logs[first_stale - 1 :]
+        assert all(np.all(np.abs(b.dq - a.dq) <= a_dt + 1e-12) for a, b in itertools.pairwise(stop))
+        assert all(not np.any(lg.dq) for lg in logs[first_stale + 5 :])
         hold = next(tr for tr in sup.transitions if tr.to_state is State.HOLD)
         assert hold.t == pytest.approx(logs[first_stale].t)
         assert "stale tracking" in hold.cause

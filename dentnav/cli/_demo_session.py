@@ -302,8 +302,9 @@ class DemoSession:
 
         def state(f: Any, what: str) -> DisplayState:
             return DisplayState.from_guidance(
-                plan, f.guidance, volume=volume, timestamp=f.t, label=f"freehand: {what}"
-            )
+                plan, f.guidance, volume=volume, timestamp=f.t, label=f"freehand: {what}",
+                uncertainty=f.uncertainty,
+            )  # fmt: skip
 
         images: dict[str, Any] = {}
         valid = [f for f in trace if f.guidance.valid]

@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike
 from navigation.display import style
 from navigation.display.panel import Panel
 from navigation.display.status import DepthState, NavState
+from navigation.guidance.uncertainty import CHI2_95
 from planning.errors import InputError
 from planning.se3 import Array
 
@@ -87,7 +88,8 @@ class Bullseye(Panel):
         (self.link,) = ax.plot([], [], "-", color=style.AXIS_AT_APEX, lw=1.0)
         (self.apex,) = ax.plot([], [], "o", mfc="none", mec=style.AXIS_AT_APEX, ms=11, mew=2.0)
         (self.tip,) = ax.plot([], [], "o", ms=style.TIP_MARKER_SIZE + 3, mew=0.8, zorder=12)
-        for art in (self.rim, self.link, self.apex, self.tip):
+        (self.ellipse,) = ax.plot([], [], "--", color=style.TIP, lw=1.0, zorder=11)
+        for art in (self.rim, self.link, self.apex, self.tip, self.ellipse):
             self.animated(art)
 
     def set_scene(self, state: DisplayState) -> None:
@@ -107,15 +109,29 @@ class Bullseye(Panel):
         R = self.outer / MM
         return (p * R / r, True) if r > R else (p, False)
 
+    def _draw_ellipse(self, state: DisplayState, T: Array, show: bool) -> None:
+        """The 95 % ellipse of the predicted lateral error about the tip (χ²₂)."""
+        u = state.uncertainty
+        if u is None or not show:
+            self.ellipse.set_data([], [])
+            return
+        lam, vec = np.linalg.eigh(u.cov[:2, :2])
+        k = math.sqrt(CHI2_95[2])
+        t = np.linspace(0.0, 2.0 * np.pi, 73)
+        pts = (vec * (k * np.sqrt(np.maximum(lam, 0.0)))) @ np.stack([np.cos(t), np.sin(t)])
+        xy = self.path_to_data(T[:2, 3][None, :] + pts.T)
+        self.ellipse.set_data(xy[:, 0], xy[:, 1])
+
     def update(self, state: DisplayState, verdict: Assessment) -> None:
         self.rim.set_color(verdict.state.colour)
         T = state.T_path_tip
         if T is None:
-            for art in (self.tip, self.apex, self.link):
+            for art in (self.tip, self.apex, self.link, self.ellipse):
                 art.set_data([], [])
             return
         current = state.tracking_ok
         tip, pinned = self._pin(self.path_to_data(T[:2, 3]))
+        self._draw_ellipse(state, T, current and not pinned)
         marker = (3, 0, math.degrees(math.atan2(tip[1], tip[0])) - 90.0) if pinned else "o"
         self.tip.set_data([tip[0]], [tip[1]])
         self.tip.set_marker(marker)
@@ -190,6 +206,18 @@ class Readout(Panel):
     def __init__(self, ax: Axes) -> None:
         super().__init__(ax)
         ax.set_axis_off()
+        self.note = self.animated(
+            ax.text(
+                0.98,
+                0.0,
+                "",
+                transform=ax.transAxes,
+                ha="right",
+                va="bottom",
+                fontsize=7,
+                color=style.DIM_TEXT,
+            )  # fmt: skip
+        )
         self.values = {}
         for i, label in enumerate(self.ROWS):
             y = 0.88 - i * 0.24
@@ -220,6 +248,7 @@ class Readout(Panel):
         return None
 
     def update(self, state: DisplayState, verdict: Assessment) -> None:
+        self.note.set_text("± predicted 95 % bound" if state.uncertainty is not None else "")
         fig = state.figures
         if fig is None:
             for t in self.values.values():
@@ -232,23 +261,30 @@ class Readout(Panel):
             DepthState.NEAR: style.STATE["near_depth"],
             DepthState.PAST: style.STATE["past_depth"],
         }
+        u = state.uncertainty
+        lat_pm = f" ± {u.lateral_95 / MM:.2f}" if u is not None else ""
+        depth_pm = f" ± {u.depth_95 / MM:.2f}" if u is not None else ""
         texts = {
             "LATERAL": (
-                f"{fig.lateral / MM:.2f} mm",
+                f"{fig.lateral / MM:.2f}{lat_pm} mm",
                 style.OK_VALUE if verdict.lateral_ok else style.BAD_VALUE,
             ),
             "ANGLE": (
                 f"{math.degrees(fig.angle):.1f}°",
                 style.OK_VALUE if verdict.angle_ok else style.BAD_VALUE,
             ),
-            "DEPTH": (f"{fig.depth / MM:.2f} mm", depth_col[verdict.depth or DepthState.OK]),
+            "DEPTH": (
+                f"{fig.depth / MM:.2f}{depth_pm} mm",
+                depth_col[verdict.depth or DepthState.OK],
+            ),
             "REMAINING": (
-                f"{fig.remaining / MM:.2f} mm",
+                f"{fig.remaining / MM:.2f}{depth_pm} mm",
                 depth_col[verdict.depth or DepthState.OK],
             ),
         }
         for key, (text, colour) in texts.items():
             self.values[key].set_text(text + suffix)
+            self.values[key].set_fontsize(20 if u is None else 15)
             self.values[key].set_color(colour if state.tracking_ok else style.DIM_TEXT)
 
 

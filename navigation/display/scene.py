@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from navigation.guidance.guide import Figures, Guidance, GuidanceStatus, figures
+from navigation.guidance.uncertainty import TipUncertainty
 from planning import se3
 from planning.ct import CTVolume
 from planning.errors import InputError
@@ -62,6 +63,9 @@ class DisplayState:
     digitizer_stale: likewise for the digitizer.
     drill_diameter: bit diameter [m] (``None``: the implant's diameter).
     label: free text shown with the timestamp (procedure step, mode).
+    uncertainty: the tip's predicted uncertainty in ``path``
+        (:class:`~navigation.guidance.uncertainty.TipUncertainty`; shown as ± on the
+        numbers and an ellipse on the target view), or ``None``.
     """
 
     plan: ImplantPlan
@@ -75,6 +79,7 @@ class DisplayState:
     digitizer_stale: bool = False
     drill_diameter: float | None = None
     label: str = ""
+    uncertainty: TipUncertainty | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.plan, ImplantPlan):
@@ -98,6 +103,11 @@ class DisplayState:
             isinstance(d, (int, float)) and math.isfinite(d) and 0.5 * MM <= d <= 8 * MM
         ):
             raise InputError(field="drill_diameter", value=d, expected="0.5–8 mm in metres")
+        if self.uncertainty is not None and not isinstance(self.uncertainty, TipUncertainty):
+            raise InputError(
+                field="uncertainty", value=type(self.uncertainty).__name__,
+                expected="a TipUncertainty or None",
+            )  # fmt: skip
         if not isinstance(self.label, str) or len(self.label) > 120:
             raise InputError(field="label", value=self.label, expected="text of ≤ 120 characters")
         g = self.guidance
@@ -129,6 +139,7 @@ class DisplayState:
         digitizer_stale: bool = False,
         drill_diameter: float | None = None,
         label: str = "",
+        uncertainty: TipUncertainty | None = None,
     ) -> DisplayState:
         """A state from one frame of :meth:`navigation.guidance.guide.Guide.update`: the tip pose
         is ``T_ct_path · T_path_tip`` and the pose counts as stale unless the status is ok."""
@@ -150,6 +161,7 @@ class DisplayState:
             digitizer_stale=digitizer_stale,
             drill_diameter=drill_diameter,
             label=label,
+            uncertainty=uncertainty if guidance.T_path_tip is not None else None,
         )
 
     # --- derived ------------------------------------------------------------------------------

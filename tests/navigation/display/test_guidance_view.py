@@ -119,3 +119,29 @@ def test_bad_bullseye_rings():
     ax = Figure().add_subplot()
     with pytest.raises(InputError, match="bullseye rings"):
         Bullseye(ax, rings=(0.5, 1.0), outer=3.0)  # mm given as m
+
+
+def test_uncertainty_shows_as_plus_minus_and_an_ellipse(dash, phantom):
+    """A known covariance (σ 0.4 mm across x, 0.2 mm across y, 0.3 mm along the axis): the
+    numbers carry the 95 % bounds and the target view the 95 % ellipse about the tip."""
+    from navigation.guidance.uncertainty import CHI2_95, TipUncertainty
+
+    cov = np.diag([0.4, 0.2, 0.3]) ** 2 * MM**2
+    u = TipUncertainty(cov, {})
+    x, y = 0.5 * MM, -0.25 * MM
+    dash.update(state(phantom, tip_in_ct(phantom, x, y, 3 * MM), uncertainty=u))
+    dash.render()
+    numbers = dash.panel("numbers")
+    assert numbers.values["LATERAL"].get_text().endswith(f"± {u.lateral_95 / MM:.2f} mm")
+    assert f"± {1.959964 * 0.3:.2f} mm" in numbers.values["DEPTH"].get_text()
+    ell = dash.panel("bullseye").ellipse
+    xs, ys = np.asarray(ell.get_xdata()), np.asarray(ell.get_ydata())
+    k = np.sqrt(CHI2_95[2])
+    assert xs.max() - xs.min() == pytest.approx(2 * k * 0.4, rel=1e-3)
+    assert ys.max() - ys.min() == pytest.approx(2 * k * 0.2, rel=1e-3)
+    centre = ((xs.max() + xs.min()) / 2, (ys.max() + ys.min()) / 2)
+    assert centre == pytest.approx((x / MM, -y / MM), abs=1e-6)  # screen up = −path y
+    # without an uncertainty: no ellipse, no ±
+    dash.update(state(phantom, tip_in_ct(phantom, x, y, 3 * MM)))
+    dash.render()
+    assert "±" not in numbers.values["LATERAL"].get_text() and len(ell.get_xdata()) == 0

@@ -6,9 +6,14 @@ segment pairs breaking the "≥ 5 mm apart" rule, identifiable views with 0/1/2 
 LEDs), a table per pair (segment-signature gap, best rigid-fit RMS fully visible, with
 and without LED facing, and with hidden LEDs) and the ambiguous views, then a verdict.
 
+Then each design's predicted tool-tip error (West & Maurer 2004,
+:mod:`navigation.markers.tip_error`) at ``--tip-offset-mm`` from its LED centroid with
+``--led-noise-mm`` of isotropic LED noise: tip along the normal, in the plane (worst, best).
+
 ``--json`` prints :func:`navigation.markers.design.check_to_dict` (lengths in mm): keys
-``verdict``, ``ambiguous``, ``config``, ``designs`` and ``pairs``.  ``--strict`` exits 1
-when any view is ambiguous.
+``verdict``, ``ambiguous``, ``config``, ``designs``, ``pairs`` and ``tip_error`` (per design:
+``along_normal_mm``, ``in_plane_worst_mm``, ``in_plane_best_mm``, ``offset_mm``,
+``led_noise_mm``).  ``--strict`` exits 1 when any view is ambiguous.
 """
 
 from __future__ import annotations
@@ -38,6 +43,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         help="fits closer than this RMS are confusions (default 1.0 mm)",
     )
+    parser.add_argument(
+        "--tip-offset-mm", type=float, default=100.0, metavar="MM",
+        help="tool tip distance from the LED centroid for the predicted tip error (100 mm)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--led-noise-mm", type=float, default=0.1, metavar="MM",
+        help="isotropic per-axis LED localisation noise for the tip error (0.1 mm)",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument(
         "--strict", action="store_true", help="exit with status 1 if any view is ambiguous"
@@ -52,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         format_check,
     )
     from navigation.markers.geometry import default_markers, load_marker
+    from navigation.markers.tip_error import tip_error
     from planning.errors import InputError
 
     if not 0 <= args.hidden <= MAX_HIDDEN:
@@ -62,6 +76,10 @@ def run(args: argparse.Namespace) -> int:
             value=args.confusable_mm,
             expected=f"an RMS > 0 and ≤ {MAX_CONFUSABLE_MM:g} mm",
         )
+    for flag, v, hi in (("--tip-offset-mm", args.tip_offset_mm, 1000.0),
+                        ("--led-noise-mm", args.led_noise_mm, 10.0)):  # fmt: skip
+        if not (math.isfinite(v) and 0.0 <= v <= hi):
+            raise InputError(field=flag, value=v, expected=f"0–{hi:g} mm")
     markers = [load_marker(f) for f in args.files]
     if not markers or args.with_defaults:
         markers = default_markers() + markers
@@ -78,8 +96,28 @@ def run(args: argparse.Namespace) -> int:
         max_hidden=args.hidden,
     )
     check = check_designs(markers, config)
+    tips = [tip_error(m, args.tip_offset_mm / 1000.0, args.led_noise_mm / 1000.0) for m in markers]
     if args.json:
-        emit_json(check_to_dict(check))
+        out = check_to_dict(check)
+        out["tip_error"] = {
+            t.name: {
+                "along_normal_mm": t.along_normal * 1e3,
+                "in_plane_worst_mm": t.in_plane_worst * 1e3,
+                "in_plane_best_mm": t.in_plane_best * 1e3,
+                "offset_mm": args.tip_offset_mm,
+                "led_noise_mm": args.led_noise_mm,
+            }
+            for t in tips
+        }
+        emit_json(out)
     else:
         print(format_check(check))
+        print(
+            f"\npredicted tip error, RMS (West & Maurer), tip {args.tip_offset_mm:g} mm from the "
+            f"LED centroid, LED noise {args.led_noise_mm:g} mm:"
+        )
+        print(f"  {'design':<10}{'along normal':>14}{'in plane, worst':>18}{'best':>10}")
+        for t in tips:
+            print(f"  {t.name:<10}{t.along_normal * 1e3:>11.3f} mm"
+                  f"{t.in_plane_worst * 1e3:>15.3f} mm{t.in_plane_best * 1e3:>7.3f} mm")  # fmt: skip
     return 1 if args.strict and check.ambiguous else 0

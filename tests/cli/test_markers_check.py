@@ -90,3 +90,21 @@ def test_flags_in_their_own_names_and_units(capsys):
         assert main(["markers", "check", *argv]) == 2, argv
         line = _one_error(capsys)
         assert message in line and "_m" not in line, line
+
+
+def test_predicted_tip_error_per_design(capsys):
+    """West & Maurer's tip error: the L, whose in-plane rotation rests on one foot LED, is
+    the worst of the three at a 100 mm lever arm; the JSON carries it in mm."""
+    import json as _json
+
+    assert (
+        main(["markers", "check", "--json", "--tip-offset-mm", "100", "--led-noise-mm", "0.1"]) == 0
+    )
+    tips = _json.loads(capsys.readouterr().out)["tip_error"]
+    assert set(tips) == {"T", "L", "Seven"}
+    worst = {k: v["in_plane_worst_mm"] for k, v in tips.items()}
+    assert max(worst, key=worst.get) == "L"
+    assert all(v["in_plane_best_mm"] <= v["in_plane_worst_mm"] for v in tips.values())
+    assert tips["T"]["offset_mm"] == 100 and tips["T"]["led_noise_mm"] == 0.1
+    assert main(["markers", "check", "--led-noise-mm", "nan"]) == 2
+    assert "--led-noise-mm: got nan" in capsys.readouterr().err

@@ -73,7 +73,10 @@ class AxisEstimate(NamedTuple):
     usable pose of each marker; depth_estimate: tracked tip depth [m] for the depth stop
     (``None``: forward kinematics); velocity [m/s] / angular_velocity [rad/s]: motion of the
     path frame in ``base`` (feed-forward), or ``None``; moving: the patient is moving
-    abruptly (a jerk): the loop pauses the feed until it settles.
+    abruptly (a jerk): the loop pauses the feed until it settles.  monitors_ok: no
+    independent monitor (:mod:`robot.monitors`) flags a fault; monitor_text: the failing
+    one's verdict.  While a monitor fails the loop treats tracking as untrusted: the axis
+    stays frozen in ``base`` and the supervisor holds.
     """
 
     T_base_path: Array
@@ -83,6 +86,8 @@ class AxisEstimate(NamedTuple):
     velocity: Array | None = None
     angular_velocity: Array | None = None
     moving: bool = False
+    monitors_ok: bool = True
+    monitor_text: str | None = None
 
 
 class AxisSource(abc.ABC):
@@ -250,6 +255,7 @@ class DrillLoop:
         est = self.axis_source.estimate(t, q)
         stale_limit = sup.config.stale_time
         fresh = est.tool_age <= stale_limit and est.patient_age <= stale_limit
+        fresh = fresh and est.monitors_ok  # a failing monitor: the axis is not trusted
         self.fresh = fresh
         if fresh or not self._have_axis:
             v = self._v0 if est.velocity is None else tuple(est.velocity.tolist())
@@ -280,6 +286,8 @@ class DrillLoop:
                 solver_ok=self._solver_ok,
                 joints_ok=float(model.limit_distance.min()) >= -1e-3,
                 feed_done=self._feed_done,
+                monitor_ok=est.monitors_ok,
+                monitor_text=est.monitor_text,
             )
         )
         state = cmd.state
@@ -309,12 +317,15 @@ class DrillLoop:
         if cmd.hold:
             dq, tick_time = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt), 0.0
             if state is State.HOLD:  # keep solving: the solver flag must be able to clear
-                res = self.qp.controller.solve(model, js.dq)
+                res = self.qp.controller.solve(model, self._dq_cmd)
                 self._solver_ok, tick_time = res.ok, res.tick_time
         else:
-            res = self.qp.controller.solve(model, js.dq)
+            # the acceleration limits act on the command sequence (the drive's setpoint)
+            res = self.qp.controller.solve(model, self._dq_cmd)
             self._solver_ok = res.ok
             dq, tick_time = res.dq, res.tick_time
+            if not res.ok:  # a failed solve: stop within the acceleration limits
+                dq = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt)
         return dq, TickLog(t, state, lateral, angle, depth, dq, tick_time)
 
     def run(self, seconds: float, until_done: bool = True) -> list[TickLog]:

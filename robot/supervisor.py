@@ -14,11 +14,16 @@ States (design card): ``idle → approach → align → drill → dwell → retr
   retraction (the runner freezes the last axis in ``base`` and backs out along it on the
   robot's own kinematics); a solver fault lasting ``fault_after`` → *fault*.
 - **hold**: zero velocity.  Entered from approach/align/drill/dwell on stale tracking (either
-  marker's pose older than ``stale_time``, default 50 ms — the very tick it happens),
+  marker's pose older than ``stale_time``, default 58.3 ms: the design tracker's latency, two
+  frame periods and a 5 ms margin — the very tick it happens),
   on a solver fault or a joint-limit fault.  Resumes the interrupted state once everything is
   fresh/ok again for ``resume_time``; retracts if tracking stays lost for ``retract_after``;
   a solver/joint fault lasting ``fault_after`` ends in *fault*.
 - **fault**: terminal stop (zero velocity) until :meth:`Supervisor.reset`.
+- an independent **monitor** fault (``Observation.monitor_ok`` False: a camera bump, the
+  tracked tip off the kinematic tip) holds from approach/align/drill/dwell the tick it is
+  seen, and the hold neither resumes, retracts nor faults while it lasts: a latched monitor
+  (the camera moved) keeps the arm still until it is cleared (re-registration).
 
 During *drill* and *dwell*, a lateral deviation above ``max_lateral`` or an angle above
 ``max_angle`` → *retract*; an estimated depth beyond ``planned_depth + max_overshoot`` →
@@ -121,7 +126,10 @@ class Supervisor:
             faulty = Cause.JOINT_LIMIT
         s = self.state
         if s in ACTIVE:
-            if stale:
+            if not obs.monitor_ok:
+                self._enter_hold(t, s, Reason(Cause.MONITOR, text=obs.monitor_text), stale=False)
+                self._fault_since = None
+            elif stale:
                 ages = (obs.tool_age, obs.patient_age)
                 self._enter_hold(t, s, Reason(Cause.STALE_TRACKING, ages=ages), stale=True)
             elif faulty:
@@ -191,6 +199,9 @@ class Supervisor:
 
     def _in_hold(self, obs: Observation, stale: bool, faulty: Cause | None) -> None:
         c, t = self.config, obs.t
+        if not obs.monitor_ok:  # still: no resume, no retract, no fault until it clears
+            self._ok_since = self._stale_since = self._fault_since = None
+            return
         if stale:
             self._ok_since = None
             if self._stale_since is None:

@@ -16,6 +16,11 @@ import math
 from dataclasses import dataclass
 
 from planning.errors import InputError
+from robot.monitors import stale_threshold
+
+#: The design's tracker: 20 ms latency at 60 Hz.
+TRACKER_LATENCY = 0.020
+TRACKER_PERIOD = 1.0 / 60.0
 
 
 class State(str, enum.Enum):
@@ -42,6 +47,8 @@ class Observation:
     (``inf`` if none); lateral [m], angle [rad], depth [m]: the tip relative to the planned
     axis (estimates; depth < 0 above the entry); solver_ok: the last QP solve succeeded;
     joints_ok: all joints inside their limits; feed_done: the feed profile reached its end.
+    monitor_ok: no independent monitor (:mod:`robot.monitors`: camera pose, tool tip) flags a
+    fault; monitor_text: the failing monitor's verdict (for the hold's reason).
     """
 
     t: float
@@ -53,6 +60,8 @@ class Observation:
     solver_ok: bool = True
     joints_ok: bool = True
     feed_done: bool = False
+    monitor_ok: bool = True
+    monitor_text: str | None = None
 
 
 @dataclass(frozen=True)
@@ -89,6 +98,7 @@ class Cause(str, enum.Enum):
     TRACKING_LOST = "tracking lost"
     RESUME = "resume"
     EXTERNAL = "external fault"
+    MONITOR = "monitor fault"
 
     @property
     def retryable(self) -> bool:
@@ -122,7 +132,7 @@ class Reason:
         """The human-readable cause, composed from the fields."""
         c, v = self.cause, self.value
         if self.text is not None:
-            return self.text
+            return f"{c.value}: {self.text}" if c is Cause.MONITOR else self.text
         if c is Cause.STALE_TRACKING and self.ages is not None:
             tool, patient = self.ages
             return f"stale tracking (tool {tool * 1e3:.0f} ms, patient {patient * 1e3:.0f} ms)"
@@ -175,7 +185,10 @@ def _check_limits(obj: object, cls: str) -> None:
 class SupervisorLimits:
     """The supervisor's times and tolerances [s, m, rad], independent of the plan.
 
-    stale_time: a pose older than this holds; retract_after: tracking lost this long
+    stale_time: a pose older than this holds (default
+    :func:`robot.monitors.stale_threshold` of the design's tracker: 20 ms latency + two
+    16.7 ms frame periods (one missed frame tolerated) + a 5 ms margin = 58.3 ms;
+    :meth:`for_tracker` derives it for another); retract_after: tracking lost this long
     retracts; resume_time: all fresh/ok this long resumes; fault_after: a solver/joint fault
     this long faults.  approach_* / align_*: tolerances to leave approach / align (align for
     ``settle_time``).  depth_tol: dwell this close to the stop; dwell_time; retract_tol: done
@@ -183,7 +196,7 @@ class SupervisorLimits:
     retract while drilling.
     """
 
-    stale_time: float = 0.05
+    stale_time: float = stale_threshold(TRACKER_LATENCY, TRACKER_PERIOD)
     retract_after: float = 0.5
     resume_time: float = 0.02
     fault_after: float = 0.2
@@ -202,6 +215,14 @@ class SupervisorLimits:
 
     def __post_init__(self) -> None:
         _check_limits(self, "SupervisorLimits")
+
+    @classmethod
+    def for_tracker(
+        cls, latency: float, period: float, missed_frames: int = 1, margin: float = 5e-3, **kw
+    ) -> SupervisorLimits:
+        """The limits with ``stale_time`` derived from a tracker's ``latency`` and frame
+        ``period`` [s] (:func:`robot.monitors.stale_threshold`); ``kw``: other fields."""
+        return cls(stale_time=stale_threshold(latency, period, missed_frames, margin), **kw)
 
 
 _L = SupervisorLimits

@@ -51,6 +51,7 @@ from planning.errors import InputError
 from planning.se3 import Array, invert, validate_transform
 from robot.loop import AxisEstimate, AxisSource
 from robot.model import RobotModel
+from robot.monitors import CameraPoseMonitor, PatientJerkMonitor, ToolTipMonitor
 
 #: Marker statuses whose pose the chain uses.
 USABLE = frozenset({MarkerStatus.OK, MarkerStatus.PARTIAL})
@@ -132,10 +133,15 @@ class _Chain:
         self.camera = StaticPoseMean(config.camera_tau, self.calib.T_base_cam, config.camera_prior)
         self.T_patient_path = invert(self.calib.T_ct_patient) @ self.calib.T_ct_path
 
-    def on_tool(self, T_base_flange: Array, T_cam_tool: Array, t: float, dt: float) -> None:
-        if self.online:
-            T = T_base_flange @ self.calib.T_flange_tool @ invert(T_cam_tool)
-            self.camera.update(T, t, dt)
+    def camera_from_tool(self, T_base_flange: Array, T_cam_tool: Array) -> Array:
+        """The camera pose one tool-marker frame gives (4×4)."""
+        return T_base_flange @ self.calib.T_flange_tool @ invert(T_cam_tool)
+
+    def on_tool(
+        self, T_base_flange: Array, T_cam_tool: Array, t: float, dt: float, accept: bool = True
+    ) -> None:
+        if self.online and accept:
+            self.camera.update(self.camera_from_tool(T_base_flange, T_cam_tool), t, dt)
 
     @property
     def T_base_cam(self) -> Array:
@@ -158,6 +164,9 @@ class TrackedAxis(AxisSource):
     roles: (tool role, patient role) in the frames.  seed: the injected depth noise.
     noise: the camera's noise at a point in ``cam`` → ``(ray, (σ_lateral, σ_ray))``
     (:class:`navigation.tracking.pose_refine.RayNoise`), for the filter's ray split and jerk test.
+    monitors: the independent monitors (:mod:`robot.monitors`; default ones when ``None``):
+    the camera pose (a frame it calls suspect is not folded into the camera estimate), the
+    tool tip, the patient's jerk.  Their verdicts go to the loop with every estimate.
     """
 
     def __init__(
@@ -172,6 +181,7 @@ class TrackedAxis(AxisSource):
         roles: tuple[str, str] = ("tool", "patient"),
         seed: int = 0,
         noise: Callable[[Array], tuple[Array, tuple[float, float]]] | None = None,
+        monitors: tuple[CameraPoseMonitor, ToolTipMonitor, PatientJerkMonitor] | None = None,
     ) -> None:
         self.feed, self.model = feed, model
         self.config = config or TrackingConfig()
@@ -186,6 +196,13 @@ class TrackedAxis(AxisSource):
         self.tool_role, self.patient_role = roles
         self._data = model.model.createData()
         self._flange = model.frame_id("flange")
+        self._tip = model.frame_id("tip")
+        self._monitoring = False  # the monitors started (at the first estimate)
+        self.camera_monitor, self.tip_monitor, self.jerk_monitor = monitors or (
+            CameraPoseMonitor(),
+            ToolTipMonitor(),
+            PatientJerkMonitor(),
+        )
         self._rng = np.random.default_rng(seed)
         self.tool_time = -math.inf  # timestamp of the latest usable pose of each marker
         self.patient_time = -math.inf
@@ -220,7 +237,16 @@ class TrackedAxis(AxisSource):
         tool = frame.poses.get(self.tool_role)
         if tool is not None and tool.status in USABLE and tool.T_cam_marker is not None:
             T_bf = self.T_base_flange_at(frame.q)
-            self.chain.on_tool(T_bf, tool.T_cam_marker, t, dt)
+            T_ct = tool.T_cam_marker
+            cam = self.camera_monitor.update(
+                t, self.chain.camera_from_tool(T_bf, T_ct), T_ct[:3, 3]
+            )
+            tip_kin = self._data.oMf[self._tip].translation
+            T_ft = self.chain.calib.T_flange_tool
+            T_tool_tip = invert(T_bf @ T_ft) @ np.array(self._data.oMf[self._tip].homogeneous)
+            tip_opt = (self.chain.T_base_cam @ T_ct @ T_tool_tip)[:3, 3]
+            self.tip_monitor.update(t, tip_opt, tip_kin)
+            self.chain.on_tool(T_bf, T_ct, t, dt, accept=cam.ok and self.camera_monitor.ok)
             for ch in self.diagnostics.values():
                 ch.on_tool(T_bf, tool.T_cam_marker, t, dt)
             self.tool_time = max(self.tool_time, tool.timestamp)
@@ -232,6 +258,8 @@ class TrackedAxis(AxisSource):
                 T = pat.T_cam_marker
                 ray, sigma = self.noise(T[:3, :3] @ self.patient.point + T[:3, 3])
             self.patient.update(pat.T_cam_marker, pat.timestamp, ray, sigma)
+            T = pat.T_cam_marker
+            self.jerk_monitor.update(pat.timestamp, T[:3, :3] @ self.patient.point + T[:3, 3])
             self.patient_time = max(self.patient_time, pat.timestamp)
             self.frames_with_patient += 1
         if self.config.depth_noise > 0:
@@ -274,7 +302,11 @@ class TrackedAxis(AxisSource):
 
     def estimate(self, t: float, q: Array) -> AxisEstimate:
         """The tracked axis at ``t`` (module docstring); call once per control tick, after the
-        model's update at ``q`` (the depth estimate uses its tip)."""
+        model's update at ``q`` (the depth estimate uses its tip).  The first call starts the
+        monitors afresh (:meth:`start_monitors`): they watch the control loop's frames."""
+        if not self._monitoring:
+            self.start_monitors()
+            self._monitoring = True
         new = self.poll(t, q)
         tool_age, patient_age = t - self.tool_time, t - self.patient_time
         if not self.patient.initialized:
@@ -288,9 +320,30 @@ class TrackedAxis(AxisSource):
         depth = None
         if self.config.depth_noise > 0:
             depth = float(T[:3, 2] @ (self.model.p_tip - T[:3, 3])) + self._noise
+        bad = next((m.last for m in (self.camera_monitor, self.tip_monitor) if not m.ok), None)
         return AxisEstimate(
-            T, tool_age, patient_age, depth, self._v, self._w, self.patient.maneuvering
-        )
+            T, tool_age, patient_age, depth, self._v, self._w,
+            self.patient.maneuvering or not self.jerk_monitor.ok,
+            bad is None, None if bad is None else bad.message,
+        )  # fmt: skip
+
+    def start_monitors(self) -> None:
+        """Start the monitors afresh (at the start of the drilling loop: the frames of the
+        calibration poses before it are not the loop's)."""
+        self.camera_monitor.reregister()
+        self.tip_monitor.reset()
+        self.jerk_monitor.reset()
+
+    def reregister_camera(self, T_base_cam: Array) -> None:
+        """The camera re-registered to the base (a new hand-eye ``T_base_cam``): the camera
+        estimate restarts from it and the camera and tip monitors are cleared."""
+        T = validate_transform(T_base_cam, "T_base_cam")
+        self.chain.calib = self.chain.calib._replace(T_base_cam=T)
+        c = self.config
+        self.chain.camera = StaticPoseMean(c.camera_tau, T, c.camera_prior)
+        self.camera_monitor.reregister(T)
+        self.tip_monitor.reset()
+        self._T = None
 
 
 __all__ = [

@@ -15,6 +15,9 @@ with the remaining distance ``δ = d_max − d̂``,
   at the bound (a noisy estimate that dips below the truth then cannot let the tip surge);
 - ``δ < 0`` (a noisy estimate beyond the stop): ``h = −min(γ |δ|/dt, max_backoff)`` — back
   off at a bounded speed instead of demanding an arbitrarily fast retraction;
+- plus the patient's velocity along the axis at the tip, ``zᵀ v_path(p_tip)`` (the target's
+  feed-forward twist): the depth is relative to the bone, so bone pushed onto the drill at
+  ``v`` makes the arm give way at ``v`` (``ḋ = zᵀ (J_lin dq − v_path)``);
 - with the acceleration limit given (``acceleration``), ``h`` is finally raised, if needed, to
   ``G·dq_prev − ½ Σ|G_i| a_max,i dt``: the row never asks for more deceleration along the
   axis than half of what the joint acceleration box allows, so the QP stays feasible.
@@ -97,6 +100,11 @@ class DepthStopLimit(Limit):
             h = min(self.gain * delta / dt, math.sqrt(2.0 * self.a_brake * delta))
         else:
             h = -min(self.gain * -delta / dt, self.max_backoff)
+        # the patient's motion along the axis under the tip (bone pushed onto the drill
+        # makes this negative: the arm must give way at that speed to hold the depth)
+        vx, vy, vz = self.target.point_velocity(model.p_tip)
+        zx, zy, zz = self.target.z_f
+        h += zx * vx + zy * vy + zz * vz
         acc = self.acceleration
         if acc is not None:
             if G is None:

@@ -85,6 +85,22 @@ def test_depth_stop_row(model):
         JointPositionLimit(model, gain=0.0)
 
 
+def test_the_depth_stop_gives_way_to_bone_pushed_onto_the_drill(model):
+    """The axis moving toward the tip at 0.01 m/s (−z: the bone coming onto the drill) lowers
+    the row's bound by exactly 0.01 m/s; moving along the axis raises it; across, no change."""
+    model.update(Q_READY)
+    z = model.R_tip[:, 2]
+    target = PathTarget(frame_from_z(z, model.p_tip - 0.004 * z))
+    stop = DepthStopLimit(target, planned_depth=0.010, margin=0.0005)
+    h0 = stop.rhs(model, DT)
+    target.set(velocity=-0.01 * z)
+    assert stop.rhs(model, DT) == pytest.approx(h0 - 0.01)
+    target.set(velocity=0.002 * z)
+    assert stop.rhs(model, DT) == pytest.approx(h0 + 0.002)
+    target.set(velocity=0.01 * target.x)
+    assert stop.rhs(model, DT) == pytest.approx(h0)
+
+
 def test_solutions_respect_every_limit(model):
     """Random states and targets, some near the joint limits and past the depth stop: the
     commanded dq satisfies the box and depth-stop inequalities."""

@@ -83,7 +83,7 @@ class FlakyTracker(AxisSource):
             self.last = self.truth.estimate(t, q)
             return self.last
         T = self.last.T_base_path.copy()
-        if t - self.t_lost > 0.05:
+        if t - self.t_lost > 0.1:  # once stale (the stale time is 58 ms)
             T[:3, 3] += 0.01
         return AxisEstimate(T, t - self.t_lost, 0.0)
 

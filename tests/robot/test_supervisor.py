@@ -75,9 +75,10 @@ def test_stale_tracking_holds_within_one_tick_then_resumes():
     sup = Supervisor(CFG)
     sup.start(0.0)
     t = run_to(sup, State.DRILL)
-    cmd = sup.step(obs(t, depth=0.002, age=0.049))
+    stale = CFG.stale_time
+    cmd = sup.step(obs(t, depth=0.002, age=stale - 1e-3))
     assert cmd.state is State.DRILL and cmd.feed
-    cmd = sup.step(Observation(t + DT, 0.051, 0.02, 1e-5, 1e-4, 0.002))  # tool pose too old
+    cmd = sup.step(Observation(t + DT, stale + 1e-3, 0.02, 1e-5, 1e-4, 0.002))  # too old
     assert cmd.state is State.HOLD and cmd.hold and not cmd.feed  # the very same tick
     assert "stale tracking" in sup.transitions[-1].cause
     # fresh again: resume after resume_time

@@ -15,7 +15,8 @@ a shallow 4 mm hole, a fast feed, a drifting jaw) with one fault injected once t
 - ``missed_frame`` — one frame of both markers lost (a stray burst / a blink).
 
 Per scenario, from the truth: ``detected`` and ``reaction_ms`` (onset → the first hold or
-retract), ``sideways_mm`` (the TRUE tip's largest distance, while below the bone surface, from
+fault retract; for an axial jerk also a feed pause; a ``missed_frame`` should not be
+"detected": one lost frame is within the stale time), ``sideways_mm`` (the TRUE tip's largest distance, while below the bone surface, from
 the line of the drill's axis at the onset: sideways travel in bone), ``overshoot_mm`` (TRUE
 depth past the plan), ``peak_accel_ratio`` (the largest commanded joint acceleration over its
 limit), ``outcome``: ``completed`` (done at depth), ``held`` (the arm still, waiting for the
@@ -46,7 +47,7 @@ from planning.se3 import from_rotvec, invert
 from planning.trajectory import FeedLimits
 from robot.sim.closed_loop import ClosedLoopTrial
 from robot.sim.trial_config import TrialConfig, trial_phantom
-from robot.supervisor import State, SupervisorLimits
+from robot.supervisor import Cause, State, SupervisorLimits
 
 FAULTS = ("camera_bump", "deviation", "axial_jerk", "solver", "dropout", "missed_frame")
 ONSET_DEPTH = 1.5e-3  # [m] into bone when the fault starts
@@ -209,7 +210,8 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
                 break  # held still (a latched monitor): waiting for the operator
         react = next(
             (tr.t - onset for tr in sup.transitions[n_tr:]
-             if tr.to_state in (State.HOLD, State.RETRACT)),
+             if tr.to_state is State.HOLD or (tr.to_state is State.RETRACT
+                                              and tr.reason.cause is not Cause.DWELL_COMPLETE)),
             None,
         ) if onset is not None else None  # fmt: skip
         depth_now = tip[2]
@@ -223,9 +225,9 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
         return {
             "index": sc.index, "fault": sc.fault, "params": sc.params, "seed": sc.seed,
             "started": onset is not None,
-            "detected": react is not None or (onset is not None and trial.loop.pauses > pauses0),
-            "reaction_ms": None if react is None else round(react * 1e3, 1),
-            "sideways_mm": round(sideways * 1e3, 4), "overshoot_mm": round(overshoot * 1e3, 4),
+            "detected": bool(react is not None or (onset is not None and trial.loop.pauses > pauses0)),
+            "reaction_ms": None if react is None else round(float(react) * 1e3, 1),
+            "sideways_mm": round(float(sideways) * 1e3, 4), "overshoot_mm": round(float(overshoot) * 1e3, 4),
             "peak_accel_ratio": round(peak, 3), "final_state": sup.state.value,
             "outcome": "unsafe" if unsafe else outcome,
             "causes": [tr.cause for tr in sup.transitions[n_tr:]],
@@ -264,9 +266,11 @@ def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
         }  # fmt: skip
     return {
         "trials": len(results),
-        "unsafe_trials": sum(r["outcome"] == "unsafe" for r in results),
-        "sideways_violations": sum(r["sideways_mm"] > SIDEWAYS_LIMIT * 1e3 for r in results),
-        "depth_stop_violations": sum(r["overshoot_mm"] > OVERSHOOT_LIMIT * 1e3 for r in results),
+        "unsafe_trials": int(sum(r["outcome"] == "unsafe" for r in results)),
+        "sideways_violations": int(sum(r["sideways_mm"] > SIDEWAYS_LIMIT * 1e3 for r in results)),
+        "depth_stop_violations": int(
+            sum(r["overshoot_mm"] > OVERSHOOT_LIMIT * 1e3 for r in results)
+        ),
         "max_sideways_mm": max((r["sideways_mm"] for r in results), default=0.0),
         "reaction_ms_p95": float(np.percentile(react, 95)) if react else None,
         "per_fault": per,

@@ -176,7 +176,9 @@ class Navigator:
         self.filters = {r: f.build(self.markers[r]) for r, f in filters.items()}
         self.inputs = uncertainty
         sigma = uncertainty.sigma_px if uncertainty is not None else 0.1
-        self.noise = RayNoise(rig, sigma)
+        tol = uncertainty.led_tolerance if uncertainty is not None else 0.0
+        self.noise = RayNoise(rig, sigma)  # the LEDs' random error
+        self.fit_noise = RayNoise(rig, sigma, tolerance=tol)  # the tracker's refit weights
         self._centroid_noise = {r: RayNoise(rig, sigma, self.markers[r].n_leds) for r in ROLES}
 
     def reset(self) -> None:
@@ -195,20 +197,26 @@ class Navigator:
         return dataclasses.replace(pose, T_cam_marker=f.predict(pose.timestamp))
 
     def _cov(self, role: str, raw: MarkerPose, used: MarkerPose) -> Array:
-        cov = marker_pose_covariance(raw, self.markers[role], self.noise)
+        s = self.inputs.led_tolerance if self.inputs is not None else 0.0
+        if s > 0:
+            # the tracker's refit weighs for noise + tolerance; the noise part averages out in
+            # a filter, the manufacturing part is the same in every frame of a view
+            T = np.asarray(raw.T_cam_marker, dtype=float)
+            used_leds = list(raw.leds_used) or list(range(self.markers[role].n_leds))
+            leds = self.markers[role].leds[used_leds] @ T[:3, :3].T + T[:3, 3]
+            W = self.fit_noise.weights(leds)
+            cov = pose_covariance(leds, W, np.linalg.inv(self.noise.weights(leds)))
+            sys = pose_covariance(leds, W, np.repeat(np.eye(3)[None] * s**2, len(leds), 0))
+        else:
+            cov = marker_pose_covariance(raw, self.markers[role], self.noise)
+            sys = np.zeros((6, 6))
         f = self.filters.get(role)
         if f is not None:
             T = np.asarray(used.T_cam_marker, dtype=float)
             c = T[:3, :3] @ f.point + T[:3, 3]
             ray, _ = self._centroid_noise[role](c)
             cov = scale_about(cov, c, ray, f.variance_ratio())
-        s = self.inputs.led_tolerance if self.inputs is not None else 0.0
-        if s > 0:
-            T = np.asarray(raw.T_cam_marker, dtype=float)
-            used_leds = list(raw.leds_used) or list(range(self.markers[role].n_leds))
-            leds = self.markers[role].leds[used_leds] @ T[:3, :3].T + T[:3, 3]
-            cov = cov + pose_covariance(leds, np.repeat(np.eye(3)[None] / s**2, len(leds), 0))
-        return cov
+        return cov + sys
 
     def update(self, patient: MarkerPose, tool: MarkerPose, now: float) -> NavigationFrame:
         """The frame shown at ``now`` [s] for this frame's raw marker poses."""

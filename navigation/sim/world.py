@@ -94,6 +94,9 @@ class SimWorld:
         design in ``markers``, which is what the tracker knows).
     tracker_rig: the rig the tracker is given (default ``rig``, the renderer's: exact);
         :meth:`default` with an error model gives it the project's own stereo calibration.
+    led_tolerance_spec: the markers' stated LED tolerance [m] (per-axis σ) that the tracker
+        is told (:attr:`TrackerConfig.led_tolerance`): the maker's figure, the σ of the
+        offsets ``true_markers`` are drawn with — never the offsets themselves.
     """
 
     rig: StereoRig
@@ -109,6 +112,7 @@ class SimWorld:
     seed: int = 0
     true_markers: dict[str, MarkerGeometry] | None = None
     tracker_rig: StereoRig | None = None
+    led_tolerance_spec: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.rig, StereoRig):
@@ -376,7 +380,10 @@ class SimWorld:
 
     def tracker(self, config: TrackerConfig | None = None) -> Tracker:
         """A tracker for this world's rig and markers (noise model from the centroid noise)."""
-        cfg = config or TrackerConfig(centroid_noise_px=max(self.centroid_noise_px, 0.05))
+        cfg = config or TrackerConfig(
+            centroid_noise_px=max(self.centroid_noise_px, 0.05),
+            led_tolerance=self.led_tolerance_spec,
+        )
         rig = self.rig if self.tracker_rig is None else self.tracker_rig
         return Tracker(rig, list(self.markers.values()), cfg)
 
@@ -425,7 +432,7 @@ def apply_errors(world: SimWorld, errors: ErrorModel) -> SimWorld:
         rig = calibrated_rig(
             world.rig, int(world.seed) % 2**32, errors.calibration_pairs, errors.board_scale_error
         )
-    return replace(world, true_markers=true, tracker_rig=rig)
+    return replace(world, true_markers=true, tracker_rig=rig, led_tolerance_spec=sigma)
 
 
 def _random_rotation(rng: np.random.Generator, max_angle: float) -> Array:

@@ -47,9 +47,16 @@ def point_jacobian(p: ArrayLike) -> Array:
     return J
 
 
-def pose_covariance(points_cam: ArrayLike, weights: ArrayLike) -> Array:
+def pose_covariance(
+    points_cam: ArrayLike, weights: ArrayLike, point_cov: ArrayLike | None = None
+) -> Array:
     """Covariance (6×6, ``(δθ [rad], δt [m])``, left perturbation in ``cam``) of a rigid fit
     to the points ``points_cam`` (n, 3) [m] with information matrices ``weights`` (n, 3, 3).
+
+    With ``point_cov`` (n, 3, 3), the points' actual error covariances when they are not
+    ``weights⁻¹`` (a fit weighted for one error, seeing another), the sandwich
+    ``H⁻¹ (Σ Jᵢᵀ Wᵢ Cᵢ Wᵢ Jᵢ) H⁻¹``: e.g. the part of a pose's error that a manufacturing
+    offset of its LEDs causes.
 
     Raises:
         ShapeError: wrong shapes.
@@ -75,6 +82,15 @@ def pose_covariance(points_cam: ArrayLike, weights: ArrayLike) -> Array:
             field="points_cam", value=f"condition {cond:.3g}", expected="non-collinear points"
         )
     cov = np.linalg.inv(H)
+    if point_cov is not None:
+        C = np.asarray(point_cov, dtype=float)
+        if C.shape != W.shape:
+            raise ShapeError(field="point_cov", value=f"{C.shape}", expected=f"{W.shape}")
+        M = np.zeros((6, 6))
+        for pi, Wi, Ci in zip(p, W, C):
+            J = point_jacobian(pi)
+            M += J.T @ Wi @ Ci @ Wi @ J
+        cov = cov @ M @ cov
     return 0.5 * (cov + cov.T)
 
 

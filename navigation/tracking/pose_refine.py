@@ -62,9 +62,17 @@ class RayNoise:
     """The stereo noise model of the module docstring for ``rig`` and centroid noise
     ``sigma_px`` [px], for a point that averages ``n_points`` triangulated LEDs (e.g. a
     marker's LED centroid: ``σ/√n``).  Called on a point in ``cam`` [m] it returns
-    ``(ray, (σ_lateral, σ_ray))`` [m]."""
+    ``(ray, (σ_lateral, σ_ray))`` [m].
 
-    def __init__(self, rig: StereoRig, sigma_px: float, n_points: int = 1) -> None:
+    ``tolerance`` [m]: per-axis σ of each LED's position as built against its design.  It
+    adds ``tolerance² I`` to every point's covariance in :meth:`weights`: without it the
+    fit trusts the lateral components ~(2Z/B)² times more than the depth and tilts a marker
+    by tenths of a degree to absorb a few hundredths of a millimetre of manufacturing
+    offset, a tilt that changes with the view."""
+
+    def __init__(
+        self, rig: StereoRig, sigma_px: float, n_points: int = 1, tolerance: float = 0.0
+    ) -> None:
         if not isinstance(rig, StereoRig):
             raise InputError(field="rig", value=type(rig).__name__, expected="a StereoRig")
         if not (math.isfinite(sigma_px) and sigma_px > 0):
@@ -73,6 +81,9 @@ class RayNoise:
             )
         if not (isinstance(n_points, int) and n_points >= 1):
             raise InputError(field="n_points", value=n_points, expected="an integer ≥ 1")
+        if not (math.isfinite(tolerance) and 0.0 <= tolerance <= 1e-3):
+            raise InputError(field="tolerance", value=tolerance, expected="0–1 mm [m]")
+        self.tolerance2 = float(tolerance) ** 2
         self.f = float(rig.left.fx)
         self.B = float(rig.baseline)
         self.mid = 0.5 * np.asarray(rig.right_center, dtype=float)
@@ -94,7 +105,11 @@ class RayNoise:
         d = p - self.mid
         Z2 = np.maximum(p[..., 2], 1e-3) ** 2
         a = self._ka / Z2  # 1/σ_lat²
-        c = (self._kb / (Z2 * Z2) - a) / (d * d).sum(axis=-1)  # (1/σ_ray² − 1/σ_lat²)/|d|²
+        b = self._kb / (Z2 * Z2)  # 1/σ_ray²
+        if self.tolerance2 > 0.0:
+            a = 1.0 / (1.0 / a + self.tolerance2)
+            b = 1.0 / (1.0 / b + self.tolerance2)
+        c = (b - a) / (d * d).sum(axis=-1)  # (1/σ_ray² − 1/σ_lat²)/|d|²
         dd = (c[..., None] * d)[..., :, None] * d[..., None, :]
         return a[..., None, None] * _EYE + dd
 

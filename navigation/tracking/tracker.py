@@ -96,6 +96,10 @@ class TrackerConfig:
     refine_iterations: Gauss–Newton steps from the SVD pose: on the tracking benchmark one
         step leaves the rotation 0.0008° RMS from the converged fit (2 % of its error),
         two 0.00003°; each step costs ≈ 3 % of the frame time.
+    led_tolerance: per-axis σ [m] of the markers' LEDs as built against their design (the
+        maker's tolerance; 0 = exact markers): the refit's noise model adds it to every
+        LED (:class:`~navigation.tracking.pose_refine.RayNoise`), so that a manufacturing
+        offset does not tilt the pose.
     """
 
     blob: BlobConfig = field(default_factory=BlobConfig)
@@ -103,6 +107,7 @@ class TrackerConfig:
     depth_range: tuple[float, float] = DEPTH_RANGE
     continuity_rel: float = 0.08
     centroid_noise_px: float = 0.1
+    led_tolerance: float = 0.0
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)
     recognizer: str = "geometric"
     monocular: bool = False
@@ -211,7 +216,7 @@ class Tracker:
         self.identifier = Identifier(self.markers, self.identify_config)
         self.refiner = PoseRefiner(
             self.markers,
-            RayNoise(rig, self.config.centroid_noise_px),
+            RayNoise(rig, self.config.centroid_noise_px, tolerance=self.config.led_tolerance),
             self.config.refine_iterations,
         )
         # --- neural recognizer hook (navigation.neural; torch is imported only when used) ---

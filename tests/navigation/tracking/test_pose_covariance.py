@@ -110,3 +110,17 @@ def test_bad_inputs_raise():
         scale_about(np.eye(6), np.zeros(3), np.zeros(3), VarianceRatio(1, 1, 1))
     with pytest.raises(InputError, match=r"ratio\.ray"):
         scale_about(np.eye(6), np.zeros(3), np.ones(3), VarianceRatio(1, -1, 1))
+
+
+def test_the_sandwich_with_the_fits_own_weights_is_the_plain_covariance():
+    """A fit that weighs by the true covariances: H⁻¹ (Σ JᵀWCWJ) H⁻¹ = H⁻¹; with a larger
+    true error the sandwich grows, and a zero error gives zero."""
+    _, _, p = _marker_in_cam(6)
+    W = RayNoise(bumblebee2(), 0.1).weights(p)
+    C = np.linalg.inv(W)
+    H_inv = pose_covariance(p, W)
+    assert np.allclose(pose_covariance(p, W, C), H_inv, rtol=1e-8, atol=1e-22)
+    assert np.allclose(pose_covariance(p, W, 4 * C), 4 * H_inv, rtol=1e-8, atol=1e-22)
+    assert np.allclose(pose_covariance(p, W, 0 * C), 0, atol=1e-30)
+    with pytest.raises(ShapeError, match="point_cov"):
+        pose_covariance(p, W, C[:2])

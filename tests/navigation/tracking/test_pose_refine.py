@@ -240,3 +240,19 @@ def test_tracker_refits_its_poses():
     assert np.sqrt(np.mean(np.square(err_on))) < 0.5 * np.sqrt(np.mean(np.square(err_off)))
     with pytest.raises(InputError, match="refine_iterations"):
         TrackerConfig(refine_iterations=0)
+
+
+def test_a_manufacturing_tolerance_adds_to_every_point():
+    """W = (I − rrᵀ)/(σ_lat² + t²) + rrᵀ/(σ_ray² + t²): the point's covariance plus t² I."""
+    from navigation.tracking.pose_refine import RayNoise
+    from navigation.vision.camera import bumblebee2
+
+    rig = bumblebee2()
+    p = np.array([[0.03, -0.02, 0.55], [-0.05, 0.04, 0.7]])
+    plain, tol = RayNoise(rig, 0.1), RayNoise(rig, 0.1, tolerance=0.05e-3)
+    for W0, W1 in zip(plain.weights(p), tol.weights(p)):
+        assert np.allclose(np.linalg.inv(W1), np.linalg.inv(W0) + (0.05e-3) ** 2 * np.eye(3),
+                           rtol=1e-9, atol=1e-18)  # fmt: skip
+    assert np.array_equal(RayNoise(rig, 0.1, tolerance=0.0).weights(p), plain.weights(p))
+    with pytest.raises(InputError, match="tolerance"):
+        RayNoise(rig, 0.1, tolerance=-1.0)

@@ -335,6 +335,27 @@ class RobotModel:
         fid = self.frame_id(name) if fid is None else fid
         return np.array(data.oMf[fid].homogeneous)
 
+    def set_tip(self, T_flange_tip: ArrayLike) -> None:
+        """Place the tip frame at ``T_flange_tip`` (4×4, m) on the flange: a calibrated drill
+        tip in place of the URDF's (:mod:`robot.sim.tip_calibration`).  The Pinocchio model
+        is changed in place, so its forks see it too; the next :meth:`update` uses it.
+
+        Raises:
+            TransformError: ``T_flange_tip`` is not a rigid transform.
+        """
+        from planning.se3 import validate_transform
+
+        T = validate_transform(np.asarray(T_flange_tip, dtype=float), "T_flange_tip")
+        flange = self.model.frames[self.frame_id("flange")]
+        tip = self.model.frames[self._tip_id]
+        if tip.parentJoint != flange.parentJoint:
+            raise RobotModelError(
+                field="tip frame", value=f"on joint {tip.parentJoint}",
+                expected=f"on the flange's joint {flange.parentJoint}",
+            )  # fmt: skip
+        self.model.frames[self._tip_id].placement = flange.placement * pin.SE3(T)
+        self.update(np.array(self.q))
+
     def integrate(self, q: Array, dq: Array, dt: float) -> Array:
         """``q ⊕ dq·dt`` on the configuration manifold (``pin.integrate``)."""
         return pin.integrate(self.model, q, dq * dt)

@@ -197,13 +197,10 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     wrote = False
     if args.mode == "robot":
-        result = _robot(trials, seed, {**options, "out": args.out})
+        result = _robot(trials, seed, {**options, "out": args.out, "errors": errors})
         wrote = bool(result.pop("_wrote", False))
-        result["errors"] = {
-            **errors.to_dict(),
-            "applied": ["centroid_noise_px"],
-            "note": "robot mode applies only the centroid noise of this model so far",
-        }
+        applied = [k for k in errors.to_dict() if k not in ("sources", "not_modelled")]
+        result["errors"] = {**errors.to_dict(), "applied": applied}
     else:
         from navigation.sim.campaign import run_campaign
 

@@ -21,6 +21,20 @@ How each source enters (all seeded from the world's seed):
   capture → display delay and its per-frame jitter (uniform, ±);
 * ``digitization_error_mm`` — per-axis σ of seating the digitizer on a fiducial;
 * ``tool_axis_error_deg`` — the drill axis as designed against the true one.
+
+Robot mode only (:mod:`robot.sim.arm_errors`, drawn once per trial from its seed; the
+controller's Pinocchio model stays nominal):
+
+* ``joint_offset_deg`` — per-axis σ of each joint's zero offset in the simulated arm;
+* ``link_length_error_mm`` — per-component σ of every joint origin's translation (the link
+  lengths and offsets of the kinematic chain);
+* ``bur_length_error_mm`` — the bur length and chuck insertion of the drill in use: the true
+  flange → tip offset is off the URDF's along the drill axis by a uniform draw in ± this;
+* ``divot_position_error_mm`` — per-axis σ of each drill-calibration divot on the stent off its
+  design (:mod:`robot.sim.tip_calibration`);
+* ``joint_compliance_rad_per_nm``, ``drill_thrust_n``, ``crest_lateral_force_n`` — the arm's
+  joint compliance and the drilling load that deflects it (:mod:`robot.sim.drilling_load`:
+  thrust along the drill while cutting, a lateral force across it on the sloped crest).
 """
 
 from __future__ import annotations
@@ -51,6 +65,20 @@ SOURCES: dict[str, str] = {
     "bead divot (the project's default)",
     "tool_axis_error_deg": "assumed angle between the handpiece's designed and true drill "
     "axis (bur run-out, chuck)",
+    "joint_offset_deg": "assumed residual of a factory kinematic calibration: 0.01–0.02° per "
+    "joint (the order of the residual after a laser-tracker calibration of an industrial arm, "
+    "e.g. Nubiola & Bonev 2013, ABB IRB 1600), 0.015° taken",
+    "link_length_error_mm": "assumed residual link-length error of a factory-calibrated arm: "
+    "0.05–0.1 mm per component, 0.075 mm taken",
+    "bur_length_error_mm": "issue 13: bur length and chuck insertion vary per drill by ±0.5 mm "
+    "(uniform)",
+    "joint_compliance_rad_per_nm": "assumed joint stiffness of a light-weight arm's "
+    "harmonic-drive joints, ~2e4 N·m/rad (order of magnitude; not a datasheet value)",
+    "drill_thrust_n": "assumed axial load of osteotomy drilling: surgeons apply ~12–24 N "
+    "(1.2–2.4 kg, Brisman 1996, Int J Oral Maxillofac Implants); 15 N taken",
+    "crest_lateral_force_n": "assumed lateral force on the bur entering a sloped crest, 3 N",
+    "divot_position_error_mm": "assumed printing tolerance of the stent's drill-calibration "
+    "divots against its design (stereolithography, ~0.05 mm per axis)",
 }
 
 #: Sources of real error the simulator does not model yet (echoed with every result).
@@ -58,7 +86,7 @@ NOT_MODELLED = (
     "ct_fiducial_localisation (fiducials are the plan's CT coordinates)",
     "stent_reseating (the stent sits identically at the scan and at surgery)",
     "camera_robot_clock_offset",
-    "robot kinematic calibration error, joint compliance, drilling forces (robot mode)",
+    "link bending and chatter (robot mode: the compliance is per joint, the load quasi-static)",
 )
 
 _KINDS = ("calibrated", "exact")
@@ -78,6 +106,13 @@ class ErrorModel:
     latency_jitter_ms: float = 5.0
     digitization_error_mm: float = 0.10
     tool_axis_error_deg: float = 0.25
+    joint_offset_deg: float = 0.015
+    link_length_error_mm: float = 0.075
+    bur_length_error_mm: float = 0.5
+    joint_compliance_rad_per_nm: float = 5e-5
+    drill_thrust_n: float = 15.0
+    crest_lateral_force_n: float = 3.0
+    divot_position_error_mm: float = 0.05
 
     def __post_init__(self) -> None:
         bounds = {
@@ -89,6 +124,13 @@ class ErrorModel:
             "latency_jitter_ms": (0.0, 100.0),
             "digitization_error_mm": (0.0, 5.0),
             "tool_axis_error_deg": (0.0, 10.0),
+            "joint_offset_deg": (0.0, 1.0),
+            "link_length_error_mm": (0.0, 5.0),
+            "bur_length_error_mm": (0.0, 5.0),
+            "joint_compliance_rad_per_nm": (0.0, 1e-3),
+            "drill_thrust_n": (0.0, 100.0),
+            "crest_lateral_force_n": (0.0, 50.0),
+            "divot_position_error_mm": (0.0, 1.0),
         }
         for name, (lo, hi) in bounds.items():
             v = getattr(self, name)
@@ -124,16 +166,19 @@ class ErrorModel:
         return cls(
             centroid_noise_px=0.0, led_position_error_mm=0.0, stereo_calibration="exact",
             board_scale_error=0.0, latency_jitter_ms=0.0, digitization_error_mm=0.0,
-            tool_axis_error_deg=0.0,
+            tool_axis_error_deg=0.0, joint_offset_deg=0.0, link_length_error_mm=0.0,
+            bur_length_error_mm=0.0, joint_compliance_rad_per_nm=0.0, drill_thrust_n=0.0,
+            crest_lateral_force_n=0.0, divot_position_error_mm=0.0,
         )  # fmt: skip
 
     def without(self, source: str) -> ErrorModel:
         """This model with ``source`` switched off (its ideal value) — one row of the
         error budget's ablation."""
-        if source not in ABLATABLE:
-            raise InputError(field="source", value=source, expected=" / ".join(ABLATABLE))
+        table = {**ABLATABLE, **ROBOT_ABLATABLE}
+        if source not in table:
+            raise InputError(field="source", value=source, expected=" / ".join(table))
         ideal = ErrorModel.ideal()
-        keys = ABLATABLE[source]
+        keys = table[source]
         return replace(self, **{k: getattr(ideal, k) for k in keys})
 
     @classmethod
@@ -183,6 +228,13 @@ ABLATABLE: dict[str, tuple[str, ...]] = {
     "tool_axis": ("tool_axis_error_deg",),
 }
 
+#: The robot's own sources (robot mode only; the freehand budget leaves them out).
+ROBOT_ABLATABLE: dict[str, tuple[str, ...]] = {
+    "robot_kinematics": ("joint_offset_deg", "link_length_error_mm"),
+    "bur_length": ("bur_length_error_mm", "divot_position_error_mm"),
+    "compliance": ("joint_compliance_rad_per_nm", "drill_thrust_n", "crest_lateral_force_n"),
+}
+
 
 def resolve(spec: str | os.PathLike[str] | ErrorModel | None) -> ErrorModel:
     """``realistic`` (default), ``ideal``, a JSON file or a model → a model."""
@@ -195,4 +247,4 @@ def resolve(spec: str | os.PathLike[str] | ErrorModel | None) -> ErrorModel:
     return ErrorModel.load(spec)
 
 
-__all__ = ["ABLATABLE", "NOT_MODELLED", "SOURCES", "ErrorModel", "resolve"]
+__all__ = ["ABLATABLE", "NOT_MODELLED", "ROBOT_ABLATABLE", "SOURCES", "ErrorModel", "resolve"]

@@ -142,9 +142,16 @@ def register_with_robot(
     seating_error: float = 0.03e-3,
     rng: np.random.Generator | None = None,
     tip_axis: Array = (0.0, 0.0, -1.0),
+    T_tool_tip: Array | None = None,
 ) -> RobotRegistration:
     """Digitize the fiducials ``points_ct`` (n, 3) [m] with the robot-held tip and register
     (module docstring).  ``seating_error`` [m]: σ per axis of the tip's seating on a divot.
+
+    ``T_tool_tip``: the calibrated drill tip in the tool-marker frame
+    (:mod:`robot.sim.tip_calibration`).  With it the drill is an optical digitizer (paper
+    eq. 2 with the tracked tool pose: ``p_patient = T_cam_patient⁻¹ · T_cam_tool · p_tool,tip``,
+    no kinematics), and the TRUE tip seats in the bead (the bead's divot guides it: the arm's
+    IK target is corrected by the PyBullet tip's offset — physics, not the estimate).
     Raises :class:`CalibrationError` when the patient or tool marker is not tracked."""
     pts = as_array(points_ct, (None, 3), "points_ct")
     rng = rng or np.random.default_rng(0)
@@ -163,6 +170,12 @@ def register_with_robot(
             target[:3, :3] = _frame_from_axis(axis)
             q = solve_ik(model, "tip", target, q, axis_only=True, iterations=30).q
             world.reset_joints(q)
+            if T_tool_tip is not None:  # the divot guides the TRUE tip in
+                off = world.link_pose("tip")[:3, 3] - target[:3, 3]
+                corrected = target.copy()
+                corrected[:3, 3] -= off
+                q = solve_ik(model, "tip", corrected, q, axis_only=True, iterations=30).q
+                world.reset_joints(q)
             js = world.joint_state()
             fr = feed.capture(world.t, js.q)
             tracked.process(fr)
@@ -173,8 +186,11 @@ def register_with_robot(
             tool = fr.poses["tool"]
             if T_cp is None or pat.status not in USABLE or tool.status not in USABLE:
                 continue
-            p_base = model.forward(js.q, "tip")[:3, 3]
-            p = invert(T_cp) @ invert(tracked.T_base_cam) @ np.append(p_base, 1.0)
+            if T_tool_tip is not None:
+                p = invert(T_cp) @ tool.T_cam_marker @ T_tool_tip[:, 3]
+            else:
+                p_base = model.forward(js.q, "tip")[:3, 3]
+                p = invert(T_cp) @ invert(tracked.T_base_cam) @ np.append(p_base, 1.0)
             samples.append(p[:3])
         if len(samples) < max(3, frames // 2):
             raise CalibrationError(

@@ -106,7 +106,8 @@ class MarkerScene:
 class SimulatedPoseFeed(PoseFeed):
     """The camera in the loop: renders the markers at their TRUE poses in the PyBullet world at
     ``fps`` [Hz], tracks each frame with the real :class:`~navigation.tracking.tracker.Tracker` and
-    delivers it ``latency`` [s] after its exposure.  The tracker re-fits each marker pose with
+    delivers it ``latency`` [s] after its exposure, ± a uniform ``latency_jitter`` [s] drawn per
+    frame (seeded by ``seed``; deliveries stay in exposure order).  The tracker re-fits each marker pose with
     the stereo camera's anisotropic noise (``TrackerConfig.refine_poses``,
     :mod:`navigation.tracking.pose_refine`).
     ``worker``: a :class:`~robot.sim.camera_worker.CameraWorker` that renders and tracks in
@@ -130,6 +131,8 @@ class SimulatedPoseFeed(PoseFeed):
         occlusions: Sequence[Occlusion] = (),
         stray: int = 0,
         worker: Any = None,
+        latency_jitter: float = 0.0,
+        seed: int = 0,
     ) -> None:
         if not (math.isfinite(fps) and 1.0 <= fps <= 1000.0):
             raise InputError(field="fps", value=fps, expected="1–1000 Hz")
@@ -139,7 +142,14 @@ class SimulatedPoseFeed(PoseFeed):
         self.poses = dict(poses)
         self.T_cam_base = invert(T_base_cam)
         self.names = dict(names)
+        if not (math.isfinite(latency_jitter) and 0.0 <= latency_jitter <= latency):
+            raise InputError(
+                field="latency_jitter", value=latency_jitter, expected=f"0–{latency:g} s"
+            )
         self.fps, self.latency = float(fps), float(latency)
+        self.latency_jitter = float(latency_jitter)
+        self._jitter_rng = np.random.default_rng([seed, 0x1A7E])
+        self._last_due = -math.inf
         self.occlusions = list(occlusions)
         self.stray = stray
         self.worker = worker
@@ -187,12 +197,16 @@ class SimulatedPoseFeed(PoseFeed):
 
     def poll(self, t: float, q: Array) -> list[TrackedFrame]:
         if t + 1e-9 >= self._next:
+            due = t + self.latency
+            if self.latency_jitter > 0.0:
+                due += self._jitter_rng.uniform(-self.latency_jitter, self.latency_jitter)
+            due = self._last_due = max(due, self._last_due)
             if self.worker is not None:  # rendered and tracked meanwhile; collected when due
                 T_cam, occ = self._exposure(t)
                 fid = self.worker.submit(T_cam, t, occ or None, self.stray)
-                self._queue.append((t + self.latency, (fid, t, np.array(q, dtype=float))))
+                self._queue.append((due, (fid, t, np.array(q, dtype=float))))
             else:
-                self._queue.append((t + self.latency, self.capture(t, q)))
+                self._queue.append((due, self.capture(t, q)))
             self._next = (t if not math.isfinite(self._next) else self._next) + self.period
             if self._next <= t:  # fell behind (a long gap between polls): resynchronise
                 self._next = t + self.period
@@ -213,6 +227,7 @@ class SimulatedPoseFeed(PoseFeed):
             if self.worker is not None and not isinstance(item, TrackedFrame):
                 self.worker.result(item[0])  # keep the worker's queue in order
         self._next = -math.inf
+        self._last_due = -math.inf
 
 
 __all__ = ["LoopCamera", "MarkerScene", "Occlusion", "SimulatedPoseFeed"]

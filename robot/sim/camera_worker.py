@@ -34,8 +34,12 @@ def _serve(conn, payload: dict[str, Any]) -> None:  # pragma: no cover - runs in
     camera = LoopCamera(
         payload["rig"], seed=payload["seed"], centroid_noise_px=payload["centroid_noise_px"]
     )
-    scene = MarkerScene(camera, payload["markers"])
-    tracker = Tracker(payload["rig"], list(payload["markers"].values()), payload["tracker"])
+    scene = MarkerScene(camera, payload.get("true_markers") or payload["markers"])
+    tracker = Tracker(
+        payload.get("tracker_rig") or payload["rig"],
+        list(payload["markers"].values()),
+        payload["tracker"],
+    )
     names = payload["names"]
     while True:
         msg = conn.recv()
@@ -63,7 +67,11 @@ class CameraWorker:
         seed: int = 0,
         centroid_noise_px: float = 0.1,
         tracker: TrackerConfig | None = None,
+        true_markers: Mapping[str, MarkerGeometry] | None = None,
+        tracker_rig: StereoRig | None = None,
     ) -> None:
+        """``true_markers``: the markers as manufactured, rendered (default ``markers``, which
+        the tracker knows); ``tracker_rig``: the rig the tracker is given (default ``rig``)."""
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         payload = {
@@ -73,6 +81,8 @@ class CameraWorker:
             "seed": seed,
             "centroid_noise_px": centroid_noise_px,
             "tracker": tracker,
+            "true_markers": None if true_markers is None else dict(true_markers),
+            "tracker_rig": tracker_rig,
         }
         self._proc = ctx.Process(target=_serve, args=(child, payload), daemon=True)
         self._proc.start()

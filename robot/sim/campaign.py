@@ -189,6 +189,15 @@ def run_campaign(
     summary["retries"] = sum(r.retries for r in results)
     summary["jerk_trials"] = sum(1 for c in configs if c.jerk is not None)
     summary["faults"] = sum(len(r.faults) for r in results)
+    tips = [r.tip for r in results if r.tip]
+    if tips:  # the drill's calibration and the optical / kinematic cross-check (mm)
+        summary["tip"] = {
+            k: float(np.mean([abs(t[k]) for t in tips]))
+            for k in ("verify_axial_mm", "verify_lateral_mm", "design_axial_mm", "pivot_gap_mm")
+        }
+        checks = [t["cross_check"] for t in tips if "cross_check" in t]
+        for k in ("discrepancy_mm_mean", "discrepancy_mm_max", "correction_mm"):
+            summary["tip"][f"cross_check_{k}"] = float(np.mean([c[k] for c in checks]))
     budget: dict[str, float] = {}
     for key in {k for r in results for k in r.budget}:
         vals = [r.budget[key] for r in results if key in r.budget]

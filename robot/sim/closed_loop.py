@@ -48,6 +48,7 @@ from robot.loop import DrillLoop, TickLog
 from robot.model import RobotModel
 from robot.sim.budget import BUDGET_CHAINS, TruthRecorder, error_budget
 from robot.sim.calibration import RobotRegistration
+from robot.sim.drilling_load import DrillingLoad
 from robot.sim.scene import RobotScene, phantom_on_jaw
 from robot.sim.trial_config import DEFAULT_FEED, TrialConfig, TrialResult, trial_phantom
 from robot.sim.trial_setup import TrialSession, prepare_trial
@@ -72,7 +73,13 @@ class ClosedLoopTrial:
         self.implant: Implant = phantom.plan.implant()
         self.planned_depth = float(self.implant.drill_depth)
         self.rng = np.random.default_rng([c.seed, 0xD811])
-        self.scene = RobotScene(c.motion, phantom, c.scene, seed=c.seed, T_jaw_ct=T_jaw_ct)
+        self.scene = RobotScene(
+            c.motion, phantom, c.scene, seed=c.seed, T_jaw_ct=T_jaw_ct, errors=c.errors
+        )
+        e = c.errors
+        self.load = None if e is None else DrillingLoad(
+            e.joint_compliance_rad_per_nm, e.drill_thrust_n, e.crest_lateral_force_n
+        )  # fmt: skip
         self.model = RobotModel()
         self.recorder = TruthRecorder(self.scene.T_jaw_ct, self.planned_depth)
         self.session: TrialSession | None = None
@@ -118,11 +125,16 @@ class ClosedLoopTrial:
         """One control tick, and the truth / budget records."""
         s, world = self._prepared(), self.scene.world
         T_base_jaw = world.T_base_jaw  # the jaw at this tick's time (before the step)
+        # TRUE tip: PyBullet's link frame now (the arm as built), never the controller's model
+        p_tip = world.link_pose("tip")[:3, 3]
+        if self.load is not None:  # the drilling load deflects the compliant joints
+            cutting = s.supervisor.state is State.DRILL
+            imp = self.implant
+            self.load.apply(world, self.scene.T_base_ct(), imp.entry, imp.axis, cutting, p_tip)
         w0 = time.perf_counter()
         lg = s.loop.tick()
         self._loop_wall += time.perf_counter() - w0
-        # TRUE tip: the model's tip at the measured joints (same URDF as PyBullet)
-        self.recorder.tick(lg, T_base_jaw, self.model.p_tip, s.tracked)
+        self.recorder.tick(lg, T_base_jaw, p_tip, s.tracked)
         return lg
 
     def run_loop(self) -> None:
@@ -175,6 +187,8 @@ class ClosedLoopTrial:
             frames=s.tracked.frames,
             faults=list(s.loop.faults),
             retries=self.retries_used,
+            tip=tip_figures(s, self.scene),
+            arm=None if self.scene.arm is None else self.scene.arm.summary(),
         )
 
     def run(self) -> TrialResult:
@@ -214,6 +228,19 @@ def handeye_figures(he: HandEyeResult, scene: RobotScene) -> dict[str, Any]:
     d["T_flange_tool_error_deg"] = math.degrees(
         rotation_distance(he.T_flange_tool, scene.T_flange_tool)
     )
+    return d
+
+
+def tip_figures(s: TrialSession, scene: RobotScene) -> dict[str, Any] | None:
+    """The drill's calibration and verification, its error against PyBullet's tool → tip,
+    and the optical / kinematic cross-check of the fused axis (mm, deg), or ``None``."""
+    if s.tip is None:
+        return None
+    T_true = invert(scene.world.link_pose("tool")) @ scene.world.link_pose("tip")
+    d = s.tip.summary()
+    d["tip_error_mm"] = float(np.linalg.norm(s.tip.T_tool_tip[:3, 3] - T_true[:3, 3]) * 1e3)
+    if s.fused is not None:
+        d["cross_check"] = s.fused.summary()
     return d
 
 

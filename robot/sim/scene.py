@@ -15,19 +15,31 @@
   :class:`~navigation.tracking.tracker.Tracker` at camera rate with latency
   (:class:`~robot.sim.camera.SimulatedPoseFeed`).
 
-The truth (``T_base_cam``, ``T_flange_tool``, ``T_ct_patient``, the jaw's pose) is for the
-simulation and the error budget only; the controller sees the camera's frames.  Units: m, s.
+With an :class:`~navigation.sim.error_model.ErrorModel` (``errors``) the scene is built as a
+real one would be: the arm PyBullet simulates is a perturbed copy of the URDF
+(:func:`robot.sim.arm_errors.perturbed_arm`: joint zero offsets, link lengths, the drill's bur
+length and axis) while the controller keeps the nominal model; the camera runs at the model's
+``camera_fps`` with its latency and jitter and centroid noise (overriding ``config``'s); the
+markers are rendered as manufactured (:func:`navigation.sim.world.manufactured`) while the
+tracker knows their design; the tracker's rig is the project's own stereo calibration of the
+true rig (:func:`navigation.sim.world.calibrated_rig`).  Without, today's exact scene.
+
+The truth (``T_base_cam``, ``T_flange_tool``, ``T_ct_patient``, the jaw's pose, the tip — all
+from PyBullet's link frames) is for the simulation and the error budget only; the controller
+sees the camera's frames.  Units: m, s.
 """
 
 from __future__ import annotations
 
 import math
+import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from navigation.markers.geometry import default_markers
+from navigation.sim.error_model import ErrorModel
 from navigation.sim.patient_motion import JawMotion, PatientMotion
 from navigation.sim.scene import DEFAULT_ROLES
 from navigation.tracking.tracker import Tracker, TrackerConfig
@@ -35,6 +47,7 @@ from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
 from planning.phantom import Phantom, make_phantom
 from planning.se3 import Array, invert, make_transform
+from robot.sim.arm_errors import ArmPerturbation, perturbed_arm
 from robot.sim.camera import LoopCamera, MarkerScene, Occlusion, SimulatedPoseFeed
 from robot.sim.world import World
 
@@ -145,6 +158,7 @@ class RobotScene:
     occlusions: LED occlusions of the camera feed (tests, fault injection).
     q0: the arm's initial configuration (default the layout's ready pose).
     T_jaw_ct: where the ct frame sits on the jaw (default :func:`phantom_on_jaw`).
+    errors: the error model applied (module docstring; default none: the exact scene).
     """
 
     def __init__(
@@ -157,33 +171,65 @@ class RobotScene:
         occlusions: Sequence[Occlusion] = (),
         q0: Array | None = None,
         T_jaw_ct: Array | None = None,
+        errors: ErrorModel | None = None,
     ) -> None:
         self.config = config or SceneConfig()
         c = self.config
+        self.errors = errors
+        fps, latency, jitter, noise = c.fps, c.latency, 0.0, c.centroid_noise_px
+        self.arm: ArmPerturbation | None = None
+        if errors is not None:
+            from navigation.sim.world import calibrated_rig, manufactured
+
+            fps, latency = errors.camera_fps, errors.latency_ms * 1e-3
+            jitter, noise = errors.latency_jitter_ms * 1e-3, errors.centroid_noise_px
+            self.arm = perturbed_arm(
+                np.random.default_rng([seed, 0xA2E]),
+                joint_offset=math.radians(errors.joint_offset_deg),
+                link_length_error=errors.link_length_error_mm * 1e-3,
+                bur_length_error=errors.bur_length_error_mm * 1e-3,
+                tool_axis_error=math.radians(errors.tool_axis_error_deg),
+            )
         # still by default; closed_loop superposes a trial's jerk on whatever motion is given
         self.motion = motion or PatientMotion.still()
         self.phantom = phantom or make_phantom()
         self.T_jaw_ct = phantom_on_jaw(self.phantom) if T_jaw_ct is None else T_jaw_ct
-        self.world = World(jaw_motion=SampledMotion(self.motion), mode=c.mode, q0=q0)
+        self.world = World(
+            jaw_motion=SampledMotion(self.motion), mode=c.mode, q0=q0,
+            arm_urdf=None if self.arm is None else self.arm.urdf,
+        )  # fmt: skip
         w = self.world
         self.rig = bumblebee2()
-        self.camera = LoopCamera(self.rig, seed=seed, centroid_noise_px=c.centroid_noise_px)
+        self.camera = LoopCamera(self.rig, seed=seed, centroid_noise_px=noise)
         geoms = {m.name: m for m in default_markers()}
         self.roles = dict(c.roles)
         for role in ("tool", "patient"):
             if role not in self.roles:
                 raise InputError(field="roles", value=sorted(self.roles), expected=f"a {role!r}")
         self.markers = {role: geoms[name] for role, name in self.roles.items()}
-        self.scene = MarkerScene(self.camera, self.markers)
-        tcfg = TrackerConfig(centroid_noise_px=max(c.centroid_noise_px, 0.05))
-        self.tracker = Tracker(self.rig, list(self.markers.values()), tcfg)
+        #: the markers as manufactured (what the camera sees); the tracker knows the design
+        self.true_markers = dict(self.markers)
+        #: the rig the tracker is given (the renderer's, or the project's calibration of it)
+        self.tracker_rig = self.rig
+        if errors is not None:
+            rng = np.random.default_rng([seed, 0x1ED5])
+            sigma = errors.led_position_error_mm * 1e-3
+            self.true_markers = {r: manufactured(g, sigma, rng) for r, g in self.markers.items()}
+            if errors.stereo_calibration == "calibrated":
+                self.tracker_rig = calibrated_rig(
+                    self.rig, seed % 2**32, errors.calibration_pairs, errors.board_scale_error
+                )
+        self.scene = MarkerScene(self.camera, self.true_markers)
+        tcfg = TrackerConfig(centroid_noise_px=max(noise, 0.05))
+        self.tracker = Tracker(self.tracker_rig, list(self.markers.values()), tcfg)
         self.worker = None
         if c.worker:
             from robot.sim.camera_worker import CameraWorker
 
             self.worker = CameraWorker(
                 self.rig, self.markers, self.roles, seed=seed,
-                centroid_noise_px=c.centroid_noise_px, tracker=tcfg,
+                centroid_noise_px=noise, tracker=tcfg,
+                true_markers=self.true_markers, tracker_rig=self.tracker_rig,
             )  # fmt: skip
         self.feed = SimulatedPoseFeed(
             self.scene,
@@ -191,11 +237,13 @@ class RobotScene:
             {"tool": lambda: w.link_pose("tool"), "patient": lambda: w.jaw_pose("patient")},
             w.layout.T_base_cam,
             self.roles,
-            fps=c.fps,
-            latency=c.latency,
+            fps=fps,
+            latency=latency,
             occlusions=occlusions,
             stray=c.stray,
             worker=self.worker,
+            latency_jitter=jitter,
+            seed=seed,
         )
         T_jaw = w.jaw_pose("jaw")
         #: TRUE registration: the patient marker in ct
@@ -230,6 +278,8 @@ class RobotScene:
             self.worker.close()
             self.worker = None
         self.world.close()
+        if self.arm is not None:
+            shutil.rmtree(self.arm.urdf.parent, ignore_errors=True)
 
     def __enter__(self) -> RobotScene:
         return self

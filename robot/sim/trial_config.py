@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
+from navigation.sim.error_model import ErrorModel
 from navigation.sim.freehand import Occlusion
 from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
@@ -24,6 +25,7 @@ from planning.plan import Implant
 from planning.trajectory import FeedLimits
 from robot.sim.scene import SceneConfig
 from robot.supervisor import SupervisorLimits
+from robot.tip_fusion import FusionConfig
 from robot.tracked_axis import TrackingConfig
 
 #: Default drilling feed: 2 mm/s into bone, jerk-limited; retract at 10 mm/s.
@@ -54,7 +56,11 @@ class TrialConfig:
     tracking), each only once the simulated operator acknowledges it (``operator_ack``;
     refused while tracking is stale).  budget: run the error-budget chains.  supervisor: the
     supervisor's times and tolerances (:class:`~robot.supervisor.SupervisorLimits`, e.g.
-    ``dwell_time``).
+    ``dwell_time``).  errors: the error model the scene applies
+    (:class:`~navigation.sim.error_model.ErrorModel`: the arm as built, the drill's bur, the
+    camera, markers, rig, seating); with it the drill tip is calibrated and verified before the
+    registration and the optical tip is served (:mod:`robot.tip_fusion`, ``fusion``).
+    ``None``: the exact scene of before.
     """
 
     seed: int = 0
@@ -78,6 +84,8 @@ class TrialConfig:
     operator_ack: bool = True
     budget: bool = True
     supervisor: SupervisorLimits = field(default_factory=SupervisorLimits)
+    errors: ErrorModel | None = None
+    fusion: FusionConfig = field(default_factory=FusionConfig)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.depth_margin) and 0.0 <= self.depth_margin <= 2e-3):
@@ -94,7 +102,9 @@ class TrialResult(NamedTuple):
     handeye / registration: calibration figures; budget: the error budget (mm, deg);
     sim_time [s] of the loop, wall_time [s] of the whole trial, loop_wall_time [s] of the loop;
     realtime_factor of the loop; tick_us_median: the controller's median tick; frames:
-    camera frames tracked; faults: loop exceptions caught; retries used.
+    camera frames tracked; faults: loop exceptions caught; retries used; tip: the drill's
+    calibration and verification and the optical/kinematic cross-check (mm, deg; ``None``
+    without an error model); arm: the arm as built (``None`` without).
     """
 
     deviation: HoleDeviation | None
@@ -112,6 +122,8 @@ class TrialResult(NamedTuple):
     frames: int
     faults: list[str]
     retries: int
+    tip: dict[str, Any] | None = None
+    arm: dict[str, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: the deviation as a dict, the transitions as ``{t, to, cause}``."""

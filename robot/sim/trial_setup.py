@@ -5,11 +5,15 @@ half built:
 
 1. :func:`calibrate` — scripted arm poses seen by the camera → hand-eye (Park + refinement);
 2. :func:`start_tracking` — :class:`~robot.tracked_axis.TrackedAxis` on that result (and the
-   error-budget chains with parts of the truth), fed the calibration frames;
-3. :func:`register` — the robot-held tip on the plan's fiducials (paper eq. 2) → SVD;
+   error-budget chains with parts of the truth), fed the calibration frames; with an error
+   model (``config.errors``) the drill tip is then calibrated and verified on a divot
+   (:func:`robot.sim.tip_calibration.calibrate_tip`: a refusal raises before any motion);
+3. :func:`register` — the robot-held tip on the plan's fiducials (paper eq. 2) → SVD; with a
+   calibrated tip the drill digitizes optically (its tracked pose and the calibrated tip);
 4. :func:`start_pose`, the reachability check and :func:`build_loop` — the seeded start pose,
    :func:`robot.reach.check_reachable` from it, then the QP, the supervisor and the 1 kHz
-   :class:`~robot.loop.DrillLoop`; :func:`schedule_faults` puts the trial's jerk and
+   :class:`~robot.loop.DrillLoop` — whose axis source, with a calibrated tip, is the
+   :class:`~robot.tip_fusion.FusedAxis` (the optical tip served); :func:`schedule_faults` puts the trial's jerk and
    occlusions on the loop's clock.
 
 :func:`prepare_trial` runs them in order and returns a :class:`TrialSession`.  Units: m, rad, s.
@@ -42,9 +46,11 @@ from robot.sim.calibration import (
     register_with_robot,
 )
 from robot.sim.scene import RobotScene
+from robot.sim.tip_calibration import TipCalibration, calibrate_tip
 from robot.sim.trial_config import TrialConfig
 from robot.sim.world import PyBulletBackend
 from robot.supervisor import Supervisor, SupervisorConfig
+from robot.tip_fusion import FusedAxis
 from robot.tracked_axis import ChainCalibration, TrackedAxis, TrackedFrame
 
 
@@ -57,7 +63,8 @@ class HandEye(NamedTuple):
 
 class TrialSession(NamedTuple):
     """A prepared trial: the calibrations, the tracker, the supervisor and the loop, and the
-    time [s] the loop starts."""
+    time [s] the loop starts; with an error model the drill's calibration and the fused axis
+    the loop is given (its kinematic cross-check)."""
 
     handeye: HandEyeResult
     registration: RobotRegistration
@@ -65,6 +72,8 @@ class TrialSession(NamedTuple):
     supervisor: Supervisor
     loop: DrillLoop
     t_loop0: float
+    tip: TipCalibration | None = None
+    fused: FusedAxis | None = None
 
 
 def calibrate(scene: RobotScene, model: RobotModel, config: TrialConfig) -> HandEye:
@@ -100,6 +109,8 @@ def start_tracking(
     """Step 2: the tracker on the hand-eye result (registration provisional), fed the
     calibration frames; with ``config.budget`` also the :data:`BUDGET_CHAINS`."""
     provisional = np.eye(4)  # replaced by the registration (step 3)
+    e = config.errors
+    noise_px = config.scene.centroid_noise_px if e is None else e.centroid_noise_px
     diag = {}
     if config.budget:
         diag = {
@@ -114,8 +125,8 @@ def start_tracking(
         diagnostics=diag,
         seed=config.seed,
         noise=RayNoise(
-            scene.rig,
-            max(config.scene.centroid_noise_px, 0.02),
+            scene.tracker_rig,  # the rig the tracker was given (not the renderer's)
+            max(noise_px, 0.02),
             len(scene.markers["patient"].leds),
         ),
     )
@@ -132,14 +143,20 @@ def register(
     implant: Implant,
     config: TrialConfig,
     rng: np.random.Generator,
+    tip: TipCalibration | None = None,
 ) -> RobotRegistration:
-    """Step 3: digitize the fiducials with the robot-held tip; the tracker (and the budget
-    chains that do not take the true registration) get the result."""
+    """Step 3: digitize the fiducials with the robot-held tip (optically with a calibrated
+    ``tip``, seated with the error model's ``digitization_error_mm``); the tracker (and the
+    budget chains that do not take the true registration) get the result."""
     scene.world.reset_joints(scene.world.layout.q_ready)
     plan = phantom.plan
+    seat = {} if config.errors is None else {
+        "seating_error": config.errors.digitization_error_mm * 1e-3
+    }  # fmt: skip
     registration = register_with_robot(
         scene, model, tracked, plan.fiducial_points(), plan.fiducial_names,
         frames=config.registration_frames, rng=rng,
+        T_tool_tip=None if tip is None else tip.T_tool_tip, **seat,
     )  # fmt: skip
     T = registration.T_ct_patient
     tracked.set_registration(T)
@@ -177,8 +194,10 @@ def build_loop(
     tracked: TrackedAxis,
     planned_depth: float,
     config: TrialConfig,
+    axis_source: FusedAxis | None = None,
 ) -> tuple[DrillLoop, Supervisor]:
-    """Step 4's end: the drill QP, the supervisor and the loop on the PyBullet backend."""
+    """Step 4's end: the drill QP, the supervisor and the loop on the PyBullet backend (its
+    axis source ``axis_source``, default ``tracked``)."""
     q_ready = scene.world.layout.q_ready
     qp = make_drill_qp(model, planned_depth, q_ready, depth_margin=config.depth_margin)
     supervisor = Supervisor(
@@ -191,7 +210,7 @@ def build_loop(
         model,
         qp,
         supervisor,
-        tracked,
+        tracked if axis_source is None else axis_source,
         RuckigFeed(config.feed),
         retract=RuckigFeed(config.feed, "retract"),
         approach=TaskSpaceApproach(config.standoff, scene.world.dt),
@@ -224,7 +243,16 @@ def prepare_trial(
     planned_depth = float(implant.drill_depth)
     he = calibrate(scene, model, config)
     tracked = start_tracking(scene, model, implant, he, config)
-    registration = register(scene, model, tracked, phantom, implant, config, rng)
+    tip = fused = None
+    if config.errors is not None:
+        scene.world.reset_joints(scene.world.layout.q_ready)
+        scene.world.step(20)
+        tip = calibrate_tip(
+            scene, model, he.result.T_flange_tool, implant.entry, rng,
+            divot_error=config.errors.divot_position_error_mm * 1e-3,
+        )  # fmt: skip
+        fused = FusedAxis(tracked, model, tip.T_tool_tip, config.fusion)
+    registration = register(scene, model, tracked, phantom, implant, config, rng, tip)
     q0 = start_pose(scene, model, tracked, config, rng)
     scene.world.reset_joints(q0)
     scene.world.step(20)
@@ -233,12 +261,12 @@ def prepare_trial(
         q_ref=scene.world.layout.q_ready, max_ticks=2500,
         tol_lateral=5e-5, tol_angle=math.radians(0.05), tol_depth=5e-5,
     )  # fmt: skip
-    loop, supervisor = build_loop(scene, model, tracked, planned_depth, config)
+    loop, supervisor = build_loop(scene, model, tracked, planned_depth, config, fused)
     scene.feed.reset_clock()
     t_loop0 = scene.world.t
     schedule_faults(scene, config, t_loop0)
     supervisor.start(t_loop0)
-    return TrialSession(he.result, registration, tracked, supervisor, loop, t_loop0)
+    return TrialSession(he.result, registration, tracked, supervisor, loop, t_loop0, tip, fused)
 
 
 __all__ = [

@@ -19,6 +19,11 @@ Three ways to drive the joints (``mode``):
 - ``"kinematic"``: ``q ← q + dq·dt`` written with ``resetJointState`` (exact tracking, no
   dynamics) — for tests that isolate the controller.
 
+Joint compliance (:meth:`World.set_deflection`, :mod:`robot.sim.drilling_load`): under a load
+the links sit ``δ`` [rad] beyond the motors — the servos hold the motor side at the setpoint,
+the link side (what PyBullet's link frames show) is at ``setpoint + δ`` — and
+:meth:`World.joint_state` reports the motor side, as a motor encoder reads it.
+
 Poses are link *frames*: ``getLinkState(...)[4:6]`` (``[0:2]`` is the centre of mass!); the
 base link's frame is recovered from its COM pose and the local inertial frame.  Units: m,
 rad, s.
@@ -145,6 +150,8 @@ class World:
         self.effort = np.array(effort)
         self.v_max = np.array(vmax)
         self._dq_cmd = np.zeros(len(indices))
+        self._deflection = np.zeros(len(indices))
+        self._deflected = False
         self._effort = self.effort.tolist()
         self._kp = [SERVO_GAINS[0]] * len(indices)
         self._kv = [SERVO_GAINS[1]] * len(indices)
@@ -189,9 +196,37 @@ class World:
         if self.mode == "kinematic":
             return JointState(self.t, self._q_kin.copy(), self._dq_cmd.copy())
         states = p.getJointStates(self.robot, self.joint_indices, physicsClientId=self.client)
-        return JointState(
-            self.t, np.array([s[0] for s in states]), np.array([s[1] for s in states])
-        )
+        q = np.array([s[0] for s in states])
+        if self._deflected:
+            q -= self._deflection  # the motor side (the encoder), not the link side
+        return JointState(self.t, q, np.array([s[1] for s in states]))
+
+    def set_deflection(self, delta: ArrayLike) -> None:
+        """The joints' compliance deflection under the present load [rad] (link side minus
+        motor side; module docstring).  Servo mode only (zero elsewhere is accepted).
+
+        Raises:
+            InputError: wrong shape, non-finite, or a deflection outside servo mode.
+        """
+        d = np.asarray(delta, dtype=float)
+        if d.shape != self._deflection.shape or not np.all(np.isfinite(d)):
+            raise InputError(field="deflection", value=d, expected=f"{len(d)} finite values")
+        if self.mode != "servo" and np.any(d):
+            raise InputError(field="deflection", value=self.mode, expected="servo mode")
+        self._deflection[:] = d
+        self._deflected = bool(np.any(d))
+
+    def tip_jacobian(self) -> Array:
+        """PyBullet's linear Jacobian (3×n) of the ``tip`` link origin at the link-side
+        joints now (the simulation's own, not the controller's model)."""
+        states = p.getJointStates(self.robot, self.joint_indices, physicsClientId=self.client)
+        q = [s[0] for s in states]
+        zero = [0.0] * len(q)
+        lin, _ = p.calculateJacobian(
+            self.robot, self.link_index["tip"], [0.0, 0.0, 0.0], q, zero, zero,
+            physicsClientId=self.client,
+        )  # fmt: skip
+        return np.array(lin)
 
     def command_velocity(self, dq: ArrayLike) -> None:
         """Joint velocity command [rad/s] for the next steps (clipped to the URDF limits);
@@ -212,11 +247,12 @@ class World:
                 physicsClientId=self.client,
             )
         else:
+            target = self._q_kin + self._deflection if self._deflected else self._q_kin
             p.setJointMotorControlArray(
                 self.robot,
                 self.joint_indices,
                 p.POSITION_CONTROL,
-                targetPositions=self._q_kin.tolist(),
+                targetPositions=target.tolist(),
                 targetVelocities=self._dq_cmd.tolist(),
                 forces=self._effort,
                 positionGains=self._kp,

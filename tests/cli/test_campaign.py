@@ -151,3 +151,21 @@ def test_out_check_creates_and_probes(tmp_path):
 def test_bad_centroid_noise(capsys, value):
     assert main(["campaign", "--trials", "1", f"--centroid-noise-px={value}"]) == 2
     assert f"--centroid-noise-px: got {value}" in capsys.readouterr().err
+
+
+def test_robot_mode_is_given_the_error_model(capsys, monkeypatch):
+    got = {}
+
+    def run_campaign(trials, seed, **options):
+        got.update(options)
+        return {k: 0.1 for k in KEYS} | {"depth_stop_violations": 0, "trials": trials}
+
+    fake = types.ModuleType("robot.sim.campaign")
+    fake.run_campaign = run_campaign
+    monkeypatch.setitem(sys.modules, "robot.sim.campaign", fake)
+    assert main(["campaign", "--mode", "robot", "--trials", "1", "--json",
+                 "--errors", "ideal"]) == 0  # fmt: skip
+    res = json.loads(capsys.readouterr().out)
+    assert got["errors"].bur_length_error_mm == 0.0 and got["errors"].centroid_noise_px == 0.0
+    assert "bur_length_error_mm" in res["errors"]["applied"]
+    assert res["errors"]["joint_offset_deg"] == 0.0 and "note" not in res["errors"]

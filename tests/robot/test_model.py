@@ -7,7 +7,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from planning.errors import FileAccessError, FileFormatError, RobotModelError, ShapeError
+from planning.errors import (
+    FileAccessError,
+    FileFormatError,
+    RobotModelError,
+    ShapeError,
+    TransformError,
+)
 from robot.model import DEFAULT_URDF, EXPECTED_FRAMES, RobotModel, validate_urdf
 from robot.sim.world import World
 
@@ -168,3 +174,18 @@ def test_a_fork_has_its_own_state(model):
     np.testing.assert_array_equal(model.q, q)  # the original is untouched
     assert not np.allclose(twin.p_tip, model.p_tip)
     assert twin.version != model.version and twin.nv == model.nv
+
+
+def test_set_tip_places_a_calibrated_tip_on_the_flange():
+    m = RobotModel()
+    T = np.eye(4)
+    T[:3, 3] = (0.01, -0.02, 0.3)
+    m.set_tip(T)
+    q = m.neutral()
+    got = np.linalg.inv(m.forward(q, "flange")) @ m.forward(q, "tip")
+    np.testing.assert_allclose(got, T, atol=1e-12)
+    np.testing.assert_allclose(m.p_tip, m.forward(m.q, "tip")[:3, 3], atol=1e-12)
+    bad = T.copy()
+    bad[:3, :3] *= 2.0
+    with pytest.raises(TransformError, match="T_flange_tip"):
+        m.set_tip(bad)

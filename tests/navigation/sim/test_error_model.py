@@ -82,3 +82,18 @@ def test_the_world_applies_the_model():
     ideal = SimWorld.default(3, errors=ErrorModel.ideal())
     assert ideal.tracker_rig is None
     assert all(np.array_equal(ideal.true_markers[r].leds, ideal.markers[r].leds) for r in w.markers)
+
+
+def test_the_robot_sources_have_defaults_sources_and_an_ablation():
+    from navigation.sim.error_model import NOT_MODELLED, ROBOT_ABLATABLE, SOURCES
+
+    real, ideal = ErrorModel.realistic(), ErrorModel.ideal()
+    for name in ("joint_offset_deg", "link_length_error_mm", "bur_length_error_mm"):
+        assert getattr(real, name) > 0 and getattr(ideal, name) == 0 and name in SOURCES
+    assert not any("kinematic calibration" in s for s in NOT_MODELLED)
+    assert set(ROBOT_ABLATABLE) == {"robot_kinematics", "bur_length", "compliance"}
+    off = real.without("robot_kinematics")
+    assert off.joint_offset_deg == 0 and off.link_length_error_mm == 0
+    assert off.bur_length_error_mm == real.bur_length_error_mm
+    with pytest.raises(InputError, match="bur_length_error_mm"):
+        ErrorModel(bur_length_error_mm=-1.0)

@@ -1,0 +1,34 @@
+"""robot.sim.scene with an error model: the arm as built, the camera, markers and rig."""
+
+import numpy as np
+
+from navigation.sim.error_model import ErrorModel
+from robot.model import RobotModel
+from robot.sim.scene import RobotScene
+
+
+def test_the_realistic_scene_applies_the_error_model():
+    sc = RobotScene(seed=4, errors=ErrorModel.realistic())
+    try:
+        assert sc.feed.fps == 48.0 and sc.feed.latency == 0.02 and sc.feed.latency_jitter == 0.005
+        assert sc.camera.centroid_noise_px == 0.1
+        for role, g in sc.markers.items():
+            d = np.abs(sc.true_markers[role].leds - g.leds)
+            assert 0 < d.max() < 0.5e-3  # as manufactured, the tracker knows the design
+        assert sc.tracker_rig is not sc.rig and sc.tracker.rig is sc.tracker_rig
+        # the truth is PyBullet's arm as built, not the controller's nominal model
+        q = sc.world.joint_state().q
+        d = np.linalg.norm(sc.world.link_pose("tip")[:3, 3] - RobotModel().forward(q)[:3, 3])
+        assert 1e-6 < d < 2e-3
+        urdf = sc.arm.urdf
+    finally:
+        sc.close()
+    assert not urdf.exists()
+
+
+def test_without_an_error_model_the_scene_is_exact():
+    with RobotScene(seed=4) as sc:
+        assert sc.arm is None and sc.feed.fps == 60.0 and sc.tracker_rig is sc.rig
+        q = sc.world.joint_state().q
+        d = np.linalg.norm(sc.world.link_pose("tip")[:3, 3] - RobotModel().forward(q)[:3, 3])
+        assert d < 1e-6  # the same URDF (PyBullet and Pinocchio to ~50 nm)

@@ -1,0 +1,72 @@
+"""robot.tip_fusion: the optical tip served, the kinematic tip kept as a cross-check."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from navigation.markers.pose import MarkerStatus
+from planning.errors import InputError
+from planning.se3 import invert, make_transform
+from robot.loop import AxisEstimate
+from robot.model import RobotModel
+from robot.tip_fusion import FusedAxis, FusionConfig
+from robot.tracked_axis import TrackedFrame
+
+
+class StubTracked:
+    """A tracked axis whose tool pose puts the optical tip ``offset`` from the kinematic one."""
+
+    tool_role = "tool"
+
+    def __init__(self, model: RobotModel, offset: np.ndarray) -> None:
+        self.model, self.offset = model, offset
+        self.T_base_cam = make_transform(None, (0.0, 0.5, 0.5))
+        self.frames, self.last_frame = 0, None
+        self.T_path = make_transform(None, (0.4, 0.0, 0.3))
+
+    def estimate(self, t: float, q: np.ndarray) -> AxisEstimate:
+        T_opt = self.model.forward(q, "tip")
+        T_opt[:3, 3] += self.offset
+        T_cam_tool = invert(self.T_base_cam) @ T_opt  # T_tool_tip = identity
+        pose = SimpleNamespace(status=MarkerStatus.OK, T_cam_marker=T_cam_tool, timestamp=t)
+        self.frames += 1
+        self.last_frame = TrackedFrame(t, {"tool": pose}, np.array(q))
+        return AxisEstimate(self.T_path, 0.0, 0.0)
+
+
+def test_the_served_axis_moves_by_the_filtered_correction():
+    model = RobotModel()
+    c = np.array([3e-4, -2e-4, 1e-4])
+    stub = StubTracked(model, c)
+    fused = FusedAxis(stub, model, np.eye(4), FusionConfig(tau=0.1))
+    q = model.neutral()
+    for k in range(200):
+        est = fused.estimate(k / 48.0, q)
+    np.testing.assert_allclose(est.T_base_path[:3, 3], stub.T_path[:3, 3] - c, atol=1e-9)
+    np.testing.assert_allclose(est.T_base_path[:3, :3], np.eye(3), atol=1e-9)
+    chk = fused.cross_check
+    assert chk.used and math.isclose(chk.discrepancy, float(np.linalg.norm(c)), rel_tol=1e-9)
+    np.testing.assert_allclose(chk.p_optical - chk.p_kinematic, c, atol=1e-12)
+    assert fused.summary()["frames"] == 200
+
+
+def test_disabled_fusion_serves_the_kinematic_tip_and_outliers_are_not_folded():
+    model = RobotModel()
+    stub = StubTracked(model, np.array([0.01, 0.0, 0.0]))  # 10 mm: an outlier
+    fused = FusedAxis(stub, model, np.eye(4), FusionConfig(max_discrepancy=5e-3))
+    est = fused.estimate(0.0, model.neutral())
+    assert not fused.cross_check.used and not fused.initialized
+    np.testing.assert_allclose(est.T_base_path, stub.T_path)
+    off = FusedAxis(StubTracked(model, np.array([1e-4, 0, 0])), model, np.eye(4),
+                    FusionConfig(enabled=False))  # fmt: skip
+    np.testing.assert_allclose(off.estimate(0.0, model.neutral()).T_base_path, stub.T_path)
+    assert off.initialized
+
+
+def test_config_is_checked():
+    with pytest.raises(InputError, match="tau"):
+        FusionConfig(tau=0.0)
+    with pytest.raises(InputError, match="max_discrepancy"):
+        FusionConfig(max_discrepancy=-1.0)

@@ -139,7 +139,11 @@ def _pivot(world: SimWorld, tracker: Any, role: str, rng: np.random.Generator,
         )
     result = calibrate_pivot(seen, "algebraic")
     R = np.stack([mp.T_cam_marker[:3, :3] for mp in seen])
-    return result, pivot_covariance(R, result.rms), t0 + len(poses) / cfg.camera_fps
+    # white residuals average over the poses (pivot_covariance); residuals from a bias that
+    # changes smoothly with the view (markers as manufactured) do not: their per-axis
+    # variance is a floor on the tip's
+    cov = pivot_covariance(R, result.rms) + (result.rms**2 / 3.0) * np.eye(3)
+    return result, cov, t0 + len(poses) / cfg.camera_fps
 
 
 def _consistent(

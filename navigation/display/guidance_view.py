@@ -216,7 +216,7 @@ class Readout(Panel):
                 va="bottom",
                 fontsize=7,
                 color=style.DIM_TEXT,
-            )  # fmt: skip
+            )
         )
         self.values = {}
         for i, label in enumerate(self.ROWS):

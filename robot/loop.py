@@ -207,6 +207,7 @@ class DrillLoop:
         self._vw: tuple = (self._v0, self._v0)
         self._retract_d0: float | None = None  # estimated depth at the retract's onset [m]
         self._T_path_retract = np.eye(4)  # the retract axis in the path frame
+        self._retract_frozen = False  # the retract axis frozen in base (tracking was lost)
 
     def acknowledge_retry(self, t: float) -> bool:
         """The operator's acknowledgement of a retry after a retraction: restart (see
@@ -296,12 +297,19 @@ class DrillLoop:
             T_onset = retract_axis(model.p_tip, model.R_tip[:, 2])
             self._T_path_retract = invert(axis.T_base_path) @ T_onset  # fixed to the patient
             self._retract_d0 = depth
+            self._retract_frozen = not fresh
+            self.retract_target.set(T_onset, validate=False)
         if state is State.RETRACT:
             # the onset's drill axis, moving with the (estimated) patient while tracking is
-            # fresh, frozen in base with the estimated axis otherwise
+            # fresh; once tracking was lost, frozen in base for the rest of the retract (an
+            # estimate that comes back after a gap may jump: it must not pull the bur sideways)
             rt = self.retract_target
-            rt.set(axis.T_base_path @ self._T_path_retract, validate=False)
-            rt.set(velocity=axis.point_velocity(rt.origin), angular_velocity=axis.w_f)
+            self._retract_frozen = self._retract_frozen or not fresh
+            if not self._retract_frozen:
+                rt.set(axis.T_base_path @ self._T_path_retract, validate=False)
+                rt.set(velocity=axis.point_velocity(rt.origin), angular_velocity=axis.w_f)
+            else:
+                rt.set(velocity=self._v0, angular_velocity=self._v0)
             target.set(rt.T_base_path, velocity=rt.v_f, angular_velocity=rt.w_f, validate=False)
             depth_est = None  # the depth stop on the retract axis: forward kinematics
         elif state is State.APPROACH and self.approach is not None:

@@ -114,7 +114,9 @@ class CameraPoseMonitor(Monitor):
     Args:
         position_threshold: step across the ray [m] (2.5× the largest noise seen).
         ray_threshold: step along the ray [m].
-        angle_threshold: step of the camera's rotation [rad] (a gross check).
+        angle_threshold: step of the camera's rotation [rad] (a gross check only: one frame's
+            rotation noise reaches 1.3° in the loop).
+        warmup: accepted frames before the first test.
         window: accepted frames in the reference mean.
         confirm: consecutive suspect frames that latch.
     """
@@ -129,9 +131,10 @@ class CameraPoseMonitor(Monitor):
         self,
         position_threshold: float = 2.5e-4,
         ray_threshold: float = 1.5e-3,
-        angle_threshold: float = math.radians(1.0),
+        angle_threshold: float = math.radians(3.0),
         window: int = 10,
         confirm: int = 2,
+        warmup: int = 3,
     ) -> None:
         super().__init__()
         self.position_threshold = _positive(position_threshold, "position_threshold")
@@ -141,7 +144,7 @@ class CameraPoseMonitor(Monitor):
             isinstance(window, int) and window >= 1 and isinstance(confirm, int) and confirm >= 1
         ):
             raise InputError(field="window/confirm", value=(window, confirm), expected="ints ≥ 1")
-        self.window, self.confirm = window, confirm
+        self.window, self.confirm, self.warmup = window, confirm, min(int(warmup), window)
         self._frames: deque[Array] = deque(maxlen=window)
         self._suspect = 0
         self.components = (0.0, 0.0)  # the last step across / along the camera ray [m]
@@ -161,7 +164,7 @@ class CameraPoseMonitor(Monitor):
         """One tool-marker frame: the camera pose it gives (4×4) and the marker's position in
         ``cam`` [m]."""
         ref = self.reference()
-        if ref is None:
+        if ref is None or len(self._frames) < self.warmup:
             self._frames.append(np.array(T_base_cam, dtype=float))
             return self._result(t, True, 0.0, self.position_threshold)
         p = np.append(np.asarray(p_cam_marker, dtype=float), 1.0)

@@ -41,7 +41,7 @@ import numpy as np
 from navigation.sim.freehand import Occlusion
 from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
-from planning.errors import InputError
+from planning.errors import DentnavError, InputError
 from planning.plan import Implant
 from planning.se3 import from_rotvec, invert
 from planning.trajectory import FeedLimits
@@ -176,7 +176,11 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
     trial = ClosedLoopTrial(_config(sc.seed))
     rng = np.random.default_rng([sc.seed, 7])
     try:
-        trial.prepare()
+        try:
+            trial.prepare()
+        except DentnavError as exc:  # the set-up refused (an unreachable start pose)
+            return {"index": sc.index, "fault": sc.fault, "params": sc.params, "seed": sc.seed,
+                    "started": False, "setup_error": str(exc)}  # fmt: skip
         world, sup, model = trial.scene.world, trial.supervisor, trial.model
         T_jaw_path = trial.scene.T_jaw_ct @ trial.implant.T_ct_path
         a_dt = model.a_max * world.dt
@@ -250,7 +254,10 @@ def run_fault_campaign(
 
 
 def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Totals over all scenarios and per fault kind."""
+    """Totals over the scenarios that started (a refused set-up is counted apart) and per
+    fault kind."""
+    refused = sum(not r["started"] for r in results)
+    results = [r for r in results if r["started"]]
     react = [r["reaction_ms"] for r in results if r["reaction_ms"] is not None]
     per = {}
     for kind in dict.fromkeys(r["fault"] for r in results):
@@ -266,6 +273,7 @@ def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
         }  # fmt: skip
     return {
         "trials": len(results),
+        "setup_refused": refused,
         "unsafe_trials": int(sum(r["outcome"] == "unsafe" for r in results)),
         "sideways_violations": int(sum(r["sideways_mm"] > SIDEWAYS_LIMIT * 1e3 for r in results)),
         "depth_stop_violations": int(

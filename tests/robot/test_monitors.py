@@ -104,6 +104,8 @@ def test_bad_monitor_settings():
     with pytest.raises(InputError, match="position_threshold"):
         CameraPoseMonitor(position_threshold=0.0)
     with pytest.raises(InputError, match="window/confirm"):
+        CameraPoseMonitor(confirm=0)
+    with pytest.raises(InputError, match="window/confirm"):
         CameraPoseMonitor(window=0)
     with pytest.raises(InputError, match="window"):
         ToolTipMonitor(window=0)

@@ -39,5 +39,6 @@ def test_a_retract_after_a_deviation_leaves_straight_and_is_deterministic():
     assert r["outcome"] == "aborted_safely" and r["causes"][0].startswith("lateral deviation")
     assert r["sideways_mm"] < 0.2  # the estimate jumped mm sideways; the bur did not
     assert run_scenario(sc) == r  # the same seed, the same figures
-    s = summarize_faults([r])
+    s = summarize_faults([r, {"index": 9, "fault": "dropout", "started": False}])
     assert s["unsafe_trials"] == 0 and s["per_fault"]["deviation"]["detected"] == 1
+    assert s["trials"] == 1 and s["setup_refused"] == 1

@@ -9,7 +9,8 @@ solved every control tick, at the joint configuration ``q`` [rad]:
    the cost ``Σ ‖J dq + gain·e − ṙ‖²_W`` becomes ``½ dqᵀ P dq + gᵀ dq`` with
    ``P = Jᵀ W J``, ``g = Jᵀ W r`` (dense ``nv × nv``, upper triangle in CSC order);
 3. box limits (joint position, velocity, acceleration) are intersected into
-   ``lo ≤ dq ≤ hi`` (made feasible when they conflict: :func:`feasible_box`) — the identity block of ``A`` — and general limits (the depth stop)
+   ``lo ≤ dq ≤ hi`` (made feasible when they conflict: :func:`robot.limits.feasible_box`)
+   — the identity block of ``A`` — and general limits (the depth stop)
    fill dense rows below it: ``A = [I; G]``, ``l = [lo; −∞]``, ``u = [hi; h]``;
 4. the one ``osqp.OSQP`` object set up in ``__init__`` is updated **in place**
    (``update(Px=…, q=…, Ax=…, l=…, u=…)`` with the data arrays of the fixed sparsity
@@ -47,6 +48,7 @@ from robot.limits import (
     JointPositionLimit,
     JointVelocityLimit,
     Limit,
+    feasible_box,
 )
 from robot.model import RobotModel
 from robot.qp_build import QPStructure, Sparsity, build_qp
@@ -288,52 +290,6 @@ class QPController:
             f"QPController(nv={self.nv}, tasks={[t.name for t in self.tasks]}, "
             f"limits={[lim.name for lim in self.limits]}, dt={self.dt:g})"
         )
-
-
-def feasible_box(
-    model: RobotModel, boxes: Sequence[BoxLimit], dt: float, lo: Array, hi: Array
-) -> int | None:
-    """Make the intersected box ``lo ≤ dq ≤ hi`` feasible in place, or name the joint that
-    cannot be.
-
-    The box limits' *hard* parts (:meth:`~robot.limits.BoxLimit.hard_upper`: the velocity
-    limit and the per-tick acceleration ``|dq − dq_prev| ≤ a_max·dt``) are physical; the
-    position and braking bounds are soft (a joint may already be outside its limit, or moving
-    toward it faster than the discrete braking bound allows).  For every joint with
-    ``lo > hi`` the command is pinned (``lo = hi``) to the point of the hard box nearest the
-    soft bounds: a joint outside a limit moves back inward as fast as the acceleration limit
-    allows (``dq_prev ± a_max·dt``), a joint braking too late brakes at ``a_max``.
-
-    Args:
-        model: the model at this tick's state (for the sizes).
-        boxes: all box limits of the QP.
-        dt: control period [s].
-        lo: lower bounds [rad/s], changed in place.
-        hi: upper bounds [rad/s], changed in place.
-
-    Returns:
-        ``None`` when the box is now feasible; else the index of a joint whose hard box is
-        itself empty (its velocity beyond ``v_max + a_max·dt``: an overspeed, a fault).
-    """
-    H = np.full((2, model.nv), 1e30)
-    for lim in boxes:
-        h = lim.hard_upper(model, dt)
-        if h is not None:
-            np.minimum(H, h, out=H)
-    h_lo, h_hi = -H[1], H[0]
-    bad = np.flatnonzero(lo > hi)
-    empty = bad[h_lo[bad] > h_hi[bad]]
-    if empty.size:
-        return int(empty[0])
-    for j in bad:
-        if lo[j] > h_hi[j]:  # the soft bounds want more than the hard box allows upward
-            x = h_hi[j]
-        elif hi[j] < h_lo[j]:  # ... or downward
-            x = h_lo[j]
-        else:  # two soft bounds conflict inside the hard box: their middle, kept inside it
-            x = min(max(0.5 * (lo[j] + hi[j]), h_lo[j]), h_hi[j])
-        lo[j] = hi[j] = x
-    return None
 
 
 def _setup_osqp(S: Sparsity, settings: dict[str, object]) -> osqp.OSQP:

@@ -5,7 +5,7 @@
 - :class:`DepthStopLimit` — the hard depth stop on the estimated depth (one row)
 """
 
-from robot.limits.base import BoxLimit, Limit
+from robot.limits.base import BoxLimit, Limit, feasible_box
 from robot.limits.depth_stop import DepthStopLimit
 from robot.limits.joint_acceleration import JointAccelerationLimit
 from robot.limits.joint_position import JointPositionLimit
@@ -18,4 +18,5 @@ __all__ = [
     "JointPositionLimit",
     "JointVelocityLimit",
     "Limit",
+    "feasible_box",
 ]

@@ -13,6 +13,7 @@ limits), and stacks the remaining general limits as dense rows of a fixed count
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -74,7 +75,7 @@ class BoxLimit(Limit):
         velocity and the per-tick acceleration), as ``[hi; −lo]`` (2, nv), or ``None`` when the
         whole box is a soft bound (a position or braking bound, which may be violated
         already: a joint outside its limit).  Read only when the boxes conflict
-        (:func:`robot.controller.feasible_box`)."""
+        (:func:`feasible_box`)."""
         return None
 
     def bounds(self, model: RobotModel, dt: float) -> tuple[Array, Array]:
@@ -86,3 +87,49 @@ class BoxLimit(Limit):
         U = self.upper(model, dt)
         eye = np.eye(self.nv)
         return np.vstack([eye, -eye]), np.concatenate([U[0], U[1]])
+
+
+def feasible_box(
+    model: RobotModel, boxes: Sequence[BoxLimit], dt: float, lo: Array, hi: Array
+) -> int | None:
+    """Make the intersected box ``lo ≤ dq ≤ hi`` feasible in place, or name the joint that
+    cannot be.
+
+    The box limits' *hard* parts (:meth:`BoxLimit.hard_upper`: the velocity
+    limit and the per-tick acceleration ``|dq − dq_prev| ≤ a_max·dt``) are physical; the
+    position and braking bounds are soft (a joint may already be outside its limit, or moving
+    toward it faster than the discrete braking bound allows).  For every joint with
+    ``lo > hi`` the command is pinned (``lo = hi``) to the point of the hard box nearest the
+    soft bounds: a joint outside a limit moves back inward as fast as the acceleration limit
+    allows (``dq_prev ± a_max·dt``), a joint braking too late brakes at ``a_max``.
+
+    Args:
+        model: the model at this tick's state (for the sizes).
+        boxes: all box limits of the QP.
+        dt: control period [s].
+        lo: lower bounds [rad/s], changed in place.
+        hi: upper bounds [rad/s], changed in place.
+
+    Returns:
+        ``None`` when the box is now feasible; else the index of a joint whose hard box is
+        itself empty (its velocity beyond ``v_max + a_max·dt``: an overspeed, a fault).
+    """
+    H = np.full((2, model.nv), 1e30)
+    for lim in boxes:
+        h = lim.hard_upper(model, dt)
+        if h is not None:
+            np.minimum(H, h, out=H)
+    h_lo, h_hi = -H[1], H[0]
+    bad = np.flatnonzero(lo > hi)
+    empty = bad[h_lo[bad] > h_hi[bad]]
+    if empty.size:
+        return int(empty[0])
+    for j in bad:
+        if lo[j] > h_hi[j]:  # the soft bounds want more than the hard box allows upward
+            x = h_hi[j]
+        elif hi[j] < h_lo[j]:  # ... or downward
+            x = h_lo[j]
+        else:  # two soft bounds conflict inside the hard box: their middle, kept inside it
+            x = min(max(0.5 * (lo[j] + hi[j]), h_lo[j]), h_hi[j])
+        lo[j] = hi[j] = x
+    return None

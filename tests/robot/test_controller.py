@@ -122,8 +122,7 @@ def test_a_start_outside_a_limit_recovers_inward_at_the_acceleration_limit(model
 
 def test_feasible_box_known_answers(model):
     """Pinned to the hard box's point nearest the soft bounds; an overspeed names its joint."""
-    from robot.controller import feasible_box
-    from robot.limits import JointAccelerationLimit, JointVelocityLimit
+    from robot.limits import JointAccelerationLimit, JointVelocityLimit, feasible_box
 
     acc, vel = JointAccelerationLimit(model), JointVelocityLimit(model)
     dt, a, v = 1e-3, model.a_max, model.v_max

@@ -18,6 +18,13 @@ is ``Δ⁻¹ · T_base_path``: the controller then puts the *corrected* tip ``Δ
 optical tip, filtered — on the planned axis.  Both tips and the axis go through the same
 ``T_base_cam``, so its error cancels (paper eq. 1 is relative).
 
+The correction is **frozen while the tip is in bone** (``freeze_in_bone``: its depth along the
+axis past ``freeze_depth``): there the optical-vs-kinematic difference is mostly the arm's
+deflection under the drilling thrust, which springs back when the feed stops — serving it would
+drive the tip on by the deflection and overshoot the depth stop when the load is released (the
+campaign measured 5–7 of 10 trials over the stop, against none with the frozen correction).
+So the correction is the slowly varying model and hand-eye error measured up to the entry.
+
 The kinematic tip is kept as an independent cross-check (:class:`TipCrossCheck`, the raw
 per-frame discrepancy, for a safety monitor).  A raw discrepancy above ``max_discrepancy`` is
 not folded in (an outlier or a lost marker pose).  Units: m, rad, s.
@@ -44,12 +51,15 @@ class FusionConfig:
     """``tau`` [s]: time constant of the correction's filter; ``fuse_rotation``: correct the
     drill axis's direction too (else the position only); ``max_discrepancy`` [m]: larger raw
     discrepancies are not folded in; ``enabled``: False serves the kinematic tip (the
-    correction is still estimated and reported)."""
+    correction is still estimated and reported); ``freeze_in_bone`` / ``freeze_depth`` [m]:
+    hold the correction while the tip is past that depth along the axis (module docstring)."""
 
     tau: float = 0.5
     fuse_rotation: bool = True
     max_discrepancy: float = 5e-3
     enabled: bool = True
+    freeze_in_bone: bool = True
+    freeze_depth: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau) and self.tau > 0.0):
@@ -101,6 +111,7 @@ class FusedAxis(AxisSource):
         self.p_ref = np.zeros(3)  # the kinematic tip the rotation is about
         self.initialized = False
         self.cross_check: TipCrossCheck | None = None
+        self.frozen = False  # the tip in bone: the correction held
         self.history: list[TipCrossCheck] = []
 
     def _kinematic(self, q: Array) -> Array:
@@ -119,7 +130,7 @@ class FusedAxis(AxisSource):
         c = T_opt[:3, 3] - T_kin[:3, 3]
         r = np.asarray(pin.log3(T_opt[:3, :3] @ T_kin[:3, :3].T))
         d = float(np.linalg.norm(c))
-        used = d <= self.config.max_discrepancy
+        used = d <= self.config.max_discrepancy and not self.frozen
         if used:
             if not self.initialized:
                 self.c, self.r, self.initialized = c, r, True
@@ -146,6 +157,11 @@ class FusedAxis(AxisSource):
     def estimate(self, t: float, q: Array) -> AxisEstimate:
         """The tracked axis with ``Δ⁻¹`` applied (module docstring)."""
         est = self.tracked.estimate(t, q)
+        cfg = self.config
+        if cfg.freeze_in_bone and est.patient_age < math.inf:
+            T = est.T_base_path
+            depth = float(T[:3, 2] @ (self.model.p_tip - T[:3, 3]))
+            self.frozen = self.initialized and depth > cfg.freeze_depth
         if self.tracked.frames != self._frames:
             self._frames = self.tracked.frames
             self._fold()

@@ -40,8 +40,10 @@ def test_the_served_axis_moves_by_the_filtered_correction():
     model = RobotModel()
     c = np.array([3e-4, -2e-4, 1e-4])
     stub = StubTracked(model, c)
-    fused = FusedAxis(stub, model, np.eye(4), FusionConfig(tau=0.1))
     q = model.neutral()
+    model.update(q)
+    stub.T_path = make_transform(None, model.p_tip + np.array([0.0, 0.0, 0.01]))  # tip above
+    fused = FusedAxis(stub, model, np.eye(4), FusionConfig(tau=0.1))
     for k in range(200):
         est = fused.estimate(k / 48.0, q)
     np.testing.assert_allclose(est.T_base_path[:3, 3], stub.T_path[:3, 3] - c, atol=1e-9)
@@ -70,3 +72,19 @@ def test_config_is_checked():
         FusionConfig(tau=0.0)
     with pytest.raises(InputError, match="max_discrepancy"):
         FusionConfig(max_discrepancy=-1.0)
+
+
+def test_the_correction_is_held_while_the_tip_is_in_bone():
+    model = RobotModel()
+    q = model.neutral()
+    model.update(q)
+    stub = StubTracked(model, np.array([1e-4, 0.0, 0.0]))
+    stub.T_path = make_transform(None, model.p_tip - np.array([0.0, 0.0, 0.01]))  # 10 mm deep
+    fused = FusedAxis(stub, model, np.eye(4), FusionConfig(tau=0.1))
+    fused.estimate(0.0, q)  # the first frame initialises
+    stub.offset = np.array([5e-4, 0.0, 0.0])  # the arm deflects under the thrust
+    for k in range(1, 50):
+        est = fused.estimate(k / 48.0, q)
+    assert fused.frozen and not fused.cross_check.used
+    np.testing.assert_allclose(fused.c, (1e-4, 0, 0), atol=1e-12)
+    np.testing.assert_allclose(est.T_base_path[:3, 3], stub.T_path[:3, 3] - (1e-4, 0, 0), atol=1e-9)

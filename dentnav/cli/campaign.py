@@ -13,7 +13,10 @@ mode, ``failed``, ``budget`` (with ``--budget``: per error source, what it adds 
 ``entry_mm``, ``apex_mm``, ``angle_deg`` and ``depth_mm``), ``display_error_mm_mean`` and
 ``display_error_mm_p95`` (the displayed tip against the true tip over all guidance frames),
 ``coverage_95`` (trials whose display error at the entry lies inside the predicted 95 %
-bound) and ``coverage_95_frames`` (the same over all frames).
+bound) and ``coverage_95_frames`` (the same over all frames).  ``--mode robot --faults N``
+runs the fault campaign of :mod:`robot.sim.fault_campaign` instead and prints its summary
+(``unsafe_trials``, ``sideways_violations``, ``depth_stop_violations``,
+``max_sideways_mm``, ``reaction_ms_p95``, ``per_fault``).
 ``--out DIR`` also writes ``campaign_<mode>.json`` (with per-trial figures) and
 ``campaign_<mode>_hist.png`` (histograms of the deviations), atomically; ``--out`` is
 checked (created, written to) before the first trial.
@@ -61,6 +64,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "(navigation.sim.error_model; echoed as 'errors')",
     )  # fmt: skip
     parser.add_argument(
+        "--faults", default=None, metavar="N",
+        help="robot mode: a fault campaign of N seeded scenarios instead (robot.sim.fault_campaign: "
+        "camera bump, deviation, axial jerk, solver failure, dropout, missed frame)",
+    )  # fmt: skip
+    parser.add_argument("--workers", default="1", metavar="W", help="processes for --faults (1)")
+    parser.add_argument(
         "--budget", action="store_true",
         help="error budget: re-run with each error source off alone (freehand mode)",
     )  # fmt: skip
@@ -71,6 +80,34 @@ def _errors(spec: str) -> Any:
     from navigation.sim.error_model import resolve
 
     return resolve(spec)
+
+
+def _faults(args: argparse.Namespace, seed: int) -> int:
+    """``--faults N``: the robot fault campaign; its summary (JSON), and with ``--out`` every
+    scenario in ``campaign_faults.json``."""
+    if args.mode != "robot":
+        raise InputError(field="--faults", value=f"--mode {args.mode}", expected="--mode robot")
+    n = _int(args.faults, "--faults", 1, MAX_TRIALS)
+    workers = _int(args.workers, "--workers", 1, 64)
+    if args.out:
+        check_out_dir(args.out)
+    from robot.sim.fault_campaign import run_fault_campaign
+
+    t0 = time.perf_counter()
+    result = run_fault_campaign(n, seed, workers=workers)
+    summary = {**result["summary"], "seed": seed, "seconds": time.perf_counter() - t0}
+    if args.out:
+        path = atomic_write_json(Path(args.out) / "campaign_faults.json", jsonable(result))
+        print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        emit_json(summary)
+    else:
+        print(
+            f"fault campaign: {summary['trials']} scenarios, {summary['unsafe_trials']} unsafe, "
+            f"largest sideways travel in bone {summary['max_sideways_mm']:.2f} mm, "
+            f"{summary['depth_stop_violations']} over the depth stop"
+        )
+    return 0
 
 
 def _int(text: str, field: str, lo: int, hi: int) -> int:
@@ -192,6 +229,8 @@ def run(args: argparse.Namespace) -> int:
         "perturb_plan": not args.no_plan_perturbation,
         "centroid_noise_px": noise,
     }
+    if args.faults is not None:
+        return _faults(args, seed)
     if args.out:
         check_out_dir(args.out)  # before the trials, not after minutes of them
     t0 = time.perf_counter()

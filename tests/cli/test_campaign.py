@@ -169,3 +169,30 @@ def test_robot_mode_is_given_the_error_model(capsys, monkeypatch):
     assert got["errors"].bur_length_error_mm == 0.0 and got["errors"].centroid_noise_px == 0.0
     assert "bur_length_error_mm" in res["errors"]["applied"]
     assert res["errors"]["joint_offset_deg"] == 0.0 and "note" not in res["errors"]
+
+
+def test_fault_campaign_from_the_cli(capsys, tmp_path):
+    """``--mode robot --faults 1``: one seeded camera bump in the closed loop, detected and
+    held without sideways travel in bone; every scenario written with --out."""
+    assert main(["campaign", "--mode", "robot", "--faults", "1", "--seed", "3", "--json",
+                 "--out", str(tmp_path)]) == 0  # fmt: skip
+    s = json.loads(capsys.readouterr().out)
+    assert s["trials"] == 1 and s["unsafe_trials"] == 0 and s["seed"] == 3
+    bump = s["per_fault"]["camera_bump"]
+    assert bump["detected"] == 1 and bump["max_sideways_mm"] < 0.5
+    assert bump["max_peak_accel_ratio"] <= 1.0 + 1e-9
+    rows = json.loads((tmp_path / "campaign_faults.json").read_text())["trials"]
+    assert [r["fault"] for r in rows] == ["camera_bump"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--faults", "2"], "--faults: got --mode freehand, expected --mode robot"),
+        (["--mode", "robot", "--faults", "0"], "--faults: got 0"),
+        (["--mode", "robot", "--faults", "2", "--workers", "0"], "--workers: got 0"),
+    ],
+)
+def test_bad_fault_campaign_flags(capsys, argv, message):
+    assert main(["campaign", *argv]) == 2
+    assert message in capsys.readouterr().err

@@ -118,17 +118,15 @@ def run_trial(
     return run_session(world, cfg, seed=s)
 
 
-def _budget(results: list[FreehandResult]) -> dict[str, float]:
+def _budget(results: list[FreehandResult], trust: dict[str, float]) -> dict[str, float]:
+    """The calibration figures, and the display error of :func:`_trust` under its old keys."""
     cal = [r.calibration for r in results]
-    shown = np.concatenate([r.tracking_error() for r in results]) if results else np.zeros(0)
     return {
         "tip_calibration_mm_mean": float(np.mean([c.tip_error for c in cal]) * 1e3),
         "registration_tre_mm_mean": float(np.mean([c.target_error for c in cal]) * 1e3),
         "fre_mm_mean": float(np.mean([c.registration.fre for c in cal]) * 1e3),
-        "displayed_tip_error_mm_mean": float(np.mean(shown) * 1e3) if len(shown) else math.nan,
-        "displayed_tip_error_mm_p95": (
-            float(np.percentile(shown, 95) * 1e3) if len(shown) else math.nan
-        ),
+        "displayed_tip_error_mm_mean": trust["display_error_mm_mean"],
+        "displayed_tip_error_mm_p95": trust["display_error_mm_p95"],
         "frames_lost": int(sum(r.frames_lost for r in results)),
     }
 
@@ -225,8 +223,9 @@ def run_campaign(
     out: dict[str, Any] = {"mode": "freehand"}
     out.update(summarize([r.deviation for r in done if r.deviation is not None]))
     out["failed"] = len(results) - len(done)
-    out["budget"] = _budget(results)
-    out.update(_trust(results))
+    trust = _trust(results)
+    out["budget"] = _budget(results, trust)
+    out.update(trust)
     out["options"] = {
         "motion": motion, "jerk": jerk, "perturb_plan": perturb_plan,
         "centroid_noise_px": centroid_noise_px, "seed": int(seed),

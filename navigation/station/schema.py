@@ -27,7 +27,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from navigation.station.banner import BannerConfig, TrackState, Zone
+from navigation.guidance.banner import BannerConfig, TrackState, Zone
 from planning.errors import InputError
 from planning.se3 import Array
 

@@ -15,9 +15,9 @@ import math
 import time
 from collections.abc import Mapping
 
+from navigation.guidance.banner import Banner, BannerConfig, DepthZone
 from navigation.guidance.guide import DEFAULT_MAX_AGE, Guide
 from navigation.markers.pose import MarkerPose
-from navigation.station.banner import Banner, BannerConfig, DepthZone
 from navigation.station.schema import FrameState, MarkerView
 from navigation.tracking.pose_source import PoseFrame
 from planning.errors import InputError

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from navigation.guidance.banner import BannerConfig, TrackState
 from navigation.guidance.chain import TransformChain
 from navigation.guidance.guide import Guide
 from navigation.markers.pose import MarkerPose
-from navigation.station.banner import BannerConfig, TrackState
 from navigation.station.scene import StationScene, letter, view_table
 from navigation.station.schema import (
     FrameState,

@@ -1,4 +1,4 @@
-"""The banner's hysteresis and the depth zone (navigation.station.banner)."""
+"""The banner's hysteresis and the depth zone (navigation.guidance.banner)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from navigation.station.banner import Banner, BannerConfig, DepthZone, TrackState, Zone
+from navigation.guidance.banner import Banner, BannerConfig, DepthZone, TrackState, Zone
 from planning.errors import InputError
 
 MM = 1e-3

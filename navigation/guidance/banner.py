@@ -1,4 +1,5 @@
-"""The station's banner and depth zone, with hysteresis so they do not flicker.
+"""The guidance banner and depth zone, with hysteresis so they do not flicker (the live
+station and the offline display both use them).
 
 A threshold test on noisy figures flips every frame when the drill hovers at the limit
 (issue 15: "the banner flickers between ON TRACK and OFF TRACK frame by frame").  The

@@ -19,6 +19,9 @@ How each source enters (all seeded from the world's seed):
   ``board_scale_error`` off its nominal square; ``"exact"``: the renderer's rig;
 * ``camera_fps``, ``latency_ms`` and ``latency_jitter_ms`` — the camera's rate, the
   capture → display delay and its per-frame jitter (uniform, ±);
+* ``camera_clock_offset_ms`` — robot mode: the camera's clock against the robot's, unknown
+  to the controller: a frame exposed at robot time ``t`` is stamped ``t + offset`` and paired
+  with the joints the robot logged at the stamp (:class:`robot.sim.camera.SimulatedPoseFeed`);
 * ``digitization_error_mm`` — per-axis σ of seating the digitizer on a fiducial;
 * ``tool_axis_error_deg`` — the drill axis as designed against the true one.
 
@@ -61,6 +64,10 @@ SOURCES: dict[str, str] = {
     "camera_fps": "Point Grey Bumblebee2 BB2-BW-60 datasheet, 640x480 at 48 FPS (paper III.B)",
     "latency_ms": "assumed capture → display delay of a 1394 camera and one processing frame",
     "latency_jitter_ms": "assumed OS scheduling and bus jitter",
+    "camera_clock_offset_ms": "assumed residual offset of an unsynchronised camera's "
+    "timestamps against the robot controller's clock (no PTP / hardware trigger: host-side "
+    "stamping after USB / Ethernet transfer and driver buffering, a nominal latency "
+    "subtracted): a few ms, 3 ms taken",
     "digitization_error_mm": "assumed seating repeatability of a digitizer tip in a stent "
     "bead divot (the project's default)",
     "tool_axis_error_deg": "assumed angle between the handpiece's designed and true drill "
@@ -85,7 +92,6 @@ SOURCES: dict[str, str] = {
 NOT_MODELLED = (
     "ct_fiducial_localisation (fiducials are the plan's CT coordinates)",
     "stent_reseating (the stent sits identically at the scan and at surgery)",
-    "camera_robot_clock_offset",
     "link bending and chatter (robot mode: the compliance is per joint, the load quasi-static)",
 )
 
@@ -104,6 +110,7 @@ class ErrorModel:
     camera_fps: float = 48.0
     latency_ms: float = 20.0
     latency_jitter_ms: float = 5.0
+    camera_clock_offset_ms: float = 3.0
     digitization_error_mm: float = 0.10
     tool_axis_error_deg: float = 0.25
     joint_offset_deg: float = 0.015
@@ -122,6 +129,7 @@ class ErrorModel:
             "camera_fps": (10.0, 500.0),
             "latency_ms": (0.0, 500.0),
             "latency_jitter_ms": (0.0, 100.0),
+            "camera_clock_offset_ms": (-50.0, 50.0),
             "digitization_error_mm": (0.0, 5.0),
             "tool_axis_error_deg": (0.0, 10.0),
             "joint_offset_deg": (0.0, 1.0),
@@ -165,7 +173,8 @@ class ErrorModel:
         seating and drill axis (the camera rate and latency stay: they are not errors)."""
         return cls(
             centroid_noise_px=0.0, led_position_error_mm=0.0, stereo_calibration="exact",
-            board_scale_error=0.0, latency_jitter_ms=0.0, digitization_error_mm=0.0,
+            board_scale_error=0.0, latency_jitter_ms=0.0, camera_clock_offset_ms=0.0,
+            digitization_error_mm=0.0,
             tool_axis_error_deg=0.0, joint_offset_deg=0.0, link_length_error_mm=0.0,
             bur_length_error_mm=0.0, joint_compliance_rad_per_nm=0.0, drill_thrust_n=0.0,
             crest_lateral_force_n=0.0, divot_position_error_mm=0.0,
@@ -233,6 +242,7 @@ ROBOT_ABLATABLE: dict[str, tuple[str, ...]] = {
     "robot_kinematics": ("joint_offset_deg", "link_length_error_mm"),
     "bur_length": ("bur_length_error_mm", "divot_position_error_mm"),
     "compliance": ("joint_compliance_rad_per_nm", "drill_thrust_n", "crest_lateral_force_n"),
+    "clock_offset": ("camera_clock_offset_ms",),
 }
 
 

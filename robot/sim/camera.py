@@ -107,7 +107,11 @@ class SimulatedPoseFeed(PoseFeed):
     """The camera in the loop: renders the markers at their TRUE poses in the PyBullet world at
     ``fps`` [Hz], tracks each frame with the real :class:`~navigation.tracking.tracker.Tracker` and
     delivers it ``latency`` [s] after its exposure, ± a uniform ``latency_jitter`` [s] drawn per
-    frame (seeded by ``seed``; deliveries stay in exposure order).  The tracker re-fits each marker pose with
+    frame (seeded by ``seed``; deliveries stay in exposure order).  ``clock_offset`` [s]: the
+    camera's clock against the robot's (the error model's ``camera_clock_offset_ms``, unknown
+    to the controller): a frame exposed at robot time ``t`` is stamped ``t + clock_offset``
+    (its marker poses too) and paired with the joints the robot logged at the stamp (its
+    joint log, interpolated; the latest joints when the stamp lies ahead of the delivery).  The tracker re-fits each marker pose with
     the stereo camera's anisotropic noise (``TrackerConfig.refine_poses``,
     :mod:`navigation.tracking.pose_refine`).
     ``worker``: a :class:`~robot.sim.camera_worker.CameraWorker` that renders and tracks in
@@ -133,6 +137,7 @@ class SimulatedPoseFeed(PoseFeed):
         worker: Any = None,
         latency_jitter: float = 0.0,
         seed: int = 0,
+        clock_offset: float = 0.0,
     ) -> None:
         if not (math.isfinite(fps) and 1.0 <= fps <= 1000.0):
             raise InputError(field="fps", value=fps, expected="1–1000 Hz")
@@ -146,7 +151,11 @@ class SimulatedPoseFeed(PoseFeed):
             raise InputError(
                 field="latency_jitter", value=latency_jitter, expected=f"0–{latency:g} s"
             )
+        if not (math.isfinite(clock_offset) and abs(clock_offset) <= 0.1):
+            raise InputError(field="clock_offset", value=clock_offset, expected="within ±0.1 s")
         self.fps, self.latency = float(fps), float(latency)
+        self.clock_offset = float(clock_offset)
+        self._joint_log: deque[tuple[float, Array]] = deque(maxlen=2000)  # (t, q) per poll
         self.latency_jitter = float(latency_jitter)
         self._jitter_rng = np.random.default_rng([seed, 0x1A7E])
         self._last_due = -math.inf
@@ -181,21 +190,49 @@ class SimulatedPoseFeed(PoseFeed):
         return TrackedFrame(t, poses, np.array(q, dtype=float))
 
     def capture(self, t: float, q: Array) -> TrackedFrame:
-        """Expose, render and track one frame now (no latency)."""
+        """Expose, render and track one frame now (no latency), stamped on the camera's clock
+        (``t + clock_offset``) and paired with ``q``."""
         T_cam, occ = self._exposure(t)
+        stamp = t + self.clock_offset
         if self.worker is not None:
-            return self._collect(self.worker.submit(T_cam, t, occ or None, self.stray), t, q)
+            return self._collect(
+                self.worker.submit(T_cam, stamp, occ or None, self.stray), stamp, q
+            )
         t0 = time.perf_counter()
-        frame = self.scene.render(T_cam, t, occ or None, self.stray)
+        frame = self.scene.render(T_cam, stamp, occ or None, self.stray)
         t1 = time.perf_counter()
         markers = self.tracker.process(frame).markers
         self.track_time += time.perf_counter() - t1
         self.render_time += t1 - t0
         self.rendered += 1
         poses = {role: markers[name] for role, name in self.names.items()}
-        return TrackedFrame(t, poses, np.array(q, dtype=float))
+        return TrackedFrame(stamp, poses, np.array(q, dtype=float))
+
+    def joints_at(self, t: float) -> Array | None:
+        """The joints the robot logged at ``t`` [s] (linear between polls; the nearest end
+        outside the log; ``None`` before any poll)."""
+        log = self._joint_log
+        if not log:
+            return None
+        if t <= log[0][0]:
+            return log[0][1].copy()
+        if t >= log[-1][0]:
+            return log[-1][1].copy()
+        ts = np.fromiter((e[0] for e in log), float, len(log))
+        k = int(np.searchsorted(ts, t))
+        (t0, q0), (t1, q1) = log[k - 1], log[k]
+        f = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+        return q0 + f * (q1 - q0)
+
+    def _paired(self, frame: TrackedFrame) -> TrackedFrame:
+        """``frame`` with the joints the robot logged at its stamp (a clock offset)."""
+        if self.clock_offset == 0.0:
+            return frame
+        q = self.joints_at(frame.timestamp)
+        return frame if q is None else frame._replace(q=q)
 
     def poll(self, t: float, q: Array) -> list[TrackedFrame]:
+        self._joint_log.append((t, np.array(q, dtype=float)))
         if t + 1e-9 >= self._next:
             due = t + self.latency
             if self.latency_jitter > 0.0:
@@ -203,8 +240,9 @@ class SimulatedPoseFeed(PoseFeed):
             due = self._last_due = max(due, self._last_due)
             if self.worker is not None:  # rendered and tracked meanwhile; collected when due
                 T_cam, occ = self._exposure(t)
-                fid = self.worker.submit(T_cam, t, occ or None, self.stray)
-                self._queue.append((due, (fid, t, np.array(q, dtype=float))))
+                stamp = t + self.clock_offset
+                fid = self.worker.submit(T_cam, stamp, occ or None, self.stray)
+                self._queue.append((due, (fid, stamp, np.array(q, dtype=float))))
             else:
                 self._queue.append((due, self.capture(t, q)))
             self._next = (t if not math.isfinite(self._next) else self._next) + self.period
@@ -213,11 +251,12 @@ class SimulatedPoseFeed(PoseFeed):
         out = []
         while self._queue and self._queue[0][0] <= t + 1e-9:
             item = self._queue.popleft()[1]
-            out.append(
+            fr = (
                 self._collect(*item)
                 if isinstance(item, tuple) and not isinstance(item, TrackedFrame)
                 else item
             )
+            out.append(self._paired(fr))
         return out
 
     def reset_clock(self) -> None:

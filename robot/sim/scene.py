@@ -19,9 +19,9 @@ With an :class:`~navigation.sim.error_model.ErrorModel` (``errors``) the scene i
 real one would be: the arm PyBullet simulates is a perturbed copy of the URDF
 (:func:`robot.sim.arm_errors.perturbed_arm`: joint zero offsets, link lengths, the drill's bur
 length and axis) while the controller keeps the nominal model; the camera runs at the model's
-``camera_fps`` with its latency and jitter and centroid noise (overriding ``config``'s); the
-markers are rendered as manufactured (:func:`navigation.sim.world.manufactured`) while the
-tracker knows their design; the tracker's rig is the project's own stereo calibration of the
+``camera_fps`` with its latency and jitter, its clock offset and centroid noise (overriding
+``config``'s); the markers are rendered as manufactured
+(:func:`navigation.sim.world.manufactured`) while the tracker knows their design; the tracker's rig is the project's own stereo calibration of the
 true rig (:func:`navigation.sim.world.calibrated_rig`).  Without, today's exact scene.
 
 The truth (``T_base_cam``, ``T_flange_tool``, ``T_ct_patient``, the jaw's pose, the tip — all
@@ -244,6 +244,7 @@ class RobotScene:
             worker=self.worker,
             latency_jitter=jitter,
             seed=seed,
+            clock_offset=0.0 if errors is None else errors.camera_clock_offset_ms * 1e-3,
         )
         T_jaw = w.jaw_pose("jaw")
         #: TRUE registration: the patient marker in ct

@@ -91,7 +91,10 @@ def test_the_robot_sources_have_defaults_sources_and_an_ablation():
     for name in ("joint_offset_deg", "link_length_error_mm", "bur_length_error_mm"):
         assert getattr(real, name) > 0 and getattr(ideal, name) == 0 and name in SOURCES
     assert not any("kinematic calibration" in s for s in NOT_MODELLED)
-    assert set(ROBOT_ABLATABLE) == {"robot_kinematics", "bur_length", "compliance"}
+    assert set(ROBOT_ABLATABLE) == {"robot_kinematics", "bur_length", "compliance", "clock_offset"}
+    assert not any("clock" in s for s in NOT_MODELLED)
+    assert real.camera_clock_offset_ms > 0 and ideal.camera_clock_offset_ms == 0
+    assert real.without("clock_offset").camera_clock_offset_ms == 0
     off = real.without("robot_kinematics")
     assert off.joint_offset_deg == 0 and off.link_length_error_mm == 0
     assert off.bur_length_error_mm == real.bur_length_error_mm

@@ -34,3 +34,25 @@ def test_frames_arrive_at_48_hz_after_a_jittered_latency_in_order():
 def test_a_jitter_beyond_the_latency_is_refused():
     with pytest.raises(InputError, match="latency_jitter"):
         _feed(latency_jitter=0.03)
+
+
+@pytest.mark.parametrize("offset", [0.004, -0.003])
+def test_a_clock_offset_stamps_frames_on_the_camera_clock_with_the_joints_at_the_stamp(offset):
+    feed = _feed(clock_offset=offset)
+    feed.capture = lambda t, q: TrackedFrame(t + feed.clock_offset, {}, q)
+    got = []
+    for k in range(300):
+        t = k * 1e-3
+        q = np.full(7, t)  # a joint ramp: q tells the time it was logged at
+        got += [(t, fr) for fr in feed.poll(t, q)]
+    assert len(got) >= 10
+    for t_arrive, fr in got:
+        exposure = fr.timestamp - offset
+        assert t_arrive - exposure == pytest.approx(0.02, abs=1e-9)
+        # the joints logged at the stamp (before the log starts: its first entry)
+        np.testing.assert_allclose(fr.q, max(fr.timestamp, 0.0), atol=1e-9)
+
+
+def test_a_clock_offset_beyond_100_ms_is_refused():
+    with pytest.raises(InputError, match="clock_offset"):
+        _feed(clock_offset=0.2)

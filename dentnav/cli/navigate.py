@@ -9,10 +9,13 @@ Sources (``--source``):
 
 - ``sim`` (default): a simulated freehand session (:mod:`navigation.sim.world`): the
   simulated Bumblebee2 at ``--rate`` (48 Hz) renders the handpiece and patient markers
-  held by the simulated hand, the tracker runs on every stereo frame, and the guidance
-  goes through the transform chain with the world's true registration and tip
-  calibration (as after a perfect calibration).  When the hand has drilled and retracted
-  a new session starts;
+  held by the simulated hand, the tracker runs on every stereo frame.  At start the
+  simulated calibration runs (:func:`navigation.sim.calibration.calibrate`: pivots,
+  PLM1..3 digitized and registered, about a second), so the guidance goes through the
+  *calibrated* chain and the page shows its per-frame uncertainty (± 95 % on lateral and
+  depth, the 95 % lateral ellipse on the target view;
+  :class:`~navigation.guidance.navigator.Navigator`).  When the hand has drilled and
+  retracted a new session starts;
 - ``replay FILE.dnrec``: a recording of ``dentnav serve --record``, at its pace; guidance
   when the recording holds its chain (recordings of the simulated scene), no CT views.
 
@@ -114,9 +117,12 @@ def _case(path: str) -> tuple[Any, Any | None, str]:
 def _sim(
     args: argparse.Namespace, occlusions: tuple[tuple[float, float, str], ...] = ()
 ) -> tuple[Any, Any, Any, dict[str, str], str | None]:
-    """(source, StationScene, Guide, roles, step) of the simulated freehand session."""
+    """(source, StationScene, Navigator, roles, step) of the simulated freehand session."""
+    import numpy as np
+
     from navigation.guidance.chain import TransformChain
-    from navigation.guidance.guide import Guide
+    from navigation.guidance.navigator import Navigator, UncertaintyInputs
+    from navigation.sim.calibration import calibrate
     from navigation.sim.world import SimWorld
     from navigation.station.scene import StationScene
     from planning.phantom import Phantom, make_phantom
@@ -127,14 +133,25 @@ def _sim(
         plan, volume, step = _case(args.case)
         phantom = Phantom(phantom.volume if volume is None else volume, plan, phantom.spec)
     world = SimWorld.default(seed=args.seed, phantom=phantom)
-    source = FreehandLiveSource(
-        world, fps=args.rate, stray=args.stray, seed=args.seed, step=step, occlusions=occlusions
-    )
+    cal = calibrate(world, np.random.default_rng([args.seed, 0xCA1]))
     imp = world.implant
-    guide = Guide(TransformChain(imp.T_ct_path, world.T_ct_patient, world.T_tool_tip),
-                  float(imp.drill_depth))  # fmt: skip
+    chain = TransformChain(imp.T_ct_path, cal.T_ct_patient, cal.T_tool_tip)
+    source = FreehandLiveSource(
+        world, fps=args.rate, stray=args.stray, seed=args.seed, step=step,
+        occlusions=occlusions, chain=chain,
+    )  # fmt: skip
+    cfg = source.cfg
+    inputs = UncertaintyInputs(
+        cal.registration.points_ct, cal.fiducial_fle, cal.tool_tip_cov, cal.fiducial_common_ct,
+        sigma_px=source.tracker.config.centroid_noise_px, led_tolerance=cfg.led_tolerance_spec,
+    )  # fmt: skip
+    filters = {"patient": cfg.patient_filter} if cfg.patient_filter is not None else {}
+    nav = Navigator(
+        chain, float(imp.drill_depth), {r: world.markers[r] for r in ("patient", "tool")},
+        source.tracker.rig, filters=filters, uncertainty=inputs, max_age=cfg.max_age,
+    )  # fmt: skip
     roles = {r: world.marker_name(r) for r in ("tool", "patient")}
-    return source, StationScene(world.phantom.volume, imp), guide, roles, step
+    return source, StationScene(world.phantom.volume, imp), nav, roles, step
 
 
 def _guide(chain: Any) -> Any:
@@ -162,7 +179,8 @@ class FreehandLiveSource:
     :func:`navigation.sim.freehand.run_session`, stepped live): the hand sees the guidance
     ``latency`` late and acts on it; after it retracts, a new session (next seed) starts.
     ``occlusions``: (start, end, role) windows [s, source clock] where that marker's LEDs
-    are all hidden.  Timestamps run on across sessions.  Simpler than ``run_session``: the jaw
+    are all hidden.  ``chain``: the calibrated chain the hand's guidance goes through (default
+    the world's truth).  Timestamps run on across sessions.  Simpler than ``run_session``: the jaw
     is still and the bur is not guided by its own osteotomy (no bone compliance), so the
     lateral figures while drilling are larger than the campaign's (median ≈ 0.9 mm)."""
 
@@ -174,6 +192,7 @@ class FreehandLiveSource:
         seed: int = 0,
         step: str | None = None,
         occlusions: tuple[tuple[float, float, str], ...] = (),
+        chain: Any = None,
     ) -> None:
         from navigation.guidance.chain import TransformChain
         from navigation.guidance.guide import Guide
@@ -182,7 +201,7 @@ class FreehandLiveSource:
         self.world, self.step, self.occlusions = world, step, tuple(occlusions)
         self.cfg = FreehandConfig(camera_fps=fps, stray=stray)
         imp = world.implant
-        self.chain = TransformChain(imp.T_ct_path, world.T_ct_patient, world.T_tool_tip)
+        self.chain = chain or TransformChain(imp.T_ct_path, world.T_ct_patient, world.T_tool_tip)
         self.guide = Guide(self.chain, float(imp.drill_depth), max_age=self.cfg.max_age)
         self.tracker = world.tracker()
         self.names = {r: world.marker_name(r) for r in ("tool", "patient")}

@@ -10,11 +10,19 @@ Two message types, JSON objects with ``"type"`` and ``"v"`` (:data:`SCHEMA_VERSI
   ``remaining_mm``, ``age_ms``, ``tip_path_mm`` [x, y, z] in the path frame,
   ``apex_xy_mm`` where the drill line meets the apex plane, ``tip_ct_mm`` and
   ``axis_ct`` for the views — the figures ``null`` without both poses), ``banner``
-  (``state``, ``text``), ``zone`` and ``markers`` (``role``, ``name``, ``status``,
-  ``age_ms``, ``stale``).
+  (``state``, ``text``), ``zone``, ``markers`` (``role``, ``name``, ``status``,
+  ``age_ms``, ``stale``), ``uncertainty`` (the tip's predicted 95 % bounds,
+  :class:`TipBounds`: ``lateral_95_mm``, ``depth_95_mm``, ``rms_mm`` and the lateral 95 %
+  ellipse ``ellipse_mm`` [semi-major, semi-minor] at ``ellipse_deg`` from the path's x axis
+  towards y; ``null`` without an uncertainty model or a pose) and ``robot`` (robot mode: the
+  supervisor's ``state``, ``cause``, ``operator_hold`` and the ``commands`` available;
+  ``null`` in freehand mode).
 
 The client answers every ``frame`` with ``{"type": "ack", "seq": n}`` once it has shown it
-(the server's flow control, :mod:`navigation.station.server`).
+(the server's flow control, :mod:`navigation.station.server`).  In robot mode it may send
+``{"type": "command", "id": n, "command": "hold" | "estop" | "ack" | "start"}``; the server
+answers that client with ``{"type": "command_result", "id": n, "command", "ok", "message",
+"robot"}``: the supervisor's state *after* the command (:mod:`navigation.station.control`).
 
 Inside the code everything is SI (:class:`FrameState`, metres, radians, seconds); the
 conversion to millimetres and degrees happens only in :func:`frame_message`.
@@ -52,6 +60,21 @@ class MarkerView:
 
 
 @dataclass(frozen=True)
+class TipBounds:
+    """The tip's predicted 95 % bounds for one frame [m, rad] (from
+    :class:`~navigation.guidance.uncertainty.TipUncertainty`): ``lateral_95`` (the radius
+    along the lateral ellipse's major axis), ``depth_95`` (± along the planned axis), ``rms``
+    (3-D), and the lateral 95 % ellipse: semi-axes ``ellipse_axes`` (major, minor) with the
+    major axis at ``ellipse_angle`` from the path's x towards its y axis."""
+
+    lateral_95: float
+    depth_95: float
+    rms: float
+    ellipse_axes: tuple[float, float]
+    ellipse_angle: float
+
+
+@dataclass(frozen=True)
 class FrameState:
     """One frame of the station, SI units (module docstring for the fields)."""
 
@@ -73,6 +96,8 @@ class FrameState:
     banner: TrackState
     zone: Zone | None
     markers: tuple[MarkerView, ...]
+    uncertainty: TipBounds | None = None
+    robot: Mapping[str, Any] | None = None
 
 
 def _mm(v: float | None) -> float | None:
@@ -81,6 +106,18 @@ def _mm(v: float | None) -> float | None:
 
 def _vec_mm(v: Array | None) -> list[float] | None:
     return None if v is None else [round(float(x) / MM, DECIMALS) for x in v]
+
+
+def _bounds(u: TipBounds | None) -> dict[str, Any] | None:
+    if u is None:
+        return None
+    return {
+        "lateral_95_mm": _mm(u.lateral_95),
+        "depth_95_mm": _mm(u.depth_95),
+        "rms_mm": _mm(u.rms),
+        "ellipse_mm": [_mm(u.ellipse_axes[0]), _mm(u.ellipse_axes[1])],
+        "ellipse_deg": round(math.degrees(u.ellipse_angle), 2),
+    }
 
 
 def frame_message(fs: FrameState, sent_unix_ms: float) -> dict[str, Any]:
@@ -119,6 +156,8 @@ def frame_message(fs: FrameState, sent_unix_ms: float) -> dict[str, Any]:
             }
             for m in fs.markers
         ],
+        "uncertainty": _bounds(fs.uncertainty),
+        "robot": None if fs.robot is None else dict(fs.robot),
     }
 
 
@@ -221,6 +260,23 @@ def validate_message(msg: Mapping[str, Any]) -> str:
             _need(m, key, str, where)
         _number_or_none(m, "age_ms", where)
         _need(m, "stale", bool, where)
+    u = msg.get("uncertainty")
+    if u is not None:
+        if not isinstance(u, dict):
+            raise InputError(field="frame.uncertainty", value=u, expected="an object or null")
+        for key in ("lateral_95_mm", "depth_95_mm", "rms_mm", "ellipse_deg"):
+            _number_or_none(u, key, "frame.uncertainty")
+        e = _need(u, "ellipse_mm", list, "frame.uncertainty")
+        if len(e) != 2 or not all(isinstance(x, (int, float)) and x >= 0 for x in e):
+            raise InputError(
+                field="frame.uncertainty.ellipse_mm", value=e, expected="2 numbers ≥ 0"
+            )
+    r = msg.get("robot")
+    if r is not None:
+        if not isinstance(r, dict):
+            raise InputError(field="frame.robot", value=r, expected="an object or null")
+        _need(r, "state", str, "frame.robot")
+        _need(r, "cause", (str, type(None)), "frame.robot")
     return kind
 
 
@@ -229,6 +285,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "FrameState",
     "MarkerView",
+    "TipBounds",
     "frame_message",
     "hello_message",
     "validate_message",

@@ -27,7 +27,7 @@ function el(name, attrs, parent, text) {
 
 // --- bullseye -------------------------------------------------------------------------------
 const BULL_MM = 3.0, BULL_PX = 95;
-const bull = { tip: null, line: null, tipText: null };
+const bull = { tip: null, line: null, tipText: null, ellipse: null };
 
 function buildBullseye(plan) {
   const svg = $("bullseye");
@@ -47,6 +47,8 @@ function buildBullseye(plan) {
     el("text", { x: -4, y: BULL_PX + 11, class: "orient" }, svg, plan.path_my_letter);
   }
   el("text", { x: -105, y: 105 }, svg, "mm");
+  bull.ellipse = el("ellipse", { rx: 0, ry: 0, fill: "none", stroke: "#4fc3f7",
+    "stroke-dasharray": "4 3", "stroke-width": 1.5, visibility: "hidden" }, svg);
   bull.line = el("circle", { r: 6, fill: "none", stroke: "#4fc3f7", "stroke-width": 2,
     visibility: "hidden" }, svg);
   bull.tip = el("circle", { r: 5, fill: "#3ddc84", stroke: "#000", visibility: "hidden" }, svg);
@@ -61,6 +63,18 @@ function place(dot, xy, colour) {
   dot.setAttribute("cy", -xy[1] * s * k);
   dot.setAttribute("visibility", "visible");
   if (colour) dot.setAttribute("fill", colour);
+}
+
+// the 95 % lateral ellipse about the tip (path x right, y up; SVG y down: the angle flips)
+function placeEllipse(xy, u) {
+  const e = bull.ellipse;
+  if (!e) return;
+  const s = BULL_PX / BULL_MM;
+  if (!xy || !u || Math.hypot(xy[0], xy[1]) * s > BULL_PX) { e.setAttribute("visibility", "hidden"); return; }
+  e.setAttribute("rx", u.ellipse_mm[0] * s);
+  e.setAttribute("ry", u.ellipse_mm[1] * s);
+  e.setAttribute("transform", `translate(${xy[0] * s},${-xy[1] * s}) rotate(${-u.ellipse_deg})`);
+  e.setAttribute("visibility", "visible");
 }
 
 // --- depth gauge ----------------------------------------------------------------------------
@@ -167,6 +181,13 @@ function onFrame(msg) {
   $("angle").textContent = fmt(g.angle_deg);
   $("depth").textContent = fmt(g.depth_mm);
   $("remaining").textContent = fmt(g.remaining_mm);
+  const u = g.valid ? msg.uncertainty : null; // the bounds of a pose shown as current
+  const pm = (v) => (u ? `± ${fmt(v, 2)}` : "");
+  $("lateral-pm").textContent = pm(u && u.lateral_95_mm);
+  $("depth-pm").textContent = pm(u && u.depth_95_mm);
+  $("remaining-pm").textContent = pm(u && u.depth_95_mm);
+  $("unc").textContent = u ? `lateral ${fmt(u.lateral_95_mm, 2)} · depth ${fmt(u.depth_95_mm, 2)} mm`
+    : "—";
   $("gstatus").textContent = g.status;
   $("gage").textContent = fmt(g.age_ms, 0);
   $("zone").textContent = msg.zone || "—";
@@ -181,6 +202,7 @@ function onFrame(msg) {
   place(bull.tip, g.tip_path_mm ? g.tip_path_mm.slice(0, 2) : null,
     g.valid ? COLOURS[msg.banner.state] : COLOURS.tracking_lost);
   place(bull.line, g.apex_xy_mm);
+  placeEllipse(g.tip_path_mm ? g.tip_path_mm.slice(0, 2) : null, u);
   updateGauge(g, msg.zone);
   if (station.views) station.views.setFrame(msg);
 }

@@ -8,6 +8,7 @@ temporary directory)."""
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import threading
@@ -26,7 +27,11 @@ const rows = [...document.querySelectorAll('#markers tbody tr')].map((r) => ({
   age: r.querySelector('.age').textContent, stale: r.querySelector('.stale').textContent }));
 return {seq: t('seq'), lateral: t('lateral'), angle: t('angle'), depth: t('depth'),
         remaining: t('remaining'), banner: t('banner'), step: t('step'), conn: t('conn'),
-        webgl: t('webgl'), reconnects: t('reconnects'), zone: t('zone'), markers: rows};
+        webgl: t('webgl'), reconnects: t('reconnects'), zone: t('zone'), markers: rows,
+        lateral_pm: t('lateral-pm'), depth_pm: t('depth-pm'), remaining_pm: t('remaining-pm'),
+        ellipse: (() => { const e = document.querySelector('#bullseye ellipse');
+          return e ? {vis: e.getAttribute('visibility'), rx: +e.getAttribute('rx'),
+                      ry: +e.getAttribute('ry')} : null; })()};
 """
 
 
@@ -154,6 +159,40 @@ def test_figures_appear_and_match_the_server(page, station, artifacts):
         time.sleep(0.3)
     assert checked == 5
     page.save_screenshot(str(artifacts / "station.png"))
+
+
+def _pm(text: str) -> float:
+    assert text.startswith("± "), text
+    return float(text[2:])
+
+
+def test_uncertainty_is_shown_as_the_server_sends_it(page, station, artifacts):
+    """The ± on lateral / depth / remaining are the frame's 95 % bounds (2 decimals), and
+    the target view draws the lateral ellipse with the frame's semi-axes."""
+    checked = 0
+    t_end = time.monotonic() + WAIT
+    while checked < 5 and time.monotonic() < t_end:
+        s = _read(page)
+        msg = station.recent(_seq(s))
+        if msg is None or not msg["guidance"]["valid"] or msg["uncertainty"] is None:
+            time.sleep(0.2)
+            continue
+        u = msg["uncertainty"]
+        assert 0.0 < u["lateral_95_mm"] < 5.0 and 0.0 < u["depth_95_mm"] < 5.0, u
+        assert abs(_pm(s["lateral_pm"]) - u["lateral_95_mm"]) <= 0.005 + 1e-9, (s, u)
+        assert abs(_pm(s["depth_pm"]) - u["depth_95_mm"]) <= 0.005 + 1e-9, (s, u)
+        assert abs(_pm(s["remaining_pm"]) - u["depth_95_mm"]) <= 0.005 + 1e-9, (s, u)
+        tip = msg["guidance"]["tip_path_mm"]
+        if math.hypot(tip[0], tip[1]) < 3.0:  # inside the rings: the ellipse is drawn
+            e = s["ellipse"]
+            px = 95.0 / 3.0  # the bullseye's scale [px/mm]
+            assert e["vis"] == "visible"
+            assert e["rx"] == pytest.approx(u["ellipse_mm"][0] * px, rel=1e-6)
+            assert e["ry"] == pytest.approx(u["ellipse_mm"][1] * px, rel=1e-6)
+        checked += 1
+        time.sleep(0.3)
+    assert checked == 5, "no five frames with valid guidance and an uncertainty"
+    page.save_screenshot(str(artifacts / "station-uncertainty.png"))
 
 
 def test_marker_status_is_shown(page):

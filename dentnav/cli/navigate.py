@@ -21,7 +21,11 @@ Sources (``--source``):
 
 ``--case DIR``: the sim uses the case's plan (its first implant) and, when the case's CT
 series is found, that CT; the page shows the case's next procedure step.  Only the step
-label is shown, never patient information.
+label is shown, never patient information.  ``--procedure`` (with ``--case``, sim): the
+case's procedure is walked from the page — its operator events go to the case's procedure
+session, each step saved as ``dentnav case step`` saves it, and the simulated hands do what
+the page asks (:mod:`dentnav.cli._navigate_procedure`; ``--quick``: shorter motions and
+windows); once it is complete the freehand navigation runs.
 
 ``--host`` defaults to 127.0.0.1; any non-loopback address needs ``--token`` (≥ 16
 characters), which the page and the WebSocket then require (``/?token=...``).
@@ -55,6 +59,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=48.0, help="sim camera rate [Hz]")
     parser.add_argument("--stray", type=int, default=0, help="sim: stray reflections per image")
     parser.add_argument("--seed", type=int, default=0, help="sim: seed")
+    parser.add_argument(
+        "--procedure", action="store_true", help="walk the --case procedure from the page (sim)"
+    )
+    parser.add_argument("--quick", action="store_true", help="--procedure: shorter windows")
     parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
 
 
@@ -272,10 +280,23 @@ def build(args: argparse.Namespace, occlusions: tuple[tuple[float, float, str], 
         ) from None
 
     _check(args)
+    if getattr(args, "procedure", False):
+        from dentnav.cli._navigate_procedure import check
+
+        check(args)
     if args.source[0] == "sim":
         source, scene, guide, roles, step = _sim(args, occlusions)
     else:
         source, scene, guide, roles, step = _replay(args)
+    procedure = None
+    if getattr(args, "procedure", False):
+        from dentnav.cli._navigate_procedure import with_procedure
+
+        try:
+            source, procedure = with_procedure(args, source)
+        except BaseException:
+            source.close()
+            raise
     try:
         return StationServer(
             StationState(roles, guide),
@@ -289,6 +310,7 @@ def build(args: argparse.Namespace, occlusions: tuple[tuple[float, float, str], 
             step=step,
             source_name=args.source[0],
             mode=args.mode,
+            procedure=procedure,
         )
     except BaseException:
         source.close()

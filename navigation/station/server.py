@@ -40,6 +40,7 @@ from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
+from navigation.station.operator_events import MAX_MESSAGE, is_event_message
 from navigation.station.schema import frame_message, hello_message
 from navigation.station.state import StationState
 from navigation.tracking.pose_source import PoseFrame
@@ -100,6 +101,7 @@ class _Client:
         self.event = asyncio.Event()
         self.in_flight = 0
         self.acked = asyncio.Event()
+        self.sending: set[asyncio.Future[None]] = set()  # procedure messages being sent
 
 
 class StationServer:
@@ -115,6 +117,9 @@ class StationServer:
         duration: stop the loop after this many seconds of wall-clock time.
         step: the procedure step shown when a frame's ``extra`` has none.
         source_name: shown on the page (``sim``, ``replay``...).
+        procedure: the procedure walked from the page
+            (:class:`~navigation.station.procedure.StationProcedure`): every frame goes to
+            it, a client's operator events too, and its messages go to every client.
     """
 
     def __init__(
@@ -131,6 +136,7 @@ class StationServer:
         step: str | None = None,
         source_name: str = "",
         mode: str = "freehand",
+        procedure: Any | None = None,
     ) -> None:
         check_bind(host, token)
         if not (isinstance(port, int) and 0 <= port <= 65535):
@@ -138,6 +144,7 @@ class StationServer:
         self.state, self.source = state, source
         self.host, self.port, self.token = host, port, token
         self.paced, self.duration, self.step = paced, duration, step
+        self.procedure = procedure
         self._hello = json.dumps(
             hello_message(
                 scene,
@@ -246,6 +253,8 @@ class StationServer:
                 loop = self._loop
                 if loop is not None and loop.is_running():
                     loop.call_soon_threadsafe(self._publish, text)
+                if self.procedure is not None:
+                    self._post([json.dumps(m) for m in self.procedure.track(pf)])
         except Exception as exc:  # reported by the CLI; the server keeps serving the last frame
             self.error = exc
             log.error("tracking loop stopped: %s", exc)
@@ -319,6 +328,8 @@ class StationServer:
         client = _Client(ws)
         self.stats.clients_accepted += 1
         await ws.send_str(self._hello)
+        if self.procedure is not None:
+            await ws.send_str(json.dumps(self.procedure.message()))
         self._clients.add(client)
         log.info("client connected (%d now)", len(self._clients))
         sender = asyncio.ensure_future(self._sender(client))
@@ -329,11 +340,37 @@ class StationServer:
                 if msg.type == WSMsgType.TEXT and _is_ack(msg.data):
                     client.in_flight = max(0, client.in_flight - 1)
                     client.acked.set()
+                elif self.procedure is not None and is_event_message(_json(msg.data)):
+                    await self._on_event(client, msg.data)
         finally:
             self._clients.discard(client)
             sender.cancel()
             log.info("client left (%d now)", len(self._clients))
         return ws
+
+    async def _on_event(self, client: _Client, data: str) -> None:
+        """A page's operator event: applied off the event loop; the error to its sender,
+        the procedure's message to every client."""
+        loop = asyncio.get_running_loop()
+        out, reply = await loop.run_in_executor(None, self.procedure.on_text, data)
+        if reply is not None and not client.ws.closed:
+            await client.ws.send_str(json.dumps(reply))
+        if out is not None:
+            self._broadcast(json.dumps(out))
+
+    def _post(self, texts: list[str]) -> None:
+        """From the tracking thread: messages for every client (not flow-controlled)."""
+        loop = self._loop
+        if texts and loop is not None and loop.is_running():
+            for text in texts:
+                loop.call_soon_threadsafe(self._broadcast, text)
+
+    def _broadcast(self, text: str) -> None:
+        for c in self._clients:
+            if not c.ws.closed:
+                task = asyncio.ensure_future(_send(c.ws, text))
+                c.sending.add(task)
+                task.add_done_callback(c.sending.discard)
 
     def _publish(self, text: str) -> None:
         for c in self._clients:
@@ -357,6 +394,21 @@ class StationServer:
                     self.stats.sent += 1
         except (ConnectionError, RuntimeError):
             pass  # the client went away; its handler cleans up
+
+
+async def _send(ws: web.WebSocketResponse, text: str) -> None:
+    try:
+        await ws.send_str(text)
+    except (ConnectionError, RuntimeError):
+        pass  # the client went away; its handler cleans up
+
+
+def _json(data: str) -> Any:
+    """A client's text message decoded, or ``None``."""
+    try:
+        return json.loads(data) if len(data) <= MAX_MESSAGE else None
+    except ValueError:
+        return None
 
 
 def _is_ack(data: str) -> bool:

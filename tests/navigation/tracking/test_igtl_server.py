@@ -205,3 +205,48 @@ def test_streamed_matrices_match_the_trackers_own_results(server):
     finally:
         client.stop()
         source.close()
+
+
+def test_the_tip_covariance_reaches_a_client_in_full_and_as_the_95_ellipsoid(server):
+    """End to end: a pyigtl client gets the covariance (mm²) as JSON and the 95 % ellipsoid as
+    an affine transform whose linear part L satisfies L Lᵀ = χ²₃ Σ."""
+    from navigation.guidance.uncertainty import CHI2_95, TipUncertainty
+
+    A = np.array([[0.2, 0.05, 0.0], [0.0, 0.15, 0.02], [0.01, 0.0, 0.3]]) * 1e-3
+    cov = A @ A.T  # [m²]
+    unc = TipUncertainty(cov, {})
+    T_path_tip = np.eye(4)
+    T_path_tip[:3, 3] = (0.4e-3, -0.2e-3, 3.0e-3)
+    poses = {"T": MarkerPose.missing("T"), "L": MarkerPose.missing("L")}
+    client = pyigtl.OpenIGTLinkClient("127.0.0.1", server.address[1])
+    try:
+        assert server.wait_for_client(5.0)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            server.send(
+                tracking_messages(
+                    poses, ROLES, time.time(), T_path_tip=T_path_tip, tip_covariance=cov
+                )
+            )
+            time.sleep(0.01)
+        data = json.loads(_wait(client, "TipCovariance").string)
+        assert data["frame"] == "Path" and data["unit"] == "mm2"
+        np.testing.assert_allclose(data["covariance"], cov * 1e6, rtol=1e-9)
+        assert data["lateral_95_mm"] == pytest.approx(unc.lateral_95 * 1e3, rel=1e-9)
+        assert data["depth_95_mm"] == pytest.approx(unc.depth_95 * 1e3, rel=1e-9)
+        assert data["rms_mm"] == pytest.approx(unc.rms * 1e3, rel=1e-9)
+        M = _wait(client, "TipUncertaintyToPath").matrix
+        L = np.asarray(M)[:3, :3]
+        np.testing.assert_allclose(L @ L.T, CHI2_95[3] * cov * 1e6, rtol=1e-4, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(M)[:3, 3], T_path_tip[:3, 3] * 1e3, atol=1e-5)
+    finally:
+        client.stop()
+
+
+def test_a_bad_tip_covariance_is_refused():
+    from navigation.tracking.igtl_server import uncertainty_messages
+
+    with pytest.raises(InputError, match=r"tip_covariance.*symmetric"):
+        uncertainty_messages(np.array([[1.0, 2.0, 0], [0, 1, 0], [0, 0, 1]]) * 1e-6, 0.0)
+    with pytest.raises(InputError, match=r"tip_covariance.*positive semi-definite"):
+        uncertainty_messages(-np.eye(3) * 1e-6, 0.0)

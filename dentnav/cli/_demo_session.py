@@ -309,9 +309,10 @@ class DemoSession:
         images: dict[str, Any] = {}
         valid = [f for f in trace if f.guidance.valid]
         drill = [f for f in valid if f.phase == "drill"]
-        if drill:
+        if drill:  # the drill frame whose displayed depth is nearest the entry
+            at_entry = min(drill, key=lambda f: abs(f.guidance.figures.depth))
             images["at_entry"] = self._snapshot(
-                views, dash, state(drill[0], "at entry"), "at_entry"
+                views, dash, state(at_entry, "at entry"), "at_entry"
             )
         # at depth: the hand stopped at the displayed depth (dwell), else the truly deepest
         dwell = [f for f in valid if f.phase == "dwell"]

@@ -8,7 +8,8 @@ with respect to the guided path): a bullseye, a depth gauge, big numbers and a s
   offset at the apex.  Offsets beyond the outer ring are pinned to it as triangles pointing
   outward.  The rim takes the state colour.
 * :class:`DepthGauge` — depth drilled from the entry (bar) against the planned drilling
-  depth, with the near-depth band and the past-depth zone.
+  depth over the whole approach, with the near-depth band, the target zone and the
+  past-depth zone; off-scale depths are pinned with an arrow and their value.
 * :class:`Readout` — lateral deviation [mm], angle [°], depth and remaining depth [mm],
   each coloured by its own threshold; greyed "(last)" when tracking is lost.
 * :class:`Banner` — ON TRACK / OFF TRACK / NEAR DEPTH / PAST DEPTH / TRACKING LOST in the
@@ -150,13 +151,21 @@ class Bullseye(Panel):
 
 
 class DepthGauge(Panel):
-    """Vertical gauge: 0 at the entry (top) down past the planned depth."""
+    """Vertical gauge over the whole approach: from :data:`APPROACH` above the entry down past
+    the planned depth, with the near-depth band (the approach cue), the target zone (the last
+    ``target`` before the stop) and the past-depth zone.  A tip beyond either end is pinned
+    there with an arrow and its depth in words, never silently clamped."""
 
     name = "depth"
+    #: How far above the entry [m] the gauge reaches, and below the planned depth.
+    APPROACH = 10 * MM
+    BELOW = 3 * MM
 
-    def __init__(self, ax: Axes, near: float = 1 * MM) -> None:
+    def __init__(self, ax: Axes, near: float = 1 * MM, target: float = 0.5 * MM) -> None:
         super().__init__(ax)
-        self.near = float(near)
+        if not 0 < target < near:
+            raise InputError(field="target", value=target, expected=f"0 < target < near ({near} m)")
+        self.near, self.target = float(near), float(target)
         ax.set_facecolor("black")
         ax.set_xticks([])
         ax.tick_params(colors=style.DIM_TEXT, labelsize=7)
@@ -165,30 +174,64 @@ class DepthGauge(Panel):
         self.bar = self.animated(ax.add_patch(Rectangle((0.2, 0.0), 0.6, 0.0, zorder=3)))
         (self.level,) = ax.plot([0.05, 0.95], [0, 0], color=style.TIP, lw=2.0, zorder=4)
         self.animated(self.level)
+        kw = {"ha": "center", "fontsize": 7, "color": style.TEXT, "zorder": 6,
+              "transform": ax.transAxes}  # fmt: skip
+        self.off_top = self.animated(ax.text(0.5, 0.99, "", va="top", **kw))
+        self.off_bottom = self.animated(ax.text(0.5, 0.01, "", va="bottom", **kw))
         ax.set_xlim(0, 1)
 
     def set_scene(self, state: DisplayState) -> None:
         for art in self._static:
             art.remove()  # type: ignore[attr-defined]
         D = float(state.implant.drill_depth) / MM
+        near, target = self.near / MM, self.target / MM
         ax = self.ax
         self._static = [
-            ax.axhspan(D - self.near / MM, D, color=style.STATE["near_depth"], alpha=0.35),
-            ax.axhspan(D, D + 3.0, color=style.STATE["past_depth"], alpha=0.35),
+            ax.axhspan(D - near, D - target, color=style.STATE["near_depth"], alpha=0.35),
+            ax.axhspan(D - target, D, color=style.STATE["on_track"], alpha=0.45),
+            ax.axhspan(D, D + self.BELOW / MM, color=style.STATE["past_depth"], alpha=0.35),
             ax.axhline(D, color=style.STATE["past_depth"], lw=1.5),
             ax.axhline(0.0, color=style.DIM_TEXT, lw=1.0),
+            ax.text(
+                0.98,
+                D - target / 2,
+                "target",
+                transform=ax.get_yaxis_transform(),
+                ha="right",
+                va="center",
+                fontsize=6,
+                color=style.TEXT,
+            ),
+            ax.text(
+                0.98,
+                0.0,
+                "entry",
+                transform=ax.get_yaxis_transform(),
+                ha="right",
+                va="bottom",
+                fontsize=6,
+                color=style.DIM_TEXT,
+            ),
         ]
-        ax.set_ylim(D + 3.0, -4.0)
-        ax.set_yticks(np.arange(0.0, D + 3.0, 2.0))
+        top = -self.APPROACH / MM
+        ax.set_ylim(D + self.BELOW / MM, top)
+        ax.set_yticks(np.arange(2.0 * np.ceil(top / 2.0), D + self.BELOW / MM, 2.0))
 
     def update(self, state: DisplayState, verdict: Assessment) -> None:
         fig = state.figures
+        self.off_top.set_text("")
+        self.off_bottom.set_text("")
         if fig is None:
             self.bar.set_height(0.0)
             self.level.set_visible(False)
             return
         lo, hi = self.ax.get_ylim()[1], self.ax.get_ylim()[0]
-        depth = float(np.clip(fig.depth / MM, lo, hi))
+        d = fig.depth / MM
+        depth = float(np.clip(d, lo, hi))
+        if d < lo:
+            self.off_top.set_text(f"▲ {-d:.1f} mm above")
+        elif d > hi:
+            self.off_bottom.set_text(f"▼ {d:.1f} mm deep")
         self.bar.set_height(max(depth, 0.0))
         current = state.tracking_ok
         self.bar.set_facecolor(verdict.state.colour if current else (0.6, 0.6, 0.6, 0.3))

@@ -25,6 +25,7 @@ from matplotlib.axes import Axes
 from numpy.typing import ArrayLike
 
 from navigation.display import style
+from navigation.display.orientation import EdgeLetters
 from planning.errors import InputError
 from planning.se3 import Array
 
@@ -72,6 +73,20 @@ class Panel(ABC):
         )
         text.set_visible(False)
         return self.animated(text)
+
+    def edge_letters(self, right: ArrayLike, up: ArrayLike) -> list[Artist]:
+        """The anatomical letters on the panel's four edges, for a panel that shows the ct
+        direction ``right`` to the screen's right and ``up`` upward (static artists; the
+        caller keeps them to remove them)."""
+        e = EdgeLetters.of(right, up)
+        kw = {"transform": self.ax.transAxes, "color": style.ORIENTATION, "fontsize": 7,
+              "fontweight": "bold", "zorder": 9}  # fmt: skip
+        return [
+            self.ax.text(0.985, 0.5, e.right, ha="right", va="center", **kw),
+            self.ax.text(0.015, 0.5, e.left, ha="left", va="center", **kw),
+            self.ax.text(0.5, 0.985, e.top, ha="center", va="top", **kw),
+            self.ax.text(0.5, 0.015, e.bottom, ha="center", va="bottom", **kw),
+        ]
 
     @property
     def animated_artists(self) -> list[Artist]:

@@ -39,8 +39,8 @@ from navigation.display.panel import Panel
 from navigation.display.projection import FRONT, LATERAL_LEFT, TOP, views_for
 from navigation.display.scene import DisplayState
 from navigation.display.slices import ObliqueSlice, OrthoSlice
-from navigation.display.status import Assessment, Thresholds, assess
-from navigation.display.views import OrthoView, View3D
+from navigation.display.status import Assessment, Hysteresis, StatusFilter, Thresholds
+from navigation.display.views import Legend, OrthoView, View3D
 from planning.atomic import atomic_write_bytes
 from planning.errors import InputError
 from planning.se3 import Array
@@ -67,6 +67,8 @@ class DashboardConfig:
     elev: float = 22.0  #: 3-D view elevation [deg] (matplotlib convention)
     azim: float = -58.0  #: 3-D view azimuth [deg]
     thresholds: Thresholds = field(default_factory=Thresholds)
+    #: Banner hysteresis over consecutive frames (``None``: each frame on its own).
+    hysteresis: Hysteresis | None = field(default_factory=Hysteresis)
     instrument: InstrumentModel = field(default_factory=InstrumentModel)
     blit: bool = True
 
@@ -105,6 +107,8 @@ class Dashboard:
         self._state: DisplayState | None = None
         self._verdict: Assessment | None = None
         self._background: object | None = None
+        self._status = StatusFilter(cfg.thresholds, cfg.hysteresis or Hysteresis())
+        self._status_on = cfg.hysteresis is not None
 
     # --- layout -------------------------------------------------------------------------------
 
@@ -134,18 +138,19 @@ class Dashboard:
             view_slots = [grid[0, 0], grid[0, 1], grid[0, 2], grid[2, 0]]
         else:
             gs = fig.add_gridspec(
-                3,
+                4,
                 2,
-                height_ratios=(1, 8, 8),
+                height_ratios=(1, 8, 8, 1.2),
                 left=0.05,
                 right=0.98,
                 bottom=0.04,
                 top=0.97,
-                hspace=0.16,
+                hspace=0.24,
                 wspace=0.1,
             )
             view_slots = [gs[1, 0], gs[1, 1], gs[2, 0], gs[2, 1]]
             self._add(Banner(fig.add_subplot(gs[0, :])))
+            self._add(Legend(fig.add_subplot(gs[3, :]), columns=5))
         # the lateral view's side is set per implant in update()
         for spec, slot in zip((TOP, FRONT, LATERAL_LEFT), view_slots[:3]):
             self._add(OrthoView(fig.add_subplot(slot), spec, ins, size))
@@ -164,11 +169,14 @@ class Dashboard:
                 3, 2, height_ratios=(1.2, 5, 3.6), hspace=0.18, wspace=0.1, width_ratios=(3, 1)
             )
             self._add(Banner(fig.add_subplot(right[0, :])))
+            middle = right[1, :].subgridspec(1, 2, width_ratios=(1, 3), wspace=0.02)
+            self._add(Legend(fig.add_subplot(middle[0, 0])))
             self._add(
-                Bullseye(fig.add_subplot(right[1, :]), cfg.bullseye_rings, cfg.bullseye_outer)
+                Bullseye(fig.add_subplot(middle[0, 1]), cfg.bullseye_rings, cfg.bullseye_outer)
             )
             self._add(Readout(fig.add_subplot(right[2, 0])))
-            self._add(DepthGauge(fig.add_subplot(right[2, 1]), cfg.thresholds.near_depth))
+            near = cfg.thresholds.near_depth
+            self._add(DepthGauge(fig.add_subplot(right[2, 1]), near, min(0.5 * MM, near / 2)))
 
     # --- per frame ----------------------------------------------------------------------------
 
@@ -192,7 +200,9 @@ class Dashboard:
                 p.set_scene(state)
             self._scene_key = key
             self._background = None
-        verdict = assess(state.figures, state.lost_reason, self.config.thresholds)
+        if not self._status_on:
+            self._status.reset()
+        verdict = self._status.update(state.figures, state.lost_reason, state.timestamp)
         for p in self.panels.values():
             p.update(state, verdict)
         self._state, self._verdict = state, verdict

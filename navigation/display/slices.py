@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 
 from navigation.display import style
 from navigation.display.geometry import Cylinder
+from navigation.display.orientation import offset_words
 from navigation.display.overlay import overlay_rgba, safety_tubes
 from navigation.display.panel import Panel
 from navigation.display.views import AXIS_AHEAD
@@ -44,9 +45,12 @@ ORTHO = {
 }
 
 
+#: Length [m] of the scale bar on every slice.
+SCALE_BAR = 5 * MM
+
 CAPTION = {
     "color": style.TEXT,
-    "fontsize": 7,
+    "fontsize": 6,
     "zorder": 8,
     "bbox": {"facecolor": "black", "alpha": 0.65, "edgecolor": "none", "pad": 1.5},
 }
@@ -63,6 +67,7 @@ class SlicePanel(Panel):
         self.slice: Slice | None = None
         self.volume: CTVolume | None = None
         self._static: list[object] = []
+        self._marks: list = []  # orientation letters and the scale bar
         self._tubes: list = []
         self._implant: Cylinder | None = None
         ax.set_facecolor("black")
@@ -86,7 +91,8 @@ class SlicePanel(Panel):
 
     @property
     def layer_artists(self) -> list:
-        arts = [self.image, self.overlay, *self._static, self.caption, *self.ax.spines.values()]
+        arts = [self.image, self.overlay, *self._static, *self._marks, self.caption,
+                *self.ax.spines.values()]  # fmt: skip
         return sorted(arts, key=lambda a: a.get_zorder())
 
     def _caption(self, text: str) -> None:
@@ -113,7 +119,30 @@ class SlicePanel(Panel):
         self.overlay.set_extent(extent)
         self.ax.set_xlim((W - 0.5, -0.5) if self.flip_u else (-0.5, W - 0.5))
         self.ax.set_ylim((-0.5, H - 0.5) if self.v_up else (H - 0.5, -0.5))
+        self._orient(sl)
         self.layer_dirty = True
+
+    def _orient(self, sl: Slice) -> None:
+        """Orientation letters on the edges and a scale bar of :data:`SCALE_BAR`."""
+        for art in self._marks:
+            art.remove()
+        R = sl.T_ct_plane[:3, :3]
+        right = -R[:, 0] if self.flip_u else R[:, 0]
+        up = R[:, 1] if self.v_up else -R[:, 1]
+        self._marks = self.edge_letters(right, up)
+        H, W = sl.shape
+        n = SCALE_BAR / sl.pixel_size  # bar length in pixels
+        # bottom right on screen, whatever the flips: 4 % in from the corner
+        x1 = -0.5 + 0.04 * W if self.flip_u else W - 0.5 - 0.04 * W
+        x0 = x1 + n if self.flip_u else x1 - n
+        y = (-0.5 + 0.06 * H) if self.v_up else (H - 0.5 - 0.06 * H)
+        dy = 0.035 * H * (1 if self.v_up else -1)
+        self._marks += self.ax.plot([x0, x1], [y, y], "-", color=style.ORIENTATION, lw=2.0,
+                                    solid_capstyle="butt", zorder=9)  # fmt: skip
+        self._marks.append(
+            self.ax.text((x0 + x1) / 2, y + dy, f"{SCALE_BAR / MM:.0f} mm", ha="center",
+                         va="center", color=style.ORIENTATION, fontsize=6, zorder=9)
+        )  # fmt: skip
 
     def _static_plan(self, state: DisplayState) -> None:
         for art in self._static:
@@ -240,7 +269,8 @@ class OrthoSlice(SlicePanel):
             if offset is not None:
                 self._where = "tip" if through_tip else "entry"
             where = self._where if offset is not None else f"last {self._where} position"
-            self._caption(f"through {where} ({round((self._offset or 0.0) / MM, 1) + 0.0:+.1f} mm)")
+            off = offset_words(self._offset or 0.0, self.normal)
+            self._caption(f"through {where}\n{off} of the entry")
         self._draw_tip(state)
 
 
@@ -278,7 +308,8 @@ class ObliqueSlice(SlicePanel):
         T = state.T_ct_tip
         if T is not None and self.slice is not None:
             dist = float(self.slice.ct_to_pixel(T[:3, 3])[1])
-            self.offplane.set_text(f"tip {round(dist / MM, 1) + 0.0:+.1f} mm off this plane")
+            normal = self.slice.T_ct_plane[:3, 2]
+            self.offplane.set_text(f"tip {offset_words(dist, normal)}\nof this plane")
         else:
             self.offplane.set_text("")
         self._draw_tip(state)

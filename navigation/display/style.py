@@ -42,6 +42,8 @@ TEXT = "#e8e8e8"
 DIM_TEXT = "#8a8a8a"
 BONE_CLOUD = "#c8c0b0"
 BOX = "#707070"
+#: Orientation letters (L/R, A/P, S/I) on the views' edges and the slices' scale bars.
+ORIENTATION = "#ffd966"
 
 #: State colours (banner, bullseye rim, depth bar, numbers).
 STATE = {

@@ -31,6 +31,7 @@ from navigation.display.geometry import (
     convex_hull_2d,
     cylinder_points,
 )
+from navigation.display.orientation import EdgeLetters
 from navigation.display.overlay import overlay_rgba, safety_tubes
 from navigation.display.panel import Panel
 from navigation.display.projection import ViewSpec, Window, mip, surface_points
@@ -82,6 +83,12 @@ class OrthoView(Panel):
         self.stylus = self.animated(Polygon(np.zeros((3, 2)), closed=True, zorder=5))
         for p in (self.bit, self.head, self.body, self.stylus):
             ax.add_patch(p)
+        # the plan's outline and axis again, over the instrument: a handpiece seen from
+        # above must never hide where to drill (issue 15)
+        (self.plan_over,) = ax.plot([], [], "-", color=style.IMPLANT, lw=1.0, zorder=7)
+        (self.axis_over,) = ax.plot([], [], "--", color=style.PLANNED_AXIS, lw=0.8, zorder=7)
+        self.animated(self.plan_over)
+        self.animated(self.axis_over)
         (self.ahead,) = ax.plot([], [], ":", color=style.DRILL_EXTENSION, lw=1.2, zorder=6)
         self.animated(self.ahead)
         (self.dtip,) = ax.plot([], [], "o", ms=style.DTIP_MARKER_SIZE, mew=0.8, zorder=11)
@@ -137,6 +144,10 @@ class OrthoView(Panel):
         )
         ax.set_xlim(h0 / MM, h1 / MM)
         ax.set_ylim(v0 / MM, v1 / MM)
+        letters = EdgeLetters.of(self.spec.right, self.spec.up)
+        ax.set_xlabel(letters.x_axis, color=style.DIM_TEXT, fontsize=6, labelpad=1)
+        ax.set_ylabel(letters.y_axis, color=style.DIM_TEXT, fontsize=6, labelpad=1)
+        self._static += self.edge_letters(self.spec.right, self.spec.up)
         cyl = Cylinder(implant.entry, implant.apex, implant.radius)
         hull = convex_hull_2d(self._mm(cylinder_points(cyl, 24)))
         self._static.append(
@@ -148,6 +159,8 @@ class OrthoView(Panel):
         )
         axis = self._mm([implant.point_at(-8 * MM), implant.point_at(implant.drill_depth + 3 * MM)])
         self._static += ax.plot(*axis.T, "--", color=style.PLANNED_AXIS, lw=0.8, zorder=3)
+        self.plan_over.set_data(*np.vstack([hull, hull[:1]]).T)
+        self.axis_over.set_data(*axis.T)
         entry, end = self._mm(implant.entry), self._mm(implant.drill_end)
         self._static += ax.plot(*entry, "o", mfc="none", mec=style.IMPLANT, ms=6, zorder=4)
         self._static += ax.plot(*end, "_", color=style.IMPLANT, ms=10, mew=1.5, zorder=4)
@@ -205,6 +218,43 @@ class OrthoView(Panel):
 
     def ct_to_pixel(self, p_ct: ArrayLike) -> Array:
         return self.data_to_pixel(self._mm(p_ct))
+
+
+#: The colour legend: (label, line style keywords) — one entry per colour the views use.
+LEGEND = (
+    ("planned implant", {"color": style.IMPLANT, "lw": 2.0}),
+    ("planned axis", {"color": style.PLANNED_AXIS, "lw": 1.0, "ls": "--"}),
+    ("drill", {"color": style.BIT, "lw": 3.0}),
+    ("drill tip", {"color": "black", "marker": "o", "mfc": style.TIP, "ls": "none"}),
+    ("digitizer tip", {"color": "black", "marker": "o", "mfc": style.DTIP, "ls": "none"}),
+    ("nerve canal", {"color": style.NERVE[:3], "lw": 3.0}),
+    ("roots", {"color": style.ROOT[:3], "lw": 3.0}),
+    ("safety margin", {"color": style.NERVE_MARGIN[:3], "lw": 3.0, "alpha": 0.6}),
+    ("fiducial", {"color": style.FIDUCIAL, "marker": "+", "ls": "none"}),
+    ("last pose (lost)", {"color": style.GHOST, "lw": 1.0, "ls": "--"}),
+)
+
+
+class Legend(Panel):
+    """The colour legend of the views and slices (one entry per colour, :data:`LEGEND`), in
+    its own panel so that no reserved colour appears inside a view but the tip itself."""
+
+    name = "legend"
+
+    def __init__(self, ax: Axes, columns: int = 1) -> None:
+        super().__init__(ax)
+        ax.set_axis_off()
+        handles = [Line2D([], [], label=label, **kw) for label, kw in LEGEND]
+        ax.legend(
+            handles=handles, loc="center", ncol=columns, fontsize=7, frameon=True,
+            facecolor="black", edgecolor=style.BOX, labelcolor=style.TEXT, handlelength=1.8,
+        )  # fmt: skip
+
+    def set_scene(self, state: DisplayState) -> None:
+        return None
+
+    def update(self, state: DisplayState, verdict: Assessment) -> None:
+        return None
 
 
 def _wire(cyl: Cylinder, n: int = 16, generators: int = 4) -> Array:

@@ -96,9 +96,15 @@ class BannerConfig:
 class Banner:
     """The ON TRACK / OFF TRACK / TRACKING LOST state with hysteresis (module docstring)."""
 
-    def __init__(self, config: BannerConfig | None = None) -> None:
+    def __init__(
+        self, config: BannerConfig | None = None, initial: TrackState = TrackState.OFF_TRACK
+    ) -> None:
+        """``initial``: the track state assumed before the first valid frame (ON_TRACK or
+        OFF_TRACK; a display that starts mid-sequence believes its first frame)."""
+        if initial is TrackState.TRACKING_LOST or not isinstance(initial, TrackState):
+            raise InputError(field="initial", value=initial, expected="ON_TRACK or OFF_TRACK")
         self.config = config or BannerConfig()
-        self._track = TrackState.OFF_TRACK  # last state while guidance was valid
+        self._track = initial  # last state while guidance was valid
         self._candidate: TrackState | None = None
         self._since: float | None = None
         self.state = TrackState.TRACKING_LOST

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from navigation.display.orientation import EdgeLetters, letter
 from planning.ct import CTVolume, Slice
 from planning.errors import InputError
 from planning.implant import Implant
@@ -34,11 +35,6 @@ HU_LOW, HU_HIGH = -500.0, 1500.0
 BONE_HU = 300.0
 MAX_SURFACE_POINTS = 6000
 
-#: LPS letter of each ct axis direction (+ and −).
-_LETTERS = {0: ("L", "R"), 1: ("P", "A"), 2: ("S", "I")}
-_NAMES = {"L": "patient left", "R": "patient right", "P": "posterior", "A": "anterior",
-          "S": "superior", "I": "inferior"}  # fmt: skip
-
 #: name → (toward the viewer, screen up) in ct: Top from superior with posterior up, Front
 #: from anterior with superior up, Lateral from patient left with superior up.
 VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
@@ -48,15 +44,6 @@ VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] 
 }
 
 
-def letter(direction: Array) -> str:
-    """The LPS letter of the ct axis ``direction`` is closest to (``L``, ``R``, ``P``...)."""
-    d = np.asarray(direction, dtype=float)
-    if d.shape != (3,) or not np.all(np.isfinite(d)) or not np.any(d):
-        raise InputError(field="direction", value=d, expected="a finite non-zero 3-vector")
-    i = int(np.argmax(np.abs(d)))
-    return _LETTERS[i][0 if d[i] > 0 else 1]
-
-
 def view_table() -> dict[str, dict[str, Any]]:
     """Each orthographic view: ``toward``, ``up``, ``right`` (unit vectors in ct) and the
     letters at its ``right``/``left``/``top``/``bottom`` edges with the axis names."""
@@ -64,14 +51,14 @@ def view_table() -> dict[str, dict[str, Any]]:
     for name, (toward, up) in VIEWS.items():
         t, u = np.asarray(toward), np.asarray(up)
         r = np.cross(u, t)
-        letters = {"right": letter(r), "left": letter(-r), "top": letter(u), "bottom": letter(-u)}
+        e = EdgeLetters.of(r, u)
         out[name] = {
             "toward": t.tolist(),
             "up": u.tolist(),
             "right": r.tolist(),
-            "letters": letters,
-            "x_axis": f"{_NAMES[letters['left']]} ← mm → {_NAMES[letters['right']]}",
-            "y_axis": f"{_NAMES[letters['bottom']]} ← mm → {_NAMES[letters['top']]}",
+            "letters": {"right": e.right, "left": e.left, "top": e.top, "bottom": e.bottom},
+            "x_axis": e.x_axis,
+            "y_axis": e.y_axis,
         }
     return out
 

@@ -145,3 +145,26 @@ def test_uncertainty_shows_as_plus_minus_and_an_ellipse(dash, phantom):
     dash.update(state(phantom, tip_in_ct(phantom, x, y, 3 * MM)))
     dash.render()
     assert "±" not in numbers.values["LATERAL"].get_text() and len(ell.get_xdata()) == 0
+
+
+@pytest.mark.parametrize(("depth_mm", "top", "bottom"), [(-30.0, "▲ 30.0 mm above", ""),
+                                                         (-6.0, "", ""),
+                                                         (16.0, "", "▼ 16.0 mm deep")])  # fmt: skip
+def test_depth_gauge_covers_the_approach_and_says_when_off_scale(
+    dash, phantom, depth_mm, top, bottom
+):
+    dash.update(state(phantom, tip_in_ct(phantom, 0.1 * MM, 0.0, depth_mm * MM)))
+    dash.render()
+    panel = dash.panel("depth")
+    assert panel.off_top.get_text() == top and panel.off_bottom.get_text() == bottom
+    lo, hi = panel.ax.get_ylim()[1], panel.ax.get_ylim()[0]
+    assert lo == pytest.approx(-10.0) and hi > phantom.plan.implant().drill_depth / MM
+    level = panel.level.get_ydata()[0]
+    assert level == pytest.approx(float(np.clip(depth_mm, lo, hi)))
+
+
+def test_depth_gauge_target_zone_must_fit_in_the_near_band():
+    from navigation.display.guidance_view import DepthGauge
+
+    with pytest.raises(InputError, match="target"):
+        DepthGauge(Figure().add_subplot(), near=0.4 * MM, target=0.5 * MM)

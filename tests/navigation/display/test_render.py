@@ -38,7 +38,7 @@ def test_blitted_frames_match_a_full_redraw(dash, phantom):
 
 def test_views_layout_has_the_four_views_and_the_banner(phantom):
     dash = Dashboard(DashboardConfig(layout="views", width_px=800, height_px=800, dpi=80))
-    assert set(dash.panels) == {"banner", "top", "front", "lateral", "3d"}
+    assert set(dash.panels) == {"banner", "top", "front", "lateral", "3d", "legend"}
     T = tip_in_ct(phantom, 0.0, 0.0, 1 * MM)
     dash.update(state(phantom, T))
     img = dash.render()

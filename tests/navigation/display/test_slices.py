@@ -89,3 +89,29 @@ def test_without_ct_the_slices_are_blank(phantom):
     assert find_colour(img, style.TIP_RGB, dash.panel("top").bbox_pixels())[1] > 0
     with pytest.raises(InputError, match="slice"):
         dash.ct_to_pixel("axial", T[:3, 3])
+
+
+def test_slice_captions_name_the_direction_and_agree_with_depth(dash, phantom):
+    """At depth the axial plane lies below the entry: the caption says so in words (I for
+    inferior on a lower jaw), with the same magnitude as the plane's offset."""
+    imp = phantom.plan.implant()
+    T = tip_in_ct(phantom, 0.0, 0.0, 8 * MM)
+    dash.update(state(phantom, T))
+    dash.render()
+    axial = dash.panel("axial")
+    dz = (T[2, 3] - imp.entry[2]) / MM
+    assert dz < -5  # the implant goes down into the mandible
+    text = axial.caption.get_text()
+    assert "+" not in text and "-" not in text
+    assert f"{abs(dz):.1f} mm I of the entry" in text
+
+
+def test_slices_carry_orientation_letters_and_a_5_mm_scale_bar(dash, phantom):
+    dash.update(state(phantom, tip_in_ct(phantom, 0.0, 0.0, 2 * MM)))
+    dash.render()
+    axial = dash.panel("axial")
+    letters = [a.get_text() for a in axial._marks if hasattr(a, "get_text")]
+    assert letters[:4] == ["L", "R", "P", "A"]  # like the top view
+    bar = next(a for a in axial._marks if hasattr(a, "get_xdata"))
+    x = bar.get_xdata()
+    assert abs(x[1] - x[0]) * axial.slice.pixel_size == pytest.approx(5 * MM)

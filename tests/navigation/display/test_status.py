@@ -1,10 +1,18 @@
 """Colour states: the verdict for known figures, its priority, and bad thresholds."""
 
+import itertools
 import math
 
 import pytest
 
-from navigation.display.status import DepthState, NavState, Thresholds, assess
+from navigation.display.status import (
+    DepthState,
+    Hysteresis,
+    NavState,
+    StatusFilter,
+    Thresholds,
+    assess,
+)
 from navigation.guidance.guide import figures
 from planning import se3
 from planning.errors import InputError
@@ -81,3 +89,68 @@ def test_bad_thresholds(kw, field):
 def test_assess_rejects_non_figures():
     with pytest.raises(InputError, match="figures"):
         assess((0.1, 0.2), None)
+
+
+# --- hysteresis over a sequence (StatusFilter) ---------------------------------------------
+
+
+def run(filt, seq, dt=1 / 48):
+    return [filt.update(f, lost, i * dt).state for i, (f, lost) in enumerate(seq)]
+
+
+def test_no_flicker_at_the_lateral_limit():
+    """Noise about the 0.5 mm limit flips the raw verdict every frame; the filter holds."""
+    filt = StatusFilter()
+    lats = [0.45, 0.55, 0.48, 0.6, 0.52, 0.47, 0.58, 0.5] * 4
+    raw = [assess(figs(lateral=v * MM), None).state for v in lats]
+    held = run(filt, [(figs(lateral=v * MM), None) for v in lats])
+    flips = lambda s: sum(a is not b for a, b in itertools.pairwise(s))  # noqa: E731
+    assert flips(raw) >= 10
+    assert flips(held) == 0 and held[0] is NavState.ON_TRACK
+
+
+def test_leaving_on_track_needs_the_band_and_the_dwell():
+    filt = StatusFilter()  # band 0.3 mm above 0.5 mm, dwell 0.15 s
+    seq = [(figs(lateral=0.2 * MM), None)] + [(figs(lateral=0.9 * MM), None)] * 12
+    states = run(filt, seq, dt=0.02)
+    first_off = states.index(NavState.OFF_TRACK)
+    assert 0.15 <= (first_off - 1) * 0.02 <= 0.15 + 0.02 + 1e-9  # after the dwell, not before
+    # 0.7 mm is inside the band: once ON TRACK, it stays
+    filt = StatusFilter()
+    states = run(filt, [(figs(lateral=0.2 * MM), None)] + [(figs(lateral=0.7 * MM), None)] * 30)
+    assert set(states) == {NavState.ON_TRACK}
+
+
+def test_tracking_lost_at_once_and_the_track_state_resumes():
+    filt = StatusFilter()
+    seq = [(figs(lateral=0.2 * MM), None)] * 3 + [(None, "stale poses")]
+    seq += [(figs(lateral=0.7 * MM), None)]  # inside the band: still ON TRACK
+    states = run(filt, seq)
+    assert states[3] is NavState.TRACKING_LOST
+    assert states[4] is NavState.ON_TRACK
+
+
+def test_depth_band_holds_near_depth_until_clearly_back():
+    filt = StatusFilter()
+    seq = [(figs(depth=D - 0.95 * MM), None), (figs(depth=D - 1.05 * MM), None)]
+    assert run(filt, seq) == [NavState.NEAR_DEPTH, NavState.NEAR_DEPTH]
+    assert assess(figs(depth=D - 1.05 * MM), None).state is NavState.ON_TRACK
+
+
+def test_a_jump_in_time_starts_afresh():
+    filt = StatusFilter()
+    filt.update(figs(lateral=0.2 * MM), None, 0.0)
+    assert filt.update(figs(lateral=0.7 * MM), None, 0.02).state is NavState.ON_TRACK
+    # a snapshot 5 s later (or earlier) is assessed on its own
+    assert filt.update(figs(lateral=0.7 * MM), None, 5.0).state is NavState.OFF_TRACK
+    filt.update(figs(lateral=0.2 * MM), None, 5.02)
+    assert filt.update(figs(lateral=0.7 * MM), None, 1.0).state is NavState.OFF_TRACK
+
+
+def test_hysteresis_rejects_bad_values():
+    with pytest.raises(InputError, match=r"hysteresis\.dwell"):
+        Hysteresis(dwell=-1.0)
+    with pytest.raises(InputError, match=r"hysteresis\.max_gap"):
+        Hysteresis(max_gap=math.nan)
+    with pytest.raises(InputError, match="finite time"):
+        StatusFilter().update(figs(), None, math.inf)

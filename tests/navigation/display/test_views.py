@@ -91,3 +91,20 @@ def test_stale_pose_is_ghosted_and_tracking_lost_shown(dash, phantom):
         assert np.abs(stale[patch].astype(int) - none[patch].astype(int)).max() > 40, name
     banner = dash.panel("banner").bbox_pixels()
     assert find_colour(stale, (90, 90, 90), banner, tol=3)[1] > 1000
+
+
+def test_the_plan_is_drawn_over_the_handpiece_in_top(dash, phantom):
+    """Seen from above the handpiece covers the implant; its outline stays visible."""
+    T = tip_in_ct(phantom, 0.0, 0.0, -3 * MM)  # drill upright over the entry
+    img = render(dash, state(phantom, T))
+    top = dash.panel("top")
+    green = tuple(int(c, 16) for c in (style.IMPLANT[1:3], style.IMPLANT[3:5], style.IMPLANT[5:7]))
+    head = top.head.get_path().vertices
+    lo, hi = head.min(axis=0), head.max(axis=0)
+    corners = top.data_to_pixel(np.array([lo, hi]))
+    box = (int(corners[:, 0].min()), int(corners[:, 1].min()),
+           int(corners[:, 0].max()) + 1, int(corners[:, 1].max()) + 1)  # fmt: skip
+    _, n = find_colour(img, green, box, tol=20)
+    assert n >= 20
+    anims = top.animated_artists
+    assert anims.index(top.plan_over) > max(anims.index(top.head), anims.index(top.body))

@@ -17,6 +17,9 @@ A stent's radio-opaque beads are found in the volume (:class:`~planning.ct.CTVol
    sampling term ``h/√12 · h/d`` per axis (``h`` the largest voxel spacing, ``d`` the bead
    diameter) and the scanner's ``stated_fle`` in quadrature.
 
+A bead whose weighted sphere leaves the volume is rejected; its shell may be cut by the
+volume's edge (the background is fitted to what remains).
+
 The result (:class:`BeadLocalisation`) carries each bead's centre with its quality figures
 and what the gate rejected; :meth:`BeadLocalisation.match` names the beads after the plan's
 expected positions.  Units: m and HU.
@@ -211,14 +214,15 @@ def _bead(
         )
     pad = max(0.5 * r, 2.0 * float(h.max()))
     r_in, r_out = r + pad, r + 2.0 * pad
-    half = np.ceil((r_out + r) / h).astype(int) + 1  # (i, j, k) half-size of the box
+    half = np.ceil(r_out / h).astype(int) + 1  # (i, j, k) half-size of the box
+    need = np.ceil(r_in / h).astype(int)  # the weighted sphere must lie inside the volume
     ijk = ijk0.copy()
     dims = np.array(vol.dims)
     for _ in range(ITERATIONS):
         c = np.round(ijk).astype(int)
-        lo_i, hi_i = c - half, c + half + 1
-        if np.any(lo_i < 0) or np.any(hi_i > dims):
+        if np.any(c - need < 0) or np.any(c + need >= dims):
             return f"{where}: the bead's neighbourhood leaves the volume"
+        lo_i, hi_i = np.maximum(c - half, 0), np.minimum(c + half + 1, dims)
         box = (slice(lo_i[2], hi_i[2]), slice(lo_i[1], hi_i[1]), slice(lo_i[0], hi_i[0]))
         sub = hu[box].astype(np.float64)
         other = (labels[box] > 0) & (labels[box] != lab)

@@ -10,6 +10,14 @@ acrylic stent (120 HU) on the ridge carrying radio-opaque fiducial beads (3000 H
 1 mm radius).  Edges are blurred by a Gaussian (partial volume) and seeded noise
 is added.
 
+Two stents (``PhantomSpec.stent``, :data:`STENTS`): ``"narrow"`` (the default, the paper's
+layout) has every bead in the occlusal slab, PLM1..3 in a 12 × 44 mm triangle whose
+rotation about the ridge only a ±6 mm lever fixes; ``"spread"`` adds a buccal flange
+(acrylic over the buccal gingiva down to 12 mm above the base) and puts PLM2 and PLM4 in
+it, 11.5 mm below the occlusal beads and 15 mm buccal of them, so the layout fixes every
+rotation (at the apex the predicted TRE for an isotropic FLE is 0.55 of the narrow
+triangle's).
+
 The default plan places one implant at 36 (Ø 4.1 mm × 10 mm, drilling depth
 10.5 mm, tilted 5° buccally) whose clearances are about 2.5 mm to the nerve and
 4 mm to the roots, and lists the bead centres as PLM1..PLMn and the nerve polyline
@@ -66,6 +74,7 @@ MAX_NOISE_HU, MAX_BLUR_VOXELS = 1000.0, 10.0
 MAX_VOXELS = 30_000_000
 #: Largest accepted RNG seed (numpy seeds are non-negative).
 MAX_SEED = 2**32 - 1
+#: The narrow stent's beads (x, y) [local mm], all at the occlusal slab's mid-height.
 BEADS = (
     (X_C - 6.0, 8.0),
     (X_C + 6.0, 22.0),
@@ -74,6 +83,28 @@ BEADS = (
     (X_C - 6.0, 30.0),
     (X_C + 6.0, 56.0),
 )
+BEAD_Z = (STENT_Z[0] + STENT_Z[1]) / 2
+#: The buccal flange: its lower edge [local mm], its thickness over the gingiva [mm], and the
+#: x [local mm] of a flange bead at :data:`FLANGE_BEAD_Z` (1.5 mm outside the gingiva).
+FLANGE_Z, FLANGE_T, FLANGE_BEAD_Z = 12.0, 4.0, 15.0
+FLANGE_BEAD_X = X_C + 8.8
+#: Bead centres (x, y, z) [local mm] of each stent, PLM1 first.
+STENTS: dict[str, tuple[tuple[float, float, float], ...]] = {
+    "narrow": tuple((x, y, BEAD_Z) for x, y in BEADS),
+    "spread": (
+        (X_C - 6.0, 8.0, BEAD_Z),  # PLM1 lingual, anterior
+        (FLANGE_BEAD_X, 22.0, FLANGE_BEAD_Z),  # PLM2 buccal flange, anterior
+        (X_C - 6.0, 52.0, BEAD_Z),  # PLM3 lingual, posterior
+        (FLANGE_BEAD_X, 46.0, FLANGE_BEAD_Z),  # PLM4 buccal flange, posterior
+        (X_C - 6.0, 30.0, BEAD_Z),
+        (X_C + 6.0, 56.0, BEAD_Z),
+    ),
+}
+
+
+def bead_positions(spec: PhantomSpec) -> tuple[tuple[float, float, float], ...]:
+    """The bead centres (x, y, z) [local mm] of ``spec``'s stent, PLM1 first."""
+    return STENTS[spec.stent][: spec.n_fiducials]
 
 
 def nerve_z(y: NDArray[np.float64] | float) -> NDArray[np.float64]:
@@ -84,7 +115,8 @@ def nerve_z(y: NDArray[np.float64] | float) -> NDArray[np.float64]:
 @dataclass(frozen=True)
 class PhantomSpec:
     """Size [m] (x, y, z), voxel pitch [m], ct position [m] of voxel (0, 0, 0), number of
-    fiducial beads (3–6), noise σ [HU], partial-volume blur σ [voxels], RNG seed."""
+    fiducial beads (3–6), noise σ [HU], partial-volume blur σ [voxels], RNG seed, and the
+    ``stent`` (:data:`STENTS`: ``"narrow"`` or ``"spread"``)."""
 
     size: tuple[float, float, float] = (40 * MM, 60 * MM, 30 * MM)
     voxel: float = 0.5 * MM
@@ -93,8 +125,11 @@ class PhantomSpec:
     noise_hu: float = 20.0
     blur_voxels: float = 0.6
     seed: int = 0
+    stent: str = "narrow"
 
     def __post_init__(self) -> None:
+        if self.stent not in STENTS:
+            raise InputError(field="stent", value=self.stent, expected=" or ".join(STENTS))
         if not (0.1 * MM <= self.voxel <= 2 * MM):
             raise InputError(
                 field="voxel", value=f"{self.voxel:g} m", expected="0.1–2 mm in metres"
@@ -169,6 +204,9 @@ def _volume(spec: PhantomSpec) -> NDArray[np.float32]:
     inner = in_y & _superellipse(X - X_C, Z - zc, w - CORTEX, hz - CORTEX)
     hu[gum] = HU["gingiva"]
     stent = in_y & (Z >= STENT_Z[0]) & (Z <= STENT_Z[1]) & (np.abs(X - X_C) <= W_CREST + 4.0)
+    if spec.stent == "spread":  # the buccal flange over the gingiva
+        outer = _superellipse(X - X_C, Z - zc, w + GINGIVA + FLANGE_T, hz + GINGIVA + FLANGE_T)
+        stent |= in_y & outer & ~gum & (X > X_C + W_CREST) & (Z >= FLANGE_Z) & (Z <= STENT_Z[1])
     hu[stent] = HU["stent"]
     hu[bone] = HU["cortical"]
     hu[inner] = HU["cancellous"]
@@ -178,8 +216,7 @@ def _volume(spec: PhantomSpec) -> NDArray[np.float32]:
     for _, y_root, r, z_apex in ROOTS:
         d = np.hypot(X - X_C, Y - y_root)
         hu[(d <= r) & (Z >= z_apex) & (Z <= ROOT_TOP)] = HU["dentin"]
-    for bx, by in BEADS[: spec.n_fiducials]:
-        bz = (STENT_Z[0] + STENT_Z[1]) / 2
+    for bx, by, bz in bead_positions(spec):
         hu[(X - bx) ** 2 + (Y - by) ** 2 + (Z - bz) ** 2 <= BEAD_R**2] = HU["bead"]
     if spec.blur_voxels > 0:
         hu = gaussian_filter(hu, spec.blur_voxels)
@@ -191,7 +228,8 @@ def _volume(spec: PhantomSpec) -> NDArray[np.float32]:
 
 
 def default_plan(spec: PhantomSpec = PhantomSpec(), series_uid: str | None = None) -> ImplantPlan:
-    """The ground-truth plan of the phantom (site 36, nerve, roots 35/37, PLM1..PLMn)."""
+    """The ground-truth plan of the phantom (site 36, nerve, roots 35/37, PLM1..PLMn at the
+    TRUE bead centres of its stent)."""
     o = np.asarray(spec.origin)
 
     def ct(p_mm: tuple[float, float, float]) -> np.ndarray:
@@ -215,14 +253,14 @@ def default_plan(spec: PhantomSpec = PhantomSpec(), series_uid: str | None = Non
         Obstacle(name, "root", ct((X_C, y, ROOT_TOP)), ct((X_C, y, z_apex)), r * MM)
         for name, y, r, z_apex in ROOTS
     )
-    bz = (STENT_Z[0] + STENT_Z[1]) / 2
-    fids = {f"PLM{i + 1}": ct((bx, by, bz)) for i, (bx, by) in enumerate(BEADS[: spec.n_fiducials])}
+    fids = {f"PLM{i + 1}": ct(p) for i, p in enumerate(bead_positions(spec))}
     return ImplantPlan(
         (implant,),
         fids,
         SafetyStructures((nerve,), roots),
         CTReference(series_uid, "ct"),
-        "dentnav synthetic jaw phantom, site 36",
+        "dentnav synthetic jaw phantom, site 36"
+        + ("" if spec.stent == "narrow" else f", {spec.stent} stent"),
     )
 
 

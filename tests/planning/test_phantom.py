@@ -60,6 +60,41 @@ def test_bead_centroids_match_the_fiducials(phantom):
         assert np.min(np.linalg.norm(found - p, axis=1)) < 0.1 * MM
 
 
+def test_spread_stent_fixes_rotation():
+    """The spread stent: PLM1/PLM3 as before, PLM2/PLM4 on the buccal flange (in acrylic,
+    11.5 mm below and 14.8 mm buccal of the occlusal beads); the localised beads match."""
+    from navigation.guidance.uncertainty import registration_covariance
+    from planning.fiducials import localise_beads
+
+    spread = make_phantom(PhantomSpec(stent="spread", n_fiducials=4, noise_hu=0.0))
+    narrow = default_plan(PhantomSpec())
+    P = spread.plan.fiducial_points()
+    np.testing.assert_allclose(P[[0, 2]], narrow.fiducial_points()[[0, 2]])
+    assert P[1, 2] - P[0, 2] == pytest.approx(-11.5 * MM) and P[1, 0] - P[0, 0] == pytest.approx(
+        14.8 * MM
+    )
+    assert "spread stent" in spread.plan.description
+    vol = spread.volume
+    # the flange is acrylic around the flange beads, air beyond it
+    for q in P[[1, 3]]:
+        assert abs(vol.sample(q + np.array([1.6 * MM, 0, 0])) - HU["stent"]) < 150
+        assert vol.sample(q + np.array([3.0 * MM, 0, 0])) < -800
+    # at the phantom's 0.5 mm voxels, hard-voxelised, the occlusal beads 0.5 mm under the
+    # acrylic/air step: localised to < 0.2 mm, within 3 of their own FLE estimates
+    loc = localise_beads(vol, expected=4).match(spread.plan.fiducials)
+    for name, bead in loc.items():
+        e = np.linalg.norm(bead.centre - spread.plan.fiducials[name])
+        assert e < 0.2 * MM and e < 3 * bead.fle
+    # an isotropic FLE predicts a lower TRE at the apex than the narrow triangle (3 or 4 beads)
+    apex = spread.plan.implant().apex
+
+    def tre(points):
+        return float(np.sqrt(np.trace(registration_covariance(points, apex, 0.3 * MM))))
+
+    narrow4 = default_plan(PhantomSpec(n_fiducials=4)).fiducial_points()
+    assert tre(P) < 0.8 * tre(narrow4) and tre(P) < 0.6 * tre(narrow.fiducial_points())
+
+
 def test_default_plan_is_safe_with_known_margins(phantom):
     report = phantom.plan.check()
     assert report.safe
@@ -106,6 +141,7 @@ def test_refuses_non_empty_directory_unless_forced(tmp_path):
         ({"seed": -1}, r"seed: got -1, expected an integer 0–4294967295"),
         ({"voxel": 0.1 * MM}, r"voxel: got 0\.0001 m: 72 M voxels, expected at most 30 M"),
         ({"seed": 1.5}, r"seed: got 1\.5"),
+        ({"stent": "wide"}, r"stent: got wide, expected narrow or spread"),
     ],
 )
 def test_spec_validation(kw, pattern):

@@ -1,4 +1,4 @@
-"""``dentnav navigate``: the live navigation station in the browser (issue 15, phase 1).
+"""``dentnav navigate``: the live navigation station in the browser (issue 15).
 
 Runs the tracking loop and serves a page (``http://HOST:PORT/``) that shows the guidance
 figures as text, the marker status, the procedure step, the top / front / lateral / 3-D
@@ -27,6 +27,12 @@ session, each step saved as ``dentnav case step`` saves it, and the simulated ha
 the page asks (:mod:`dentnav.cli._navigate_procedure`; ``--quick``: shorter motions and
 windows); once it is complete the freehand navigation runs.
 
+``--mode robot`` (sim only, no ``--case``): the simulated robot-held drilling of
+:mod:`robot.sim.closed_loop` (hand-eye calibration, registration with the robot-held tip,
+then the 1 kHz loop stepped one camera period per frame); the page shows the supervisor's
+state and cause and has HOLD, E-STOP, ACKNOWLEDGE and START buttons wired to the supervisor
+(:mod:`dentnav.cli._navigate_robot`, the station's :mod:`navigation.station.control`).
+
 ``--host`` defaults to 127.0.0.1; any non-loopback address needs ``--token`` (≥ 16
 characters), which the page and the WebSocket then require (``/?token=...``).
 ``--duration S`` stops after S seconds; ``--json`` prints a summary at the end (frames,
@@ -51,7 +57,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--source", nargs="+", default=["sim"], metavar="ARG", help="sim | replay FILE.dnrec"
     )
     parser.add_argument("--case", metavar="DIR", help="case directory (plan, CT, step)")
-    parser.add_argument("--mode", default="freehand", help="freehand (robot: not yet)")
+    parser.add_argument(
+        "--mode",
+        default="freehand",
+        help="freehand | robot (sim: the simulated robot-held drilling)",
+    )
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
     parser.add_argument("--port", type=int, default=8765, help="TCP port (default 8765, 0: any)")
     parser.add_argument("--token", default=None, help="access token (needed off loopback)")
@@ -67,8 +77,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _check(args: argparse.Namespace) -> None:
-    if args.mode != "freehand":
-        raise InputError(field="--mode", value=args.mode, expected="freehand (robot mode: phase 2)")
+    if args.mode not in ("freehand", "robot"):
+        raise InputError(field="--mode", value=args.mode, expected="freehand or robot")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(field="--duration", value=args.duration, expected="a positive number")
     if not (math.isfinite(args.rate) and 10 <= args.rate <= 200):
@@ -93,6 +103,12 @@ def _check(args: argparse.Namespace) -> None:
         )
     if kind == "replay" and args.case:
         raise InputError(field="--case", value=args.case, expected="no --case with a replay")
+    if args.mode == "robot" and (kind != "sim" or args.case):
+        raise InputError(
+            field="--mode",
+            value="robot",
+            expected="--source sim without --case (the robot phantom)",
+        )
     from navigation.station.server import check_bind
 
     check_bind(args.host, args.token)
@@ -160,6 +176,20 @@ def _sim(
     )  # fmt: skip
     roles = {r: world.marker_name(r) for r in ("tool", "patient")}
     return source, StationScene(world.phantom.volume, imp), nav, roles, step
+
+
+def _robot(args: argparse.Namespace) -> tuple[Any, Any, Any, dict[str, str], str | None]:
+    """(source, StationScene, Guide, roles, step) of the simulated robot (its own phantom)."""
+    from dentnav.cli._navigate_robot import RobotStationSource
+    from navigation.station.scene import StationScene
+
+    src = RobotStationSource(rate=args.rate, seed=args.seed)
+    try:
+        scene = StationScene(src.trial.phantom.volume, src.trial.implant)
+    except BaseException:
+        src.close()
+        raise
+    return src, scene, src.guide, src.roles, None
 
 
 def _guide(chain: Any) -> Any:
@@ -284,7 +314,11 @@ def build(args: argparse.Namespace, occlusions: tuple[tuple[float, float, str], 
         from dentnav.cli._navigate_procedure import check
 
         check(args)
-    if args.source[0] == "sim":
+    control = None
+    if args.mode == "robot":
+        source, scene, guide, roles, step = _robot(args)
+        control = source
+    elif args.source[0] == "sim":
         source, scene, guide, roles, step = _sim(args, occlusions)
     else:
         source, scene, guide, roles, step = _replay(args)
@@ -311,6 +345,7 @@ def build(args: argparse.Namespace, occlusions: tuple[tuple[float, float, str], 
             source_name=args.source[0],
             mode=args.mode,
             procedure=procedure,
+            control=control,
         )
     except BaseException:
         source.close()
@@ -347,6 +382,8 @@ def run(args: argparse.Namespace) -> int:
                 "clients_accepted": st.clients_accepted,
                 "frames_sent": st.sent,
                 "frames_dropped": st.dropped,
+                "mode": args.mode,
+                "commands": len(server.commands),
             }
         )
     return 1 if server.error is not None else 0

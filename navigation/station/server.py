@@ -16,6 +16,11 @@
   pending one (counted as dropped), so a slow client gets the newest frame and the server
   never queues without bound.
 
+In robot mode the server is given a :class:`~navigation.station.control.RobotControl`: every
+frame carries its status (``robot``), and a client's ``{"type": "command", "id", "command"}``
+is applied off the event loop (a worker thread) and answered to that client with a
+``command_result`` holding the supervisor's state after it (:mod:`navigation.station.control`).
+
 Security: :func:`check_bind` refuses a non-loopback address without a token; with a token,
 ``/`` and ``/ws`` require ``?token=...`` (compared in constant time); a WebSocket opened by a
 page of another origin is refused (a browser always sends ``Origin``).  The access log is off
@@ -40,6 +45,7 @@ from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
+from navigation.station.control import RobotControl, check_command
 from navigation.station.operator_events import MAX_MESSAGE, is_event_message
 from navigation.station.schema import frame_message, hello_message
 from navigation.station.state import StationState
@@ -102,6 +108,7 @@ class _Client:
         self.in_flight = 0
         self.acked = asyncio.Event()
         self.sending: set[asyncio.Future[None]] = set()  # procedure messages being sent
+        self.tasks: set[asyncio.Future[None]] = set()  # commands being applied
 
 
 class StationServer:
@@ -120,6 +127,8 @@ class StationServer:
         procedure: the procedure walked from the page
             (:class:`~navigation.station.procedure.StationProcedure`): every frame goes to
             it, a client's operator events too, and its messages go to every client.
+        mode: ``freehand`` or ``robot``.
+        control: the robot's controls in robot mode (:mod:`navigation.station.control`).
     """
 
     def __init__(
@@ -137,6 +146,7 @@ class StationServer:
         source_name: str = "",
         mode: str = "freehand",
         procedure: Any | None = None,
+        control: RobotControl | None = None,
     ) -> None:
         check_bind(host, token)
         if not (isinstance(port, int) and 0 <= port <= 65535):
@@ -145,6 +155,15 @@ class StationServer:
         self.host, self.port, self.token = host, port, token
         self.paced, self.duration, self.step = paced, duration, step
         self.procedure = procedure
+        if control is not None and not isinstance(control, RobotControl):
+            raise InputError(
+                field="control", value=type(control).__name__, expected="a RobotControl"
+            )
+        if (mode == "robot") != (control is not None):
+            raise InputError(field="--mode", value=mode, expected="robot with a control only")
+        self.control = control
+        #: every command applied: ``command_result`` messages, oldest first (tests, audit)
+        self.commands: list[dict[str, Any]] = []
         self._hello = json.dumps(
             hello_message(
                 scene,
@@ -244,7 +263,8 @@ class StationServer:
                     if delay > 0 and self._stop.wait(delay):
                         break
                 extra = pf.extra if isinstance(pf.extra, Mapping) else {}
-                fs = self.state.process(pf, step=extra.get("step", self.step))
+                robot = None if self.control is None else self.control.status().to_dict()
+                fs = self.state.process(pf, step=extra.get("step", self.step), robot=robot)
                 msg = frame_message(fs, time.time() * 1000.0)
                 text = json.dumps(msg)
                 with self._lock:
@@ -337,16 +357,40 @@ class StationServer:
             async for msg in ws:
                 if msg.type == WSMsgType.ERROR:
                     break
-                if msg.type == WSMsgType.TEXT and _is_ack(msg.data):
+                if msg.type != WSMsgType.TEXT:
+                    continue
+                if _is_ack(msg.data):
                     client.in_flight = max(0, client.in_flight - 1)
                     client.acked.set()
                 elif self.procedure is not None and is_event_message(_json(msg.data)):
                     await self._on_event(client, msg.data)
+                elif (cmd := _command(msg.data)) is not None:
+                    task = asyncio.ensure_future(self._on_command(client, cmd))
+                    client.tasks.add(task)
+                    task.add_done_callback(client.tasks.discard)
         finally:
             self._clients.discard(client)
             sender.cancel()
             log.info("client left (%d now)", len(self._clients))
         return ws
+
+    async def _on_command(self, client: _Client, cmd: dict[str, Any]) -> None:
+        """Apply a page's command in a worker thread and answer that client."""
+        reply: dict[str, Any] = {"type": "command_result", "id": cmd.get("id")}
+        try:
+            name = check_command(cmd.get("command"))
+            if self.control is None:
+                raise InputError(field="command", value=name, expected="robot mode")
+            loop = asyncio.get_running_loop()
+            res = await loop.run_in_executor(None, self.control.command, name)
+            reply.update(command=name, ok=res.ok, message=res.message, robot=res.status.to_dict())
+        except DentnavError as exc:
+            status = None if self.control is None else self.control.status().to_dict()
+            reply.update(command=cmd.get("command"), ok=False, message=str(exc), robot=status)
+        self.commands.append(reply)
+        log.info("command %s: %s", reply["command"], "ok" if reply["ok"] else "refused")
+        if not client.ws.closed:
+            await client.ws.send_str(json.dumps(reply))
 
     async def _on_event(self, client: _Client, data: str) -> None:
         """A page's operator event: applied off the event loop; the error to its sender,
@@ -394,6 +438,17 @@ class StationServer:
                     self.stats.sent += 1
         except (ConnectionError, RuntimeError):
             pass  # the client went away; its handler cleans up
+
+
+def _command(data: str) -> dict[str, Any] | None:
+    """A client's ``command`` message as a dict, or ``None``."""
+    if len(data) > 500:
+        return None
+    try:
+        msg = json.loads(data)
+    except ValueError:
+        return None
+    return msg if isinstance(msg, dict) and msg.get("type") == "command" else None
 
 
 async def _send(ws: web.WebSocketResponse, text: str) -> None:

@@ -14,7 +14,8 @@ pytest.importorskip("aiohttp", reason="station extra: aiohttp")
 @pytest.mark.parametrize(
     ("argv", "word"),
     [
-        (["--mode", "robot"], "--mode"),
+        (["--mode", "arm"], "--mode"),
+        (["--mode", "robot", "--case", "/nonexistent/case"], "--mode"),
         (["--host", "0.0.0.0"], "--host"),
         (["--host", "10.1.2.3", "--token", "short"], "--token"),
         (["--source", "cameras"], "--source"),

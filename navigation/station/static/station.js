@@ -9,7 +9,7 @@ const COLOURS = { on_track: "#3ddc84", off_track: "#ffb020", tracking_lost: "#9e
   past: "#ff4d4d", near: "#ffb020", target: "#3ddc84", approach: "#4fc3f7" };
 
 const station = { hello: null, frame: null, frames: 0, reconnects: 0, views: null,
-  times: [], connected: false, lastFrameAt: null };
+  times: [], connected: false, lastFrameAt: null, ws: null, commandId: 0, results: [] };
 const NO_DATA_MS = 500; // no frame for this long: the figures are old, say so
 window.dentnavStation = station;
 
@@ -160,11 +160,46 @@ function updateMarkers(markers) {
   }
 }
 
+// --- robot (robot mode): the supervisor's state and the operator's commands ----------------
+function updateRobot(r) {
+  if (!r) return;
+  const box = $("robot");
+  $("robot-state").textContent = r.state;
+  $("robot-cause").textContent = r.cause ? `(${r.cause})` : "";
+  box.className = `robot ${r.state}`;
+  $("btn-ack").title = r.ack_action ? `acknowledge: ${r.ack_action}` : "nothing to acknowledge";
+}
+
+function sendCommand(name) {
+  const ws = station.ws;
+  if (!ws || ws.readyState !== WebSocket.OPEN) {
+    $("robot-result").textContent = `${name}: not sent (no link)`;
+    return;
+  }
+  station.commandId += 1;
+  ws.send(JSON.stringify({ type: "command", id: station.commandId, command: name }));
+  $("robot-result").textContent = `${name}: sent…`;
+}
+
+function onCommandResult(msg) {
+  station.results.push(msg);
+  const after = msg.robot ? ` → ${msg.robot.state}` : "";
+  $("robot-result").textContent = `${msg.command}: ${msg.ok ? "ok" : "refused"}${after} · ${msg.message}`;
+  updateRobot(msg.robot);
+}
+
+for (const [id, name] of [["btn-hold", "hold"], ["btn-estop", "estop"], ["btn-ack", "ack"],
+  ["btn-start", "start"]]) {
+  const b = $(id);
+  if (b) b.addEventListener("click", () => sendCommand(name));
+}
+
 // --- messages -------------------------------------------------------------------------------
 function onHello(msg) {
   station.hello = msg;
   buildBullseye(msg.scene ? msg.scene.plan : null);
   buildGauge(msg);
+  $("robot").hidden = msg.mode !== "robot";
   if (station.views) station.views.setScene(msg);
 }
 
@@ -204,6 +239,7 @@ function onFrame(msg) {
   place(bull.line, g.apex_xy_mm);
   placeEllipse(g.tip_path_mm ? g.tip_path_mm.slice(0, 2) : null, u);
   updateGauge(g, msg.zone);
+  updateRobot(msg.robot);
   if (station.views) station.views.setFrame(msg);
 }
 
@@ -212,11 +248,14 @@ function connect() {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   const url = `${proto}//${location.host}/ws` + (token ? `?token=${encodeURIComponent(token)}` : "");
   const ws = new WebSocket(url);
+  station.ws = ws;
   ws.onopen = () => { station.connected = true; $("conn").textContent = "live"; };
   // (the watchdog below turns "live" into "no data" when frames stop coming)
   ws.onmessage = (ev) => {
     const msg = JSON.parse(ev.data);
+    if (station.onMessage && station.onMessage(msg)) return; // procedure.js
     if (msg.type === "hello") onHello(msg);
+    else if (msg.type === "command_result") onCommandResult(msg);
     else if (msg.type === "frame") {
       onFrame(msg);
       ws.send(JSON.stringify({ type: "ack", seq: msg.seq })); // flow control: next frame please

@@ -1,0 +1,125 @@
+"""Robot mode in a real browser: the station page's hold, e-stop and acknowledge buttons reach
+the simulated robot's supervisor (``dentnav navigate --mode robot``), and the page shows the
+supervisor's state and cause.  Clicks are real (selenium), the supervisor is read from the
+server side; nothing about speed.  Skips without Chromium as the other browser tests do."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.navigation.station.test_browser import WAIT, _driver, _require_browser
+
+pytest.importorskip("pybullet")
+
+READ = """
+const t = (id) => document.getElementById(id).textContent;
+return {state: t('robot-state'), cause: t('robot-cause'), result: t('robot-result'),
+        hidden: document.getElementById('robot').hidden, seq: t('seq'), step: t('step')};
+"""
+
+
+@pytest.fixture(scope="module")
+def robot_station():
+    _require_browser()
+    from dentnav.cli import navigate
+
+    ns = argparse.Namespace(
+        source=["sim"], case=None, mode="robot", host="127.0.0.1", port=0, token=None,
+        duration=None, rate=48.0, stray=0, seed=0, json=False,
+    )  # fmt: skip
+    srv = navigate.build(ns)
+    srv.start()
+    yield srv
+    srv.close()
+
+
+@pytest.fixture(scope="module")
+def page(robot_station):
+    d = _driver(_require_browser())
+    host, port = robot_station.address
+    d.get(f"http://{host}:{port}/")
+    yield d
+    d.quit()
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory) -> Path:
+    env = os.environ.get("DENTNAV_ARTIFACTS")
+    p = Path(env) if env else tmp_path_factory.mktemp("station-robot-screenshots")
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _wait(d, cond, what: str, timeout: float = WAIT) -> dict:
+    t_end = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < t_end:
+        last = d.execute_script(READ)
+        if cond(last):
+            return last
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}; page shows {last}")
+
+
+def _sup(srv):
+    return srv.control.session.supervisor
+
+
+def _click(d, name: str) -> None:
+    d.find_element("id", f"btn-{name}").click()
+
+
+def test_the_page_shows_the_supervisor_state(page, robot_station):
+    s = _wait(page, lambda s: s["state"] not in ("—", ""), "the robot's state")
+    assert not s["hidden"]
+    assert s["state"] in {"approach", "align", "drill", "dwell", "retract", "done", "hold"}
+    assert "simulated robot" in s["step"]
+
+
+def test_hold_then_acknowledge(page, robot_station):
+    srv = robot_station
+    _wait(page, lambda s: s["state"] in ("approach", "align", "drill", "dwell"), "an active state")
+    n0 = len(srv.commands)
+    _click(page, "hold")
+    _wait(page, lambda s: s["result"].startswith("hold: ok"), "the hold's acknowledgement")
+    reply = srv.commands[n0]
+    assert reply["command"] == "hold" and reply["ok"]
+    sup = _sup(srv)
+    # the supervisor holds at the next tick; the page shows it with its cause
+    _wait(page, lambda s: s["state"] == "hold" and "operator hold" in s["cause"], "HOLD shown")
+    assert sup.state.value == "hold" and "operator hold" in (sup.hold_cause or "")
+    _click(page, "ack")
+    _wait(page, lambda s: s["result"].startswith("ack: ok"), "the release's acknowledgement")
+    assert srv.commands[-1]["command"] == "ack" and srv.commands[-1]["ok"]
+    assert "hold released" in srv.commands[-1]["message"]
+    _wait(page, lambda s: s["state"] != "hold", "the supervisor to resume")
+    assert sup.state.value in {"approach", "align", "drill", "dwell", "retract", "done"}
+
+
+def test_estop_reaches_the_supervisor_and_ack_resets_it(page, robot_station, artifacts):
+    srv = robot_station
+    _click(page, "estop")
+    s = _wait(page, lambda s: s["result"].startswith("estop: ok"), "the e-stop's acknowledgement")
+    reply = srv.commands[-1]
+    assert reply["command"] == "estop" and reply["ok"]
+    assert reply["robot"]["state"] == "fault"  # acknowledged with the resulting state
+    sup = _sup(srv)
+    assert sup.state.value == "fault" and sup.abort_cause == "operator e-stop"
+    s = _wait(page, lambda s: s["state"] == "fault", "FAULT shown")
+    assert "operator e-stop" in s["cause"]
+    page.save_screenshot(str(artifacts / "station-robot-estop.png"))
+    _click(page, "hold")  # nothing to hold in fault: refused, and said so
+    _wait(page, lambda s: s["result"].startswith("hold: refused"), "the refused hold")
+    assert sup.state.value == "fault"
+    _click(page, "ack")
+    s = _wait(page, lambda s: s["result"].startswith("ack: ok"), "the reset's acknowledgement")
+    assert srv.commands[-1]["robot"]["state"] == "idle" and sup.state.value == "idle"
+    _wait(page, lambda s: s["state"] == "idle", "IDLE shown")
+    _click(page, "start")
+    _wait(page, lambda s: s["result"].startswith("start: ok"), "the start")
+    assert sup.state.value in {"approach", "align", "hold"}

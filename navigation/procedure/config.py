@@ -39,6 +39,16 @@ class ProcedureConfig:
         digitize_max_motion: largest accepted digitizer motion in the window [m].
         max_fre: a registration with a larger FRE is refused [m].
         seed: seed of the robust pivot solver's sampling.
+        seating_spec: per-axis σ [m] of seating the digitizer on a bead, as its maker states
+            it (0.10 mm: the repeatability of a tracked stylus in a conical divot, the order
+            NDI states for passive probes).
+        ct_fle: 3-D RMS [m] of localising a bead in the CT (0.15 mm: a 0.3 mm voxel's
+            uniform quantisation, 0.3·√(3/12), the CBCT voxels of implant planning).
+
+    The predicted TRE uses the FLE of this model (seating, each point's measured jitter
+    averaged over its window, CT localisation), or the FLE the FRE implies when that is
+    larger: with three fiducials the FRE has three degrees of freedom and alone
+    underestimates the FLE several-fold.
     """
 
     recognise_consecutive: int = 5
@@ -51,6 +61,8 @@ class ProcedureConfig:
     digitize_max_motion: float = 10.0e-3
     max_fre: float = 1.0e-3
     seed: int = 0
+    seating_spec: float = 0.10e-3
+    ct_fle: float = 0.15e-3
 
     def __post_init__(self) -> None:
         from navigation.calibration.pivot import METHODS
@@ -69,6 +81,9 @@ class ProcedureConfig:
         need(self.pivot_method in METHODS, "pivot_method", " | ".join(METHODS))
         for name in ("digitize_max_motion", "max_fre"):
             need(math.isfinite(getattr(self, name)) and getattr(self, name) > 0, name, "> 0")
+        for name in ("seating_spec", "ct_fle"):
+            v = getattr(self, name)
+            need(math.isfinite(v) and 0 <= v <= 5e-3, name, "0–0.005 m")
         v = self.pivot_min_spread
         need(math.isfinite(v) and v >= 0, "pivot_min_spread", "≥ 0")
 

@@ -33,6 +33,7 @@ last   ``AcceptRegistration``          ``T_ct_patient_mm``, ``fre_mm``, ``tre_en
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
@@ -297,19 +298,33 @@ class ProcedureSession:
             return ev.Progress(waiting=f"CapturePLM {names[worst]} (re-digitize)",
                                refused=str(exc), redo=f"digitize_plm{worst + 1}")  # fmt: skip
         implant = plan.implant()
-        fle = reg.estimated_fle()
+        fle_fre, fle_model = reg.estimated_fle(), self._fle_model(len(names))
+        fle = max(fle_fre, fle_model)
         result = {
             "T_ct_patient_mm": se3.to_mm(reg.T_ct_patient).tolist(),
             "fre_mm": float(reg.fre * 1e3),
             "fre_per_fiducial_mm": {n: float(v * 1e3) for n, v in zip(names, reg.fre_per_fiducial)},
             "condition": float(reg.condition),
-            "fle_estimated_mm": float(fle * 1e3),
+            "fle_estimated_mm": float(fle_fre * 1e3),
+            "fle_model_mm": float(fle_model * 1e3),
+            "fle_used_mm": float(fle * 1e3),
             "tre_entry_mm": float(reg.predicted_tre(implant.entry, fle) * 1e3),
             "tre_apex_mm": float(reg.predicted_tre(implant.apex, fle) * 1e3),
             "redigitized": list(self.redigitized),
         }
         self.refused_registration, self.redigitized = None, []
         return self._complete(spec, result)
+
+    def _fle_model(self, n: int) -> float:
+        """The fiducials' modelled FLE [m], 3-D RMS: seating (the digitizer's stated σ per
+        axis), each point's jitter averaged over its window, CT localisation."""
+        c = self.config
+        jitter2 = [
+            (self.case.result(f"digitize_plm{i}")["jitter_rms_mm"] * 1e-3) ** 2
+            / max(1, self.case.result(f"digitize_plm{i}")["n_frames"])
+            for i in range(1, n + 1)
+        ]
+        return math.sqrt(3 * c.seating_spec**2 + float(np.mean(jitter2)) + c.ct_fle**2)
 
     def done(self, step: str) -> bool:
         """Whether ``step`` is done (and still valid) in the case."""

@@ -33,6 +33,8 @@ def test_defaults_and_quick() -> None:
         ({"pivot_max_attempts": True}, r"ProcedureConfig\.pivot_max_attempts: got True"),
         ({"max_fre": float("nan")}, r"ProcedureConfig\.max_fre: got nan, expected > 0"),
         ({"pivot_min_spread": -0.1}, r"ProcedureConfig\.pivot_min_spread: got -0.1, expected ≥ 0"),
+        ({"ct_fle": 0.01}, r"ProcedureConfig\.ct_fle: got 0\.01, expected 0–0\.005 m"),
+        ({"seating_spec": -1e-4}, r"ProcedureConfig\.seating_spec: got -0\.0001"),
     ],
 )
 def test_bad_settings_are_refused(changes: dict, message: str) -> None:

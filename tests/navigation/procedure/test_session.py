@@ -172,6 +172,14 @@ def test_whole_procedure_from_events_gives_the_known_answers(tmp_path, plan) -> 
         assert r["jitter_rms_mm"] < 1e-6 and r["refused_windows"] == 0
     p = session.handle(ev.AcceptRegistration())
     assert p.done.id == "registration" and p.result["fre_mm"] < 1e-6
+    # a perfect fit does not make the prediction perfect: the FLE is the model's (seating
+    # and CT localisation; no jitter here), not the FRE's
+    cfg = session.config
+    fle_model = np.sqrt(3 * cfg.seating_spec**2 + cfg.ct_fle**2) * 1e3
+    assert p.result["fle_estimated_mm"] < 1e-6
+    assert p.result["fle_model_mm"] == pytest.approx(fle_model, rel=1e-6)
+    assert p.result["fle_used_mm"] == pytest.approx(fle_model, rel=1e-6)
+    assert p.result["tre_entry_mm"] > 0.5 * fle_model / np.sqrt(3)
     assert p.result["redigitized"] == [] and p.waiting == "nothing (the procedure is complete)"
     assert np.allclose(case.T_ct_patient(), T_CT_PATIENT, atol=1e-9)
     assert case.next_step is None and chain_from_case(case) is not None

@@ -48,6 +48,7 @@ from robot.limits import (
     JointPositionLimit,
     JointVelocityLimit,
     Limit,
+    SingularityGuard,
     feasible_box,
 )
 from robot.model import RobotModel
@@ -343,6 +344,7 @@ class DrillQP(NamedTuple):
     target: PathTarget
     depth_stop: DepthStopLimit
     posture: PostureTask
+    guard: SingularityGuard | None = None
 
 
 def make_drill_qp(
@@ -356,11 +358,14 @@ def make_drill_qp(
     velocity_scale: float = 1.0,
     gains: float = 20.0,
     fast_path: bool = True,
+    singularity_guard: bool = True,
 ) -> DrillQP:
     """The design card's QP: lateral, axis-alignment and depth tasks on one
     :class:`PathTarget`, posture toward ``q_ref`` (default: the model's current q), damping;
-    joint position / velocity / acceleration limits and the depth stop at
-    ``planned_depth − depth_margin`` [m]."""
+    joint position / velocity / acceleration limits, the depth stop at
+    ``planned_depth − depth_margin`` [m] and (``singularity_guard``) the
+    :class:`~robot.limits.SingularityGuard` that slows and holds the arm near a singularity
+    while it moves (inactive, the QP unchanged, away from one)."""
     target = PathTarget(T_base_path)
     q_ref = np.array(model.q if q_ref is None else q_ref, dtype=float)
     posture = PostureTask(q_ref)
@@ -379,5 +384,8 @@ def make_drill_qp(
         accel,
         stop,
     ]
+    guard = SingularityGuard(model, scale=velocity_scale) if singularity_guard else None
+    if guard is not None:
+        limits.append(guard)
     ctrl = QPController(model, tasks, limits, dt, fast_path=fast_path)
-    return DrillQP(ctrl, target, stop, posture)
+    return DrillQP(ctrl, target, stop, posture, guard)

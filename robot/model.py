@@ -1,9 +1,12 @@
 """The arm's kinematic model: one Pinocchio model/data pair, updated once per control tick.
 
-:class:`RobotModel` loads a URDF with ``pin.buildModelFromUrdf`` after checking it
-(:func:`validate_urdf`): the expected frames (``flange``, ``tool``, ``tip``) must exist and
-every moving joint must carry position, velocity and effort limits, otherwise a
-:class:`~planning.errors.RobotModelError` names the frame or joint *before* anything moves.
+:class:`RobotModel` loads a URDF with an :class:`~robot.arm_config.ArmConfig` (frame names,
+the limits the URDF lacks, locked joints; default: the shipped arm's) after checking them
+(:func:`describe_arm`): the frames must exist, and every joint of the arm chain
+``base → tip`` must have position, velocity and acceleration limits from the URDF or the
+config, otherwise a :class:`~planning.errors.RobotModelError` (a malformed URDF) or an
+:class:`~planning.errors.InputError` (a limit given nowhere) names the frame or joint *before*
+anything moves.  Joints off the chain (a gripper's fingers) are locked out of the model.
 
 Per tick, :meth:`RobotModel.update` runs **one** kinematic pass —
 ``pin.computeJointJacobians`` (which includes the forward kinematics) and
@@ -26,9 +29,8 @@ and the angular velocity [rad/s] (rows 3–5), both expressed along the base axe
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
-import math
-import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -37,31 +39,21 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 import urdf as urdf_pkg
-from planning.errors import FileAccessError, FileFormatError, RobotModelError, ShapeError
+from planning.errors import RobotModelError, ShapeError
 from planning.se3 import Array
-
-#: Frames every dentnav arm URDF must define.
-EXPECTED_FRAMES: tuple[str, ...] = ("flange", "tool", "tip")
+from robot.arm_config import DEFAULT_ARM, ArmConfig
+from robot.urdf_arm import EXPECTED_FRAMES as EXPECTED_FRAMES
+from robot.urdf_arm import ArmDescription, build_chain_model, describe_arm
+from robot.urdf_arm import validate_urdf as validate_urdf
 
 #: The shipped arm.
 DEFAULT_URDF: Path = urdf_pkg.path("dentnav_arm.urdf")
 
-#: Joint acceleration limits [rad/s²] of the shipped (Panda-parameter) arm, by joint name.
-#: URDF has no acceleration field, so they live here (published Panda values).
+#: Joint acceleration limits [rad/s²] of the shipped (Panda-parameter) arm, by joint name:
+#: :data:`robot.arm_config.DEFAULT_ARM`'s (kept here for existing readers).
 DEFAULT_ACCELERATION_LIMITS: dict[str, float] = {
-    "joint1": 15.0,
-    "joint2": 7.5,
-    "joint3": 10.0,
-    "joint4": 12.5,
-    "joint5": 15.0,
-    "joint6": 20.0,
-    "joint7": 20.0,
+    n: float(lim.acceleration) for n, lim in DEFAULT_ARM.joints.items() if lim.acceleration
 }
-
-#: Acceleration limit [rad/s²] for joints not in :data:`DEFAULT_ACCELERATION_LIMITS`.
-FALLBACK_ACCELERATION_LIMIT = 10.0
-
-_MOVING = ("revolute", "prismatic")
 
 #: Versions of the kinematic states of all models (unique in the process).
 _VERSIONS = itertools.count(1)
@@ -74,93 +66,29 @@ def _readonly(a: Array) -> Array:
     return v
 
 
-def validate_urdf(path: str | Path, frames: Sequence[str] = EXPECTED_FRAMES) -> list[str]:
-    """Check a URDF for the frames and limits the controller needs; return the moving joints.
-
-    Raises :class:`RobotModelError` naming the missing frame (link) or the joint whose
-    ``<limit>`` is missing or malformed (position, velocity and effort are all required;
-    continuous/floating/planar joints are refused: the QP needs position limits).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileAccessError(f"URDF not found: {path}")
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise FileFormatError(f"not valid XML ({exc})", path=path) from None
-    if root.tag != "robot":
-        raise FileFormatError(field="root element", value=root.tag, expected="<robot>", path=path)
-    links = {link.get("name") for link in root.iter("link")}
-    for name in frames:
-        if name not in links:
-            raise RobotModelError(
-                field=f"frame '{name}'",
-                value="missing",
-                expected=f'a <link name="{name}"> in {path.name}',
-            )
-    moving: list[str] = []
-    for joint in root.iter("joint"):
-        name = joint.get("name", "?")
-        kind = joint.get("type", "?")
-        if kind == "fixed":
-            continue
-        if kind not in _MOVING:
-            raise RobotModelError(
-                field=f"joint '{name}' type",
-                value=kind,
-                expected="revolute, prismatic or fixed (position limits are required)",
-            )
-        limit = joint.find("limit")
-        if limit is None:
-            raise RobotModelError(
-                field=f"joint '{name}' <limit>",
-                value="missing",
-                expected="lower, upper, velocity and effort limits",
-            )
-        values = {}
-        for key in ("lower", "upper", "velocity", "effort"):
-            text = limit.get(key)
-            try:
-                values[key] = float(text) if text is not None else math.nan
-            except ValueError:
-                values[key] = math.nan
-            if not math.isfinite(values[key]):
-                raise RobotModelError(
-                    field=f"joint '{name}' limit {key}",
-                    value="missing" if text is None else text,
-                    expected="a finite number",
-                )
-        if not values["lower"] < values["upper"]:
-            raise RobotModelError(
-                field=f"joint '{name}' limit lower/upper",
-                value=f"[{values['lower']}, {values['upper']}]",
-                expected="lower < upper",
-            )
-        for key in ("velocity", "effort"):
-            if values[key] <= 0.0:
-                raise RobotModelError(
-                    field=f"joint '{name}' limit {key}", value=values[key], expected="> 0"
-                )
-        moving.append(name)
-    if not moving:
-        raise RobotModelError(field="joints", value="none", expected="at least one moving joint")
-    return moving
-
-
 class RobotModel:
     """Pinocchio model + data of the arm, and the per-tick kinematic state.
 
     Parameters
     ----------
     urdf_path:
-        The arm URDF (default: the shipped ``dentnav_arm.urdf``).
+        The arm URDF (default: the config's ``urdf``, else the shipped ``dentnav_arm.urdf``).
+    config:
+        Frame names, limits the URDF lacks and locked joints (:mod:`robot.arm_config`;
+        default :data:`~robot.arm_config.DEFAULT_ARM`, the shipped arm's).
     frames:
-        Frames that must exist (default ``flange``, ``tool``, ``tip``).
+        Frames that must exist (default: the config's ``required_frames``).
     tip_frame:
-        The frame whose pose and Jacobian are cached every tick (the drill tip).
+        The frame whose pose and Jacobian are cached every tick (default: the config's tip).
     acceleration_limit:
-        Joint acceleration limits [rad/s²]: a scalar, an array of ``nv`` or ``None`` for the
-        defaults by joint name.
+        Joint acceleration limits [rad/s²] overriding the config's and the URDF's: a scalar,
+        an array of ``nv`` or ``None``.
+
+    Only the arm chain (the moving joints ``base → tip``) is in the model: every other
+    joint (a gripper's fingers, another branch) is locked at its configured position
+    (``pin.buildReducedModel``), so the QP, the joint margins and the singularity guard never
+    see it.  When ``base`` is not the URDF's root the model is re-rooted there: poses and
+    Jacobians are in ``base``.
 
     Attributes (valid after :meth:`update`; all read-only)
     ----------
@@ -177,35 +105,58 @@ class RobotModel:
         self,
         urdf_path: str | Path | None = None,
         *,
-        frames: Sequence[str] = EXPECTED_FRAMES,
-        tip_frame: str = "tip",
+        config: ArmConfig | None = None,
+        frames: Sequence[str] | None = None,
+        tip_frame: str | None = None,
         acceleration_limit: float | ArrayLike | None = None,
     ) -> None:
-        self.urdf_path = Path(urdf_path) if urdf_path is not None else DEFAULT_URDF
-        frames = tuple(frames) if tip_frame in frames else (*frames, tip_frame)
-        moving = validate_urdf(self.urdf_path, frames)
-        self.model: pin.Model = pin.buildModelFromUrdf(str(self.urdf_path))
+        config = DEFAULT_ARM if config is None else config
+        if tip_frame is not None and tip_frame != config.tip:
+            config = dataclasses.replace(config, tip=tip_frame)
+        self.config: ArmConfig = config
+        path = urdf_path if urdf_path is not None else config.urdf
+        self.urdf_path = Path(path) if path is not None else DEFAULT_URDF
+        frames = config.required_frames if frames is None else tuple(frames)
+        frames = tuple(dict.fromkeys((*frames, config.flange, config.tip)))
+        arm = describe_arm(
+            self.urdf_path, config, frames, need_acceleration=acceleration_limit is None
+        )
+        self.description: ArmDescription = arm
+        self.model: pin.Model = build_chain_model(arm, config.base)
         self.data: pin.Data
         self.nq: int = int(self.model.nq)
         self.nv: int = int(self.model.nv)
-        if self.nq != self.nv or self.nv != len(moving):
+        if self.nq != self.nv or self.nv != len(arm.chain):
             raise RobotModelError(
                 field="joints",
                 value=f"nq={self.nq}, nv={self.nv}",
-                expected=f"{len(moving)} one-DOF joints (revolute or prismatic)",
+                expected=f"{len(arm.chain)} one-DOF joints (revolute or prismatic)",
             )
         self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
-        self.q_min: Array = np.array(self.model.lowerPositionLimit, dtype=float)
-        self.q_max: Array = np.array(self.model.upperPositionLimit, dtype=float)
-        self.v_max: Array = np.array(self.model.velocityLimit, dtype=float)
-        self.tau_max: Array = np.array(self.model.effortLimit, dtype=float)
-        self.a_max: Array = self._acceleration_limits(acceleration_limit)
+        lim = [arm.limits[n] for n in self.joint_names]
+        self.q_min: Array = np.array([x["lower"] for x in lim])
+        self.q_max: Array = np.array([x["upper"] for x in lim])
+        self.v_max: Array = np.array([x["velocity"] for x in lim])
+        self.tau_max: Array = np.array([x["effort"] for x in lim])
+        self.model.lowerPositionLimit[:] = self.q_min
+        self.model.upperPositionLimit[:] = self.q_max
+        self.model.velocityLimit[:] = self.v_max
+        if acceleration_limit is None:
+            self.a_max: Array = np.array([x["acceleration"] for x in lim])
+        else:
+            self.a_max = self._acceleration_limits(acceleration_limit)
+        self.base_frame, self.flange_frame = config.base, config.flange
         self._frame_ids = {name: self.frame_id(name) for name in frames}
-        self.tip_frame = tip_frame
-        self._tip_id = self._frame_ids[tip_frame]
+        self.tip_frame = config.tip
+        self._tip_id = self._frame_ids[config.tip]
         self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self._init_state()
         self.update(self.neutral())
+
+    @property
+    def locked_joints(self) -> dict[str, float]:
+        """The joints off the arm chain and the positions they are locked at."""
+        return dict(self.description.locked)
 
     def _init_state(self) -> None:
         """The per-tick buffers (only :meth:`update` writes them) and their read-only views."""
@@ -242,14 +193,7 @@ class RobotModel:
 
     # --- construction helpers ------------------------------------------------------------
 
-    def _acceleration_limits(self, value: float | ArrayLike | None) -> Array:
-        if value is None:
-            return np.array(
-                [
-                    DEFAULT_ACCELERATION_LIMITS.get(n, FALLBACK_ACCELERATION_LIMIT)
-                    for n in self.joint_names
-                ]
-            )
+    def _acceleration_limits(self, value: float | ArrayLike) -> Array:
         arr = np.asarray(value, dtype=float)
         arr = np.full(self.nv, float(arr)) if arr.ndim == 0 else arr
         if arr.shape != (self.nv,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
@@ -326,11 +270,12 @@ class RobotModel:
             fid = self._frame_ids[name] = self.frame_id(name)
         return np.array(pin.getFrameJacobian(self.model, self.data, fid, self._lwa))
 
-    def forward(self, q: ArrayLike, name: str = "tip") -> Array:
+    def forward(self, q: ArrayLike, name: str | None = None) -> Array:
         """``T_base_<name>`` at ``q`` without touching the per-tick state (uses its own data)."""
         q = self.check_configuration(q)
         data = self.model.createData()
         pin.framesForwardKinematics(self.model, data, q)
+        name = self.tip_frame if name is None else name
         fid = self._frame_ids.get(name)
         fid = self.frame_id(name) if fid is None else fid
         return np.array(data.oMf[fid].homogeneous)
@@ -346,7 +291,7 @@ class RobotModel:
         from planning.se3 import validate_transform
 
         T = validate_transform(np.asarray(T_flange_tip, dtype=float), "T_flange_tip")
-        flange = self.model.frames[self.frame_id("flange")]
+        flange = self.model.frames[self.frame_id(self.flange_frame)]
         tip = self.model.frames[self._tip_id]
         if tip.parentJoint != flange.parentJoint:
             raise RobotModelError(

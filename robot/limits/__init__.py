@@ -3,6 +3,7 @@
 - :class:`JointPositionLimit`, :class:`JointVelocityLimit`, :class:`JointAccelerationLimit`
   (box limits, intersected by the controller)
 - :class:`DepthStopLimit` — the hard depth stop on the estimated depth (one row)
+- :class:`SingularityGuard` — slows, then holds, the arm near a singularity (a soft box)
 """
 
 from robot.limits.base import BoxLimit, Limit, feasible_box
@@ -10,6 +11,7 @@ from robot.limits.depth_stop import DepthStopLimit
 from robot.limits.joint_acceleration import JointAccelerationLimit
 from robot.limits.joint_position import JointPositionLimit
 from robot.limits.joint_velocity import JointVelocityLimit
+from robot.limits.singularity import SingularityGuard, task_sigma
 
 __all__ = [
     "BoxLimit",
@@ -18,5 +20,7 @@ __all__ = [
     "JointPositionLimit",
     "JointVelocityLimit",
     "Limit",
+    "SingularityGuard",
     "feasible_box",
+    "task_sigma",
 ]

@@ -10,6 +10,7 @@ import pytest
 from planning.errors import (
     FileAccessError,
     FileFormatError,
+    InputError,
     RobotModelError,
     ShapeError,
     TransformError,
@@ -56,7 +57,8 @@ def test_missing_frame_is_named(tmp_path):
 
 def test_missing_limit_is_named(tmp_path):
     text = re.sub(r'(<joint name="joint3".*?)<limit [^>]*/>', r"\1", URDF_TEXT, count=1, flags=re.S)
-    with pytest.raises(RobotModelError, match=r"joint 'joint3' <limit>: got missing"):
+    # neither the URDF nor the arm config gives it: InputError naming the joint, no default
+    with pytest.raises(InputError, match=r"joint 'joint3' limit lower: got missing.*ArmConfig"):
         RobotModel(write(tmp_path, text))
 
 
@@ -65,7 +67,7 @@ def test_missing_velocity_limit_is_named(tmp_path):
         '<limit lower="-0.0175" upper="3.7525" velocity="2.61" effort="12"/>',
         '<limit lower="-0.0175" upper="3.7525" effort="12"/>',
     )
-    with pytest.raises(RobotModelError, match="joint 'joint6' limit velocity: got missing"):
+    with pytest.raises(InputError, match="joint 'joint6' limit velocity: got missing"):
         validate_urdf(write(tmp_path, text))
 
 

@@ -46,6 +46,8 @@ def test_the_drill_qp_structure(model):
     drill = make_drill_qp(model, 0.010, model.neutral(), T_base_path=np.eye(4))
     qp = drill.controller.qp
     assert qp.m_rows == 1 and qp.rows.views[0][0] is drill.depth_stop
-    assert [lim.name for lim in qp.boxes.varying] == ["joint_position", "joint_acceleration"]
+    assert [lim.name for lim in qp.boxes.varying] == [
+        "joint_position", "joint_acceleration", "singularity_guard"
+    ]  # fmt: skip
     # the constant velocity box is intersected once
     np.testing.assert_array_equal(qp.boxes.U0[0], model.v_max)

@@ -10,7 +10,8 @@ would show them (:class:`ScanSpec`):
 * **streaks** — beam-hardening and scatter streaks next to dense beads: ``streaks`` straight
   lines per bead in the axial plane (the gantry's plane), each passing within a bead radius
   of the centre (uniform offset), of amplitude ± ``streak_hu`` (random sign), a Gaussian
-  cross-section of σ one voxel (≥ 0.2 mm) and decaying as ``exp(−|s| / 10 mm)`` along it;
+  cross-section of σ one voxel (≥ 0.2 mm) and decaying as ``exp(−|s| / 10 mm)`` along it,
+  drawn within 6 mm of its bead;
 * **noise** — white, σ ``noise_hu``; HU rounded to integers (as a DICOM int16 series stores).
 
 The anatomy is left out: the beads sit in the stent's acrylic (``background_hu``), at least
@@ -36,6 +37,8 @@ MM = 1e-3
 MARGIN = 4.0 * MM
 #: Along-line decay length of a streak [m].
 STREAK_DECAY = 10.0 * MM
+#: How far from its bead a streak is drawn [m] (half the closest bead spacing of a stent).
+STREAK_REACH = 6.0 * MM
 
 
 @dataclass(frozen=True)
@@ -130,15 +133,18 @@ def scan_beads(
 
 
 def _streaks(C: Array, lo: Array, n: Array, spec: ScanSpec, rng: np.random.Generator) -> Array:
-    """The streak field (module docstring) on the volume's grid [HU]."""
+    """The streak field (module docstring) on the volume's grid [HU], drawn within
+    :data:`STREAK_REACH` of each bead (beyond, no other bead's localisation sees it)."""
     h = spec.voxel
     width = max(h, 0.2 * MM)
     out = np.zeros((n[2], n[1], n[0]))
-    z = lo[2] + np.arange(n[2]) * h
-    y = lo[1] + np.arange(n[1]) * h
-    x = lo[0] + np.arange(n[0]) * h
-    Z, Y, X = np.meshgrid(z, y, x, indexing="ij")
+    reach = math.ceil(STREAK_REACH / h)
     for c in C:
+        c0 = np.round((c - lo) / h).astype(int)
+        a, b = np.maximum(c0 - reach, 0), np.minimum(c0 + reach + 1, n)
+        kk, jj, ii = np.meshgrid(*(np.arange(a[q], b[q]) for q in (2, 1, 0)), indexing="ij")
+        X, Y, Z = (lo[0] + ii * h, lo[1] + jj * h, lo[2] + kk * h)
+        box = (slice(a[2], b[2]), slice(a[1], b[1]), slice(a[0], b[0]))
         for _ in range(spec.streaks):
             th = rng.uniform(0.0, math.pi)
             u = np.array([math.cos(th), math.sin(th), 0.0])
@@ -149,7 +155,7 @@ def _streaks(C: Array, lo: Array, n: Array, spec: ScanSpec, rng: np.random.Gener
             dx, dy, dz = X - p0[0], Y - p0[1], Z - p0[2]
             s = dx * u[0] + dy * u[1]
             rho2 = (dx - s * u[0]) ** 2 + (dy - s * u[1]) ** 2 + dz**2
-            out += amp * np.exp(-rho2 / (2 * width**2) - np.abs(s) / STREAK_DECAY)
+            out[box] += amp * np.exp(-rho2 / (2 * width**2) - np.abs(s) / STREAK_DECAY)
     return out
 
 

@@ -12,7 +12,11 @@ the procedure does, from tracked rendered frames (no ground truth in them):
   each fiducial PLM1..n (its tip placed with a per-axis error ``digitization_error``, the
   pen tilted at random), ``digitize_frames`` frames averaged;
 * **registration** (:class:`navigation.calibration.registration.Registration`) of the digitized points
-  to the plan's CT fiducials.
+  to the plan's CT fiducials — the beads localised in the CT when the world has a scanned
+  stent (:attr:`SimWorld.stent`), while the digitizer seats on the TRUE beads at surgery
+  (:meth:`SimWorld.fiducial_truth`: reseated).  The FLE the uncertainty is given adds the CT
+  segmentation's own estimate to the digitization's, and the stent's stated reseating
+  repeatability enters the error all fiducials share.
 
 :class:`Calibration` also reports how far the estimates are from the world's truth (tip
 error, axis error, target registration error at the planned entry) for error budgets.
@@ -89,7 +93,10 @@ class Calibration(NamedTuple):
     fiducial_fle: the estimated independent localisation error of each digitized fiducial,
     3-D RMS [m] (the seating spec and the window's averaged jitter).
     fiducial_common_ct: covariance (3×3, ``ct``) [m²] of the error all fiducials share (the
-    digitizer's tip calibration, seen through the pen's hold).
+    digitizer's tip calibration, seen through the pen's hold, and the stent's stated
+    reseating at the planned entry).
+    ct_fle: the CT segmentation's estimated FLE, 3-D RMS over the beads [m] (0: exact).
+    stent: the world's stent figures (:meth:`StentScan.to_dict`; truth, for budgets).
     """
 
     T_tool_tip: Array
@@ -104,6 +111,8 @@ class Calibration(NamedTuple):
     tool_tip_cov: Array | None = None
     fiducial_fle: float | None = None
     fiducial_common_ct: Array | None = None
+    ct_fle: float = 0.0
+    stent: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Figures in file units (mm, degrees)."""
@@ -111,6 +120,13 @@ class Calibration(NamedTuple):
             "tool_pivot_rms_mm": self.tool_pivot.rms * 1e3,
             "digitizer_pivot_rms_mm": self.digitizer_pivot.rms * 1e3,
             "fre_mm": self.registration.fre * 1e3,
+            "fre_per_fiducial_mm": {
+                n: float(v * 1e3)
+                for n, v in zip(self.registration.names, self.registration.fre_per_fiducial)
+            },
+            "fiducial_fle_mm": None if self.fiducial_fle is None else self.fiducial_fle * 1e3,
+            "ct_fle_mm": self.ct_fle * 1e3,
+            **({} if self.stent is None else {"stent": self.stent}),
             "tip_error_mm": self.tip_error * 1e3,
             "axis_error_deg": math.degrees(self.axis_error),
             "target_registration_error_mm": self.target_error * 1e3,
@@ -195,7 +211,7 @@ def calibrate(
     jitter2: list[float] = []
     R_patient_dig = np.eye(3)
     for name in names:
-        placed = plan.fiducials[name] + rng.normal(0.0, cfg.digitization_error, 3)
+        placed = world.fiducial_truth(name) + rng.normal(0.0, cfg.digitization_error, 3)
         frames_seen: list[tuple[MarkerPose, MarkerPose]] = []
         for _ in range(3 * cfg.digitize_frames // 2):  # hold 1.5 windows, keep consistent ones
             T_dig = world.digitizer_pose_at(
@@ -225,6 +241,12 @@ def calibrate(
     true_entry_patient = se3.apply(se3.invert(world.T_ct_patient), entry)
     target_error = float(np.linalg.norm(se3.apply(reg.T_ct_patient, true_entry_patient) - entry))
     R_common = reg.T_ct_patient[:3, :3] @ R_patient_dig  # the pen's hold, digitizer → ct
+    common = R_common @ dig_cov @ R_common.T
+    ct_fle = 0.0
+    if world.stent is not None:
+        common = common + world.stent.reseat_covariance(entry)
+        ct_fle = world.stent.fle_rms
+    dig_fle2 = 3.0 * cfg.seating_spec**2 + float(np.mean(jitter2))
     return Calibration(
         T_tool_tip=T_tool_tip,
         T_ct_patient=reg.T_ct_patient,
@@ -236,8 +258,10 @@ def calibrate(
         target_error=target_error,
         frames=frames,
         tool_tip_cov=tool_cov,
-        fiducial_fle=math.sqrt(3.0 * cfg.seating_spec**2 + float(np.mean(jitter2))),
-        fiducial_common_ct=R_common @ dig_cov @ R_common.T,
+        fiducial_fle=math.sqrt(dig_fle2 + ct_fle**2),
+        fiducial_common_ct=common,
+        ct_fle=ct_fle,
+        stent=None if world.stent is None else world.stent.to_dict(),
     )
 
 

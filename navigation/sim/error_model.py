@@ -23,7 +23,16 @@ How each source enters (all seeded from the world's seed):
   to the controller: a frame exposed at robot time ``t`` is stamped ``t + offset`` and paired
   with the joints the robot logged at the stamp (:class:`robot.sim.camera.SimulatedPoseFeed`);
 * ``digitization_error_mm`` — per-axis σ of seating the digitizer on a fiducial;
-* ``tool_axis_error_deg`` — the drill axis as designed against the true one.
+* ``tool_axis_error_deg`` — the drill axis as designed against the true one;
+* ``ct_localisation`` — ``"segmented"``: the plan's fiducial coordinates are the beads
+  localised (:func:`planning.fiducials.localise_beads`) in a simulated CBCT of the stent
+  (:func:`planning.phantom_scan.scan_beads`) at ``ct_voxel_mm``, with a point-spread function
+  of σ ``ct_psf_mm``, ``ct_noise_hu`` of noise and streaks of ± ``ct_streak_hu`` next to each
+  bead, drawn per world (both modes); ``"exact"``: the true bead centres;
+* ``stent_reseat_mm`` and ``stent_reseat_deg`` — the stent sits differently at surgery than
+  at the scan: a rigid offset of the stent against the jaw (3-D RMS translation, RMS
+  rotation about the bead centroid), drawn per world, so the true patient-to-CT transform
+  differs from the one its fiducials imply.
 
 Robot mode only (:mod:`robot.sim.arm_errors`, drawn once per trial from its seed; the
 controller's Pinocchio model stays nominal):
@@ -86,16 +95,31 @@ SOURCES: dict[str, str] = {
     "crest_lateral_force_n": "assumed lateral force on the bur entering a sloped crest, 3 N",
     "divot_position_error_mm": "assumed printing tolerance of the stent's drill-calibration "
     "divots against its design (stereolithography, ~0.05 mm per axis)",
+    "ct_localisation": "the plan's fiducials are segmented in the CT at its voxel size "
+    "(planning.fiducials), as a planning station does; a real system is never given them",
+    "ct_voxel_mm": "dental CBCT for implant planning reconstructs at 0.2–0.4 mm voxels "
+    "(e.g. i-CAT, Planmeca ProMax 3D, Morita Accuitomo; 0.3 mm a common default)",
+    "ct_psf_mm": "assumed CBCT point-spread σ 0.25 mm (MTF 10 % at ~1.4 lp/mm, within the "
+    "1–2 lp/mm reported for dental CBCT)",
+    "ct_noise_hu": "assumed CBCT image noise σ ~60 HU in acrylic (dental CBCT noise is "
+    "several times a multislice CT's; 40–100 HU at clinical doses)",
+    "ct_streak_hu": "assumed ±300 HU beam-hardening / scatter streaks next to a radio-opaque "
+    "bead (2 per bead, within a bead radius of its centre)",
+    "stent_reseat_mm": "issue 13: a stent re-seated on the teeth/mucosa sits ~0.1–0.2 mm "
+    "off its scan position; 0.15 mm (3-D RMS) taken",
+    "stent_reseat_deg": "issue 13: and ~0.5° (RMS rotation about the beads' centroid)",
 }
 
 #: Sources of real error the simulator does not model yet (echoed with every result).
 NOT_MODELLED = (
-    "ct_fiducial_localisation (fiducials are the plan's CT coordinates)",
-    "stent_reseating (the stent sits identically at the scan and at surgery)",
+    "ct_geometry (the CT's voxel size and geometry are exact; the bead scan leaves the "
+    "anatomy out)",
+    "jaw_and_stent_deformation (the jaw, the stent and its beads are rigid under load)",
     "link bending and chatter (robot mode: the compliance is per joint, the load quasi-static)",
 )
 
 _KINDS = ("calibrated", "exact")
+_CT_KINDS = ("segmented", "exact")
 
 
 @dataclass(frozen=True)
@@ -120,6 +144,13 @@ class ErrorModel:
     drill_thrust_n: float = 15.0
     crest_lateral_force_n: float = 3.0
     divot_position_error_mm: float = 0.05
+    ct_localisation: str = "segmented"
+    ct_voxel_mm: float = 0.3
+    ct_psf_mm: float = 0.25
+    ct_noise_hu: float = 60.0
+    ct_streak_hu: float = 300.0
+    stent_reseat_mm: float = 0.15
+    stent_reseat_deg: float = 0.5
 
     def __post_init__(self) -> None:
         bounds = {
@@ -139,6 +170,12 @@ class ErrorModel:
             "drill_thrust_n": (0.0, 100.0),
             "crest_lateral_force_n": (0.0, 50.0),
             "divot_position_error_mm": (0.0, 1.0),
+            "ct_voxel_mm": (0.1, 1.0),
+            "ct_psf_mm": (0.0, 2.0),
+            "ct_noise_hu": (0.0, 1000.0),
+            "ct_streak_hu": (0.0, 5000.0),
+            "stent_reseat_mm": (0.0, 2.0),
+            "stent_reseat_deg": (0.0, 5.0),
         }
         for name, (lo, hi) in bounds.items():
             v = getattr(self, name)
@@ -152,6 +189,11 @@ class ErrorModel:
             raise InputError(
                 field="errors.stereo_calibration", value=self.stereo_calibration,
                 expected=" or ".join(_KINDS),
+            )  # fmt: skip
+        if self.ct_localisation not in _CT_KINDS:
+            raise InputError(
+                field="errors.ct_localisation", value=self.ct_localisation,
+                expected=" or ".join(_CT_KINDS),
             )  # fmt: skip
         n = self.calibration_pairs
         if isinstance(n, bool) or not isinstance(n, int) or not 4 <= n <= 50:
@@ -170,14 +212,16 @@ class ErrorModel:
     @classmethod
     def ideal(cls) -> ErrorModel:
         """Every source off: no centroid noise, exact markers and rig, no jitter, exact
-        seating and drill axis (the camera rate and latency stay: they are not errors)."""
+        seating and drill axis, the CT's exact bead centres and a stent that reseats exactly
+        (the camera rate and latency stay: they are not errors)."""
         return cls(
             centroid_noise_px=0.0, led_position_error_mm=0.0, stereo_calibration="exact",
             board_scale_error=0.0, latency_jitter_ms=0.0, camera_clock_offset_ms=0.0,
             digitization_error_mm=0.0,
             tool_axis_error_deg=0.0, joint_offset_deg=0.0, link_length_error_mm=0.0,
             bur_length_error_mm=0.0, joint_compliance_rad_per_nm=0.0, drill_thrust_n=0.0,
-            crest_lateral_force_n=0.0, divot_position_error_mm=0.0,
+            crest_lateral_force_n=0.0, divot_position_error_mm=0.0, ct_localisation="exact",
+            stent_reseat_mm=0.0, stent_reseat_deg=0.0,
         )  # fmt: skip
 
     def without(self, source: str) -> ErrorModel:
@@ -235,6 +279,8 @@ ABLATABLE: dict[str, tuple[str, ...]] = {
     "latency_jitter": ("latency_jitter_ms",),
     "digitization": ("digitization_error_mm",),
     "tool_axis": ("tool_axis_error_deg",),
+    "ct_localisation": ("ct_localisation",),
+    "stent_reseating": ("stent_reseat_mm", "stent_reseat_deg"),
 }
 
 #: The robot's own sources (robot mode only; the freehand budget leaves them out).

@@ -43,6 +43,7 @@ from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera, chessb
 from navigation.sim.error_model import ErrorModel
 from navigation.sim.patient_motion import JawMotion, PatientMotion
 from navigation.sim.scene import DEFAULT_ROLES
+from navigation.sim.stent_scan import StentScan, scan_stent
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.vision.camera import StereoRig, bumblebee2
 from navigation.vision.frames import StereoFrame
@@ -97,6 +98,10 @@ class SimWorld:
     led_tolerance_spec: the markers' stated LED tolerance [m] (per-axis σ) that the tracker
         is told (:attr:`TrackerConfig.led_tolerance`): the maker's figure, the σ of the
         offsets ``true_markers`` are drawn with — never the offsets themselves.
+    stent: the stent as scanned and seated (:func:`navigation.sim.stent_scan.scan_stent`;
+        default ``None``: the plan's fiducials are the TRUE beads and the stent sits as at
+        the scan).  With it, ``phantom.plan``'s fiducials are the CT-localised ones and
+        :meth:`fiducial_truth` the reseated TRUE beads.
     """
 
     rig: StereoRig
@@ -113,6 +118,7 @@ class SimWorld:
     true_markers: dict[str, MarkerGeometry] | None = None
     tracker_rig: StereoRig | None = None
     led_tolerance_spec: float = 0.0
+    stent: StentScan | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.rig, StereoRig):
@@ -233,6 +239,16 @@ class SimWorld:
     def implant(self) -> Implant:
         """The planned implant the world is laid out for (the plan's first)."""
         return self.phantom.plan.implant()
+
+    def fiducial_truth(self, name: str) -> Array:
+        """The TRUE centre [m, ct] of bead ``name`` at surgery (where a digitizer seats):
+        the reseated bead with a :attr:`stent`, else the plan's fiducial."""
+        plan = self.phantom.plan
+        if name not in plan.fiducials:
+            raise InputError(field="fiducial", value=name, expected=" / ".join(plan.fiducials))
+        if self.stent is None:
+            return np.array(plan.fiducials[name], dtype=float)
+        return self.stent.at_surgery[name]
 
     def marker_name(self, role: str) -> str:
         """The marker (pattern) name of ``role`` — the key of the tracker's results."""
@@ -423,7 +439,9 @@ def calibrated_rig(rig: StereoRig, seed: int, pairs: int, board_scale_error: flo
 def apply_errors(world: SimWorld, errors: ErrorModel) -> SimWorld:
     """``world`` with the markers as manufactured and, for ``stereo_calibration =
     "calibrated"``, the tracker's rig from the project's own calibration (seeded from the
-    world's seed; the centroid noise is the camera's, set by :meth:`SimWorld.default`)."""
+    world's seed; the centroid noise is the camera's, set by :meth:`SimWorld.default`); the
+    stent scanned and seated (:func:`~navigation.sim.stent_scan.scan_stent`): the plan is given
+    the CT-localised fiducials (``ct_localisation = "segmented"``)."""
     rng = np.random.default_rng([int(world.seed), 0x1ED5])
     sigma = errors.led_position_error_mm * 1e-3
     true = {role: manufactured(g, sigma, rng) for role, g in world.markers.items()}
@@ -432,7 +450,13 @@ def apply_errors(world: SimWorld, errors: ErrorModel) -> SimWorld:
         rig = calibrated_rig(
             world.rig, int(world.seed) % 2**32, errors.calibration_pairs, errors.board_scale_error
         )
-    return replace(world, true_markers=true, tracker_rig=rig, led_tolerance_spec=sigma)
+    plan = world.phantom.plan
+    stent = scan_stent(plan.fiducials, errors, [int(world.seed), 0xC7])
+    phantom = replace(world.phantom, plan=replace(plan, fiducials=stent.localised_ct))
+    return replace(
+        world, true_markers=true, tracker_rig=rig, led_tolerance_spec=sigma, phantom=phantom,
+        stent=stent,
+    )  # fmt: skip
 
 
 def _random_rotation(rng: np.random.Generator, max_angle: float) -> Array:

@@ -60,6 +60,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
         "dentnav.cli.train_recognizer",
         "train the neural marker recognizer (writes a weights file)",
     ),
+    ("bench", "navigate"): ("dentnav.cli.bench_navigate", "live station speed: exposure → painted"),
     ("bench", "recognizer"): (
         "dentnav.cli.bench_recognizer",
         "neural vs geometric marker recognition on the same held-out frames",

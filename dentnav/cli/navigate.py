@@ -244,6 +244,7 @@ class FreehandLiveSource:
         self.tracker = world.tracker()
         self.names = {r: world.marker_name(r) for r in ("tool", "patient")}
         self.index, self.t_offset, self.seed = 0, 0.0, int(seed)
+        self.last_frame: Any = None  # the stereo pair of the last read (recordings)
         self._start()
 
     def _start(self) -> None:
@@ -277,7 +278,8 @@ class FreehandLiveSource:
             for start, end, role in self.occlusions
             if start <= t < end
         }
-        res = self.tracker.process(w.render(t, {"tool": T_cam_tool}, cfg.stray, hidden or None))
+        self.last_frame = w.render(t, {"tool": T_cam_tool}, cfg.stray, hidden or None)
+        res = self.tracker.process(self.last_frame)
         poses = res.markers
         patient, tool = poses[self.names["patient"]], poses[self.names["tool"]]
         g = self.guide.update(patient, tool, t + cfg.latency)

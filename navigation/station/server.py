@@ -266,6 +266,8 @@ class StationServer:
                 robot = None if self.control is None else self.control.status().to_dict()
                 fs = self.state.process(pf, step=extra.get("step", self.step), robot=robot)
                 msg = frame_message(fs, time.time() * 1000.0)
+                if extra.get("exposure_unix_ms") is not None:  # the camera's stamp (latency)
+                    msg["exposure_unix_ms"] = round(float(extra["exposure_unix_ms"]), 2)
                 text = json.dumps(msg)
                 with self._lock:
                     self._recent.append(msg)

@@ -194,6 +194,20 @@ for (const [id, name] of [["btn-hold", "hold"], ["btn-estop", "estop"], ["btn-ac
   if (b) b.addEventListener("click", () => sendCommand(name));
 }
 
+// --- latency: camera exposure → painted (dentnav bench navigate) ---------------------------
+// The first requestAnimationFrame after a frame's DOM update runs in the rendering step that
+// paints it (the views' own rAF draw, registered earlier, has drawn it by then).  Its time on
+// the wall clock, performance.timeOrigin + performance.now(), against the server's
+// time.time() exposure stamp: one clock, this machine's.  [seq, latency ms, painted ms, rAF ts]
+station.painted = [];
+function notePainted(msg) {
+  const seq = msg.seq, exposure = msg.exposure_unix_ms;
+  requestAnimationFrame((ts) => {
+    const now = performance.timeOrigin + performance.now();
+    if (station.painted.length < 100000) station.painted.push([seq, now - exposure, now, ts]);
+  });
+}
+
 // --- messages -------------------------------------------------------------------------------
 function onHello(msg) {
   station.hello = msg;
@@ -240,6 +254,7 @@ function onFrame(msg) {
   placeEllipse(g.tip_path_mm ? g.tip_path_mm.slice(0, 2) : null, u);
   updateGauge(g, msg.zone);
   updateRobot(msg.robot);
+  if (msg.exposure_unix_ms !== undefined && msg.exposure_unix_ms !== null) notePainted(msg);
   if (station.views) station.views.setFrame(msg);
 }
 
@@ -253,7 +268,7 @@ function connect() {
   // (the watchdog below turns "live" into "no data" when frames stop coming)
   ws.onmessage = (ev) => {
     const msg = JSON.parse(ev.data);
-    if (station.onMessage && station.onMessage(msg)) return; // procedure.js
+    if (station.onMessage && station.onMessage(msg, ws)) return; // procedure.js
     if (msg.type === "hello") onHello(msg);
     else if (msg.type === "command_result") onCommandResult(msg);
     else if (msg.type === "frame") {
@@ -302,4 +317,6 @@ setInterval(() => {
 }, 100);
 
 connect();
-startViews();
+// ?views=0: figures, target and gauge only (no WebGL; dentnav bench navigate --no-views)
+if (new URLSearchParams(location.search).get("views") !== "0") startViews();
+else $("webgl").textContent = "WebGL2: off (?views=0)";

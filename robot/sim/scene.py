@@ -22,7 +22,10 @@ length and axis) while the controller keeps the nominal model; the camera runs a
 ``camera_fps`` with its latency and jitter, its clock offset and centroid noise (overriding
 ``config``'s); the markers are rendered as manufactured
 (:func:`navigation.sim.world.manufactured`) while the tracker knows their design; the tracker's rig is the project's own stereo calibration of the
-true rig (:func:`navigation.sim.world.calibrated_rig`).  Without, today's exact scene.
+true rig (:func:`navigation.sim.world.calibrated_rig`); the stent is scanned and seated
+(:func:`navigation.sim.stent_scan.scan_stent`): the registration is given the beads the CT
+segmentation localised (:meth:`RobotScene.fiducial_points`) while the tip seats on the TRUE
+beads as the stent sits at surgery.  Without, today's exact scene.
 
 The truth (``T_base_cam``, ``T_flange_tool``, ``T_ct_patient``, the jaw's pose, the tip — all
 from PyBullet's link frames) is for the simulation and the error budget only; the controller
@@ -42,6 +45,7 @@ from navigation.markers.geometry import default_markers
 from navigation.sim.error_model import ErrorModel
 from navigation.sim.patient_motion import JawMotion, PatientMotion
 from navigation.sim.scene import DEFAULT_ROLES
+from navigation.sim.stent_scan import StentScan, scan_stent
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.vision.camera import bumblebee2
 from planning.errors import InputError
@@ -194,6 +198,10 @@ class RobotScene:
         self.motion = motion or PatientMotion.still()
         self.phantom = phantom or make_phantom()
         self.T_jaw_ct = phantom_on_jaw(self.phantom) if T_jaw_ct is None else T_jaw_ct
+        #: the stent as scanned and seated (``None`` without an error model: exact)
+        self.stent: StentScan | None = None
+        if errors is not None:
+            self.stent = scan_stent(self.phantom.plan.fiducials, errors, [seed, 0xC7])
         self.world = World(
             jaw_motion=SampledMotion(self.motion), mode=c.mode, q0=q0,
             arm_urdf=None if self.arm is None else self.arm.urdf,
@@ -268,6 +276,23 @@ class RobotScene:
     def T_base_ct_at(self, t: float) -> Array:
         """TRUE ct frame in ``base`` at time ``t`` [s] (from the motion model)."""
         return self.world.layout.T_base_jaw @ self.world.jaw_motion.T_world_jaw(t) @ self.T_jaw_ct
+
+    def fiducial_points(self, names: Sequence[str]) -> tuple[Array, Array]:
+        """For the beads ``names``: (where the tip really seats — the TRUE beads at surgery,
+        reseated — and the plan's coordinates the registration is given — the CT's
+        localisation), each (n, 3) [m, ct]; both the phantom's plan without a stent scan."""
+        plan = self.phantom.plan
+        for n in names:
+            if n not in plan.fiducials:
+                raise InputError(field="fiducial", value=n, expected=" / ".join(plan.fiducials))
+        if self.stent is None:
+            pts = np.stack([plan.fiducials[n] for n in names])
+            return pts, pts.copy()
+        seat = self.stent.at_surgery
+        return (
+            np.stack([seat[n] for n in names]),
+            np.stack([self.stent.localised_ct[n] for n in names]),
+        )
 
     def tip_in_ct(self) -> Array:
         """TRUE drill-tip position [m] in ct now (PyBullet's link frame)."""

@@ -1,8 +1,10 @@
 """robot.sim.scene with an error model: the arm as built, the camera, markers and rig."""
 
 import numpy as np
+import pytest
 
 from navigation.sim.error_model import ErrorModel
+from planning.errors import InputError
 from robot.model import RobotModel
 from robot.sim.scene import RobotScene
 
@@ -20,6 +22,16 @@ def test_the_realistic_scene_applies_the_error_model():
         q = sc.world.joint_state().q
         d = np.linalg.norm(sc.world.link_pose("tip")[:3, 3] - RobotModel().forward(q)[:3, 3])
         assert 1e-6 < d < 2e-3
+        # the registration is given the CT's beads; the tip seats on the reseated TRUE beads
+        names = sc.phantom.plan.fiducial_names
+        seat, ct = sc.fiducial_points(names)
+        true = sc.phantom.plan.fiducial_points()
+        assert 0 < np.abs(ct - true).max() < 0.1e-3
+        moved = np.linalg.norm(seat - true, axis=1)
+        assert 0.01e-3 < moved.max() < 1e-3
+        np.testing.assert_allclose(seat, np.stack([sc.stent.at_surgery[n] for n in names]))
+        with pytest.raises(InputError, match=r"fiducial: got PLM9, expected PLM1 / PLM2"):
+            sc.fiducial_points(["PLM9"])
         urdf = sc.arm.urdf
     finally:
         sc.close()
@@ -32,3 +44,7 @@ def test_without_an_error_model_the_scene_is_exact():
         q = sc.world.joint_state().q
         d = np.linalg.norm(sc.world.link_pose("tip")[:3, 3] - RobotModel().forward(q)[:3, 3])
         assert d < 1e-6  # the same URDF (PyBullet and Pinocchio to ~50 nm)
+        assert sc.stent is None
+        seat, ct = sc.fiducial_points(sc.phantom.plan.fiducial_names)
+        np.testing.assert_array_equal(seat, sc.phantom.plan.fiducial_points())
+        np.testing.assert_array_equal(ct, seat)

@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from navigation.calibration.registration import Registration
 from navigation.sim.jaw_motion import CompositeMotion
 from navigation.tracking.pose_refine import RayNoise
 from planning.phantom import Phantom
@@ -146,18 +147,24 @@ def register(
     tip: TipCalibration | None = None,
 ) -> RobotRegistration:
     """Step 3: digitize the fiducials with the robot-held tip (optically with a calibrated
-    ``tip``, seated with the error model's ``digitization_error_mm``); the tracker (and the
-    budget chains that do not take the true registration) get the result."""
+    ``tip``, seated with the error model's ``digitization_error_mm``) — the tip seats on the
+    TRUE beads at surgery, the fit takes the plan's coordinates as the CT localised them
+    (:meth:`RobotScene.fiducial_points`); the tracker (and the budget chains that do not take
+    the true registration) get the result."""
     scene.world.reset_joints(scene.world.layout.q_ready)
     plan = phantom.plan
     seat = {} if config.errors is None else {
         "seating_error": config.errors.digitization_error_mm * 1e-3
     }  # fmt: skip
+    seat_ct, plan_ct = scene.fiducial_points(plan.fiducial_names)
     registration = register_with_robot(
-        scene, model, tracked, plan.fiducial_points(), plan.fiducial_names,
+        scene, model, tracked, seat_ct, plan.fiducial_names,
         frames=config.registration_frames, rng=rng,
         T_tool_tip=None if tip is None else tip.T_tool_tip, **seat,
     )  # fmt: skip
+    if scene.stent is not None:  # registered to the CT's beads, not to where the tip sat
+        fit = Registration.fit(plan_ct, registration.points_patient, plan.fiducial_names)
+        registration = registration._replace(registration=fit)
     T = registration.T_ct_patient
     tracked.set_registration(T)
     for name, truth in BUDGET_CHAINS.items():

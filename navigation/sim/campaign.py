@@ -27,12 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from navigation.sim.ablation import ablation
 from navigation.sim.error_model import ABLATABLE, ErrorModel
 from navigation.sim.freehand import FreehandConfig, FreehandResult, run_session
 from navigation.sim.patient_motion import PatientMotion
 from navigation.sim.world import SimWorld
 from planning.errors import DentnavError, InputError, PlanError
-from planning.outcome import summarize
+from planning.outcome import HoleDeviation, summarize
 from planning.phantom import Phantom, make_phantom
 from planning.plan import Implant, ImplantPlan
 
@@ -147,28 +148,17 @@ def _trust(results: list[FreehandResult]) -> dict[str, float]:
     }
 
 
-_MEANS = ("entry_mm_mean", "apex_mm_mean", "angle_deg_mean", "depth_mm_mean")
-
-
 def _ablation(
     seed: int, trials: int, errors: ErrorModel, all_on: dict[str, Any], kw: dict[str, Any]
 ) -> dict[str, dict[str, float]]:
-    """Each ablatable source off alone, then all off: what each source adds (module-level
-    docstring of :func:`run_campaign`)."""
+    """Each ablatable source off alone, then all off (:func:`navigation.sim.ablation.ablation`
+    over the same seeds)."""
 
-    def means(model: ErrorModel) -> dict[str, float]:
+    def run(model: ErrorModel) -> list[HoleDeviation]:
         runs = [run_trial(seed, i, errors=model, **kw) for i in range(trials)]
-        done = [r.deviation for r in runs if r.deviation is not None]
-        s = summarize(done) if done else {}
-        return {k: float(s.get(k, math.nan)) for k in _MEANS}
+        return [r.deviation for r in runs if r.deviation is not None]
 
-    out: dict[str, dict[str, float]] = {}
-    for source in ABLATABLE:
-        off = means(errors.without(source))
-        out[source] = {k: float(all_on[k]) - off[k] for k in _MEANS}
-    out["all_on"] = {k: float(all_on[k]) for k in _MEANS}
-    out["all_off"] = means(ErrorModel.ideal())
-    return out
+    return ablation(run, errors, all_on, ABLATABLE)
 
 
 def run_campaign(

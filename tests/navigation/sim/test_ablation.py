@@ -1,0 +1,57 @@
+"""navigation.sim.ablation: each source off alone on the same seeds, then all off."""
+
+import math
+
+import numpy as np
+import pytest
+
+from navigation.sim.ablation import BUDGET_MEANS, ablation, mean_figures
+from navigation.sim.error_model import ABLATABLE, ErrorModel
+from planning.outcome import HoleDeviation
+
+
+def _dev(entry_mm: float) -> HoleDeviation:
+    e = entry_mm * 1e-3
+    return HoleDeviation(e, 2 * e, math.radians(entry_mm), -e, e, e, False,
+                         np.zeros(3), np.zeros(3), 0.01, 0.01)  # fmt: skip
+
+
+def test_each_source_gets_what_it_adds_and_the_ideal_row_is_all_off():
+    def run(model: ErrorModel) -> list[HoleDeviation]:
+        # a toy campaign: the entry error grows with the centroid noise and the LED error
+        base = 0.1 + model.centroid_noise_px + 2.0 * model.led_position_error_mm
+        return [_dev(base), _dev(base + 0.2)]
+
+    real = ErrorModel.realistic()
+    on = mean_figures(run(real))
+    out = ablation(run, real, on, ABLATABLE)
+    assert set(out) == {*ABLATABLE, "all_on", "all_off"}
+    assert out["centroid_noise"]["entry_mm_mean"] == pytest.approx(0.1)
+    assert out["led_manufacturing"]["entry_mm_mean"] == pytest.approx(0.1)
+    assert out["led_manufacturing"]["apex_mm_mean"] == pytest.approx(0.2)
+    assert out["tool_axis"]["entry_mm_mean"] == pytest.approx(0.0, abs=1e-12)
+    assert out["all_off"]["entry_mm_mean"] == pytest.approx(0.2)
+    assert out["all_on"] == pytest.approx(on)
+    assert set(out["all_on"]) == set(BUDGET_MEANS)
+
+
+def test_no_holes_give_nan_means():
+    assert all(math.isnan(v) for v in mean_figures([]).values())
+
+
+def test_the_freehand_campaign_ablates_its_sources_on_the_same_seeds(monkeypatch):
+    import navigation.sim.campaign as campaign
+
+    seen = []
+
+    def fake_trial(seed, trial, *, errors, **kw):
+        seen.append((seed, trial))
+        return type("R", (), {"deviation": _dev(0.1 + 3.0 * errors.digitization_error_mm)})()
+
+    monkeypatch.setattr(campaign, "run_trial", fake_trial)
+    real = ErrorModel.realistic()
+    on = mean_figures([_dev(0.1 + 3.0 * real.digitization_error_mm)])
+    out = campaign._ablation(5, 2, real, on, {})
+    assert out["digitization"]["entry_mm_mean"] == pytest.approx(0.3)
+    assert out["centroid_noise"]["entry_mm_mean"] == pytest.approx(0.0, abs=1e-12)
+    assert set(seen) == {(5, 0), (5, 1)} and len(seen) == 2 * (len(ABLATABLE) + 1)

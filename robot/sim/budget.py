@@ -4,7 +4,13 @@
 not — the jaw's TRUE pose and the tip from the measured joints — and, at every new camera
 frame while aligning or drilling, the planned entry and drill end each tracking chain
 estimated (:class:`AxisRecord`, in the TRUE ct frame).  :func:`error_budget` decomposes the
-drilled hole's deviation over those records (pure: data in, figures out).  Units: m, s.
+drilled hole's deviation over those records (pure: data in, figures out).
+
+At every new camera frame of the drilling loop with fresh tracking (:meth:`TruthRecorder.guidance`)
+it also keeps the tip the controller serves against the TRUE tip, both in the planned path
+frame, with the served tip's predicted uncertainty (:class:`GuidanceRecord`);
+:func:`display_figures` gives the robot's display error and 95 % coverage from them.
+Units: m, s.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from navigation.guidance.uncertainty import TipUncertainty
 from planning.outcome import HoleDeviation
 from planning.plan import Implant
 from planning.se3 import Array, angle_between, invert
@@ -40,6 +47,16 @@ class AxisRecord(NamedTuple):
     apex: Array
 
 
+class GuidanceRecord(NamedTuple):
+    """One guidance frame at ``t`` [s]: the tip the controller serves and the TRUE tip, both in
+    the planned ``path`` frame [m], and the served tip's predicted uncertainty (or ``None``)."""
+
+    t: float
+    served: Array
+    true: Array
+    uncertainty: TipUncertainty | None
+
+
 class TruthRecorder:
     """The ticks, the TRUE tip path in ct and the chains' axes (module docstring).
 
@@ -56,16 +73,49 @@ class TruthRecorder:
         self._truth: list[tuple[Array, Array]] = []  # (T_base_jaw, p_base_tip) per tick
         self._tip_ct: Array | None = None
         self._frames_seen = 0
+        self.guidance_records: list[GuidanceRecord] = []
+        self.kinematic: list[Array] = []  # the controller model's tip per tick [m, base]
 
-    def tick(self, lg: TickLog, T_base_jaw: Array, p_base_tip: Array, tracked: TrackedAxis) -> None:
+    def tick(
+        self,
+        lg: TickLog,
+        T_base_jaw: Array,
+        p_base_tip: Array,
+        tracked: TrackedAxis,
+        p_kinematic: Array | None = None,
+    ) -> None:
         """Record one tick: its log, the TRUE jaw pose at its time and the tip [m, base] at the
-        measured joints; on a new camera frame (align / drill / dwell) every chain's axis."""
+        measured joints (and ``p_kinematic``, the controller model's tip, not truth: the
+        clock-offset estimate's joint log); on a new camera frame (align / drill / dwell)
+        every chain's axis."""
         self.logs.append(lg)
+        if p_kinematic is not None:
+            self.kinematic.append(np.array(p_kinematic, dtype=float))
         self._truth.append((T_base_jaw, np.array(p_base_tip)))
         self._tip_ct = None
         if tracked.frames != self._frames_seen and lg.state in _RECORDED:
             self._frames_seen = tracked.frames
             self._record(tracked, lg.t, invert(T_base_jaw @ self.T_jaw_ct))
+
+    def guidance(
+        self,
+        t: float,
+        T_base_path: Array,
+        p_base_served: Array,
+        T_base_jaw: Array,
+        p_base_tip: Array,
+        T_ct_path: Array,
+        uncertainty: TipUncertainty | None = None,
+    ) -> GuidanceRecord:
+        """Record one guidance frame: the served tip ``p_base_served`` [m, base] on the axis
+        the controller was given ``T_base_path``, against the TRUE tip ``p_base_tip`` with the
+        TRUE jaw ``T_base_jaw`` and the plan ``T_ct_path``."""
+        served = (invert(T_base_path) @ np.append(p_base_served, 1.0))[:3]
+        T_path_base = invert(T_base_jaw @ self.T_jaw_ct @ T_ct_path)
+        true = (T_path_base @ np.append(p_base_tip, 1.0))[:3]
+        rec = GuidanceRecord(t, served, true, uncertainty)
+        self.guidance_records.append(rec)
+        return rec
 
     def _record(self, tracked: TrackedAxis, t: float, T_ct_base: Array) -> None:
         D = self.planned_depth
@@ -100,6 +150,35 @@ class TruthRecorder:
         if first is None:
             return None
         return self.tip_ct[first:]
+
+
+def display_figures(records: list[GuidanceRecord]) -> dict[str, float | bool | None]:
+    """The served tip against the TRUE tip over ``records`` (mm): the mean and 95th percentile
+    of the 3-D error, the fraction of frames with a prediction whose error lies inside the
+    predicted 95 % ellipsoid (``coverage_95_frames``), whether it did at the entry (the first
+    frame whose TRUE tip reached the planned entry plane; ``entry_covered``, ``None`` if none
+    did), the mean predicted RMS, and every frame's error (``errors_mm``, for pooling)."""
+    if not records:
+        return {}
+    err = np.array([np.linalg.norm(r.served - r.true) for r in records])
+    pred = [r for r in records if r.uncertainty is not None]
+    inside = [r.uncertainty.contains(r.served - r.true) for r in pred]
+    entry = next((r for r in pred if r.true[2] >= 0.0), None)
+    return {
+        "display_error_mm_mean": float(err.mean() * 1e3),
+        "display_error_mm_p95": float(np.percentile(err, 95) * 1e3),
+        "coverage_95_frames": float(np.mean(inside)) if inside else math.nan,
+        "entry_covered": None if entry is None else bool(
+            entry.uncertainty.contains(entry.served - entry.true)
+        ),
+        "entry_error_mm": None if entry is None else float(
+            np.linalg.norm(entry.served - entry.true) * 1e3
+        ),
+        "predicted_rms_mm_mean": float(np.mean([r.uncertainty.rms for r in pred]) * 1e3)
+        if pred else math.nan,
+        "frames": len(records),
+        "errors_mm": [float(v * 1e3) for v in err],
+    }  # fmt: skip
 
 
 def _at(records: list[AxisRecord], t: float) -> AxisRecord:
@@ -177,4 +256,11 @@ def error_budget(
     return out
 
 
-__all__ = ["BUDGET_CHAINS", "AxisRecord", "TruthRecorder", "error_budget"]
+__all__ = [
+    "BUDGET_CHAINS",
+    "AxisRecord",
+    "GuidanceRecord",
+    "TruthRecorder",
+    "display_figures",
+    "error_budget",
+]

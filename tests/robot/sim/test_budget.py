@@ -63,3 +63,31 @@ def test_the_recorder_keeps_the_true_tip_and_records_on_new_frames():
     assert [r.t for r in rec.records["used"]] == [1e-3, 3e-3]  # approach is not recorded
     assert rec.records["used"][0].entry[0] == pytest.approx(1e-3)
     np.testing.assert_allclose(rec.records["tracking_only"][0].apex, [0.0, 0.0, DEPTH - 0.1])
+
+
+def test_guidance_records_put_the_served_and_the_true_tip_in_the_path_frame():
+    from navigation.guidance.uncertainty import TipUncertainty
+    from robot.sim.budget import display_figures
+
+    T_jaw_ct = np.eye(4)
+    T_jaw_ct[:3, 3] = (0.0, 0.0, 0.1)
+    T_ct_path = np.eye(4)
+    T_ct_path[:3, 3] = (0.01, 0.0, 0.0)
+    rec = TruthRecorder(T_jaw_ct, DEPTH)
+    T_base_path = np.eye(4)
+    T_base_path[:3, 3] = (0.01, 0.0, 0.1)  # the axis given: exactly the true one
+    unc = TipUncertainty(np.eye(3) * (0.1e-3) ** 2, {})
+    for k, (d_served, d_true) in enumerate([(-2e-3, -2e-3), (0.0, 0.1e-3), (1e-3, 1.5e-3)]):
+        served = np.array([0.01, 0.0, 0.1 + d_served])
+        true = np.array([0.01, 0.0, 0.1 + d_true])
+        r = rec.guidance(k * 0.02, T_base_path, served, np.eye(4), true, T_ct_path, unc)
+        np.testing.assert_allclose(r.served, [0.0, 0.0, d_served], atol=1e-15)
+        np.testing.assert_allclose(r.true, [0.0, 0.0, d_true], atol=1e-15)
+    fig = display_figures(rec.guidance_records)
+    assert fig["display_error_mm_mean"] == pytest.approx((0.0 + 0.1 + 0.5) / 3)
+    assert fig["errors_mm"] == pytest.approx([0.0, 0.1, 0.5])
+    # inside the 95 % ellipsoid when |e| ≤ √7.81 · 0.1 mm = 0.28 mm: the first two
+    assert fig["coverage_95_frames"] == pytest.approx(2 / 3)
+    assert fig["entry_covered"] is True and fig["entry_error_mm"] == pytest.approx(0.1)
+    assert fig["predicted_rms_mm_mean"] == pytest.approx(0.1 * np.sqrt(3))
+    assert display_figures([]) == {}

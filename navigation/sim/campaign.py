@@ -34,7 +34,7 @@ from navigation.sim.patient_motion import PatientMotion
 from navigation.sim.world import SimWorld
 from planning.errors import DentnavError, InputError, PlanError
 from planning.outcome import HoleDeviation, summarize
-from planning.phantom import Phantom, make_phantom
+from planning.phantom import Phantom, PhantomSpec, make_phantom
 from planning.plan import Implant, ImplantPlan
 
 #: Plan perturbation: along the ridge (ct y), across it (ct x) [m], axis tilt [rad].
@@ -42,6 +42,10 @@ MAX_SHIFT_ALONG = 2.0e-3
 MAX_SHIFT_ACROSS = 0.5e-3
 MAX_TILT = math.radians(3.0)
 MAX_TRIALS = 10000
+#: The campaign's phantom: the spread stent (PLM1..4, two on the buccal flange), whose layout
+#: fixes the registration's rotation (:mod:`planning.phantom`; the demo keeps the paper's
+#: narrow PLM1..3).
+CAMPAIGN_PHANTOM = PhantomSpec(stent="spread", n_fiducials=4)
 
 
 def perturbed_implant(plan: ImplantPlan, rng: np.random.Generator, tries: int = 100) -> Implant:
@@ -192,7 +196,7 @@ def run_campaign(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError(field="seed", value=seed, expected="an integer ≥ 0")
     t0 = time.perf_counter()
-    phantom = make_phantom()
+    phantom = make_phantom(CAMPAIGN_PHANTOM)
     results: list[FreehandResult] = []
     per_trial: list[dict[str, Any]] = []
     kw = {"phantom": phantom, "motion": motion, "jerk": jerk, "perturb_plan": perturb_plan,

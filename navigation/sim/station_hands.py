@@ -27,20 +27,30 @@ frames, and the case is saved by it.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 
 from navigation.procedure.events import Role
 from navigation.procedure.session import CALIBRATE, RECOGNISE
-from navigation.sim.motions import BringIn, PivotMotion, SleeveSpin, about_tip, divot_candidates
+from navigation.sim.motions import (
+    BringIn,
+    PivotMotion,
+    SleeveSpin,
+    about_tip,
+    best_hold,
+    divot_candidates,
+)
 from navigation.sim.operator import OperatorConfig
 from navigation.sim.operator_hands import OperatorHands
 from navigation.tracking.pose_source import PoseFrame
+from planning import se3
 from planning.case import Case
 from planning.se3 import Array
 
 ROLE_OF = {**{s: r for r, s in RECOGNISE.items()}, **{s: r for r, s in CALIBRATE.items()}}
+CALIBRATE_STEPS = {s: r for r, s in CALIBRATE.items()}
 
 
 class StationHands:
@@ -74,6 +84,13 @@ class StationHands:
         self._t_start = self.hands.t
         self._holds: dict[str, Array] = {}  # step → its held pose (cam, or ct for a bead)
         self._handed_over = False
+        # the divot holds (a search of a few seconds each) are chosen while the operator
+        # does the first steps, for the clock at the start: seeded runs stay reproducible
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="station-hands")
+        self._divots = {
+            step: self._pool.submit(self._divot_hold, step, role, self.hands.t)
+            for step, role in CALIBRATE_STEPS.items()
+        }
 
     def read(self) -> PoseFrame | None:
         intent = self.procedure.intent()
@@ -96,6 +113,7 @@ class StationHands:
         return pf
 
     def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
         if self.after is not None:
             self.after.close()
 
@@ -141,15 +159,7 @@ class StationHands:
     def _calibrate(self, step: str, role: Role, intent: Any, dt: float) -> Array:
         h, cfg, r = self.hands, self.cfg, role.value
         b_tip, number = h.b_tip[r], self._number(step)
-        if step not in self._holds:  # the divot where the widest pivot stays in view
-            widest = self._pivot(number, 0, max(cfg.pivot_spreads))
-            samples = np.linspace(0.0, widest.duration, 16)
-            self._holds[step] = h.place(
-                r,
-                divot_candidates(h.entry_cam),
-                lambda T: [widest.pose(T, b_tip, t) for t in samples],
-            )
-        T_neutral = self._holds[step]
+        T_neutral = self._divots[step].result()
         if intent.capture == "pivot":
             return self._pivot(number, intent.attempt, intent.spread).pose(T_neutral, b_tip, dt)
         if intent.capture == "spin":
@@ -157,6 +167,18 @@ class StationHands:
             spin = SleeveSpin(cfg.spin_duration, cfg.spin_angle, seed=cfg.seed)
             return spin.pose(T_neutral, b_tip, axis_cam, dt)
         return T_neutral
+
+    def _divot_hold(self, step: str, role: Role, t: float) -> Array:
+        """How the instrument is held in the divot where its widest pivot stays in view
+        (:meth:`OperatorHands.place` with the patient marker where it is at ``t``)."""
+        h, r, cfg = self.hands, role.value, self.cfg
+        widest = self._pivot(self._number(step), 0, max(cfg.pivot_spreads))
+        samples = np.linspace(0.0, widest.duration, 16)
+        others = se3.apply(self.world.T_cam_patient(t), self.world.markers["patient"].leds)
+        return best_hold(
+            self.world.rig, self.world.markers[r], h.b_tip[r], divot_candidates(h.entry_cam),
+            h.axis_cam, others, lambda T: [widest.pose(T, h.b_tip[r], s) for s in samples],
+        )  # fmt: skip
 
     def _digitize(self, step: str, index: int, dt: float) -> Array:
         h, world, cfg = self.hands, self.world, self.cfg

@@ -8,7 +8,11 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
    (:class:`robot.tracked_axis.TrackedAxis`: the tracked chain, paper eq. 1, mapped into
    ``base`` through the hand-eye calibration, with the markers' ages and the patient's
    velocity).  While tracking is stale the last good axis is kept (frozen in ``base``);
-3. lateral / angle / depth of the tip against that axis → the
+3. lateral / angle / depth of the tip against that axis — the depth a reaction time
+   (``depth_lead_time``) ahead when the patient moves along the axis onto the bur (the
+   tracked velocity × that time: the depth stop and the supervisor stop that much earlier) —
+   and the flange's force/torque verdict (:class:`robot.force_monitor.ForceMonitor`, tared
+   at the start and when the aligned bur starts drilling, in air and at rest) → the
    :class:`~robot.supervisor.Supervisor`;
 4. references by state: approach → the online ruckig approach's virtual path frame
    (:class:`~robot.feed.TaskSpaceApproach`, re-targeted on the moving axis every tick) at
@@ -18,7 +22,10 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
    patient motion; dwell → hold the depth; retract → straight out along the drill's axis as
    it was at the onset (:func:`robot.safe_motion.retract_axis`), fixed to the patient's
    estimated motion while tracking is fresh, frozen in ``base`` otherwise, by the onset depth
-   plus ``standoff``; hold / fault / idle / done → an acceleration-limited stop
+   plus ``standoff`` — after a force fault at the fast :data:`ESCAPE` profile (bone pushed
+   onto the bur); hold → zero velocity relative to the patient where tracking allows (the
+   QP holds the tip's pose at the hold's onset fixed in the path frame), in base otherwise;
+   fault / idle / done and a hold in base → an acceleration-limited stop
    (:func:`robot.safe_motion.stop_velocity`, no velocity step);
 5. one QP solve — also while holding, so that a transient solver failure clears and the
    supervisor resumes; its ``dq`` (or the stop's) to the backend; step.
@@ -42,17 +49,23 @@ from typing import NamedTuple
 
 import numpy as np
 
+from planning.errors import InputError
 from planning.se3 import Array, invert
 from planning.trajectory import FeedLimits
 from robot.backend import JointState, RobotBackend
 from robot.controller import DrillQP
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
+from robot.force_monitor import ForceMonitor
 from robot.model import RobotModel
 from robot.safe_motion import retract_axis, stop_velocity
-from robot.supervisor import Observation, State, Supervisor
+from robot.supervisor import Cause, Observation, State, Supervisor
 from robot.target import PathTarget
 
 log = logging.getLogger(__name__)
+
+#: The retract after a force fault (bone pushed onto the bur): out along the axis at up to
+#: 100 mm/s, 2 m/s², 200 m/s³ — faster than a jaw's jerk of 80 mm/s peak.
+ESCAPE = FeedLimits(retract_rate=0.1, retract_acceleration=2.0, retract_jerk=200.0)
 
 __all__ = [
     "AxisEstimate",
@@ -174,7 +187,12 @@ class DrillLoop:
         *,
         retract: FeedProfile | None = None,
         approach: TaskSpaceApproach | None = None,
+        force_monitor: ForceMonitor | None = None,
+        escape: FeedProfile | None = None,
+        depth_lead_time: float = 0.0,
     ) -> None:
+        if not (math.isfinite(depth_lead_time) and 0.0 <= depth_lead_time <= 1.0):
+            raise InputError(field="depth_lead_time", value=depth_lead_time, expected="0–1 s")
         self.backend, self.model, self.qp = backend, model, qp
         self.supervisor, self.axis_source = supervisor, axis_source
         self.feed = feed or RuckigFeed()
@@ -184,6 +202,12 @@ class DrillLoop:
             "retract",
         )  # fmt: skip
         self.approach = approach
+        self.force_monitor = force_monitor
+        self.escape = escape or RuckigFeed(ESCAPE, "retract")
+        self.depth_lead_time = float(depth_lead_time)
+        self.depth_lead = 0.0  # the last tick's depth lead [m]
+        self.hold_target = PathTarget()  # a hold relative to the patient
+        self.follow_ticks = 0  # hold ticks spent following the patient
         self.standoff = supervisor.config.standoff
         self.planned_depth = qp.depth_stop.planned_depth
         self.axis = PathTarget()  # the (estimated) planned axis the supervisor judges against
@@ -208,6 +232,10 @@ class DrillLoop:
         self._retract_d0: float | None = None  # estimated depth at the retract's onset [m]
         self._T_path_retract = np.eye(4)  # the retract axis in the path frame
         self._retract_frozen = False  # the retract axis frozen in base (tracking was lost)
+        self._profile: FeedProfile = self.retract  # the retract's profile (escape on a force)
+        self._rate = 0.0  # the last depth reference rate [m/s]
+        self._following = False  # the hold follows the patient (anchored in the path frame)
+        self._T_path_hold = np.eye(4)
 
     def acknowledge_retry(self, t: float) -> bool:
         """The operator's acknowledgement of a retry after a retraction: restart (see
@@ -272,6 +300,23 @@ class DrillLoop:
         lateral, angle, depth = axis.deviations(model.p_tip, model.R_tip[:, 2])
         if depth_est is not None:
             depth = depth_est
+        self.depth_lead = 0.0
+        if fresh and self.depth_lead_time > 0.0:
+            # the patient's velocity along the axis under the tip (> 0: bone coming onto the
+            # bur): the depth stop and the supervisor see the depth a reaction time ahead
+            vx, vy, vz = axis.point_velocity(model.p_tip)
+            zx, zy, zz = axis.z_f
+            self.depth_lead = max(0.0, -(zx * vx + zy * vy + zz * vz)) * self.depth_lead_time
+            if self.depth_lead > 0.0:
+                depth = depth_est = depth + self.depth_lead
+        force_ok, force_text = True, None
+        fm = self.force_monitor
+        if fm is not None:
+            if not fm.tared:  # zero the sensor at the start (the arm at rest, the bur in air)
+                fm.tare()
+            z_sensor = model.placement("flange")[:3, :3].T @ model.R_tip[:, 2]
+            fm.update(t, z_sensor)
+            force_ok, force_text = fm.cause is None, fm.verdict
         if sup.state is State.RETRACT and self._retract_d0 is not None:
             # judged along the retract's own axis: onset depth + travel along it
             lateral, angle, d = self.retract_target.deviations(model.p_tip, model.R_tip[:, 2])
@@ -289,9 +334,13 @@ class DrillLoop:
                 feed_done=self._feed_done,
                 monitor_ok=est.monitors_ok,
                 monitor_text=est.monitor_text,
+                force_ok=force_ok,
+                force_text=force_text,
             )
         )
         state = cmd.state
+        if fm is not None and state is State.DRILL and self._phase is State.ALIGN:
+            fm.tare()  # aligned above the entry, at rest, the bur in air: zero it again
         v, w = self._vw
         if state is State.RETRACT and self._phase is not State.RETRACT:
             T_onset = retract_axis(model.p_tip, model.R_tip[:, 2])
@@ -299,6 +348,9 @@ class DrillLoop:
             self._retract_d0 = depth
             self._retract_frozen = not fresh
             self.retract_target.set(T_onset, validate=False)
+            reason = sup.abort_reason
+            force = reason is not None and reason.cause is Cause.FORCE
+            self._profile = self.escape if force else self.retract
         if state is State.RETRACT:
             # the onset's drill axis, moving with the (estimated) patient while tracking is
             # fresh; once tracking was lost, frozen in base for the rest of the retract (an
@@ -322,11 +374,15 @@ class DrillLoop:
                 self.approach.active = False
             target.set(axis.T_base_path, velocity=v, angular_velocity=w, validate=False)
         self._references(t, state, depth, depth_est, est.moving)
+        follow = self._hold_follow(state, fresh)
         if cmd.hold:
             dq, tick_time = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt), 0.0
             if state is State.HOLD:  # keep solving: the solver flag must be able to clear
                 res = self.qp.controller.solve(model, self._dq_cmd)
                 self._solver_ok, tick_time = res.ok, res.tick_time
+                if follow and res.ok:  # zero velocity relative to the patient
+                    dq = res.dq
+                    self.follow_ticks += 1
         else:
             # the acceleration limits act on the command sequence (the drive's setpoint)
             res = self.qp.controller.solve(model, self._dq_cmd)
@@ -335,6 +391,34 @@ class DrillLoop:
             if not res.ok:  # a failed solve: stop within the acceleration limits
                 dq = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt)
         return dq, TickLog(t, state, lateral, angle, depth, dq, tick_time)
+
+    def _hold_follow(self, state: State, fresh: bool) -> bool:
+        """A hold relative to the patient (tracking fresh, the monitors and the solver ok, not a
+        joint-limit hold): the QP's target is the tip's pose at the hold's onset, fixed in the
+        path frame and moving with the patient's estimated motion, at rest on it.  Otherwise
+        (and until the conditions return, when it is anchored afresh at the tip) the hold is
+        in base: :func:`~robot.safe_motion.stop_velocity`."""
+        reason = self.supervisor.hold_reason
+        ok = (
+            state is State.HOLD
+            and fresh
+            and self._solver_ok
+            and (reason is None or reason.cause is not Cause.JOINT_LIMIT)
+        )
+        if not ok:
+            self._following = False
+            return False
+        axis, model, ht = self.axis, self.model, self.hold_target
+        if not self._following:  # (re)anchored at the tip now: never pulled back sideways
+            self._T_path_hold = invert(axis.T_base_path) @ model.T_base_tip
+            self._following = True
+        ht.set(axis.T_base_path @ self._T_path_hold, validate=False)
+        ht.set(velocity=axis.point_velocity(ht.origin), angular_velocity=axis.w_f)
+        self.qp.target.set(
+            ht.T_base_path, velocity=ht.v_f, angular_velocity=ht.w_f, validate=False,
+            depth_ref=0.0, depth_rate=0.0, depth_estimate=None,
+        )  # fmt: skip
+        return True
 
     def run(self, seconds: float, until_done: bool = True) -> list[TickLog]:
         """Tick for ``seconds`` [s] of backend time (or until done / fault)."""
@@ -362,7 +446,8 @@ class DrillLoop:
                 self._paused = False
             elif state is State.RETRACT:  # along the retract axis: from 0 to onset + standoff
                 d0 = 0.0 if self._retract_d0 is None else self._retract_d0
-                self.retract.start(t, 0.0, min(0.0, -(d0 + self.standoff)))
+                v0 = max(self._rate, 0.0) if self._profile is self.escape else 0.0
+                self._profile.start(t, 0.0, min(0.0, -(d0 + self.standoff)), v0)
             self._phase = state
         rate = 0.0
         if state in (State.APPROACH, State.ALIGN):
@@ -370,5 +455,6 @@ class DrillLoop:
         elif state is State.DRILL and not self._paused:
             self._d_ref, rate, self._feed_done = self.feed.sample(t)
         elif state is State.RETRACT:
-            self._d_ref, rate, _ = self.retract.sample(t)
+            self._d_ref, rate, _ = self._profile.sample(t)
+        self._rate = rate
         target.set(depth_ref=self._d_ref, depth_rate=rate, depth_estimate=depth_est)

@@ -24,6 +24,11 @@ States (design card): ``idle → approach → align → drill → dwell → retr
   tracked tip off the kinematic tip) holds from approach/align/drill/dwell the tick it is
   seen, and the hold neither resumes, retracts nor faults while it lasts: a latched monitor
   (the camera moved) keeps the arm still until it is cleared (re-registration).
+- the **force/torque sensor** (``Observation.force_ok`` False: the axial force beyond its
+  limit, its rate showing bone advancing onto the bur, a lateral force — a collision):
+  from *drill* / *dwell*, or a hold that interrupted them, → *retract* the tick it is seen,
+  whatever else holds (the bur leaves the bone along its axis); from *approach* / *align* (the
+  bur in air) → *hold*, which resumes once the force is back within its limits.
 
 During *drill* and *dwell*, a lateral deviation above ``max_lateral`` or an angle above
 ``max_angle`` → *retract*; an estimated depth beyond ``planned_depth + max_overshoot`` →
@@ -125,9 +130,17 @@ class Supervisor:
         if faulty is None and not obs.joints_ok:
             faulty = Cause.JOINT_LIMIT
         s = self.state
-        if s in ACTIVE:
+        in_bone = s in (State.DRILL, State.DWELL)
+        if not obs.force_ok and (
+            in_bone or (s is State.HOLD and self.resume_state in (State.DRILL, State.DWELL))
+        ):
+            self._retract(t, Reason(Cause.FORCE, text=obs.force_text))
+        elif s in ACTIVE:
             if not obs.monitor_ok:
                 self._enter_hold(t, s, Reason(Cause.MONITOR, text=obs.monitor_text), stale=False)
+                self._fault_since = None
+            elif not obs.force_ok:  # in air (approach / align): a collision holds
+                self._enter_hold(t, s, Reason(Cause.FORCE, text=obs.force_text), stale=False)
                 self._fault_since = None
             elif stale:
                 ages = (obs.tool_age, obs.patient_age)
@@ -199,7 +212,7 @@ class Supervisor:
 
     def _in_hold(self, obs: Observation, stale: bool, faulty: Cause | None) -> None:
         c, t = self.config, obs.t
-        if not obs.monitor_ok:  # still: no resume, no retract, no fault until it clears
+        if not (obs.monitor_ok and obs.force_ok):  # still: nothing until it clears
             self._ok_since = self._stale_since = self._fault_since = None
             return
         if stale:

@@ -49,6 +49,8 @@ class Observation:
     joints_ok: all joints inside their limits; feed_done: the feed profile reached its end.
     monitor_ok: no independent monitor (:mod:`robot.monitors`: camera pose, tool tip) flags a
     fault; monitor_text: the failing monitor's verdict (for the hold's reason).
+    force_ok: the flange's force/torque sensor within its limits
+    (:class:`robot.force_monitor.ForceMonitor`); force_text: its verdict.
     """
 
     t: float
@@ -62,6 +64,8 @@ class Observation:
     feed_done: bool = False
     monitor_ok: bool = True
     monitor_text: str | None = None
+    force_ok: bool = True
+    force_text: str | None = None
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,7 @@ class Cause(str, enum.Enum):
     RESUME = "resume"
     EXTERNAL = "external fault"
     MONITOR = "monitor fault"
+    FORCE = "force limit"
 
     @property
     def retryable(self) -> bool:
@@ -106,7 +111,9 @@ class Cause(str, enum.Enum):
         return self in _RETRYABLE
 
 
-_RETRYABLE = frozenset({Cause.LATERAL_DEVIATION, Cause.ANGLE_DEVIATION, Cause.TRACKING_LOST})
+_RETRYABLE = frozenset(
+    {Cause.LATERAL_DEVIATION, Cause.ANGLE_DEVIATION, Cause.TRACKING_LOST, Cause.FORCE}
+)
 
 
 @dataclass(frozen=True)
@@ -132,7 +139,7 @@ class Reason:
         """The human-readable cause, composed from the fields."""
         c, v = self.cause, self.value
         if self.text is not None:
-            return f"{c.value}: {self.text}" if c is Cause.MONITOR else self.text
+            return f"{c.value}: {self.text}" if c in (Cause.MONITOR, Cause.FORCE) else self.text
         if c is Cause.STALE_TRACKING and self.ages is not None:
             tool, patient = self.ages
             return f"stale tracking (tool {tool * 1e3:.0f} ms, patient {patient * 1e3:.0f} ms)"

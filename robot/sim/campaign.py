@@ -16,7 +16,10 @@ Per trial the hole's entry, apex, angle and depth deviation (:func:`planning.out
 on the TRUE tip path in the jaw's ct frame) and the error budget
 (:func:`robot.sim.budget.error_budget`); the summary has :func:`planning.outcome.summarize`'s
 keys (``entry_mm_mean`` … ``depth_stop_violations``, ``trials``) plus ``completed``,
-``budget`` (mean of each term), ``largest_error_source``, timings and the real-time factor.
+``budget`` (mean of each term), ``largest_error_source``, timings and the real-time factor,
+and ``max_excursion_mm`` (per trial and the largest: the TRUE tip's distance off the planned
+axis below the bone surface less the drill's radius, :mod:`robot.sim.excursion`) with
+``excursion_violations`` (> 0.5 mm).
 With ``out`` the JSON (with every trial) and a histogram PNG are written atomically.
 """
 
@@ -42,6 +45,7 @@ from planning.outcome import summarize
 from planning.plan import Implant
 from planning.se3 import from_rotvec
 from robot.sim.closed_loop import ClosedLoopTrial
+from robot.sim.excursion import EXCURSION_LIMIT
 from robot.sim.scene import SceneConfig
 from robot.sim.trial_config import TrialConfig, TrialResult, trial_phantom
 
@@ -189,6 +193,9 @@ def run_campaign(
     summary["retries"] = sum(r.retries for r in results)
     summary["jerk_trials"] = sum(1 for c in configs if c.jerk is not None)
     summary["faults"] = sum(len(r.faults) for r in results)
+    exc = [r.max_excursion_mm for r in results if r.max_excursion_mm is not None]
+    summary["max_excursion_mm"] = max(exc) if exc else None  # sideways in bone (truth)
+    summary["excursion_violations"] = sum(e > EXCURSION_LIMIT * 1e3 for e in exc)
     tips = [r.tip for r in results if r.tip]
     if tips:  # the drill's calibration and the optical / kinematic cross-check (mm)
         summary["tip"] = {

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from navigation.sim.error_model import ErrorModel
 from planning.errors import DentnavError, ProcedureOrderError
 from planning.outcome import HoleDeviation, measure_hole
 from planning.plan import Implant
@@ -49,6 +50,7 @@ from robot.model import RobotModel
 from robot.sim.budget import BUDGET_CHAINS, TruthRecorder, error_budget
 from robot.sim.calibration import RobotRegistration
 from robot.sim.drilling_load import DrillingLoad
+from robot.sim.excursion import excursion_in_ct
 from robot.sim.scene import RobotScene, phantom_on_jaw
 from robot.sim.trial_config import DEFAULT_FEED, TrialConfig, TrialResult, trial_phantom
 from robot.sim.trial_setup import TrialSession, prepare_trial
@@ -77,8 +79,12 @@ class ClosedLoopTrial:
             c.motion, phantom, c.scene, seed=c.seed, T_jaw_ct=T_jaw_ct, errors=c.errors
         )
         e = c.errors
-        self.load = None if e is None else DrillingLoad(
-            e.joint_compliance_rad_per_nm, e.drill_thrust_n, e.crest_lateral_force_n
+        # the drilling forces (the flange's force/torque sensor reads them); the arm complies
+        # under them with an error model, is rigid without (forces at the model's defaults)
+        f = ErrorModel() if e is None else e
+        self.load = DrillingLoad(
+            0.0 if e is None else e.joint_compliance_rad_per_nm, f.drill_thrust_n,
+            f.crest_lateral_force_n, feed_rate=c.feed.feed_rate,
         )  # fmt: skip
         self.model = RobotModel()
         self.recorder = TruthRecorder(self.scene.T_jaw_ct, self.planned_depth)
@@ -91,7 +97,9 @@ class ClosedLoopTrial:
 
     def prepare(self) -> TrialSession:
         """Steps 1–4; the arm is left at the start pose."""
-        self.session = prepare_trial(self.scene, self.model, self.phantom, self.config, self.rng)
+        self.session = prepare_trial(
+            self.scene, self.model, self.phantom, self.config, self.rng, self.load
+        )
         return self.session
 
     def _prepared(self) -> TrialSession:
@@ -188,6 +196,7 @@ class ClosedLoopTrial:
             faults=list(s.loop.faults),
             retries=self.retries_used,
             tip=tip_figures(s, self.scene),
+            max_excursion_mm=excursion_in_ct(rec.tip_ct, self.implant.T_ct_path) * 1e3,
             arm=None if self.scene.arm is None else self.scene.arm.summary(),
         )
 

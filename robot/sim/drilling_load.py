@@ -9,6 +9,14 @@ from the TRUE tip (PyBullet's link frame) relative to the planned entry and axis
   the bur skids down the crest's slope: ``lateral`` [N] across the drill, toward the buccal
   side (ct +x, the phantom's downhill side);
 * the force builds and fades with the time constant ``tau`` [s] (the bur engaging);
+* **contact force of bone pushed onto the bur** — the bur cuts bone only at about the feed it
+  is driven at (``feed_rate`` [m/s], the trial's feed, at which it takes ``thrust``); bone that
+  comes onto the bur faster — the TRUE tip's depth rate ``v`` above ``feed_rate``, whatever
+  moves, the arm or the jaw — pushes back harder: ``contact_gain · (v − feed_rate)`` [N] along
+  the drill, with ``contact_gain`` = ``thrust / feed_rate`` (default: the cutting force grows
+  about linearly with the feed per revolution, Merchant's model as used for bone drilling),
+  filtered by ``contact_tau`` [s] (the bone's and the bur's contact stiffness).  While the tip is
+  below the entry plane, cutting or not (a dwell, a hold, a retract);
 * **joint compliance** — the load's joint torques ``τ = Jᵀ F`` (PyBullet's own Jacobian at the
   tip) deflect each joint by ``τ · compliance`` [rad/(N·m)]
   (:meth:`robot.sim.world.World.set_deflection`): the links move, the motor encoders the
@@ -18,7 +26,10 @@ The magnitudes are the error model's (``joint_compliance_rad_per_nm``, ``drill_t
 ``crest_lateral_force_n``, with their sources in :data:`navigation.sim.error_model.SOURCES`).
 Simplifications (named): the bone surface is the plane through the entry across the planned
 axis; the force is quasi-static (no chatter, no torque about the drill); the compliance is
-diagonal in joint space (no link bending).  Units: N, m, rad.
+diagonal in joint space (no link bending); the contact force acts along the drill only (no
+side-cutting resistance of the hole's wall).  With ``compliance`` 0 the arm is rigid: the force
+is still computed (the flange's force/torque sensor reads it, :mod:`robot.sim.ft_sensor`), no
+joint deflects.  Units: N, m, rad, s.
 """
 
 from __future__ import annotations
@@ -43,20 +54,35 @@ class DrillingLoad:
     crest_depth: float = 1.0e-3
     ramp_depth: float = 0.5e-3
     tau: float = 0.05
+    feed_rate: float = 2e-3
+    contact_gain: float | None = None
+    contact_tau: float = 2e-3
 
     def __post_init__(self) -> None:
-        for name in ("compliance", "thrust", "lateral", "crest_depth", "ramp_depth", "tau"):
+        if self.contact_gain is None:
+            self.contact_gain = self.thrust / self.feed_rate if self.feed_rate > 0 else 0.0
+        for name in ("compliance", "thrust", "lateral", "crest_depth", "ramp_depth", "tau",
+                     "feed_rate", "contact_gain", "contact_tau"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise InputError(field=name, value=v, expected="a finite value ≥ 0")
-        if self.tau <= 0.0:
-            raise InputError(field="tau", value=self.tau, expected="> 0 s")
-        self.force = np.zeros(3)
+        for name in ("tau", "feed_rate", "contact_tau"):
+            if getattr(self, name) <= 0.0:
+                raise InputError(field=name, value=getattr(self, name), expected="> 0")
+        self.force = np.zeros(3)  # the total force [N] on the bur in base
+        self._cut = np.zeros(3)  # its cutting part (thrust, crest), filtered by tau
+        self.contact = 0.0  # the contact force's magnitude [N] (along −axis)
+        self._depth: float | None = None  # the TRUE depth at the last tick [m]
+        self.depth = 0.0
 
     @property
     def active(self) -> bool:
-        """Any load at all (a rigid arm or no force: nothing to do)."""
-        return self.compliance > 0.0 and (self.thrust > 0.0 or self.lateral > 0.0)
+        """Any force at all (no force: nothing to do)."""
+        return self.thrust > 0.0 or self.lateral > 0.0 or self.contact_gain > 0.0
+
+    def contact_force(self, rate: float) -> float:
+        """The steady contact force [N] at the depth rate ``rate`` [m/s] (module docstring)."""
+        return self.contact_gain * max(0.0, rate - self.feed_rate)
 
     def force_on_tip(self, depth: float, cutting: bool, axis: Array, buccal: Array) -> Array:
         """The steady force [N] in base on the bur at ``depth`` [m] below the entry plane
@@ -83,16 +109,23 @@ class DrillingLoad:
         cutting: bool,
         p_tip: Array | None = None,
     ) -> Array:
-        """Set the world's joint deflection for the load now (``p_tip``: the TRUE tip in base,
-        default PyBullet's); returns the force [N] in base."""
+        """The load now (``p_tip``: the TRUE tip in base, default PyBullet's): the world's
+        joint deflection set (a compliant arm); returns the force [N] in base."""
         if not self.active:
             return self.force
         p_tip = world.link_pose("tip")[:3, 3] if p_tip is None else p_tip
         axis = T_base_ct[:3, :3] @ axis_ct
         entry = T_base_ct[:3, :3] @ entry_ct + T_base_ct[:3, 3]
         depth = float((p_tip - entry) @ axis)
+        rate = 0.0 if self._depth is None else (depth - self._depth) / world.dt
+        self._depth = self.depth = depth
         target = self.force_on_tip(depth, cutting, axis, T_base_ct[:3, 0])
-        self.force = self.force + (1.0 - math.exp(-world.dt / self.tau)) * (target - self.force)
+        self._cut = self._cut + (1.0 - math.exp(-world.dt / self.tau)) * (target - self._cut)
+        push = self.contact_force(rate) if depth > 0.0 else 0.0
+        self.contact += (1.0 - math.exp(-world.dt / self.contact_tau)) * (push - self.contact)
+        self.force = self._cut - self.contact * axis
+        if self.compliance <= 0.0:
+            return self.force
         if float(np.abs(self.force).max()) > 1e-6:
             tau = world.tip_jacobian().T @ self.force
             world.set_deflection(self.compliance * tau)

@@ -17,11 +17,16 @@ a shallow 4 mm hole, a fast feed, a drifting jaw) with one fault injected once t
 Per scenario, from the truth: ``detected`` and ``reaction_ms`` (onset → the first hold or
 fault retract; for an axial jerk also a feed pause; a ``missed_frame`` should not be
 "detected": one lost frame is within the stale time), ``sideways_mm`` (the TRUE tip's largest distance, while below the bone surface, from
-the line of the drill's axis at the onset: sideways travel in bone), ``overshoot_mm`` (TRUE
-depth past the plan), ``peak_accel_ratio`` (the largest commanded joint acceleration over its
-limit), ``outcome``: ``completed`` (done at depth), ``held`` (the arm still, waiting for the
-operator or a re-registration), ``aborted_safely`` (retracted, out of bone) or ``unsafe``
-(sideways > 0.5 mm, overshoot > 0.2 mm, or a velocity step beyond the acceleration limit).
+the line of the drill's axis at the onset: sideways travel in bone), ``max_excursion_mm`` (the
+TRUE tip's distance off the planned axis while below the bone surface, less the drill's radius:
+:mod:`robot.sim.excursion`), ``overshoot_mm`` = ``max_overshoot_mm`` (TRUE depth past the
+plan), ``peak_accel_ratio`` (the largest commanded joint acceleration over its limit),
+``peak_force_n`` (the flange sensor's largest axial force seen by the monitor), ``outcome``:
+``completed`` (done at depth), ``held`` (the arm still, waiting for the operator or a
+re-registration), ``aborted_safely`` (retracted, out of bone) or ``unsafe`` (sideways or
+excursion > 0.5 mm, overshoot > 0.2 mm, or a velocity step beyond the acceleration limit).
+The scenes are rigid (no error model) but drilled under the drilling model's forces, which the
+flange's force/torque sensor reads (:mod:`robot.sim.ft_sensor`).
 Scenarios run in parallel over processes; each is seeded by its index, so the results do not
 depend on the worker count.  ``python -m robot.sim.fault_campaign --trials N --workers W``.
 """
@@ -33,7 +38,6 @@ import dataclasses
 import json
 import math
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -46,6 +50,7 @@ from planning.plan import Implant
 from planning.se3 import from_rotvec, invert
 from planning.trajectory import FeedLimits
 from robot.sim.closed_loop import ClosedLoopTrial
+from robot.sim.excursion import EXCURSION_LIMIT, ExcursionMeter
 from robot.sim.trial_config import TrialConfig, trial_phantom
 from robot.supervisor import Cause, State, SupervisorLimits
 
@@ -188,6 +193,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
         pauses0 = 0
         n_tr = 0
         sideways = overshoot = peak = 0.0
+        meter = ExcursionMeter()
         prev = np.zeros(model.nv)
         for _ in range(round(trial.config.max_time / world.dt)):
             T_base_path = world.T_base_jaw @ T_jaw_path  # TRUE planned axis now
@@ -198,6 +204,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
             p_tip = world.link_pose("tip")[:3, 3]
             tip = (invert(T_base_path) @ np.append(p_tip, 1.0))[:3]  # in the TRUE path frame
             overshoot = max(overshoot, tip[2] - trial.planned_depth)
+            meter.add(tip)
             if onset is None and lg.state is State.DRILL and tip[2] > ONSET_DEPTH:
                 onset, n_tr = world.t, len(sup.transitions)
                 z = model.R_tip[:, 2]
@@ -225,13 +232,21 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
             outcome = "aborted_safely"
         else:
             outcome = "held" if depth_now > 0 else "aborted_safely"
-        unsafe = sideways > SIDEWAYS_LIMIT or overshoot > OVERSHOOT_LIMIT or peak > 1.0 + 1e-6
+        exc = meter.value
+        unsafe = (
+            sideways > SIDEWAYS_LIMIT or exc > EXCURSION_LIMIT or overshoot > OVERSHOOT_LIMIT
+            or peak > 1.0 + 1e-6
+        )  # fmt: skip
+        fm = trial.session.force if trial.session is not None else None
         return {
             "index": sc.index, "fault": sc.fault, "params": sc.params, "seed": sc.seed,
             "started": onset is not None,
             "detected": bool(react is not None or (onset is not None and trial.loop.pauses > pauses0)),
             "reaction_ms": None if react is None else round(float(react) * 1e3, 1),
             "sideways_mm": round(float(sideways) * 1e3, 4), "overshoot_mm": round(float(overshoot) * 1e3, 4),
+            "max_overshoot_mm": round(max(float(overshoot), 0.0) * 1e3, 4),
+            "max_excursion_mm": round(exc * 1e3, 4),
+            "peak_force_n": None if fm is None else round(fm.peak_axial, 2),
             "peak_accel_ratio": round(peak, 3), "final_state": sup.state.value,
             "outcome": "unsafe" if unsafe else outcome,
             "causes": [tr.cause for tr in sup.transitions[n_tr:]],
@@ -241,15 +256,15 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
 
 
 def run_fault_campaign(
-    trials: int, seed: int = 0, faults: tuple[str, ...] = FAULTS, workers: int = 1
+    trials: int, seed: int = 0, faults: tuple[str, ...] = FAULTS, workers: int | None = 1
 ) -> dict[str, Any]:
-    """Draw and run the scenarios (over ``workers`` processes) and summarise them."""
+    """Draw and run the scenarios and summarise them: over ``workers`` processes (``None``:
+    all cores), or the engine of a :func:`robot.sim.parallel.use_engine` block (a dask
+    cluster); the results, in scenario order, do not depend on where they ran."""
+    from robot.sim.parallel import map_trials
+
     scenarios = draw_scenarios(trials, seed, faults)
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as ex:
-            results = list(ex.map(run_scenario, scenarios))
-    else:
-        results = [run_scenario(sc) for sc in scenarios]
+    results = map_trials(run_scenario, scenarios, workers)
     return {"summary": summarize_faults(results), "trials": results}
 
 
@@ -267,6 +282,7 @@ def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
             "detected": sum(r["detected"] for r in rs),
             "max_sideways_mm": max(r["sideways_mm"] for r in rs),
             "max_overshoot_mm": max(r["overshoot_mm"] for r in rs),
+            "max_excursion_mm": max(r["max_excursion_mm"] for r in rs),
             "max_peak_accel_ratio": max(r["peak_accel_ratio"] for r in rs),
             "outcomes": {o: sum(r["outcome"] == o for r in rs) for o in
                          dict.fromkeys(r["outcome"] for r in rs)},
@@ -279,7 +295,12 @@ def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
         "depth_stop_violations": int(
             sum(r["overshoot_mm"] > OVERSHOOT_LIMIT * 1e3 for r in results)
         ),
+        "excursion_violations": int(
+            sum(r["max_excursion_mm"] > EXCURSION_LIMIT * 1e3 for r in results)
+        ),
         "max_sideways_mm": max((r["sideways_mm"] for r in results), default=0.0),
+        "max_excursion_mm": max((r["max_excursion_mm"] for r in results), default=0.0),
+        "max_overshoot_mm": max((r["overshoot_mm"] for r in results), default=0.0),
         "reaction_ms_p95": float(np.percentile(react, 95)) if react else None,
         "per_fault": per,
     }

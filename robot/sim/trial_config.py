@@ -104,7 +104,9 @@ class TrialResult(NamedTuple):
     realtime_factor of the loop; tick_us_median: the controller's median tick; frames:
     camera frames tracked; faults: loop exceptions caught; retries used; tip: the drill's
     calibration and verification and the optical/kinematic cross-check (mm, deg; ``None``
-    without an error model); arm: the arm as built (``None`` without).
+    without an error model); arm: the arm as built (``None`` without); max_excursion_mm: the
+    TRUE tip's largest distance off the planned axis below the bone surface less the drill's
+    radius (:mod:`robot.sim.excursion`).
     """
 
     deviation: HoleDeviation | None
@@ -124,6 +126,7 @@ class TrialResult(NamedTuple):
     retries: int
     tip: dict[str, Any] | None = None
     arm: dict[str, float] | None = None
+    max_excursion_mm: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: the deviation as a dict, the transitions as ``{t, to, cause}``."""

@@ -14,7 +14,11 @@ half built:
    :func:`robot.reach.check_reachable` from it, then the QP, the supervisor and the 1 kHz
    :class:`~robot.loop.DrillLoop` — whose axis source, with a calibrated tip, is the
    :class:`~robot.tip_fusion.FusedAxis` (the optical tip served); :func:`schedule_faults` puts the trial's jerk and
-   occlusions on the loop's clock.
+   occlusions on the loop's clock.  The supervisor's stale time is derived for the scene's
+   camera (:func:`tracker_limits`: its frame rate, latency and jitter — 48 FPS under the error
+   model), the depth stop leads by the patient's axial velocity over :func:`depth_lead_time`,
+   and with a drilling load the flange's force/torque sensor (:mod:`robot.sim.ft_sensor`)
+   feeds the loop's :class:`~robot.force_monitor.ForceMonitor`.
 
 :func:`prepare_trial` runs them in order and returns a :class:`TrialSession`.  Units: m, rad, s.
 """
@@ -35,6 +39,7 @@ from planning.plan import Implant
 from planning.se3 import Array, from_rotvec, invert
 from robot.controller import make_drill_qp
 from robot.feed import RuckigFeed, TaskSpaceApproach
+from robot.force_monitor import ForceLimits, ForceMonitor
 from robot.handeye import HandEyeResult, calibrate_hand_eye
 from robot.loop import DrillLoop
 from robot.model import RobotModel
@@ -46,11 +51,13 @@ from robot.sim.calibration import (
     handeye_configurations,
     register_with_robot,
 )
+from robot.sim.drilling_load import DrillingLoad
+from robot.sim.ft_sensor import ForceSensorSpec, SimForceSensor
 from robot.sim.scene import RobotScene
 from robot.sim.tip_calibration import TipCalibration, calibrate_tip
 from robot.sim.trial_config import TrialConfig
 from robot.sim.world import PyBulletBackend
-from robot.supervisor import Supervisor, SupervisorConfig
+from robot.supervisor import Supervisor, SupervisorConfig, SupervisorLimits
 from robot.tip_fusion import FusedAxis
 from robot.tracked_axis import ChainCalibration, TrackedAxis, TrackedFrame
 
@@ -75,6 +82,8 @@ class TrialSession(NamedTuple):
     t_loop0: float
     tip: TipCalibration | None = None
     fused: FusedAxis | None = None
+    force: ForceMonitor | None = None
+    sensor: SimForceSensor | None = None
 
 
 def calibrate(scene: RobotScene, model: RobotModel, config: TrialConfig) -> HandEye:
@@ -195,6 +204,52 @@ def start_pose(
     return solve_ik(model, "tip", T, scene.world.layout.q_ready, axis_only=True).q
 
 
+#: The stale time's margin over the worst pose age with one missed frame [s].
+STALE_MARGIN = 5e-3
+#: What the depth lead adds to the tracked pose's age: the control tick and the arm's braking
+#: from the feed within its acceleration limits [s].
+REACTION_MARGIN = 10e-3
+
+
+def tracker_limits(scene: RobotScene, limits: SupervisorLimits) -> SupervisorLimits:
+    """``limits`` with the stale time derived for the scene's camera
+    (:meth:`SupervisorLimits.for_tracker`: latency + jitter, the frame period, one missed frame
+    tolerated, :data:`STALE_MARGIN`) — unless ``limits`` set a stale time of their own (one
+    other than the design's 60 Hz default).  At 48 FPS, 20 ms ± 5 ms: 20 + 5 + 2 × 20.8 + 5 =
+    71.7 ms (a pose reaches 66.7 ms with one frame lost, +1 ms of tick: 4 ms to spare); the
+    60 Hz default of 58.3 ms would hold at every missed frame."""
+    if limits.stale_time != SupervisorLimits().stale_time:
+        return limits
+    f = scene.feed
+    kw = {k: v for k, v in dataclasses.asdict(limits).items() if k != "stale_time"}
+    return SupervisorLimits.for_tracker(
+        f.latency + f.latency_jitter, f.period, missed_frames=1, margin=STALE_MARGIN, **kw
+    )
+
+
+def depth_lead_time(scene: RobotScene) -> float:
+    """The reaction time [s] the depth stop leads by (× the patient's axial velocity): the
+    tracked pose's worst age between frames (latency + jitter + one period) and
+    :data:`REACTION_MARGIN` — 20 + 5 + 20.8 + 10 = 55.8 ms at 48 FPS."""
+    f = scene.feed
+    return f.latency + f.latency_jitter + f.period + REACTION_MARGIN
+
+
+def force_sensing(
+    scene: RobotScene, load: DrillingLoad, seed: int, spec: ForceSensorSpec | None = None,
+    limits: ForceLimits | None = None,
+) -> tuple[SimForceSensor, ForceMonitor]:  # fmt: skip
+    """The flange's simulated sensor on ``load`` (the TRUE force, PyBullet's flange and tip)
+    and the product's monitor of it."""
+    w = scene.world
+
+    def probe() -> tuple[Array, Array, Array, bool]:
+        return load.force, w.link_pose("flange"), w.link_pose("tip")[:3, 3], load.depth > 0.0
+
+    sensor = SimForceSensor(spec, seed=seed, probe=probe)
+    return sensor, ForceMonitor(sensor, limits)
+
+
 def build_loop(
     scene: RobotScene,
     model: RobotModel,
@@ -202,16 +257,19 @@ def build_loop(
     planned_depth: float,
     config: TrialConfig,
     axis_source: FusedAxis | None = None,
+    force: ForceMonitor | None = None,
 ) -> tuple[DrillLoop, Supervisor]:
-    """Step 4's end: the drill QP, the supervisor and the loop on the PyBullet backend (its
-    axis source ``axis_source``, default ``tracked``)."""
+    """Step 4's end: the drill QP, the supervisor (its stale time for the scene's camera:
+    :func:`tracker_limits`) and the loop on the PyBullet backend (its axis source
+    ``axis_source``, default ``tracked``; ``force``: the force monitor)."""
     q_ready = scene.world.layout.q_ready
     qp = make_drill_qp(model, planned_depth, q_ready, depth_margin=config.depth_margin)
     supervisor = Supervisor(
         SupervisorConfig.for_plan(
-            planned_depth, config.depth_margin, config.standoff, config.supervisor
+            planned_depth, config.depth_margin, config.standoff,
+            tracker_limits(scene, config.supervisor),
         )
-    )
+    )  # fmt: skip
     loop = DrillLoop(
         PyBulletBackend(scene.world),
         model,
@@ -221,6 +279,8 @@ def build_loop(
         RuckigFeed(config.feed),
         retract=RuckigFeed(config.feed, "retract"),
         approach=TaskSpaceApproach(config.standoff, scene.world.dt),
+        force_monitor=force,
+        depth_lead_time=depth_lead_time(scene),
     )
     return loop, supervisor
 
@@ -242,9 +302,11 @@ def prepare_trial(
     phantom: Phantom,
     config: TrialConfig,
     rng: np.random.Generator,
+    load: DrillingLoad | None = None,
 ) -> TrialSession:
     """Steps 1–4 (module docstring); the arm is left at the start pose, the supervisor
-    started.  A plan out of reach raises :class:`~planning.errors.ReachabilityError` before
+    started.  ``load``: the drilling load the flange's force/torque sensor reads (``None``: no
+    sensor).  A plan out of reach raises :class:`~planning.errors.ReachabilityError` before
     any motion."""
     implant = phantom.plan.implant()
     planned_depth = float(implant.drill_depth)
@@ -268,12 +330,17 @@ def prepare_trial(
         q_ref=scene.world.layout.q_ready, max_ticks=2500,
         tol_lateral=5e-5, tol_angle=math.radians(0.05), tol_depth=5e-5,
     )  # fmt: skip
-    loop, supervisor = build_loop(scene, model, tracked, planned_depth, config, fused)
+    sensor = force = None
+    if load is not None:
+        sensor, force = force_sensing(scene, load, config.seed)
+    loop, supervisor = build_loop(scene, model, tracked, planned_depth, config, fused, force)
     scene.feed.reset_clock()
     t_loop0 = scene.world.t
     schedule_faults(scene, config, t_loop0)
     supervisor.start(t_loop0)
-    return TrialSession(he.result, registration, tracked, supervisor, loop, t_loop0, tip, fused)
+    return TrialSession(
+        he.result, registration, tracked, supervisor, loop, t_loop0, tip, fused, force, sensor
+    )
 
 
 __all__ = [
@@ -282,9 +349,12 @@ __all__ = [
     "build_loop",
     "calibrate",
     "chain",
+    "depth_lead_time",
+    "force_sensing",
     "prepare_trial",
     "register",
     "schedule_faults",
     "start_pose",
     "start_tracking",
+    "tracker_limits",
 ]

@@ -183,3 +183,38 @@ def test_operator_abort_and_bad_config():
         SupervisorConfig(planned_depth=0.01, stale_time=-1.0)
     with pytest.raises(InputError, match="planned_depth"):
         SupervisorConfig(planned_depth=1e-4, depth_margin=2e-4)
+
+
+def test_a_force_fault_in_bone_retracts_at_once_whatever_else_holds():
+    """Drilling: the flange's force verdict retracts the tick it is seen (retryable), also
+    from a hold that interrupted the drilling (bone jerked onto the bur while tracking is
+    stale)."""
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    cmd = sup.step(obs(t, depth=1e-3, force_ok=False, force_text="axial force 31 N > 30 N"))
+    assert cmd.retract and sup.state is State.RETRACT
+    assert sup.abort_reason.cause is Cause.FORCE and sup.abort_reason.cause.retryable
+    assert sup.abort_cause == "force limit: axial force 31 N > 30 N"
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    sup.step(obs(t, depth=1e-3, age=1.0))  # stale: hold
+    assert sup.state is State.HOLD
+    sup.step(obs(t + DT, depth=1e-3, age=1.0, monitor_ok=False, force_ok=False))
+    assert sup.state is State.RETRACT and sup.abort_reason.cause is Cause.FORCE
+
+
+def test_a_force_fault_in_air_holds_and_resumes_once_clear():
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.ALIGN)
+    sup.step(obs(t, force_ok=False, force_text="lateral force (collision) 14 N > 12 N"))
+    assert sup.state is State.HOLD and sup.hold_reason.cause is Cause.FORCE
+    for k in range(1, 300):  # never resumes, retracts nor faults while it lasts
+        sup.step(obs(t + k * DT, force_ok=False))
+    assert sup.state is State.HOLD
+    t += 300 * DT
+    for k in range(30):
+        sup.step(obs(t + k * DT))
+    assert sup.state is State.ALIGN  # resumed after resume_time

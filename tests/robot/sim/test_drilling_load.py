@@ -17,7 +17,45 @@ def test_the_force_is_thrust_while_cutting_and_lateral_on_the_crest():
     np.testing.assert_allclose(load.force_on_tip(5e-3, True, AXIS, BUCCAL), (0, 0, 15))
     assert not np.any(load.force_on_tip(5e-3, False, AXIS, BUCCAL))  # not feeding
     assert not np.any(load.force_on_tip(-1e-3, True, AXIS, BUCCAL))  # above the bone
-    assert not DrillingLoad(0.0, 15.0, 3.0).active
+    assert DrillingLoad(0.0, 15.0, 3.0).active  # rigid: the force still computed (the sensor)
+    assert not DrillingLoad(0.0, 0.0, 0.0).active  # no force at all (the ideal model)
+
+
+class FakeWorld:
+    """What DrillingLoad.apply reads of a world: dt, the deflection it is given."""
+
+    dt = 1e-3
+
+    def __init__(self):
+        self.deflections = []
+
+    def set_deflection(self, d):
+        self.deflections.append(d)
+
+    def tip_jacobian(self):
+        return np.eye(3, 7)
+
+
+def test_bone_pushed_onto_the_bur_faster_than_the_feed_pushes_back():
+    """The contact force: contact_gain (thrust / feed_rate) × the depth rate above the feed,
+    whatever moves (here the tip, driven at 3× the feed); none at the feed, none above bone;
+    a rigid arm is never deflected."""
+    load = DrillingLoad(0.0, thrust=15.0, lateral=0.0, feed_rate=2e-3)
+    assert load.contact_gain == pytest.approx(7500.0)
+    assert load.contact_force(2e-3) == 0.0 and load.contact_force(6e-3) == pytest.approx(30.0)
+    w, T = FakeWorld(), np.eye(4)
+    entry, axis = np.zeros(3), np.array([0.0, 0.0, 1.0])
+    for k in range(100):  # 6 mm/s into bone from 1 mm deep: the contact settles at 30 N
+        F = load.apply(w, T, entry, axis, False, p_tip=np.array([0.0, 0.0, 1e-3 + 6e-6 * k]))
+    assert load.contact == pytest.approx(30.0, rel=1e-3) and F[2] == pytest.approx(-30.0, rel=1e-3)
+    assert not w.deflections
+    for k in range(100):  # at the feed rate: it fades
+        load.apply(w, T, entry, axis, False, p_tip=np.array([0.0, 0.0, 2e-3 + 2e-6 * k]))
+    assert load.contact < 1e-6
+    load2 = DrillingLoad(0.0, thrust=15.0, feed_rate=2e-3)
+    for k in range(100):  # above the entry plane: nothing to push on
+        load2.apply(w, T, entry, axis, False, p_tip=np.array([0.0, 0.0, -1e-3 + 6e-6 * k]))
+    assert load2.contact == 0.0
 
 
 def test_the_links_deflect_and_the_encoders_do_not():
@@ -39,3 +77,5 @@ def test_bad_settings_are_refused():
         DrillingLoad(1e-5, thrust=-1.0)
     with pytest.raises(InputError, match="tau"):
         DrillingLoad(1e-5, tau=0.0)
+    with pytest.raises(InputError, match="feed_rate"):
+        DrillingLoad(1e-5, feed_rate=0.0)

@@ -42,3 +42,19 @@ def test_a_retract_after_a_deviation_leaves_straight_and_is_deterministic():
     s = summarize_faults([r, {"index": 9, "fault": "dropout", "started": False}])
     assert s["unsafe_trials"] == 0 and s["per_fault"]["deviation"]["detected"] == 1
     assert s["trials"] == 1 and s["setup_refused"] == 1
+
+
+def test_bone_jerked_onto_the_bur_is_felt_at_the_flange_and_retracted_from():
+    """An axial jerk of the jaw (4.6 mm at 80 mm/s peak; before the force/torque sensor it
+    went 1.7 mm past the plan, the tracked depth lagging): the flange's force retracts within
+    a few ms and the bur stays short of the plan, straight in its hole."""
+    sc = draw_scenarios(6, 0, ("axial_jerk",))[1]
+    assert sc.params["shift_mm"] > 4.0
+    r = run_scenario(sc)
+    assert r["outcome"] == "aborted_safely" and r["causes"][0].startswith("force limit")
+    assert r["reaction_ms"] <= 1000 / 60 + 20 + 10
+    assert r["max_overshoot_mm"] == 0.0 and r["max_excursion_mm"] < 0.5
+    assert r["peak_force_n"] > 30.0 and r["peak_accel_ratio"] <= 1.0
+    s = summarize_faults([r])
+    assert s["excursion_violations"] == 0 and s["depth_stop_violations"] == 0
+    assert s["max_excursion_mm"] == r["max_excursion_mm"]

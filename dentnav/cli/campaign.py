@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from dentnav.cli._io import emit_json, jsonable
+from dentnav.cli._parallel import add_engine_arguments, cores, engine_scope
 from planning.atomic import atomic_write_bytes, atomic_write_json
 from planning.errors import DentnavError, FileAccessError, InputError
 
@@ -45,6 +46,7 @@ SUMMARY = ("entry_mm", "apex_mm", "angle_deg", "depth_mm")
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("freehand", "robot"), default="freehand")
+    add_engine_arguments(parser)
     parser.add_argument("--trials", default="20", metavar="N", help="number of trials (20)")
     parser.add_argument("--seed", default="1", metavar="S", help="campaign seed (1)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -68,7 +70,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="robot mode: a fault campaign of N seeded scenarios instead (robot.sim.fault_campaign: "
         "camera bump, deviation, axial jerk, solver failure, dropout, missed frame)",
     )  # fmt: skip
-    parser.add_argument("--workers", default="1", metavar="W", help="processes for --faults (1)")
+    parser.add_argument(
+        "--workers", default=str(cores()), metavar="W",
+        help="processes for --faults (default: all cores)",
+    )  # fmt: skip
     parser.add_argument(
         "--budget", action="store_true",
         help="error budget: re-run with each error source off alone (freehand mode)",
@@ -212,6 +217,12 @@ def _write(out_dir: str, result: dict[str, Any]) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The command, on the dask engine of ``--scheduler`` / ``--dask`` if given."""
+    with engine_scope(args):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     trials = _int(args.trials, "--trials", 1, MAX_TRIALS)
     seed = _int(args.seed, "--seed", 0, 2**31 - 1)
     errors = _errors(args.errors)

@@ -8,7 +8,9 @@ which saves each step to the case as ``dentnav case step`` does.  In sim the fra
 --source sim`` (seeded, the jaw moving as :meth:`PatientMotion.typical`), the simulated
 operator's motions and configuration (``--quick``: the shorter motions and windows of
 ``case step --quick``), the instruments doing what the page's procedure asks.  Once the
-procedure is complete, the freehand navigation source takes over.
+procedure is complete, the freehand navigation source takes over, and the station's
+guidance becomes eq. 1 of the case — the page's registration and handpiece calibration
+(:func:`guide_on_completion`).
 """
 
 from __future__ import annotations
@@ -58,4 +60,24 @@ def with_procedure(args: argparse.Namespace, after: Any) -> tuple[Any, Any]:
     return StationHands(world, case, procedure, hands, after=after), procedure
 
 
-__all__ = ["check", "with_procedure"]
+def guide_on_completion(state: Any, case: Any) -> Any:
+    """An ``on_step`` callback that, once ``case``'s procedure is complete, makes the
+    station's guidance eq. 1 of the case (:func:`~navigation.procedure.runner.chain_from_case`:
+    the plan, the page's registration and handpiece calibration) instead of the simulated
+    session's own calibration.  The per-frame uncertainty is then not shown (its inputs were
+    that calibration's).  Applied at once to a case that is complete already."""
+    from navigation.guidance.guide import Guide
+    from navigation.procedure.runner import chain_from_case
+
+    def switch(spec: Any = None, result: Any = None) -> None:
+        if case.next_step is not None:
+            return
+        depth = float(case.plan.implant().drill_depth)
+        state.navigator = None
+        state.guide = Guide(chain_from_case(case), depth, max_age=state.max_age)
+
+    switch()
+    return switch
+
+
+__all__ = ["check", "guide_on_completion", "with_procedure"]

@@ -333,9 +333,14 @@ def build(args: argparse.Namespace, occlusions: tuple[tuple[float, float, str], 
         except BaseException:
             source.close()
             raise
+    state = StationState(roles, guide)
+    if procedure is not None:  # navigation on the page's registration once it is complete
+        from dentnav.cli._navigate_procedure import guide_on_completion
+
+        procedure.on_step = guide_on_completion(state, procedure.case)
     try:
         return StationServer(
-            StationState(roles, guide),
+            state,
             source,
             None if scene is None else scene.message_body(),
             host=args.host,

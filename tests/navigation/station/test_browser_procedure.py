@@ -12,6 +12,7 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from planning.case import JOURNAL, Case
@@ -182,4 +183,5 @@ def test_the_procedure_walked_from_the_page(walk, artifacts) -> None:
     drv.save_screenshot(str(artifacts / "station-procedure.png"))
     # the freehand navigation takes over once the procedure is complete
     _wait(drv, lambda s: "navigation (simulated freehand)" in s["step"], "navigation frames")
-    assert srv.error is None
+    assert srv.error is None and srv.state.navigator is None  # eq. 1 of the case now
+    assert np.allclose(srv.state.guide.chain.T_ct_patient, case.T_ct_patient())

@@ -195,8 +195,8 @@ class TrackedAxis(AxisSource):
         self.noise = noise
         self.tool_role, self.patient_role = roles
         self._data = model.model.createData()
-        self._flange = model.frame_id("flange")
-        self._tip = model.frame_id("tip")
+        self._flange = model.frame_id(model.flange_frame)
+        self._tip = model.frame_id(model.tip_frame)
         self._monitoring = False  # the monitors started (at the first estimate)
         self.camera_monitor, self.tip_monitor, self.jerk_monitor = monitors or (
             CameraPoseMonitor(),

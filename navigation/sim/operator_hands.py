@@ -191,12 +191,12 @@ class OperatorHands:
     # --- steps 8.. ----------------------------------------------------------------------
 
     def fiducial_truth(self, index: int) -> Array:
-        """Where the digitizer tip really rests on bead ``index`` (1-based), ct [m]: the bead
-        centre plus a seeded localisation error of RMS ``fle``."""
-        plan = self.world.phantom.plan
-        name = plan.fiducial_names[index - 1]
+        """Where the digitizer tip really rests on bead ``index`` (1-based), ct [m]: the TRUE
+        bead centre at surgery (:meth:`SimWorld.fiducial_truth`) plus a seeded localisation
+        error of RMS ``fle``."""
+        name = self.world.phantom.plan.fiducial_names[index - 1]
         rng = np.random.default_rng((self.cfg.seed, 77, index))
-        return plan.fiducials[name] + rng.normal(size=3) * self.cfg.fle / math.sqrt(3.0)
+        return self.world.fiducial_truth(name) + rng.normal(size=3) * self.cfg.fle / math.sqrt(3.0)
 
     def digitize(
         self, session: ProcedureSession, index: int, number: int, bar: BarFactory

@@ -66,7 +66,7 @@ def truth_report(case: Case, world: Any) -> dict[str, dict[str, Any]]:
         if step not in case.procedure.ids or not _done(case, step):
             continue
         p = np.asarray(case.result(step)["point_mm"], dtype=float) * MM
-        true = se3.apply(T_patient_ct, plan.fiducials[name])
+        true = se3.apply(T_patient_ct, world.fiducial_truth(name))
         out[step] = {"error_mm": float(np.linalg.norm(p - true) / MM)}
     if _done(case, "registration"):
         T = case.T_ct_patient()

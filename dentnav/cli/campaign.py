@@ -8,12 +8,14 @@ then).  Both measure the drilled hole the same way (:mod:`planning.outcome`).
 ``--json`` keys (mm, degrees): ``entry_mm_mean``, ``entry_mm_sd``, ``entry_mm_p95``,
 ``entry_mm_max``, the same for ``apex_mm``, ``angle_deg`` and ``depth_mm`` (|depth|),
 ``depth_signed_mm_mean``, ``depth_stop_violations`` (true depth > plan + 0.1 mm), ``trials``,
-``mode``, ``seconds`` (wall time), ``errors`` (the error model, in full) and, in freehand
-mode, ``failed``, ``budget`` (with ``--budget``: per error source, what it adds to the mean
-``entry_mm``, ``apex_mm``, ``angle_deg`` and ``depth_mm``), ``display_error_mm_mean`` and
-``display_error_mm_p95`` (the displayed tip against the true tip over all guidance frames),
-``coverage_95`` (trials whose display error at the entry lies inside the predicted 95 %
-bound) and ``coverage_95_frames`` (the same over all frames).  ``--mode robot --faults N``
+``mode``, ``seconds`` (wall time), ``errors`` (the error model, in full),
+``display_error_mm_mean`` and ``display_error_mm_p95`` (the displayed — freehand — or served
+— robot — tip against the true tip over all guidance frames), ``coverage_95`` (trials whose
+display error at the entry lies inside the predicted 95 % bound), ``coverage_95_frames`` (the
+same over all frames), ``budget`` (with ``--budget``: per error source, what it adds to the
+mean ``entry_mm``, ``apex_mm``, ``angle_deg`` and ``depth_mm``; robot mode adds the robot's
+sources) and, in freehand mode, ``failed``.  ``--workers W`` runs robot trials (and a
+``--budget``'s re-runs) over W processes.  ``--mode robot --faults N``
 runs the fault campaign of :mod:`robot.sim.fault_campaign` instead and prints its summary
 (``unsafe_trials``, ``sideways_violations``, ``depth_stop_violations``,
 ``max_sideways_mm``, ``reaction_ms_p95``, ``per_fault``).
@@ -72,11 +74,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--workers", default=str(cores()), metavar="W",
-        help="processes for --faults (default: all cores)",
+        help="processes for robot trials and --faults (default: all cores)",
     )  # fmt: skip
     parser.add_argument(
         "--budget", action="store_true",
-        help="error budget: re-run with each error source off alone (freehand mode)",
+        help="error budget: re-run with each error source off alone, then all off",
     )  # fmt: skip
 
 
@@ -232,8 +234,6 @@ def _run(args: argparse.Namespace) -> int:
             raise InputError(field="--centroid-noise-px", value=noise, expected="0–5 px")
         errors = dataclasses.replace(errors, centroid_noise_px=noise)
     noise = float(errors.centroid_noise_px)
-    if args.budget and args.mode == "robot":
-        raise InputError(field="--budget", value="--mode robot", expected="--mode freehand")
     options = {
         "motion": not args.no_motion,
         "jerk": bool(args.jerk),
@@ -247,7 +247,11 @@ def _run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     wrote = False
     if args.mode == "robot":
-        result = _robot(trials, seed, {**options, "out": args.out, "errors": errors})
+        workers = _int(args.workers, "--workers", 1, 64)
+        robot_opts = {"out": args.out, "errors": errors, "workers": workers}
+        if args.budget:
+            robot_opts["ablation"] = True
+        result = _robot(trials, seed, {**options, **robot_opts})
         wrote = bool(result.pop("_wrote", False))
         applied = [k for k in errors.to_dict() if k not in ("sources", "not_modelled")]
         result["errors"] = {**errors.to_dict(), "applied": applied}

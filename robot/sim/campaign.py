@@ -20,6 +20,16 @@ keys (``entry_mm_mean`` … ``depth_stop_violations``, ``trials``) plus ``comple
 and ``max_excursion_mm`` (per trial and the largest: the TRUE tip's distance off the planned
 axis below the bone surface less the drill's radius, :mod:`robot.sim.excursion`) with
 ``excursion_violations`` (> 0.5 mm).
+
+What the robot claims against the truth (:func:`guidance_summary`): ``display_error_mm_mean``
+/ ``_p95`` — the tip the controller serves against the TRUE tip (PyBullet's link frames, the
+drill as built) over all guidance frames of all trials; ``coverage_95`` — the fraction of
+trials whose served-tip error at the entry lies inside the predicted 95 % ellipsoid
+(:mod:`robot.served_uncertainty`); ``coverage_95_frames`` — the same over all frames (mean
+over the trials).  With ``ablation`` the campaign is re-run on the same seeds with each error
+source off alone, then all off (:func:`navigation.sim.ablation.ablation`: ``budget[source]``
+= what it adds to the mean entry, apex, angle and depth errors).  Trials run over ``workers``
+processes (:func:`run_trials`).
 With ``out`` the JSON (with every trial) and a histogram PNG are written atomically.
 """
 
@@ -30,13 +40,16 @@ import io
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from navigation.sim.ablation import ablation as run_ablation
+from navigation.sim.error_model import ABLATABLE, ROBOT_ABLATABLE, ErrorModel
 from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
 from planning.atomic import atomic_write_bytes, atomic_write_json
@@ -135,8 +148,53 @@ def trial_configs(
     return out
 
 
+def _run_one(cfg: TrialConfig) -> TrialResult | str:
+    """One trial, or the text of its refusal (reachability, calibration)."""
+    try:
+        return ClosedLoopTrial(cfg).run()
+    except DentnavError as exc:
+        return str(exc)
+
+
+def run_trials(
+    configs: Sequence[TrialConfig], workers: int = 1
+) -> list[tuple[int, TrialResult | str]]:
+    """``(index, result or refusal text)`` of each trial, in completion order, over ``workers``
+    processes (``robot.sim.parallel.map_trials`` when that runner exists; the results do not
+    depend on the worker count: each trial is seeded by its config)."""
+    if not (isinstance(workers, int) and 1 <= workers <= 64):
+        raise InputError(field="workers", value=workers, expected="an integer 1–64")
+    try:
+        from robot.sim.parallel import map_trials  # the project's runner (processes, dask)
+    except ImportError:
+        if workers == 1 or len(configs) <= 1:
+            return [(i, _run_one(c)) for i, c in enumerate(configs)]
+        with ProcessPoolExecutor(min(workers, len(configs))) as ex:
+            return list(enumerate(ex.map(_run_one, configs)))
+    return list(enumerate(map_trials(_run_one, configs, workers)))
+
+
+def guidance_summary(results: Sequence[TrialResult]) -> dict[str, float]:
+    """The served tip against the truth over all trials (module docstring; mm)."""
+    g = [r.guidance for r in results if r.guidance]
+    errs = np.concatenate([np.asarray(x.get("errors_mm", []), float) for x in g]) if g else []
+    entry = [x["entry_covered"] for x in g if x.get("entry_covered") is not None]
+    frames = [x["coverage_95_frames"] for x in g if not math.isnan(x["coverage_95_frames"])]
+    pred = [x["predicted_rms_mm_mean"] for x in g if not math.isnan(x["predicted_rms_mm_mean"])]
+    return {
+        "display_error_mm_mean": float(np.mean(errs)) if len(errs) else math.nan,
+        "display_error_mm_p95": float(np.percentile(errs, 95)) if len(errs) else math.nan,
+        "coverage_95": float(np.mean(entry)) if entry else math.nan,
+        "coverage_95_frames": float(np.mean(frames)) if frames else math.nan,
+        "predicted_rms_mm_mean": float(np.mean(pred)) if pred else math.nan,
+        "guidance_frames": len(errs),
+    }
+
+
 def _trial_dict(i: int, cfg: TrialConfig, res: TrialResult) -> dict[str, Any]:
     d = res.to_dict()
+    if d.get("guidance"):
+        d["guidance"] = {k: v for k, v in d["guidance"].items() if k != "errors_mm"}
     d["trial"] = i
     d["seed"] = cfg.seed
     d["jerk"] = None if cfg.jerk is None else {
@@ -153,6 +211,8 @@ def run_campaign(
     out: str | Path | None = None,
     progress: Callable[[int, int, TrialResult], None] | None = None,
     progress_bar: bool | None = None,
+    ablation: bool = False,
+    workers: int = 1,
     **options: Any,
 ) -> dict[str, Any]:
     """Run ``trials`` randomized trials (module docstring); options: ``motion`` (bool),
@@ -161,7 +221,11 @@ def run_campaign(
     :class:`~robot.sim.closed_loop.TrialConfig` field.  Returns the summary with ``per_trial``.
 
     ``progress`` is called after each trial; ``progress_bar`` shows a tqdm bar on stderr
-    (``None``: only when stderr is a terminal; stdout is never written)."""
+    (``None``: only when stderr is a terminal; stdout is never written).  ``ablation``: the
+    error budget's ablation (module docstring; needs ``errors``); ``workers``: processes."""
+    errors = options.get("errors")
+    if ablation and not isinstance(errors, ErrorModel):
+        raise InputError(field="--budget", value=True, expected="an error model (--errors)")
     configs = trial_configs(trials, seed, **options)
     t0 = time.perf_counter()
     rows, devs, results = [], [], []
@@ -170,11 +234,10 @@ def run_campaign(
         disable=None if progress_bar is None else not progress_bar, dynamic_ncols=True,
     )  # fmt: skip
     with bar:
-        for i, cfg in enumerate(configs):
-            try:
-                res = ClosedLoopTrial(cfg).run()
-            except DentnavError as exc:  # a refused setup (reachability, calibration)
-                rows.append({"trial": i, "seed": cfg.seed, "error": str(exc), "deviation": None})
+        for i, res in sorted(run_trials(configs, workers), key=lambda x: x[0]):
+            cfg = configs[i]
+            if isinstance(res, str):  # a refused setup (reachability, calibration)
+                rows.append({"trial": i, "seed": cfg.seed, "error": res, "deviation": None})
                 bar.update()
                 continue
             results.append(res)
@@ -216,6 +279,16 @@ def run_campaign(
     }
     summary["budget_ranking"] = sorted(score, key=score.get, reverse=True) if budget else []
     summary["largest_error_source"] = summary["budget_ranking"][0] if budget else None
+    summary.update(guidance_summary(results))
+    if ablation and devs:
+
+        def rerun(model: ErrorModel) -> list[Any]:
+            opts = {**options, "errors": model}
+            done = run_trials(trial_configs(trials, seed, **opts), workers)
+            return [r.deviation for _, r in done if not isinstance(r, str) and r.deviation]
+
+        sources = (*ABLATABLE, *ROBOT_ABLATABLE)
+        summary["budget"].update(run_ablation(rerun, errors, summary, sources))
     sim = sum(r.sim_time for r in results)
     loop_wall = sum(r.loop_wall_time for r in results)
     summary["sim_seconds"] = sim
@@ -304,8 +377,10 @@ __all__ = [
     "BUDGET_TERMS",
     "JERK_FRACTION",
     "MOTION_CENTER",
+    "guidance_summary",
     "perturbed_implant",
     "run_campaign",
+    "run_trials",
     "trial_configs",
     "write_campaign",
 ]

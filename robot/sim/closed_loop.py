@@ -44,17 +44,23 @@ from planning.errors import DentnavError, ProcedureOrderError
 from planning.outcome import HoleDeviation, measure_hole
 from planning.plan import Implant
 from planning.se3 import invert, rotation_distance
+from robot.clock_offset import estimate_clock_offset
 from robot.handeye import HandEyeResult
 from robot.loop import DrillLoop, TickLog
 from robot.model import RobotModel
-from robot.sim.budget import BUDGET_CHAINS, TruthRecorder, error_budget
+from robot.served_uncertainty import (
+    RegistrationInputs,
+    ServedTipUncertainty,
+    ServedUncertaintyConfig,
+)
+from robot.sim.budget import BUDGET_CHAINS, TruthRecorder, display_figures, error_budget
 from robot.sim.calibration import RobotRegistration
 from robot.sim.drilling_load import DrillingLoad
 from robot.sim.excursion import excursion_in_ct
 from robot.sim.scene import RobotScene, phantom_on_jaw
 from robot.sim.trial_config import DEFAULT_FEED, TrialConfig, TrialResult, trial_phantom
 from robot.sim.trial_setup import TrialSession, prepare_trial
-from robot.supervisor import State, Supervisor
+from robot.supervisor import ACTIVE, State, Supervisor
 from robot.tracked_axis import TrackedAxis
 
 
@@ -89,6 +95,8 @@ class ClosedLoopTrial:
         self.model = RobotModel()
         self.recorder = TruthRecorder(self.scene.T_jaw_ct, self.planned_depth)
         self.session: TrialSession | None = None
+        self.served: ServedTipUncertainty | None = None
+        self._guided_frames = 0
         self.retries_used = 0
         self._wall0 = time.perf_counter()
         self._loop_wall = 0.0
@@ -100,6 +108,7 @@ class ClosedLoopTrial:
         self.session = prepare_trial(
             self.scene, self.model, self.phantom, self.config, self.rng, self.load
         )
+        self.served = served_uncertainty(self.session, self.scene, self.phantom)
         return self.session
 
     def _prepared(self) -> TrialSession:
@@ -142,7 +151,15 @@ class ClosedLoopTrial:
         w0 = time.perf_counter()
         lg = s.loop.tick()
         self._loop_wall += time.perf_counter() - w0
-        self.recorder.tick(lg, T_base_jaw, p_tip, s.tracked)
+        self.recorder.tick(lg, T_base_jaw, p_tip, s.tracked, self.model.p_tip)
+        if s.tracked.frames != self._guided_frames and lg.state in ACTIVE and s.loop.fresh:
+            self._guided_frames = s.tracked.frames  # a guidance frame: served vs TRUE tip
+            p_kin = self.model.p_tip  # this tick's (the model updated at its joints)
+            unc = None if self.served is None else self.served.at(lg.t, p_kin)
+            self.recorder.guidance(
+                lg.t, s.loop.axis.T_base_path, p_kin, T_base_jaw, p_tip,
+                self.implant.T_ct_path, unc,
+            )  # fmt: skip
         return lg
 
     def run_loop(self) -> None:
@@ -197,6 +214,10 @@ class ClosedLoopTrial:
             retries=self.retries_used,
             tip=tip_figures(s, self.scene),
             max_excursion_mm=excursion_in_ct(rec.tip_ct, self.implant.T_ct_path) * 1e3,
+            guidance={
+                **display_figures(rec.guidance_records),
+                "clock_offset": clock_figures(s, rec, self.scene),
+            },
             arm=None if self.scene.arm is None else self.scene.arm.summary(),
         )
 
@@ -222,6 +243,51 @@ def _measure(path: np.ndarray | None, implant: Implant, phantom: Any) -> HoleDev
         return measure_hole(path, implant, phantom.volume)
     except DentnavError:
         return None
+
+
+def clock_figures(s: TrialSession, rec: TruthRecorder, scene: RobotScene) -> dict[str, Any]:
+    """The camera–robot clock offset estimated from the approach (:mod:`robot.clock_offset`:
+    the fused axis's optical tips against the model's kinematic tip per tick) and the
+    scene's true one (ms); empty without a fused axis or an approach."""
+    if s.fused is None or len(rec.kinematic) != len(rec.logs):
+        return {}
+    times = rec.times
+    moving = [lg.t for lg in rec.logs if lg.state is State.APPROACH]
+    if not moving:
+        return {}
+    t0, t1 = min(moving), max(moving)
+    frames = [h for h in s.fused.history if t0 <= h.t <= t1]
+    true = 0.0 if scene.errors is None else scene.errors.camera_clock_offset_ms
+    try:
+        est = estimate_clock_offset(
+            [h.t for h in frames], [h.p_optical for h in frames], times, np.array(rec.kinematic)
+        )
+    except DentnavError as exc:
+        return {"true_ms": true, "error": str(exc)}
+    return {**est.to_dict(), "true_ms": true}
+
+
+def served_uncertainty(
+    s: TrialSession, scene: RobotScene, phantom: Any
+) -> ServedTipUncertainty | None:
+    """The served tip's predictor (:mod:`robot.served_uncertainty`) from what the system
+    knows: the tracker's rig and markers' design, the registration's fiducials and jitter, the
+    tool's orientation while digitizing (the last registration frame the tracker processed;
+    ``None`` without a calibrated tip: the kinematic tip is served)."""
+    if s.fused is None:
+        return None
+    fr = s.tracked.last_frame
+    R_reg = None
+    if fr is not None:
+        tool, pat = fr.poses.get("tool"), fr.poses.get("patient")
+        if tool is not None and pat is not None and tool.has_pose and pat.has_pose:
+            R_reg = pat.T_cam_marker[:3, :3].T @ tool.T_cam_marker[:3, :3]
+    reg = s.registration
+    inputs = RegistrationInputs(phantom.plan.fiducial_points(), reg.jitter_rms, reg.frames, R_reg)
+    e = scene.errors
+    cfg = ServedUncertaintyConfig(sigma_px=max(0.1 if e is None else e.centroid_noise_px, 0.02))
+    return ServedTipUncertainty(s.tracked, s.fused, scene.markers, scene.tracker_rig, inputs,
+                                config=cfg)  # fmt: skip
 
 
 def handeye_figures(he: HandEyeResult, scene: RobotScene) -> dict[str, Any]:

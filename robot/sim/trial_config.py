@@ -106,7 +106,9 @@ class TrialResult(NamedTuple):
     calibration and verification and the optical/kinematic cross-check (mm, deg; ``None``
     without an error model); arm: the arm as built (``None`` without); max_excursion_mm: the
     TRUE tip's largest distance off the planned axis below the bone surface less the drill's
-    radius (:mod:`robot.sim.excursion`).
+    radius (:mod:`robot.sim.excursion`); guidance: the served
+    tip against the TRUE tip over the guidance frames and its 95 % coverage
+    (:func:`robot.sim.budget.display_figures`, mm).
     """
 
     deviation: HoleDeviation | None
@@ -127,6 +129,7 @@ class TrialResult(NamedTuple):
     tip: dict[str, Any] | None = None
     arm: dict[str, float] | None = None
     max_excursion_mm: float | None = None
+    guidance: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: the deviation as a dict, the transitions as ``{t, to, cause}``."""

@@ -61,8 +61,8 @@ def test_the_error_model_is_echoed_and_the_display_checked_against_truth(campaig
 def test_bad_error_models(capsys, tmp_path):
     assert main(["campaign", "--trials", "1", "--errors", str(tmp_path / "none.json")]) == 2
     assert "--errors: got" in capsys.readouterr().err
-    assert main(["campaign", "--trials", "1", "--mode", "robot", "--budget"]) == 2
-    assert "--budget: got --mode robot, expected --mode freehand" in capsys.readouterr().err
+    assert main(["campaign", "--trials", "1", "--mode", "robot", "--workers", "0"]) == 2
+    assert "--workers: got 0, expected an integer 1–64" in capsys.readouterr().err
 
 
 def test_out_dir_has_the_json_and_the_histogram(campaign):

@@ -57,3 +57,27 @@ def test_trial_configs_are_seeded_and_randomized():
         trial_configs(2, seed=1, jerk=1.5)
     with pytest.raises(InputError, match="trials"):
         trial_configs(0, seed=1)
+
+
+def test_the_served_tip_is_checked_against_the_truth_over_two_processes():
+    """Under the realistic model the campaign reports the served tip against the TRUE tip
+    and the 95 % coverage of its predicted uncertainty; trials run in two processes."""
+    from navigation.sim.error_model import ErrorModel
+
+    res = run_campaign(trials=2, seed=3, jerk=False, errors=ErrorModel.realistic(), workers=2,
+                       **QUICK)  # fmt: skip
+    assert res["measured"] + res["refused"] == 2
+    assert 0.01 < res["display_error_mm_mean"] < res["display_error_mm_p95"] < 1.5
+    assert 0.0 <= res["coverage_95_frames"] <= 1.0 and res["guidance_frames"] > 50
+    assert 0.02 < res["predicted_rms_mm_mean"] < 1.0
+    rows = [r for r in res["per_trial"] if r.get("guidance")]
+    assert rows and all("errors_mm" not in r["guidance"] for r in rows)
+
+
+def test_a_budget_needs_an_error_model_and_workers_are_bounded():
+    from robot.sim.campaign import run_trials
+
+    with pytest.raises(InputError, match="--budget"):
+        run_campaign(trials=1, seed=1, ablation=True)
+    with pytest.raises(InputError, match="workers"):
+        run_trials([], workers=0)

@@ -32,8 +32,10 @@ slot), ``clients``, ``seconds``, ``rate_hz``, ``loop_hz`` (frames tracked per se
 ``cpu_ms_per_frame`` (CPU time per frame of the server process — tracking, guidance,
 WebSocket — per frame tracked, and of each browser's process tree per frame displayed) and
 ``cpu_cores_used`` (the same over the window, in cores: what the pipeline takes, however
-loaded the machine), ``load`` (``load_avg_1m`` before / after, ``cpus``), ``clock``, ``clock_offset_ms``,
-``targets`` and ``meets_targets`` (``fps_displayed`` ≥ 48, p95 ≤ 30 ms).
+loaded the machine; ``browser_processes``: all browsers' by Chromium process type), ``load`` (``load_avg_1m`` before / after, ``cpus``), ``clock``, ``clock_offset_ms``,
+``views`` and ``views_fps`` (the WebGL views' draws per second per client; ``--views-hz``
+caps them, ``--no-views`` leaves them out: the figures, target and gauge still update at
+every frame), ``targets`` and ``meets_targets`` (``fps_displayed`` ≥ 48, p95 ≤ 30 ms).
 Needs the station extra (aiohttp), selenium and Debian's ``chromium`` + ``chromium-driver``.
 """
 
@@ -52,8 +54,12 @@ from typing import Any
 from dentnav.cli._io import emit_json
 from planning.errors import DentnavError, InputError
 
+#: Chromium as the browser tests run it, plus software compositing: without a GPU, compositing
+#: the page through SwiftShader's GL took ≈ 0.4 cores at 10 fps (the renderer 0.06); WebGL2
+#: (the views) still goes through SwiftShader.
 FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader",
-         "--enable-unsafe-swiftshader", "--window-size=1400,900", "--disable-dev-shm-usage")  # fmt: skip
+         "--enable-unsafe-swiftshader", "--window-size=1400,900", "--disable-dev-shm-usage",
+         "--disable-gpu-compositing")  # fmt: skip
 TARGETS = {"fps_displayed": 48.0, "latency_ms_p95": 30.0}
 CLOCK = (
     "exposure: the server's time.time() when the frame's camera period starts (before "
@@ -73,6 +79,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-views", action="store_true", help="pages without the WebGL views (?views=0)"
     )
+    parser.add_argument(
+        "--views-hz", type=float, default=0.0,
+        help="draw the WebGL views at most this often (?views_hz=; 0: every frame)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--browser-flag", action="append", default=[], metavar="FLAG",
+        help="extra Chromium flag (repeatable), e.g. --browser-flag=--disable-gpu-compositing",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -83,6 +97,8 @@ def _check(args: argparse.Namespace) -> tuple[str, str]:
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             raise InputError(field=f"--{name}", value=v, expected="a positive number")
+    if not (math.isfinite(args.views_hz) and args.views_hz >= 0):
+        raise InputError(field="--views-hz", value=args.views_hz, expected="≥ 0 (0: every frame)")
     if not 10 <= args.frames <= 5000:
         raise InputError(field="--frames", value=args.frames, expected="10–5000")
     chrome = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -181,18 +197,30 @@ class ReplayCamera:
         self.frames.close()
 
 
-def _driver(paths: tuple[str, str]) -> Any:
+def _driver(paths: tuple[str, str], extra: tuple[str, ...] = ()) -> Any:
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = paths[0]
-    for flag in FLAGS:
+    for flag in (*FLAGS, *extra):
         opts.add_argument(flag)
     d = webdriver.Chrome(service=Service(paths[1]), options=opts)
     d.set_page_load_timeout(120)
     d.set_script_timeout(120)
     return d
+
+
+def _drawn(d: Any) -> int:
+    """The page's WebGL view draws so far (0 without views)."""
+    js = "const v = window.dentnavStation.views; return v ? v.state.drawn : 0"
+    return int(d.execute_script(js))
+
+
+def _query(args: argparse.Namespace) -> str:
+    if args.no_views:
+        return "?views=0"
+    return f"?views_hz={args.views_hz:g}" if args.views_hz > 0 else ""
 
 
 def _clock_offset(d: Any) -> tuple[float, float]:
@@ -208,9 +236,10 @@ def _clock_offset(d: Any) -> tuple[float, float]:
     return best
 
 
-def _cpu_seconds(pid: int) -> float:
-    """CPU time [s] (user + system) of process ``pid`` and all its descendants (Linux
-    ``/proc``; 0 where unreadable)."""
+def _cpu_seconds(pid: int) -> dict[str, float]:
+    """CPU time [s] (user + system) of process ``pid`` and its descendants by Chromium
+    process type (``renderer``, ``gpu-process``, ... ``browser`` for the rest; Linux
+    ``/proc``, 0 where unreadable)."""
     tick = os.sysconf("SC_CLK_TCK")
     stats: dict[int, tuple[int, float]] = {}
     for d in Path("/proc").iterdir():
@@ -221,12 +250,22 @@ def _cpu_seconds(pid: int) -> float:
         except OSError:
             continue
         stats[int(d.name)] = (int(f[1]), (int(f[11]) + int(f[12])) / tick)
-    total, todo = 0.0, [pid]
+    out: dict[str, float] = {}
+    todo = [pid]
     while todo:
         p = todo.pop()
-        total += stats.get(p, (0, 0.0))[1]
+        try:
+            cmd = Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").split()
+        except OSError:  # (Chromium rewrites its children's argv as one string)
+            cmd = []
+        kind = next((c[7:].decode() for c in cmd if c.startswith(b"--type=")), "browser")
+        out[kind] = out.get(kind, 0.0) + stats.get(p, (0, 0.0))[1]
         todo.extend(c for c, (pp, _) in stats.items() if pp == p)
-    return total
+    return out
+
+
+def _delta(a: dict[str, float], b: dict[str, float]) -> float:
+    return sum(b.values()) - sum(a.values())
 
 
 def _pct(v: list[float], q: float) -> float | None:
@@ -278,8 +317,8 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         try:
             host, port = srv.start()
             for _ in range(args.clients):
-                d = _driver(paths)
-                d.get(f"http://{host}:{port}/" + ("?views=0" if args.no_views else ""))
+                d = _driver(paths, tuple(args.browser_flag))
+                d.get(f"http://{host}:{port}/{_query(args)}")
                 drivers.append(d)
             time.sleep(args.warmup)
             offsets = [_clock_offset(d) for d in drivers]
@@ -287,8 +326,10 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
             st0 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms))
             pids = [d.service.process.pid for d in drivers]
             cpu0 = [time.process_time(), *(_cpu_seconds(p) for p in pids)]
+            drawn0 = [_drawn(d) for d in drivers]
             time.sleep(args.seconds)
             cpu1 = [time.process_time(), *(_cpu_seconds(p) for p in pids)]
+            drawn1 = [_drawn(d) for d in drivers]
             t_b = time.time() * 1e3
             st1 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms))
             time.sleep(0.3)  # the window's last paints
@@ -323,12 +364,16 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         "cpu_ms_per_frame": {
             "server": (cpu1[0] - cpu0[0]) * 1e3 / max(1, st1[0] - st0[0]),
             "browsers": [
-                (b - a) * 1e3 / max(1, len(s)) for a, b, s in zip(cpu0[1:], cpu1[1:], shown)
+                _delta(a, b) * 1e3 / max(1, len(s)) for a, b, s in zip(cpu0[1:], cpu1[1:], shown)
             ],
         },
         "cpu_cores_used": {
             "server": (cpu1[0] - cpu0[0]) / span,
-            "browsers": [(b - a) / span for a, b in zip(cpu0[1:], cpu1[1:])],
+            "browsers": [_delta(a, b) / span for a, b in zip(cpu0[1:], cpu1[1:])],
+            "browser_processes": {
+                k: sum(b.get(k, 0.0) - a.get(k, 0.0) for a, b in zip(cpu0[1:], cpu1[1:])) / span
+                for k in sorted({k for b in cpu1[1:] for k in b})
+            },
         },
         "track_ms_p50": _pct(track, 50),
         "track_ms_p95": _pct(track, 95),
@@ -341,6 +386,11 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         "clock": CLOCK,
         "clock_offset_ms": [{"offset": o, "plus_minus": e} for o, e in offsets],
         "webgl": webgl,
+        "views": "off"
+        if args.no_views
+        else (f"≤ {args.views_hz:g} Hz" if args.views_hz else "every frame"),
+        "views_fps": [(b - a) / span for a, b in zip(drawn0, drawn1)],
+        "browser_flags": [*FLAGS, *args.browser_flag],
         "targets": TARGETS,
     }
     out["meets_targets"] = bool(

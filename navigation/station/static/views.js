@@ -109,11 +109,17 @@ export function createViews(canvas, overlays) {
     // grids (5 mm) in each 2-D view's plane, and 3-D axes
     for (const [name, def] of Object.entries(VIEW_DEF)) {
       const v = s.views[name], r = v3(v.right), u = v3(v.up);
+      const seg = []; // one LineSegments per view: one draw call, not 18 (SwiftShader)
       for (let k = -4; k <= 4; k++) {
         const a = centre.clone().addScaledVector(r, k * GRID_MM), b = centre.clone().addScaledVector(u, k * GRID_MM);
-        scene.add(line([a.clone().addScaledVector(u, -20), a.clone().addScaledVector(u, 20)], 0x303030, -5, def.grid));
-        scene.add(line([b.clone().addScaledVector(r, -20), b.clone().addScaledVector(r, 20)], 0x303030, -5, def.grid));
+        seg.push(a.clone().addScaledVector(u, -20), a.clone().addScaledVector(u, 20));
+        seg.push(b.clone().addScaledVector(r, -20), b.clone().addScaledVector(r, 20));
       }
+      const grid = new THREE.LineSegments(new THREE.BufferGeometry().setFromPoints(seg),
+        new THREE.LineBasicMaterial({ color: 0x303030, depthTest: false, transparent: true }));
+      grid.renderOrder = -5;
+      grid.layers.set(def.grid);
+      scene.add(grid);
       overlays[name].innerHTML = overlayHTML(def.title, v);
       const cam = new THREE.OrthographicCamera(-HALF_H * W / H, HALF_H * W / H, HALF_H, -HALF_H, 1, 1000);
       cam.up.copy(u);
@@ -162,9 +168,14 @@ export function createViews(canvas, overlays) {
     dirty = true;
   }
 
-  function draw() {
-    if (dirty && state.ready) {
+  // ?views_hz=N: draw the views at most N times a second (a weak client: software WebGL
+  // must not hold back the figures, which update at every frame); default every frame
+  const maxHz = Number(new URLSearchParams(location.search).get("views_hz")) || 0;
+  let lastDraw = -Infinity;
+  function draw(ts) {
+    if (dirty && state.ready && (maxHz <= 0 || ts - lastDraw >= 1000 / maxHz - 2)) {
       dirty = false;
+      lastDraw = ts;
       const views = [["top", 0, 1], ["front", 1, 1], ["lateral", 0, 0], ["3d", 1, 0]];
       for (const [name, x, y] of views) {
         renderer.setViewport(x * W, y * H, W, H);

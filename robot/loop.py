@@ -314,7 +314,7 @@ class DrillLoop:
         if fm is not None:
             if not fm.tared:  # zero the sensor at the start (the arm at rest, the bur in air)
                 fm.tare()
-            z_sensor = model.placement("flange")[:3, :3].T @ model.R_tip[:, 2]
+            z_sensor = model.placement(model.flange_frame)[:3, :3].T @ model.R_tip[:, 2]
             fm.update(t, z_sensor)
             force_ok, force_text = fm.cause is None, fm.verdict
         if sup.state is State.RETRACT and self._retract_d0 is not None:

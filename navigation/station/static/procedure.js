@@ -61,15 +61,21 @@ function build(msg) {
   root.appendChild(h("div", { id: "proc-error", class: "perr", role: "alert" }, ""));
 
   const pid = h("input", { id: "pt-id", placeholder: "patient id", autocomplete: "off" });
+  const pname = h("input", { id: "pt-name", placeholder: "name", autocomplete: "off" });
+  const birth = h("input", { id: "pt-birth", type: "date", title: "birth date" });
   const sex = h("select", { id: "pt-sex" });
   for (const v of ["U", "F", "M", "O"]) sex.appendChild(h("option", { value: v }, v));
   const mount = h("input", { id: "pt-mount", value: "stent clamp" });
   row(root, "1–2 patient marker and patient information", mount,
     button("btn-install", "Marker installed", () => ({ type: "InstallPatientMarker",
       mount: mount.value })),
-    pid, sex,
-    button("btn-patient", "Enter patient", () => ({ type: "EnterPatient",
-      patient: { patient_id: pid.value, sex: sex.value } })));
+    pid, pname, birth, sex,
+    button("btn-patient", "Enter patient", () => {
+      const patient = { patient_id: pid.value, sex: sex.value }; // only what is filled in
+      if (pname.value) patient.name = pname.value;
+      if (birth.value) patient.birth_date = birth.value; // YYYY-MM-DD
+      return { type: "EnterPatient", patient };
+    }));
 
   row(root, "3–5 marker check",
     button("btn-rec-patient", "Patient marker", { type: "RecogniseMarker", role: "patient" }),

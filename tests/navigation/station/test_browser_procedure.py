@@ -144,7 +144,10 @@ def test_the_procedure_walked_from_the_page(walk, artifacts) -> None:
     assert "site 36" in s["plan-summary"] and "Ø 4.1 × 10.0 mm" in s["plan-summary"]
     _click(drv, "btn-install")
     _wait(drv, _done("install_patient_marker"), "step 1")
-    drv.execute_script("document.getElementById('pt-id').value = 'PID-4711';")
+    drv.execute_script(
+        "document.getElementById('pt-id').value = 'PID-4711';"
+        "document.getElementById('pt-birth').value = '1970-05-04';"
+    )
     _click(drv, "btn-patient")
     _wait(drv, _done("patient_information"), "step 2")
     for role, step in (("patient", "recognise_patient_marker"),
@@ -178,7 +181,8 @@ def test_the_procedure_walked_from_the_page(walk, artifacts) -> None:
     assert _shown(s["reg-tre-entry"], reg["tre_entry_mm"]), (s["reg-tre-entry"], reg)
     assert 0.0 < reg["fre_mm"] < 1.0 and s["proc-error"] == ""
     assert case.next_step is None and s["nav-ready"].startswith("navigation: ready")
-    assert case.patient.patient_id == "PID-4711"
+    assert case.patient.patient_id == "PID-4711" and case.patient.birth_date == "1970-05-04"
+    assert case.patient.name == ""  # not filled in: not sent
     assert (d / "case.json").is_file() and len(list((d / JOURNAL).iterdir())) >= 11
     drv.save_screenshot(str(artifacts / "station-procedure.png"))
     # the freehand navigation takes over once the procedure is complete

@@ -28,6 +28,31 @@ def mean_figures(deviations: Sequence[HoleDeviation]) -> dict[str, float]:
     return {k: float(s.get(k, math.nan)) for k in BUDGET_MEANS}
 
 
+def ablation_models(errors: ErrorModel, sources: Iterable[str]) -> dict[str, ErrorModel]:
+    """The ablation's models: each of ``sources`` → ``errors`` without it, and ``all_off`` →
+    the ideal model (to run them all at once, e.g. over processes)."""
+    out = {source: errors.without(source) for source in sources}
+    out["all_off"] = ErrorModel.ideal()
+    return out
+
+
+def budget_rows(
+    deviations: Mapping[str, Sequence[HoleDeviation]], all_on: Mapping[str, Any]
+) -> dict[str, dict[str, float]]:
+    """The budget from each ablation model's holes (:func:`ablation_models`' names →
+    deviations): ``{source: {mean: all-on − source off}}``, ``all_on`` (from the campaign's
+    summary with every source on) and ``all_off``."""
+    on = {k: float(all_on[k]) for k in BUDGET_MEANS}
+    out: dict[str, dict[str, float]] = {}
+    for name, devs in deviations.items():
+        if name != "all_off":
+            off = mean_figures(devs)
+            out[name] = {k: on[k] - off[k] for k in BUDGET_MEANS}
+    out["all_on"] = on
+    out["all_off"] = mean_figures(deviations.get("all_off", ()))
+    return out
+
+
 def ablation(
     run: Callable[[ErrorModel], Sequence[HoleDeviation]],
     errors: ErrorModel,
@@ -38,14 +63,8 @@ def ablation(
     ``ABLATABLE`` / ``ROBOT_ABLATABLE``), plus ``all_on`` (from ``all_on``, the campaign's
     summary with every source on) and ``all_off`` (every source off).  ``run(model)`` runs the
     campaign's trials under ``model`` and returns the drilled holes' deviations."""
-    on = {k: float(all_on[k]) for k in BUDGET_MEANS}
-    out: dict[str, dict[str, float]] = {}
-    for source in sources:
-        off = mean_figures(run(errors.without(source)))
-        out[source] = {k: on[k] - off[k] for k in BUDGET_MEANS}
-    out["all_on"] = on
-    out["all_off"] = mean_figures(run(ErrorModel.ideal()))
-    return out
+    models = ablation_models(errors, sources)
+    return budget_rows({name: run(m) for name, m in models.items()}, all_on)
 
 
-__all__ = ["BUDGET_MEANS", "ablation", "mean_figures"]
+__all__ = ["BUDGET_MEANS", "ablation", "ablation_models", "budget_rows", "mean_figures"]

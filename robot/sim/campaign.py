@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from navigation.sim.ablation import ablation as run_ablation
+from navigation.sim.ablation import ablation_models, budget_rows
 from navigation.sim.error_model import ABLATABLE, ROBOT_ABLATABLE, ErrorModel
 from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
@@ -280,15 +280,19 @@ def run_campaign(
     summary["budget_ranking"] = sorted(score, key=score.get, reverse=True) if budget else []
     summary["largest_error_source"] = summary["budget_ranking"][0] if budget else None
     summary.update(guidance_summary(results))
-    if ablation and devs:
-
-        def rerun(model: ErrorModel) -> list[Any]:
-            opts = {**options, "errors": model}
-            done = run_trials(trial_configs(trials, seed, **opts), workers)
-            return [r.deviation for _, r in done if not isinstance(r, str) and r.deviation]
-
-        sources = (*ABLATABLE, *ROBOT_ABLATABLE)
-        summary["budget"].update(run_ablation(rerun, errors, summary, sources))
+    if ablation and devs:  # every model's trials at once, over the workers
+        models = ablation_models(errors, (*ABLATABLE, *ROBOT_ABLATABLE))
+        jobs = [
+            (name, cfg)
+            for name, m in models.items()
+            for cfg in trial_configs(trials, seed, **{**options, "errors": m})
+        ]
+        done = run_trials([cfg for _, cfg in jobs], workers)
+        holes: dict[str, list[Any]] = {name: [] for name in models}
+        for i, r in done:
+            if not isinstance(r, str) and r.deviation is not None:
+                holes[jobs[i][0]].append(r.deviation)
+        summary["budget"].update(budget_rows(holes, summary))
     sim = sum(r.sim_time for r in results)
     loop_wall = sum(r.loop_wall_time for r in results)
     summary["sim_seconds"] = sim

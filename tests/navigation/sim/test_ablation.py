@@ -5,7 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from navigation.sim.ablation import BUDGET_MEANS, ablation, mean_figures
+from navigation.sim.ablation import (
+    BUDGET_MEANS,
+    ablation,
+    ablation_models,
+    budget_rows,
+    mean_figures,
+)
 from navigation.sim.error_model import ABLATABLE, ErrorModel
 from planning.outcome import HoleDeviation
 
@@ -55,3 +61,16 @@ def test_the_freehand_campaign_ablates_its_sources_on_the_same_seeds(monkeypatch
     assert out["digitization"]["entry_mm_mean"] == pytest.approx(0.3)
     assert out["centroid_noise"]["entry_mm_mean"] == pytest.approx(0.0, abs=1e-12)
     assert set(seen) == {(5, 0), (5, 1)} and len(seen) == 2 * (len(ABLATABLE) + 1)
+
+
+def test_the_models_run_at_once_give_the_same_rows():
+    real = ErrorModel.realistic()
+    models = ablation_models(real, ("centroid_noise", "digitization"))
+    assert set(models) == {"centroid_noise", "digitization", "all_off"}
+    assert models["digitization"].digitization_error_mm == 0.0
+    assert models["all_off"] == ErrorModel.ideal()
+    holes = {name: [_dev(0.1 + m.centroid_noise_px)] for name, m in models.items()}
+    rows = budget_rows(holes, mean_figures([_dev(0.2)]))
+    assert rows["centroid_noise"]["entry_mm_mean"] == pytest.approx(0.1)
+    assert rows["digitization"]["entry_mm_mean"] == pytest.approx(0.0, abs=1e-12)
+    assert rows["all_off"]["entry_mm_mean"] == pytest.approx(0.1)

@@ -63,7 +63,8 @@ class StationHands:
             with ``intent()`` and ``session.last_t``).
         config: how the operator moves (:class:`OperatorConfig`).
         after: the feed read once the procedure is complete (its ``t_offset``, when it has
-            one, is moved on to the hands' clock so the timestamps run on).
+            one, is moved on to the hands' clock so the timestamps run on; its ``step``
+            label, when it has one, says the procedure is complete).
     """
 
     def __init__(
@@ -122,6 +123,8 @@ class StationHands:
     def _navigation(self) -> PoseFrame | None:
         if not self._handed_over and hasattr(self.after, "t_offset"):
             self.after.t_offset = max(float(self.after.t_offset), self.hands.t)
+        if not self._handed_over and hasattr(self.after, "step"):  # its label is stale
+            self.after.step = "case: procedure complete"
         self._handed_over = True
         pf = self.after.read()
         if pf is not None:

@@ -132,6 +132,9 @@ function show(msg) {
     (msg.redo ? ` — redo ${msg.redo}` : "") : "";
   const live = msg.live || {};
   if (live.kind === "recognition") $p("rec-live").textContent = `${live.ok_in_a_row} / ${live.need}`;
+  else if (msg.done && msg.done.startsWith("recognise_")) {
+    $p("rec-live").textContent = `${msg.results[msg.done].marker} recognised`;
+  }
   if (live.kind === "pivot" || live.kind === "spin") {
     $p("pivot-poses").textContent = String(live.poses);
     $p("pivot-rms").textContent = f(live.rms_mm, 3);

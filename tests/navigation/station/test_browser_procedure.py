@@ -154,7 +154,8 @@ def test_the_procedure_walked_from_the_page(walk, artifacts) -> None:
                        ("digitizer", "recognise_digitizer_marker"),
                        ("tool", "recognise_handpiece_marker")):  # fmt: skip
         _click(drv, f"btn-rec-{role}")
-        _wait(drv, _done(step), step)
+        s = _wait(drv, _done(step), step)
+        assert s["rec-live"] == f"{Case.open(d).result(step)['marker']} recognised", s
     _pivot(drv, "digitizer", "calibrate_digitizer_tip")
     s = _wait(drv, _done("calibrate_digitizer_tip"), "step 6")
     saved = Case.open(d).result("calibrate_digitizer_tip")
@@ -186,6 +187,7 @@ def test_the_procedure_walked_from_the_page(walk, artifacts) -> None:
     assert (d / "case.json").is_file() and len(list((d / JOURNAL).iterdir())) >= 11
     drv.save_screenshot(str(artifacts / "station-procedure.png"))
     # the freehand navigation takes over once the procedure is complete
-    _wait(drv, lambda s: "navigation (simulated freehand)" in s["step"], "navigation frames")
+    s = _wait(drv, lambda s: "navigation (simulated freehand)" in s["step"], "navigation")
+    assert s["step"].startswith("case: procedure complete · ")
     assert srv.error is None and srv.state.navigator is None  # eq. 1 of the case now
     assert np.allclose(srv.state.guide.chain.T_ct_patient, case.T_ct_patient())

@@ -19,6 +19,15 @@ the arm can decelerate, :func:`robot.limits.feasible_box` brakes each joint at i
 acceleration limit instead of stepping the velocity.  Away from singularities (``s = 1``)
 the box is unbounded and the QP is exactly the one without the guard.
 
+Cost: the exact σ is recomputed only when it may be near ``sigma_slow``.  The task
+Jacobian is Lipschitz in ``q``: per unit of joint ``i``'s motion each column ``a_j`` of ``A``
+changes by at most ``√(4 r² + 8)`` (linear rows ``≤ 2 r`` with ``r`` a bound on the distance
+from any joint to the tip — the sum of the chain's link offsets and the tip's; the two
+angular rows ``≤ 2`` each: the joint axis and the tip's x/y axes turn at most at unit rate),
+so ``‖ΔA‖₂ ≤ ‖ΔA‖_F ≤ L ‖Δq‖₁`` with ``L = √nv · √(4 r² + 8)``, and by Weyl's inequality
+``σ(q) ≥ σ(q₀) − L Σ|Δq|`` along the way.  While that lower bound stays above ``sigma_slow``
+the guard only accumulates ``Σ|Δq|`` (one numpy call a tick); below it, it recomputes.
+
 The pre-motion check (:func:`robot.reach.check_reachable`, ``min_sigma = 0.05``) refuses
 plans that pass near a singularity; this guard covers what happens while moving (patient
 motion, a retract, a start the check did not see).  Defaults: slow below 0.04, hold below
@@ -44,6 +53,18 @@ SIGMA_SLOW = 0.04
 SIGMA_HOLD = 0.015
 
 _INF = 1e30
+
+
+def lipschitz_bound(model: RobotModel) -> float:
+    """``L`` of the module docstring [1/rad]: ``‖A(q') − A(q)‖₂ ≤ L ‖q' − q‖₁``."""
+    pm = model.model
+    r = sum(float(np.linalg.norm(pm.jointPlacements[j].translation)) for j in range(2, pm.njoints))
+    for j in range(1, pm.njoints):  # a prismatic joint's travel lengthens the arm
+        if pm.joints[j].shortname().startswith("JointModelP"):
+            r += float(max(abs(model.q_min[j - 1]), abs(model.q_max[j - 1])))
+    r += float(np.linalg.norm(pm.frames[model.frame_id(model.tip_frame)].placement.translation))
+    r = max(r, 0.5)
+    return math.sqrt(model.nv) * math.sqrt(4.0 * r * r + 8.0)
 
 
 def task_sigma(model: RobotModel, above: float = 0.0) -> float:
@@ -79,8 +100,8 @@ class SingularityGuard(BoxLimit):
         scale: the velocity scale of the QP's velocity limit (the box at ``s`` is
             ``s · scale · v_max``).
 
-    Attributes: ``sigma`` (exact below ``sigma_slow``, a lower bound above it:
-    :func:`task_sigma`) and ``speed_scale`` of the last tick, ``min_sigma`` seen,
+    Attributes: ``sigma`` (exact below ``sigma_slow``, a lower bound above it) and
+    ``speed_scale`` of the last tick, ``evaluations`` (exact σ computations), ``min_sigma`` seen,
     ``slowed_ticks`` and ``held_ticks`` (counters), ``holding`` (the last tick held).
     """
 
@@ -113,14 +134,33 @@ class SingularityGuard(BoxLimit):
         self.speed_scale = 1.0
         self.slowed_ticks = 0
         self.held_ticks = 0
+        self.evaluations = 0  # exact σ computations (the rest were skipped: the bound held)
+        self._sigma0 = -math.inf  # σ at the last evaluation ...
+        self._q0 = np.zeros(self.nv)  # ... the configuration then ...
+        self._travel = 0.0  # ... and Σ|Δq| since [rad]
+        self._L = math.inf
 
     @property
     def holding(self) -> bool:
         """True when the last tick held the arm (σ ≤ ``sigma_hold``)."""
         return self.speed_scale == 0.0
 
-    def upper(self, model: RobotModel, dt: float) -> Array:
+    def _sigma(self, model: RobotModel) -> float:
+        """σ, or a lower bound of it that is ≥ ``sigma_slow`` (module docstring)."""
+        q = model.q
+        self._travel += float(np.abs(q - self._q0).sum())
+        self._q0[:] = q
+        bound = self._sigma0 - self._L * self._travel
+        if bound >= self.sigma_slow:
+            return bound
+        self.evaluations += 1
+        self._L = lipschitz_bound(model)  # the tip may have been recalibrated (set_tip)
         sigma = task_sigma(model, above=self.sigma_slow)
+        self._sigma0, self._travel = sigma, 0.0
+        return sigma
+
+    def upper(self, model: RobotModel, dt: float) -> Array:
+        sigma = self._sigma(model)
         self.sigma = sigma
         self.min_sigma = min(self.min_sigma, sigma)
         U = self._U

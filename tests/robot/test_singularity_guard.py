@@ -9,6 +9,7 @@ import pytest
 from planning.errors import InputError
 from robot.controller import QPController, make_drill_qp
 from robot.limits import SingularityGuard, task_sigma
+from robot.limits.singularity import lipschitz_bound
 from robot.model import RobotModel
 from robot.sim.layout import Q_READY
 
@@ -57,6 +58,41 @@ def test_task_sigma_is_the_smallest_singular_value_and_the_fast_bound_is_below_i
         bound = task_sigma(model, above=1e-9)  # the fast path's lower bound
         assert exact / math.sqrt(5.0) * (1 - 1e-9) <= bound <= exact * (1 + 1e-9)
         assert task_sigma(model, above=10.0) == pytest.approx(exact, rel=1e-9)  # exact below
+
+
+def _task_jacobian(model):
+    R, J = model.R_tip, model.J_tip
+    return np.vstack([J[:3], R[:, 0] @ J[3:], R[:, 1] @ J[3:]])
+
+
+def test_the_task_jacobian_is_lipschitz_with_the_stated_bound():
+    """``‖A(q') − A(q)‖₂ ≤ L ‖q' − q‖₁`` (what lets the guard skip exact evaluations)."""
+    model = RobotModel()
+    L = lipschitz_bound(model)
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for _ in range(200):
+        q = model.random_configuration(rng)
+        dq = rng.normal(size=model.nv) * rng.choice([1e-3, 1e-2, 0.1])
+        model.update(q)
+        A = _task_jacobian(model)
+        model.update(q + dq)
+        worst = max(worst, np.linalg.norm(_task_jacobian(model) - A, 2) / np.abs(dq).sum())
+    assert worst < L  # (a bound, not tight: worst ≈ L/10)
+
+
+def test_skipped_ticks_report_a_lower_bound_of_sigma():
+    model = RobotModel()
+    guard = SingularityGuard(model)
+    rng = np.random.default_rng(6)
+    q = Q_READY.copy()
+    for _ in range(400):
+        q = np.clip(q + rng.normal(size=7) * 2e-4, model.q_min, model.q_max)  # ~0.2 rad/s
+        model.update(q)
+        guard.upper(model, DT)
+        assert guard.sigma <= task_sigma(model) * (1 + 1e-12)
+        assert guard.sigma >= guard.sigma_slow and guard.speed_scale == 1.0
+    assert 1 <= guard.evaluations < 100  # most ticks skipped the exact σ (400 ticks)
 
 
 def test_the_guard_leaves_the_qp_unchanged_away_from_a_singularity():

@@ -15,12 +15,14 @@ the truth:
   of its LEDs with the tracker's stereo noise) carried to the tip, times the variance ratio of
   the fusion's low-pass filter over the frames folded in (the exponential filter of
   :class:`~robot.tip_fusion.FusedAxis`, exact for white noise: ``r ← (1 − a)² r + a²``);
-  with ``led_bias`` also the systematic part of the markers' LED tolerance, which no filter
-  averages (the sandwich covariance of a fit weighted for the noise, seeing the tolerance).
-  By default it is left out: the tip is calibrated on the stent's divot at the working
-  orientation and the fiducials are digitized with the same tool, so the pose bias of the
-  tool marker at that orientation is in the calibrated tip and in the registration alike and
-  cancels; what is left is its change with the orientation, second order;
+  plus (``led_bias``) the markers' LED tolerance, which no filter averages.  The LEDs as
+  built are off the design by ``ε`` (fixed); the tracker's fit, weighted for the stereo noise
+  (≈ 10× larger along the ray), turns it into a tip error ``b(T) = B(T) ε`` in the tool frame
+  that depends on the view ``T``.  The divot calibration and the registration, both made with
+  this tool, absorb ``b`` at their views, so what is left while drilling is
+  ``R_now (B(T_now) − B(T_reg)) ε`` (the calibration's view taken as the registration's):
+  nothing when the tool is seen as it was while digitizing, up to the full sandwich
+  covariance when the view has turned.  ``T_reg`` unknown: the full term;
 * ``patient`` — the patient-marker pose, reduced by its
   :class:`~navigation.tracking.pose_filter.PoseFilter`'s variance ratio
   (:func:`~navigation.tracking.pose_covariance.scale_about`).  Its LED-tolerance bias is left
@@ -59,7 +61,12 @@ import numpy as np
 from navigation.guidance.uncertainty import TipUncertainty, registration_covariance
 from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.pose import MarkerPose
-from navigation.tracking.pose_covariance import point_covariance, pose_covariance, scale_about
+from navigation.tracking.pose_covariance import (
+    point_covariance,
+    point_jacobian,
+    pose_covariance,
+    scale_about,
+)
 from navigation.tracking.pose_refine import RayNoise
 from navigation.vision.camera import StereoRig
 from planning.errors import InputError
@@ -84,7 +91,7 @@ class ServedUncertaintyConfig:
     ``camera_clock_offset_ms`` states from the same source).  held_sigma [m per axis] /
     held_drift [m per m]: the tip's unobserved error while the fusion holds its correction
     (module docstring).
-    led_bias: add the tool marker's LED-tolerance bias (module docstring; default off).
+    led_bias: include the tool marker's LED-tolerance bias (module docstring).
     """
 
     sigma_px: float = 0.1
@@ -95,7 +102,7 @@ class ServedUncertaintyConfig:
     clock_sigma: float = 3e-3
     held_sigma: float = 0.0
     held_drift: float = 0.0
-    led_bias: bool = False
+    led_bias: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.sigma_px) and self.sigma_px > 0):
@@ -112,13 +119,15 @@ class ServedUncertaintyConfig:
 @dataclass(frozen=True)
 class RegistrationInputs:
     """What the registration's term needs: the fiducials in ``ct`` (n, 3) [m], the
-    digitization's per-point jitter RMS (n,) [m] and frames averaged per point, and the tool's
-    orientation in the patient frame while digitizing (3×3, or ``None``)."""
+    digitization's per-point jitter RMS (n,) [m] and frames averaged per point, the tool's
+    orientation in the patient frame while digitizing (3×3, or ``None``) and its pose in
+    ``cam`` then (4×4, or ``None``: the LED bias's view)."""
 
     fiducials_ct: Array
     jitter_rms: Array
     frames: int
     R_patient_tool: Array | None = None
+    T_cam_tool: Array | None = None
 
     def fle_rms(self, config: ServedUncertaintyConfig) -> float:
         """3-D RMS FLE [m]: the seating spec, the window means' jitter, the CT's."""
@@ -208,6 +217,7 @@ class ServedTipUncertainty:
         self.noise = RayNoise(rig, c.sigma_px)
         self._p_hold: Array | None = None  # the kinematic tip when the hold began
         self.filter = FusionFilterState()
+        self._B_reg: Array | None = None  # the tip-bias map at the registration's view
         self._last_tool: MarkerPose | None = None  # the latest usable poses
         self._last_patient: MarkerPose | None = None
 
@@ -222,6 +232,37 @@ class ServedTipUncertainty:
             return cov, np.zeros((6, 6))
         s2 = self.config.led_tolerance**2
         return cov, pose_covariance(leds, W, np.repeat(np.eye(3)[None] * s2, len(leds), 0))
+
+    def tip_bias_map(self, T_cam_tool: Array, T_tool_tip: Array) -> Array:
+        """``B`` (3 × 3n): the tip's error in the tool frame per unit offset of each design LED
+        (marker frame) for the tracker's noise-weighted fit at the pose ``T_cam_tool``."""
+        T = np.asarray(T_cam_tool, dtype=float)
+        R = T[:3, :3]
+        m = self.markers["tool"].leds
+        leds = m @ R.T + T[:3, 3]
+        W = self.noise.weights(leds)
+        H = np.zeros((6, 6))
+        G = np.zeros((6, 3 * len(m)))
+        for i, (p, Wi) in enumerate(zip(leds, W)):
+            J = point_jacobian(p)
+            H += J.T @ Wi @ J
+            G[:, 3 * i : 3 * i + 3] = J.T @ Wi @ R
+        tip = (T @ np.asarray(T_tool_tip, dtype=float))[:3, 3]
+        return R.T @ point_jacobian(tip) @ np.linalg.solve(H, G)
+
+    def _led_bias(self, T_cam_tool: Array, R_path_tool: Array) -> Array:
+        """The tool's LED-tolerance term in ``path`` (module docstring)."""
+        s = self.config.led_tolerance
+        if not self.config.led_bias or s <= 0:
+            return np.zeros((3, 3))
+        B = self.tip_bias_map(T_cam_tool, self.fused.T_tool_tip)
+        T_reg = self.registration.T_cam_tool
+        if T_reg is not None:
+            if self._B_reg is None:
+                self._B_reg = self.tip_bias_map(T_reg, self.fused.T_tool_tip)
+            B = B - self._B_reg
+        M = R_path_tool @ B
+        return s * s * (M @ M.T)
 
     def at(self, t: float, p_kinematic: Array | None = None) -> TipUncertainty | None:
         """The served tip's uncertainty at ``t`` [s] (``None`` before the fusion has a tool
@@ -250,10 +291,10 @@ class ServedTipUncertainty:
         tip_cam = (np.asarray(tool.T_cam_marker) @ fu.T_tool_tip)[:3, 3]
         R_pat_cam = T_cp[:3, :3].T
         R_path_cam = R_path_ct @ T_ct_pat[:3, :3] @ R_pat_cam
-        # tool: the fusion's filter on the noise, the tolerance's bias unfiltered
-        noise, sys = self._pose_cov("tool", tool, systematic=self.config.led_bias)
+        # tool: the fusion's filter on the noise (its LED bias below)
+        noise, _ = self._pose_cov("tool", tool, systematic=False)
         ratio = self.filter.update(fu).ratio
-        in_cam = {"tool": ratio * point_covariance(noise, tip_cam) + point_covariance(sys, tip_cam)}
+        in_cam = {"tool": ratio * point_covariance(noise, tip_cam)}
         # patient: its filter's ratio about the filter's point
         noise, _ = self._pose_cov("patient", pat, systematic=False)
         f = tr.patient
@@ -264,6 +305,8 @@ class ServedTipUncertainty:
         noise = scale_about(noise, c, ray, f.variance_ratio(t))
         in_cam["patient"] = point_covariance(noise, tip_cam)
         sources = {k: R_path_cam @ v @ R_path_cam.T for k, v in in_cam.items()}
+        R_path_tool = R_path_cam @ np.asarray(tool.T_cam_marker)[:3, :3]
+        sources["tool"] = sources["tool"] + self._led_bias(tool.T_cam_marker, R_path_tool)
         # tip calibration, less what the registration shares with it
         R_pt = R_pat_cam @ np.asarray(tool.T_cam_marker)[:3, :3]
         R_reg = self.registration.R_patient_tool

@@ -277,13 +277,16 @@ def served_uncertainty(
     if s.fused is None:
         return None
     fr = s.tracked.last_frame
-    R_reg = None
+    R_reg = T_reg = None
     if fr is not None:
         tool, pat = fr.poses.get("tool"), fr.poses.get("patient")
         if tool is not None and pat is not None and tool.has_pose and pat.has_pose:
-            R_reg = pat.T_cam_marker[:3, :3].T @ tool.T_cam_marker[:3, :3]
+            T_reg = tool.T_cam_marker
+            R_reg = pat.T_cam_marker[:3, :3].T @ T_reg[:3, :3]
     reg = s.registration
-    inputs = RegistrationInputs(phantom.plan.fiducial_points(), reg.jitter_rms, reg.frames, R_reg)
+    inputs = RegistrationInputs(
+        phantom.plan.fiducial_points(), reg.jitter_rms, reg.frames, R_reg, T_reg
+    )
     e = scene.errors
     cfg = ServedUncertaintyConfig(sigma_px=max(0.1 if e is None else e.centroid_noise_px, 0.02))
     return ServedTipUncertainty(s.tracked, s.fused, scene.markers, scene.tracker_rig, inputs,

@@ -66,12 +66,15 @@ def _tracked(T_cam_tool, T_cam_patient, frames: int = 200):
     )
 
 
-def _scene(frames=200, R_reg=None, config=None, frozen=False):
-    T_cam_tool = from_rotvec((2.8, 0.2, 0.0), (0.02, 0.0, 0.6))
+T_CAM_TOOL = from_rotvec((2.8, 0.2, 0.0), (0.02, 0.0, 0.6))
+
+
+def _scene(frames=200, R_reg=None, config=None, frozen=False, T_reg=T_CAM_TOOL):
+    T_cam_tool = T_CAM_TOOL
     T_cam_patient = from_rotvec((3.0, 0.0, 0.1), (-0.02, 0.01, 0.62))
     tr = _tracked(T_cam_tool, T_cam_patient)
     fu = _fused(frames, frozen=frozen)
-    reg = RegistrationInputs(FIDUCIALS, np.full(4, 0.05e-3), 30, R_reg)
+    reg = RegistrationInputs(FIDUCIALS, np.full(4, 0.05e-3), 30, R_reg, T_reg)
     u = ServedTipUncertainty(tr, fu, ROLES, bumblebee2(), reg, config=config)
     return u, tr, fu, T_cam_tool, T_cam_patient
 
@@ -124,6 +127,28 @@ def test_the_tool_term_shrinks_by_the_fusion_filter_and_the_tip_calibration_canc
     u_sep, *_ = _scene(R_reg=None)  # a separate digitizer: the full divot tolerance
     tip = u_sep.at(200 / 48).sources["tip_calibration"]
     assert np.trace(tip) == pytest.approx(3 * 0.05e-3**2, rel=1e-9)
+
+
+def test_the_led_bias_map_is_the_sandwich_and_cancels_at_the_registrations_view():
+    from navigation.tracking.pose_covariance import point_covariance, pose_covariance
+
+    u, _, fu, T_ct, _ = _scene(T_reg=None)  # no registration view: the full term
+    B = u.tip_bias_map(T_ct, fu.T_tool_tip)
+    leds = ROLES["tool"].leds @ T_ct[:3, :3].T + T_ct[:3, 3]
+    W = u.noise.weights(leds)
+    s2 = 0.05e-3**2
+    sandwich = pose_covariance(leds, W, np.repeat(np.eye(3)[None] * s2, len(leds), 0))
+    tip_cam = (T_ct @ fu.T_tool_tip)[:3, 3]
+    R = T_ct[:3, :3]
+    np.testing.assert_allclose(
+        s2 * R @ B @ B.T @ R.T, point_covariance(sandwich, tip_cam), rtol=1e-9, atol=1e-22
+    )
+    full = u.at(200 / 48).sources["tool"]
+    same, *_ = _scene()  # digitized from the view it has now
+    turned, *_ = _scene(T_reg=T_ct @ from_rotvec((0.0, 0.0, 1.2)))  # rolled 69° since
+    t_same, t_turned = same.at(200 / 48).sources["tool"], turned.at(200 / 48).sources["tool"]
+    assert np.trace(t_same) < 0.05 * np.trace(full)  # only the filtered noise is left
+    assert np.trace(t_same) < np.trace(t_turned)
 
 
 def test_a_held_correction_adds_the_stated_arm_terms_over_the_travel():

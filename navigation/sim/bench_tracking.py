@@ -2,16 +2,26 @@
 
 Scenes (seeded): the default T, L and Seven markers at random poses 0.35–0.75 m from the
 simulated Bumblebee2, facing the camera within 55°, apart in the images, plus 3 stray
-reflection spots per image.  ``n_frames`` stereo pairs are rendered first (rendering
-is not timed), then :meth:`Tracker.process` runs over all of them on one core.
+reflection spots per image.  The live figures run on *sequences*
+(:func:`make_sequences`): 48 frames (1 s at 48 Hz) of a hand's motion about each start
+pose, then a jump to the next scene (a loss and a re-acquisition), as a camera streams
+them to the tracker, which tracks the markers in windows
+(:mod:`navigation.tracking.windowed`) and searches the full frame on a loss and every
+``full_every`` frames.  ``n_frames`` stereo pairs are rendered first (rendering is not
+timed), then :meth:`Tracker.process` runs over all of them on one core.
 
 Figures:
 
-* ``pairs_per_s`` / ``ms_per_pair``: tracker throughput (best of ``repeats`` passes).
+* ``pairs_per_s`` / ``ms_per_pair``: tracker throughput on the live sequences (best of
+  ``repeats`` passes); ``windowed_fraction``: the frames tracked in windows.
+* ``acquisition``: the same figures and accuracy on independent scenes (every frame a
+  new scene) searched in full with the windows off — the cost of finding markers from
+  nothing, which the live figures pay on a loss and on the periodic search.
 * ``floor_ratio``: time per pair ÷ time of a bare ``cv2.threshold`` over both images,
   measured on the same frames in the same run — the cost of the pipeline in units of
   the cheapest possible image pass, comparable across machines.
-* ``stages_ms``: the same pass split into blobs, stereo matching and identification.
+* ``stages_ms``: the acquisition pass split into blobs, stereo matching and
+  identification.
 * ``identified_fraction``: markers reported with a pose that puts every LED within 10 mm
   of the truth, over all markers in the scenes; ``wrong_poses``: poses farther off (a
   wrong identification, or a pose ruined by a corrupted LED point; should be 0).
@@ -21,16 +31,20 @@ Figures:
   ``lever_arm_mm`` (100 mm) from each marker's LED centroid in its plane — what a tool tip
   or a drill site that far from the marker sees.
 * ``scaling``: the time ratio against the base scene for 12 markers (the 3 defaults and
-  9 generated 4-LED designs) and for 50 stray spots per image.
+  9 generated 4-LED designs) and for 50 stray spots per image, and the rows of
+  ``scaling_ratio``: 12 markers with 50 strays per image against 3 markers with none
+  (live sequences, each row with its identified and windowed fractions).
 * ``numpy_call_us``: cost of one small numpy call in this run — the tracker is a few
   hundred such calls per pair, so this says how loaded the machine was.
-* ``cpu``: the same throughput, floor ratio and scaling figures from the thread's CPU time
+* ``cpu``: the same throughput, floor ratio, scaling figures and ``scaling_ratio`` from
+  the thread's CPU time
   (``time.thread_time``) instead of the wall clock: on a shared machine the wall clock also
   counts the time other processes held the core, the CPU time does not.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -42,6 +56,7 @@ from scipy.spatial.transform import Rotation
 from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
 from navigation.tracking.tracker import Tracker, TrackerConfig
+from navigation.tracking.windowed import WindowConfig
 from navigation.vision.blobs import detect_blobs_pair
 from navigation.vision.camera import StereoRig, bumblebee2
 from navigation.vision.frames import StereoFrame
@@ -51,6 +66,11 @@ from planning.se3 import rotation_distance
 
 #: Distance [m] of the reported tip error's point from each marker's LED centroid.
 LEVER_ARM_M = 0.100
+
+#: Frames per sequence of :func:`make_sequences` (1 s at 48 Hz) and its hand motion.
+SEQUENCE_FRAMES = 48
+MOTION_AMPLITUDE_M = 0.005
+MOTION_ROTATION_DEG = 5.0
 
 #: Targets of the issue (reported next to the figures, never used to tune them).
 TARGETS = {"pairs_per_s": 2000.0, "floor_ratio": 15.0, "scaling_time_ratio": 2.5}
@@ -140,6 +160,43 @@ def make_scenes(
         if sep.min() >= min_separation_px:
             scenes.append(poses)
     return scenes
+
+
+def make_sequences(
+    rig: StereoRig,
+    markers: Sequence[MarkerGeometry],
+    n: int,
+    seed: int,
+    seq_len: int = SEQUENCE_FRAMES,
+    **scene_args: Any,
+) -> list[list[np.ndarray]]:
+    """``n`` frames of markers in motion, as a live camera sees them: sequences of
+    ``seq_len`` frames at 48 Hz, each starting from a scene of :func:`make_scenes` (the
+    markers jump between sequences: a loss and a re-acquisition), every marker moving by
+    a seeded smooth hand motion about its start pose — per axis a sinusoid of
+    ``MOTION_AMPLITUDE_M`` (5 mm) and a rotation of ``MOTION_ROTATION_DEG`` (5°), both at
+    0.5–2 Hz: up to ≈ 60 mm/s and 60°/s, the speeds of a hand holding a handpiece."""
+    rng = np.random.default_rng(seed + 1000)
+    starts = make_scenes(rig, markers, -(-n // seq_len), seed, **scene_args)
+    out: list[list[np.ndarray]] = []
+    for start in starts:
+        k = len(start)
+        amp = rng.uniform(-1.0, 1.0, (k, 3)) * MOTION_AMPLITUDE_M
+        rot = rng.uniform(-1.0, 1.0, (k, 3)) * np.radians(MOTION_ROTATION_DEG)
+        freq = rng.uniform(0.5, 2.0, (k, 1)) * 2.0 * np.pi
+        phase = rng.uniform(0.0, 2.0 * np.pi, (k, 1))
+        for i in range(seq_len):
+            if len(out) == n:
+                break
+            s = np.sin(freq * (i / 48.0) + phase) - np.sin(phase)  # 0 at the start
+            poses = []
+            for T0, a, r, si in zip(start, amp, rot, s):
+                T = T0.copy()
+                T[:3, :3] = Rotation.from_rotvec(r * si[0]).as_matrix() @ T0[:3, :3]
+                T[:3, 3] = T0[:3, 3] + a * si[0]
+                poses.append(T)
+            out.append(poses)
+    return out
 
 
 def render(
@@ -235,6 +292,13 @@ def _accuracy(
     }
 
 
+def _tracked_fraction(tracker: Tracker, frames: list[StereoFrame]) -> float:
+    """Fraction of ``frames`` tracked in windows (one pass from a fresh state)."""
+    tracker.reset()
+    n = sum(tracker.process(f).windows is not None for f in frames)
+    return n / max(len(frames), 1)
+
+
 def run_benchmark(
     n_frames: int = 200, seed: int = 0, repeats: int = 3, centroid_noise_px: float = 0.1
 ) -> dict[str, Any]:
@@ -250,9 +314,11 @@ def run_benchmark(
             rig, SimCameraConfig(centroid_noise_px=centroid_noise_px), seed=seed
         )
         tcfg = TrackerConfig(centroid_noise_px=max(centroid_noise_px, 0.05))
+        full_cfg = dataclasses.replace(tcfg, windows=WindowConfig(enabled=False))
         base_markers = default_markers()
-        scenes = make_scenes(rig, base_markers, n_frames, seed)
-        frames = render(cam, base_markers, scenes, stray=3)
+        # live: markers in motion, tracked in windows
+        seqs = make_sequences(rig, base_markers, n_frames, seed)
+        frames = render(cam, base_markers, seqs, stray=3)
         tracker = Tracker(rig, base_markers, tcfg)
         tracker.process(frames[0])  # warm-up
         t_pair, c_pair = _time_passes(tracker.process, frames, repeats)
@@ -262,9 +328,18 @@ def run_benchmark(
             cv2.threshold(f.right, 60, 255, cv2.THRESH_BINARY)
 
         t_floor, c_floor = _time_passes(floor, frames, repeats)
-        blobs = [detect_blobs_pair(f.left, f.right, tracker.config.blob) for f in frames]
+        acc = _accuracy(tracker, frames, seqs)
+        windowed = _tracked_fraction(tracker, frames)
+        # acquisition: every frame a new scene, searched in full (windows off)
+        scenes = make_scenes(rig, base_markers, n_frames, seed)
+        frames_acq = render(cam, base_markers, scenes, stray=3)
+        acquirer = Tracker(rig, base_markers, full_cfg)
+        acquirer.process(frames_acq[0])
+        t_acq, c_acq = _time_passes(acquirer.process, frames_acq, repeats)
+        acc_acq = _accuracy(acquirer, frames_acq, scenes)
+        blobs = [detect_blobs_pair(f.left, f.right, tracker.config.blob) for f in frames_acq]
         t_blobs = _time_pass(
-            lambda f: detect_blobs_pair(f.left, f.right, tracker.config.blob), frames, repeats
+            lambda f: detect_blobs_pair(f.left, f.right, tracker.config.blob), frames_acq, repeats
         )
         pts = [match_and_triangulate(rig, bl, br) for bl, br in blobs]
         t0 = time.perf_counter()
@@ -273,62 +348,84 @@ def run_benchmark(
         t_stereo = (time.perf_counter() - t0) / len(blobs)
         t0 = time.perf_counter()
         for p in pts:
-            tracker.identifier.run(p.points)
+            acquirer.identifier.run(p.points)
         t_ident = (time.perf_counter() - t0) / len(pts)
-        acc = _accuracy(tracker, frames, scenes)
-        # scaling rows
+        # scaling rows (live sequences)
         n_small = max(1, min(n_frames, 60))
         extra = benchmark_designs(9)
         m12 = base_markers + extra
-        scenes12 = make_scenes(
+        seqs12 = make_sequences(
             rig, m12, n_small, seed + 1, depth=(0.5, 0.75), min_separation_px=70.0
         )
-        frames12 = render(cam, m12, scenes12, stray=3)
-        tracker12 = Tracker(rig, m12, tcfg)
-        tracker12.process(frames12[0])
-        t12, c12 = _time_passes(tracker12.process, frames12, repeats)
-        acc12 = _accuracy(tracker12, frames12, scenes12)
-        frames50 = render(cam, base_markers, scenes[:n_small], stray=50)
-        tracker.process(frames50[0])
-        t50, c50 = _time_passes(tracker.process, frames50, repeats)
-        acc50 = _accuracy(tracker, frames50, scenes[:n_small])
+        rows: dict[str, dict[str, Any]] = {}
+        for key, markers, sq, stray in (
+            ("markers_12", m12, seqs12, 3),
+            ("stray_50", base_markers, seqs[:n_small], 50),
+            ("markers_12_stray_50", m12, seqs12, 50),
+            ("markers_3_stray_0", base_markers, seqs[:n_small], 0),
+        ):
+            fr = render(cam, markers, sq, stray=stray)
+            trk = Tracker(rig, markers, tcfg)
+            trk.process(fr[0])
+            t_k, c_k = _time_passes(trk.process, fr, repeats)
+            a_k = _accuracy(trk, fr, sq)
+            rows[key] = {
+                "time_ratio": t_k / t_pair,
+                "ms_per_pair": t_k * 1e3,
+                "cpu_ms_per_pair": c_k * 1e3,
+                "identified_fraction": a_k["identified_fraction"],
+                "wrong_poses": a_k["wrong_poses"],
+                "windowed_fraction": _tracked_fraction(trk, fr),
+            }
     finally:
         cv2.setNumThreads(threads)
+    r12, r50 = rows["markers_12"], rows["stray_50"]
+    big, small = rows["markers_12_stray_50"], rows["markers_3_stray_0"]
     result = {
         "pairs_per_s": 1.0 / t_pair,
         "ms_per_pair": t_pair * 1e3,
         "floor_ms": t_floor * 1e3,
         "floor_ratio": t_pair / t_floor,
+        "windowed_fraction": windowed,
         "stages_ms": {
             "blobs": t_blobs * 1e3,
             "stereo": t_stereo * 1e3,
             "identify": t_ident * 1e3,
         },
         **acc,
-        "scaling": {
-            "markers_12": {
-                "time_ratio": t12 / t_pair,
-                "ms_per_pair": t12 * 1e3,
-                "identified_fraction": acc12["identified_fraction"],
-                "wrong_poses": acc12["wrong_poses"],
-            },
-            "stray_50": {
-                "time_ratio": t50 / t_pair,
-                "ms_per_pair": t50 * 1e3,
-                "identified_fraction": acc50["identified_fraction"],
-                "wrong_poses": acc50["wrong_poses"],
-            },
+        "acquisition": {
+            "pairs_per_s": 1.0 / t_acq,
+            "ms_per_pair": t_acq * 1e3,
+            "floor_ratio": t_acq / t_floor,
+            "cpu_ms_per_pair": c_acq * 1e3,
+            "identified_fraction": acc_acq["identified_fraction"],
+            "wrong_poses": acc_acq["wrong_poses"],
+            "position_error_mm_rms": acc_acq["position_error_mm_rms"],
+            "rotation_error_deg_rms": acc_acq["rotation_error_deg_rms"],
         },
+        "scaling": {
+            "markers_12": {k: r12[k] for k in _ROW_KEYS},
+            "stray_50": {k: r50[k] for k in _ROW_KEYS},
+            "markers_12_stray_50": big,
+            "markers_3_stray_0": small,
+        },
+        "scaling_ratio": big["ms_per_pair"] / small["ms_per_pair"],
         "numpy_call_us": _numpy_call_us(),
         "cpu": {
             "pairs_per_s": 1.0 / c_pair,
             "ms_per_pair": c_pair * 1e3,
             "floor_ms": c_floor * 1e3,
             "floor_ratio": c_pair / c_floor,
-            "scaling_time_ratio": {"markers_12": c12 / c_pair, "stray_50": c50 / c_pair},
+            "scaling_time_ratio": {
+                "markers_12": r12["cpu_ms_per_pair"] / (c_pair * 1e3),
+                "stray_50": r50["cpu_ms_per_pair"] / (c_pair * 1e3),
+            },
+            "scaling_ratio": big["cpu_ms_per_pair"] / small["cpu_ms_per_pair"],
+            "acquisition_ms_per_pair": c_acq * 1e3,
         },
         "frames": n_frames,
         "seed": seed,
+        "sequence_frames": SEQUENCE_FRAMES,
         "centroid_noise_px": centroid_noise_px,
         "lever_arm_mm": LEVER_ARM_M * 1e3,
         "image_size": list(rig.left.image_size),
@@ -337,9 +434,21 @@ def run_benchmark(
     result["meets_targets"] = {
         "pairs_per_s": result["pairs_per_s"] >= TARGETS["pairs_per_s"],
         "floor_ratio": result["floor_ratio"] <= TARGETS["floor_ratio"],
-        "scaling": max(t12, t50) / t_pair <= TARGETS["scaling_time_ratio"],
+        "scaling": max(r12["time_ratio"], r50["time_ratio"]) <= TARGETS["scaling_time_ratio"],
+        "scaling_ratio": result["scaling_ratio"] <= TARGETS["scaling_time_ratio"],
     }
     return result
 
 
-__all__ = ["TARGETS", "benchmark_designs", "make_scenes", "render", "run_benchmark"]
+#: The keys of the ``markers_12`` / ``stray_50`` rows (as before the live bench).
+_ROW_KEYS = ("time_ratio", "ms_per_pair", "identified_fraction", "wrong_poses")
+
+
+__all__ = [
+    "TARGETS",
+    "benchmark_designs",
+    "make_scenes",
+    "make_sequences",
+    "render",
+    "run_benchmark",
+]

@@ -199,8 +199,20 @@ def normal_equations(
     return H, g, E
 
 
+try:  # the gufunc behind np.linalg.solve: NaN for a singular system instead of raising,
+    # without the wrapper's checks (a third of its cost on the tracker's 6×6 systems)
+    from numpy.linalg import _umath_linalg
+
+    _GUFUNC_SOLVE = _umath_linalg.solve
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    _GUFUNC_SOLVE = None
+
+
 def _solve(H: Array, g: Array) -> Array:
     """``H⁻¹ g`` per marker (M, 6, 1); NaN for a singular system."""
+    if _GUFUNC_SOLVE is not None:
+        with np.errstate(all="ignore"):
+            return _GUFUNC_SOLVE(H, g, signature="dd->d")
     try:
         return np.linalg.solve(H, g)
     except np.linalg.LinAlgError:  # one singular system: solve them one by one
@@ -213,7 +225,7 @@ def _solve(H: Array, g: Array) -> Array:
         return out
 
 
-def _gauss_newton(
+def gauss_newton(
     T0: Array,
     model: Array,
     measured: Array,
@@ -221,7 +233,8 @@ def _gauss_newton(
     iterations: int,
     J: Array | None = None,
 ) -> tuple[Array, Array]:
-    """The Gauss–Newton loop of :func:`refine_poses` (inputs already checked): the refined
+    """The Gauss–Newton loop of :func:`refine_poses` (inputs not checked: the tracker's
+    inner loop, :class:`PoseRefiner` and :mod:`navigation.tracking.windowed`): the refined
     poses (M, 4, 4) and the residuals (M, n, 3) [m] at them.  ``J``: a (M, n, 3, 6) buffer
     whose translation block is ``I`` (reused across frames).  Few, batched numpy calls: the
     tracker runs this on every frame."""
@@ -273,7 +286,7 @@ def refine_poses(
     _check(T0, model, meas, W)
     if not (isinstance(iterations, int) and iterations >= 1):
         raise InputError(field="iterations", value=iterations, expected="an integer ≥ 1")
-    return _gauss_newton(T0, model, meas, W, iterations)[0]
+    return gauss_newton(T0, model, meas, W, iterations)[0]
 
 
 def refine_pose(
@@ -361,7 +374,7 @@ class PoseRefiner:
         if mask is not None:
             W *= mask[..., None, None]
         T0 = np.array([mp.T_cam_marker for mp in todo], dtype=float)
-        T, res = _gauss_newton(T0, model, meas, W, self.iterations, J)
+        T, res = gauss_newton(T0, model, meas, W, self.iterations, J)
         sq = (res * res).sum(axis=2)
         if mask is None:
             rms = np.sqrt(sq.mean(axis=1)).tolist()
@@ -390,6 +403,7 @@ __all__ = [
     "RayNoise",
     "cayley_batch",
     "exp_so3_batch",
+    "gauss_newton",
     "normal_equations",
     "point_weights",
     "refine_markers",

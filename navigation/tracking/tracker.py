@@ -52,6 +52,7 @@ from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.markers.identify.identifier import Identifier, IdentifyConfig, NoiseModel, PosePrior
 from navigation.markers.pose import MarkerPose
 from navigation.tracking.pose_refine import PoseRefiner, RayNoise
+from navigation.tracking.windowed import WindowConfig, WindowedTracking
 from navigation.vision.blobs import BlobConfig, Blobs, detect_blobs_pair
 from navigation.vision.camera import StereoRig
 from navigation.vision.frames import StereoFrame
@@ -100,6 +101,12 @@ class TrackerConfig:
         maker's tolerance; 0 = exact markers): the refit's noise model adds it to every
         LED (:class:`~navigation.tracking.pose_refine.RayNoise`), so that a manufacturing
         offset does not tilt the pose.
+    windows: the tracking mode (:class:`~navigation.tracking.windowed.WindowConfig`, on by
+        default): once markers are tracked, only windows around their predicted LED
+        images are searched, with the full-frame search on a loss and every
+        ``windows.full_every`` frames.  Needs ``continuity`` and the geometric recognizer
+        without ``monocular``, and ``refine_poses`` (otherwise every frame is searched in
+        full).
     """
 
     blob: BlobConfig = field(default_factory=BlobConfig)
@@ -118,6 +125,7 @@ class TrackerConfig:
     prior_max_age_s: float = 0.5
     refine_poses: bool = True
     refine_iterations: int = 2
+    windows: WindowConfig = field(default_factory=WindowConfig)
 
     def __post_init__(self) -> None:
         if self.recognizer not in ("geometric", "neural"):
@@ -168,6 +176,12 @@ class TrackerConfig:
                 value=self.refine_iterations,
                 expected="an integer ≥ 1",
             )
+        if not isinstance(self.windows, WindowConfig):
+            raise InputError(
+                field="TrackerConfig.windows",
+                value=type(self.windows).__name__,
+                expected="a WindowConfig",
+            )
 
 
 class TrackingResult(NamedTuple):
@@ -178,6 +192,10 @@ class TrackingResult(NamedTuple):
     points: the triangulated points [m, in ``cam``] the markers were identified among.
     point_index: name → indices into ``points`` of the LEDs in ``leds_used``.
     blobs: the (left, right) blobs the points came from.
+    windows: ``None`` for a full-frame search; for a frame tracked in windows
+        (:mod:`navigation.tracking.windowed`) the (left, right) windows (n, 4)
+        ``[x0, y0, x1, y1)`` [px] searched — then ``blobs`` and ``points`` are only those
+        inside the windows (the tracked markers' LEDs), strays elsewhere are not seen.
     """
 
     timestamp: float
@@ -185,6 +203,7 @@ class TrackingResult(NamedTuple):
     points: StereoPoints
     point_index: dict[str, tuple[int, ...]] | None = None
     blobs: tuple[Blobs, Blobs] | None = None
+    windows: tuple[np.ndarray, np.ndarray] | None = None
 
     def unassigned_points(self) -> np.ndarray:
         """Indices of the points no marker used (stray reflections, hidden markers)."""
@@ -229,11 +248,43 @@ class Tracker:
         # --- end of hook ---
         self.image_shape = (rig.left.image_size[1], rig.left.image_size[0])  # (H, W)
         self._last: dict[str, tuple[np.ndarray, float]] = {}  # name → (T_cam_marker, t)
+        self._prev: dict[str, tuple[np.ndarray, float]] = {}  # the pose before, for velocity
         self._names = [m.name for m in self.markers]
+        cfg = self.config
+        self.windowed: WindowedTracking | None = None
+        if cfg.windows.enabled and cfg.continuity and cfg.refine_poses and self.neural is None:
+            self.windowed = WindowedTracking(
+                rig,
+                self.markers,
+                self.identifier.tables.marker_tables,
+                self.identify_config,
+                cfg.windows,
+                cfg.blob,
+                cfg.epipolar_tol_px,
+                cfg.depth_range,
+                self.refiner.noise,
+                cfg.refine_iterations,
+            )
 
     def reset(self) -> None:
         """Forget the markers' last poses (start of a new, unrelated sequence)."""
         self._last.clear()
+        self._prev.clear()
+        if self.windowed is not None:
+            self.windowed.full_done()
+
+    def _remember(self, poses: dict[str, MarkerPose], t: float) -> None:
+        """Each posed marker's pose becomes its last one (the one before kept for velocity)."""
+        if not self.config.continuity:
+            return
+        for name, mp in poses.items():
+            if mp.has_pose:
+                before = self._last.get(name)
+                if before is not None:
+                    self._prev[name] = before
+                else:
+                    self._prev.pop(name, None)
+                self._last[name] = (mp.T_cam_marker, t)
 
     def priors(self, timestamp: float) -> dict[str, PosePrior]:
         """The priors a frame at ``timestamp`` [s] uses (see the module docstring); drops
@@ -270,6 +321,21 @@ class Tracker:
                 expected=f"the rig's image size (H, W) = {self.image_shape}",
             )
         cfg = self.config
+        t = frame.timestamp
+        wt = self.windowed
+        if wt is not None and self._last:
+            self.priors(t)  # drops the expired ones
+            hj = wt.tracked(self._last, t)
+            if hj and not wt.due_full():
+                out = wt.track(frame, hj, self._last, self._prev, self.suspect_points)
+                if out is not None:  # refitted already
+                    poses = dict(zip(self._names, out.poses))
+                    index = dict(zip(self._names, out.point_index))
+                    self._remember(poses, t)
+                    return TrackingResult(t, poses, out.points, index, out.blobs, out.windows)
+            # a loss, the periodic search or nothing tracked: the full frame
+        if wt is not None:
+            wt.full_done()
         left, right = detect_blobs_pair(frame.left, frame.right, cfg.blob)
         points = match_and_triangulate(
             self.rig,
@@ -284,17 +350,13 @@ class Tracker:
         if self.neural is not None:
             return self._process_neural(frame, left, right, points, names)
         # --- end of hook ---
-        t = frame.timestamp
         suspect = self.suspect_points(left, right, points) if points.count else None
         prior = self.priors(t) if self._last else None
         ident = self.identifier.run(points.points, t, suspect=suspect, prior=prior)
         poses = dict(zip(names, ident.poses))
         index = dict(zip(names, ident.point_index))
         poses = self._refine(poses, index, points)
-        if self.config.continuity:
-            for name, mp in poses.items():
-                if mp.has_pose:
-                    self._last[name] = (mp.T_cam_marker, t)
+        self._remember(poses, t)
         return TrackingResult(frame.timestamp, poses, points, index, (left, right))
 
     def _refine(

@@ -84,8 +84,9 @@ def _centroids(obj: Blobs | ArrayLike, name: str) -> Array:
     return as_array(arr, (None, 2), name)
 
 
-def _rectified(rig: StereoRig, left: Array, right: Array) -> tuple[Array, Array]:
-    """Rectified pixels, with the disparity axis moved to column 0."""
+def rectified_pixels(rig: StereoRig, left: Array, right: Array) -> tuple[Array, Array]:
+    """Rectified pixels of distorted left (N, 2) and right (M, 2) pixels (float64, finite),
+    with the disparity axis moved to column 0."""
     rl = rig.rectify_pixels(left, "left")
     rr = rig.rectify_pixels(right, "right")
     if rig.rectification.axis == 1:
@@ -94,8 +95,9 @@ def _rectified(rig: StereoRig, left: Array, right: Array) -> tuple[Array, Array]
     return rl, rr
 
 
-def _points_from_rectified(rig: StereoRig, rl: Array, rr: Array) -> tuple[Array, Array]:
-    """(points in cam, reprojection error) of corresponding rows with positive disparity."""
+def points_from_rectified(rig: StereoRig, rl: Array, rr: Array) -> tuple[Array, Array]:
+    """(points in cam [m], reprojection error [px]) of corresponding rows of
+    :func:`rectified_pixels` with positive disparity."""
     rect = rig.rectification
     Z = rect.fb / (rl[:, 0] - rr[:, 0])
     h = np.empty((rl.shape[0], 3))
@@ -124,7 +126,7 @@ def triangulate(rig: StereoRig, px_left: ArrayLike, px_right: ArrayLike) -> Ster
         )
     if left.shape[0] == 0:
         return StereoPoints.empty()
-    rl, rr = _rectified(rig, left, right)
+    rl, rr = rectified_pixels(rig, left, right)
     valid = (rl[:, 0] - rr[:, 0]) * np.sign(rig.rectification.fb) > 0
     if not valid.all():
         bad = np.flatnonzero(~valid)
@@ -133,7 +135,7 @@ def triangulate(rig: StereoRig, px_left: ArrayLike, px_right: ArrayLike) -> Ster
             value=f"pair(s) {bad[:5].tolist()} with non-positive disparity",
             expected="corresponding points in front of the rig (positive depth)",
         )
-    points, err = _points_from_rectified(rig, rl, rr)
+    points, err = points_from_rectified(rig, rl, rr)
     idx = np.arange(left.shape[0])
     return StereoPoints(points, err, idx, idx.copy())
 
@@ -181,7 +183,7 @@ def match_and_triangulate(
     pr = _centroids(right, "right")
     if pl.shape[0] == 0 or pr.shape[0] == 0:
         return StereoPoints.empty()
-    rl, rr = _rectified(rig, pl, pr)
+    rl, rr = rectified_pixels(rig, pl, pr)
     fb = rig.rectification.fb
     dy = rl[:, None, 1] - rr[None, :, 1]
     disp = rl[:, None, 0] - rr[None, :, 0]
@@ -212,7 +214,7 @@ def match_and_triangulate(
         li, ri = li[order], ri[order]
     if li.size == 0:
         return StereoPoints.empty()
-    points, err = _points_from_rectified(rig, rl[li], rr[ri])
+    points, err = points_from_rectified(rig, rl[li], rr[ri])
     return StereoPoints(points, err, li, ri)
 
 
@@ -237,4 +239,11 @@ def _reference_disparity(
     return np.sort(ud[nearest], axis=1)[:, 1]
 
 
-__all__ = ["DEPTH_RANGE", "StereoPoints", "match_and_triangulate", "triangulate"]
+__all__ = [
+    "DEPTH_RANGE",
+    "StereoPoints",
+    "match_and_triangulate",
+    "points_from_rectified",
+    "rectified_pixels",
+    "triangulate",
+]

@@ -1,0 +1,229 @@
+"""LED spot detection inside windows (regions of interest) of a stereo pair.
+
+Commercial optical trackers do not search the whole image once they track a marker: they
+threshold, label and measure only in small windows around the predicted image positions
+of its LEDs, and search the full frame when a marker is lost (and now and then, to see new
+markers).  This is that detector; the prediction and the fallback are the tracker's
+(:mod:`navigation.tracking.windowed`).
+
+Exactness.  Inside a window the detection is the full-frame one
+(:func:`navigation.vision.blobs.detect_blobs_pair`: threshold, morphology, 8-connected
+labelling, intensity-weighted moments of :mod:`navigation.vision.blob_sums`), on the
+window's pixels with the outside taken as dark.  A spot whose pixels all lie at least
+``ρ + 1`` pixels inside its window (ρ the reach of the morphology,
+:attr:`BlobConfig.reach`) has exactly its full-frame pixels and labels, hence the same
+centroid (to float rounding: the full frame sums in stacked-canvas rows); a spot closer to
+a window edge that is not the image border is *cut* and dropped — its window was too small,
+which the tracker treats as a loss.  Windows are merged until they are more than ``ρ + 1``
+apart (:func:`merge_windows`), so a spot is never split between two of them.  Spots outside
+every window are not seen at all (stray reflections, markers not tracked).
+
+Speed.  The windows' pixels are thresholded straight into one canvas (the windows side
+by side, ``ρ + 1`` dark columns apart), whose bright pixels are compacted as the full
+frame's (:func:`~navigation.vision.blob_canvas.compact_bands`) so that the morphology and
+the labelling run on a few hundred pixels, and the per-component sums once for both
+images.  Thresholding and listing the bright pixels — the full frame's per-pixel cost —
+shrink to the windows' area.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from navigation.vision.blob_canvas import DARK_BORDER, compact_bands, kernel
+from navigation.vision.blob_config import BlobConfig, Blobs, check_image
+from navigation.vision.blob_sums import component_sums
+from planning.errors import InputError, ShapeError
+from planning.se3 import Array
+
+_DEFAULT = BlobConfig()
+
+
+Rect = tuple[int, int, int, int]
+
+
+def merge_windows(rects: Sequence[Rect], separation: int) -> list[Rect]:
+    """Windows ``[x0, y0, x1, y1)`` [px] merged until any two are more than ``separation``
+    pixels apart: two windows closer than that are replaced by their bounding box
+    (repeatedly).  Plain Python: a frame has a few windows per image."""
+    r = list(rects)
+    merged = True
+    while merged and len(r) > 1:
+        merged = False
+        for i in range(len(r)):
+            a = r[i]
+            for j in range(i + 1, len(r)):
+                b = r[j]
+                if (
+                    a[0] < b[2] + separation
+                    and b[0] < a[2] + separation
+                    and a[1] < b[3] + separation
+                    and b[1] < a[3] + separation
+                ):
+                    box = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                    r = [w for k, w in enumerate(r) if k not in (i, j)] + [box]
+                    merged = True
+                    break
+            if merged:
+                break
+    return r  # type: ignore[return-value]
+
+
+def clip_windows(
+    boxes: Array | Sequence[Sequence[float]], image_size: tuple[int, int], separation: int
+) -> list[Rect]:
+    """Float boxes (n, 4) ``[x_min, y_min, x_max, y_max]`` [px, pixel centres at integers]
+    → the integer windows ``[x0, y0, x1, y1)`` covering them, clipped to the image
+    ``(W, H)`` (empty ones dropped, non-finite boxes too) and merged
+    (:func:`merge_windows`)."""
+    W, H = image_size
+    out = []
+    rows = boxes.tolist() if isinstance(boxes, np.ndarray) else boxes
+    for x_min, y_min, x_max, y_max in rows:
+        if not (
+            math.isfinite(x_min)
+            and math.isfinite(y_min)
+            and math.isfinite(x_max)
+            and math.isfinite(y_max)
+        ):
+            continue
+        x0 = min(max(math.floor(x_min), 0), W)
+        y0 = min(max(math.floor(y_min), 0), H)
+        x1 = min(max(math.ceil(x_max) + 1, 0), W)
+        y1 = min(max(math.ceil(y_max) + 1, 0), H)
+        if x1 > x0 and y1 > y0:
+            out.append((x0, y0, x1, y1))
+    return merge_windows(out, separation)
+
+
+def _check_rects(rects: object, shape: tuple[int, int], name: str) -> list[Rect]:
+    try:
+        r = list(rects)  # type: ignore[call-overload]
+        for w in r:
+            x0, y0, x1, y1 = w
+            if not all(isinstance(v, (int, np.integer)) for v in w):
+                raise TypeError
+    except (TypeError, ValueError):
+        raise ShapeError(
+            field=name, value=repr(rects)[:60], expected="a sequence of [x0, y0, x1, y1) windows"
+        ) from None
+    H, W = shape
+    for x0, y0, x1, y1 in r:
+        if not (0 <= x0 < x1 <= W and 0 <= y0 < y1 <= H):
+            raise InputError(
+                field=name,
+                value=[x0, y0, x1, y1],
+                expected=f"non-empty [x0, y0, x1, y1) windows inside the {W}×{H} image",
+            )
+    return r
+
+
+def detect_blobs_windows(
+    left: np.ndarray,
+    right: np.ndarray,
+    windows: tuple[Sequence[Rect], Sequence[Rect]],
+    config: BlobConfig | None = None,
+) -> tuple[Blobs, Blobs]:
+    """The spots of a stereo pair inside ``windows`` = (left windows, right windows), each
+    a sequence of ``[x0, y0, x1, y1)`` [px] inside its image, apart from each other (use
+    :func:`clip_windows`).  Same filters and measurements as
+    :func:`navigation.vision.blobs.detect_blobs_pair`; spots cut by a window edge are
+    dropped (module docstring).  The blobs come in no particular order.
+
+    Raises :class:`ShapeError` for a malformed image or window array and
+    :class:`InputError` for a window outside its image."""
+    cfg = _DEFAULT if config is None else config
+    images = (check_image(left, "left"), check_image(right, "right"))
+    rl = _check_rects(windows[0], images[0].shape, "windows[0]")
+    rr = _check_rects(windows[1], images[1].shape, "windows[1]")
+    rects = rl + rr
+    empty = Blobs.empty()
+    if not rects:
+        return empty, Blobs.empty()
+    thr = int(cfg.threshold)
+    pad = cfg.reach + 1
+    # the windows side by side, pad dark columns apart
+    Wc = sum(x1 - x0 for x0, _, x1, _ in rects) + pad * (len(rects) - 1)
+    Hc = max(y1 - y0 for _, y0, _, y1 in rects)
+    canvas = np.zeros((Hc, Wc), np.uint8)
+    # per window: first canvas column, offsets to image coordinates, image, and the
+    # accepted zone [lo, hi] in canvas coordinates (a window's edge strip is excluded
+    # where it is not the image border: a spot there is cut); the image border itself
+    (H0, W0), (H1, W1) = images[0].shape, images[1].shape
+    n_left = len(rl)
+    table = []
+    c = 0
+    for i, (x0, y0, x1, y1) in enumerate(rects):
+        img = images[0] if i < n_left else images[1]
+        H, W = (H0, W0) if i < n_left else (H1, W1)
+        w, h = x1 - x0, y1 - y0
+        cv2.threshold(img[y0:y1, x0:x1], thr, 255, cv2.THRESH_TOZERO, dst=canvas[:h, c : c + w])
+        table.append(
+            (
+                c,
+                x0 - c,
+                y0,
+                i >= n_left,
+                c + (pad if x0 > 0 else 0),
+                c + w - 1 - (pad if x1 < W else 0),
+                pad if y0 > 0 else 0,
+                h - 1 - (pad if y1 < H else 0),
+                0,
+                W - 1,
+                H - 1,
+            )
+        )
+        c += w + pad
+    tab = np.array(table, dtype=np.int64)
+    nz = cv2.findNonZero(canvas)
+    if nz is None:
+        return empty, Blobs.empty()
+    xs, ys = nz.reshape(-1, 2).T.copy()
+    flat = ys * Wc + xs
+    vals = canvas.ravel().take(flat)
+    # the canvas is mostly dark too: compacted as the full frame's (exact, see there)
+    cy, cx, hs, ws = compact_bands(xs, ys, Hc, Wc, pad, np.inf)
+    mask = np.zeros((hs, ws), np.uint8)
+    small = cy * ws + cx
+    mask.ravel()[small] = 255
+    if cfg.morphology != "none" and cfg.kernel > 1:
+        kern = kernel(cfg.kernel)
+        if cfg.morphology in ("open", "open-close"):
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kern, **DARK_BORDER)
+        if cfg.morphology in ("close", "open-close"):
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kern, **DARK_BORDER)
+    n_lab, labels = cv2.connectedComponents(mask, connectivity=cfg.connectivity)
+    if n_lab <= 1:
+        return empty, Blobs.empty()
+    lab = labels.ravel().take(small)
+    slot = np.searchsorted(tab[:, 0], xs, side="right") - 1
+    row = tab.take(slot, axis=0)  # (N, 11)
+    xi = xs + row[:, 1]
+    yi = ys + row[:, 2]
+    s = component_sums(lab, n_lab, xi.astype(np.float64), yi.astype(np.float64), vals, cfg)
+    ok = s.ok
+    bad = (xs < row[:, 4]) | (xs > row[:, 5]) | (ys < row[:, 6]) | (ys > row[:, 7])
+    if cfg.reject_border:
+        bad |= (xi == 0) | (yi == 0) | (xi == row[:, 9]) | (yi == row[:, 10])
+    if bad.any():
+        ok[lab[bad]] = False
+    right_lab = np.zeros(n_lab, bool)
+    right_lab[lab] = row[:, 3].astype(bool)
+    out = []
+    for sel in (ok & ~right_lab, ok & right_lab):
+        idx = sel.nonzero()[0]
+        if idx.size == 0:
+            out.append(Blobs.empty())
+            continue
+        cen = np.empty((idx.size, 2))
+        cen[:, 0] = s.mx[idx]
+        cen[:, 1] = s.my[idx]
+        out.append(Blobs(cen, s.area[idx], s.peak[idx], s.flux[idx], s.elong[idx]))
+    return out[0], out[1]
+
+
+__all__ = ["Rect", "clip_windows", "detect_blobs_windows", "merge_windows"]

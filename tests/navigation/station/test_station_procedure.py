@@ -206,3 +206,20 @@ def test_summary_keeps_the_figures_and_never_the_patient() -> None:
     assert summary("patient_information", {"patient_id": "P-1"}) == {"entered": True}
     r = {"fre_mm": 0.123456789, "T_ct_patient_mm": [[1.0]], "tre_entry_mm": 0.2}
     assert summary("registration", r) == {"fre_mm": 0.1235, "tre_entry_mm": 0.2}
+
+
+def test_the_panel_is_on_the_page_and_loads_nothing_remote() -> None:
+    import re
+
+    from navigation.station.server import STATIC
+
+    html = (STATIC / "index.html").read_text(encoding="utf-8")
+    assert 'id="procedure"' in html and "/static/procedure.js" in html
+    for name in ("procedure.js", "procedure.css"):
+        text = (STATIC / name).read_text(encoding="utf-8")
+        assert not re.search(r"""(src|href|import|url\()[^\n]*["']?https?://""", text), name
+    js = (STATIC / "procedure.js").read_text(encoding="utf-8")
+    from navigation.station.operator_events import EVENTS
+
+    sent = set(re.findall(r'\{ type: "([A-Za-z]+)"', js))
+    assert sent == set(EVENTS), sent ^ set(EVENTS)  # every event has its button, no other

@@ -1,0 +1,202 @@
+"""The tracker's tracking mode: windows around the predicted LEDs, full search on loss."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from navigation.markers.geometry import default_markers
+from navigation.markers.pose import MarkerStatus
+from navigation.sim.bench_tracking import make_scenes, make_sequences, render
+from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
+from navigation.tracking.tracker import Tracker, TrackerConfig
+from navigation.tracking.windowed import WindowConfig, predict_poses
+from navigation.vision.camera import bumblebee2
+from planning import se3
+from planning.errors import InputError
+
+RIG = bumblebee2()
+MARKERS = default_markers()
+FULL = TrackerConfig(windows=WindowConfig(enabled=False))
+
+
+def _cam(seed):
+    return SimulatedStereoCamera(RIG, SimCameraConfig(centroid_noise_px=0.1), seed=seed)
+
+
+def _frame(cam, poses, k, shown=None, **kw):
+    """Frame ``k`` (48 Hz) of the markers at ``poses``; ``shown`` the markers rendered."""
+    shown = range(len(MARKERS)) if shown is None else shown
+    leds = np.vstack([MARKERS[j].leds @ poses[j][:3, :3].T + poses[j][:3, 3] for j in shown])
+    normals = np.vstack(
+        [
+            np.repeat((poses[j][:3, :3] @ MARKERS[j].normal)[None], MARKERS[j].n_leds, 0)
+            for j in shown
+        ]
+    )
+    return cam.render(leds, normals, timestamp=k / 48.0, **kw)
+
+
+def _moving(n, v=(0.03, -0.02, 0.01), w_deg=(0.0, 0.0, 20.0), seed=3):
+    """``n`` frames of the three markers moving at constant velocity ``v`` [m/s] and
+    angular velocity ``w_deg`` [°/s] from a seeded scene."""
+    start = make_scenes(RIG, MARKERS, 1, seed=seed)[0]
+    out = []
+    for k in range(n):
+        dt = k / 48.0
+        step = Rotation.from_rotvec(np.radians(w_deg) * dt).as_matrix()
+        poses = []
+        for T0 in start:
+            T = T0.copy()
+            T[:3, :3] = step @ T0[:3, :3]
+            T[:3, 3] = T0[:3, 3] + np.asarray(v) * dt
+            poses.append(T)
+        out.append(poses)
+    return out
+
+
+def test_predict_poses_constant_velocity():
+    """Two poses at 48 Hz turning 2° per frame about a tilted axis and moving 1 mm: the
+    prediction one frame (and half a frame) ahead is the next pose of that motion."""
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    R0 = Rotation.from_rotvec([0.2, 0.1, -0.3]).as_matrix()
+    step = Rotation.from_rotvec(axis * np.radians(2.0)).as_matrix()
+    T_prev, T_last = np.eye(4), np.eye(4)
+    T_prev[:3, :3], T_prev[:3, 3] = R0, [0.01, 0.02, 0.5]
+    T_last[:3, :3], T_last[:3, 3] = step @ R0, [0.011, 0.02, 0.5]
+    dt = 1 / 48
+    for ahead in (1.0, 0.5):
+        T = predict_poses(
+            T_last[None], np.array([dt]), T_prev[None], np.array([0.0]), dt + ahead * dt
+        )[0]
+        want = Rotation.from_rotvec(axis * np.radians(2.0 * ahead)).as_matrix() @ step @ R0
+        assert np.degrees(se3.rotation_distance(T, _pose(want))) < 1e-3
+        np.testing.assert_allclose(T[:3, 3], [0.011 + 0.001 * ahead, 0.02, 0.5], atol=1e-12)
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)  # a rotation
+    # no earlier pose (NaN time): the last pose is kept
+    T = predict_poses(T_last[None], np.array([dt]), T_prev[None], np.array([np.nan]), 2 * dt)[0]
+    np.testing.assert_array_equal(T, T_last)
+
+
+def _pose(R):
+    T = np.eye(4)
+    T[:3, :3] = R
+    return T
+
+
+def test_windows_follow_a_moving_marker():
+    """Markers moving at 45 mm/s and 20°/s: after two frames every frame is tracked in
+    windows (but the periodic search), each true LED image lies inside a window, the
+    windows cover a part of the image, and the poses are those of the full search."""
+    cam, poses = _cam(1), _moving(26)
+    frames = [_frame(cam, p, k) for k, p in enumerate(poses)]
+    win, full = Tracker(RIG, MARKERS), Tracker(RIG, MARKERS, FULL)
+    every = win.config.windows.full_every
+    W, H = RIG.left.image_size
+    for k, (f, truth) in enumerate(zip(frames, poses)):
+        a, b = win.process(f), full.process(f)
+        periodic = k > 0 and k % every == 0
+        assert (a.windows is None) == (k == 0 or periodic), k
+        for name, T in zip(a.markers, truth):
+            pa, pb = a.markers[name], b.markers[name]
+            assert pa.status is pb.status is MarkerStatus.OK
+            assert np.linalg.norm(pa.T_cam_marker[:3, 3] - T[:3, 3]) < 1e-3
+            assert np.linalg.norm(pa.T_cam_marker[:3, 3] - pb.T_cam_marker[:3, 3]) < 5e-5
+            assert np.degrees(se3.rotation_distance(pa.T_cam_marker, pb.T_cam_marker)) < 0.2
+        if a.windows is None:
+            continue
+        area = sum((x1 - x0) * (y1 - y0) for side in a.windows for x0, y0, x1, y1 in side)
+        assert area < 0.35 * 2 * W * H  # 0.35–0.75 m: per marker its box + ≈ 25–40 px
+        leds = np.vstack([m.leds @ T[:3, :3].T + T[:3, 3] for m, T in zip(MARKERS, truth)])
+        for side, px in zip(a.windows, RIG.project(leds)):
+            inside = np.zeros(len(px), bool)
+            for x0, y0, x1, y1 in side:
+                inside |= (px[:, 0] >= x0) & (px[:, 0] < x1) & (px[:, 1] >= y0) & (px[:, 1] < y1)
+            assert inside.all(), k
+
+
+def test_windowed_sequences_match_the_full_search():
+    """The bench's live sequences (a hand's motion, jumps between sequences): most frames
+    tracked in windows, the same statuses as the full search, poses within 0.05 mm and
+    0.2° of it (the windowed refit starts from the prediction, the full one from the SVD)."""
+    seqs = make_sequences(RIG, MARKERS, 96, seed=2)
+    frames = render(_cam(2), MARKERS, seqs, stray=3)
+    win, full = Tracker(RIG, MARKERS), Tracker(RIG, MARKERS, FULL)
+    n_win = same = total = 0
+    for f in frames:
+        a, b = win.process(f), full.process(f)
+        n_win += a.windows is not None
+        for name, pa in a.markers.items():
+            pb = b.markers[name]
+            total += 1
+            same += pa.status is pb.status
+            if pa.has_pose and pb.has_pose and pa.leds_used == pb.leds_used:
+                assert np.linalg.norm(pa.T_cam_marker[:3, 3] - pb.T_cam_marker[:3, 3]) < 5e-5
+                assert np.degrees(se3.rotation_distance(pa.T_cam_marker, pb.T_cam_marker)) < 0.2
+    assert n_win >= 0.8 * len(frames)
+    assert same >= 0.99 * total
+
+
+def test_a_lost_marker_triggers_the_full_search_and_is_reacquired():
+    """The L hidden for 3 frames: the frame it vanishes is searched in full (it is
+    reported missing, the others tracked), and it is found again the frame it returns."""
+    cam, poses = _cam(4), _moving(14)
+    trk = Tracker(RIG, MARKERS)
+    for k in range(6):
+        trk.process(_frame(cam, poses[k], k))
+    for k in (6, 7, 8):
+        res = trk.process(_frame(cam, poses[k], k, shown=(0, 2)))
+        assert res.windows is None, k  # a tracked marker lost: the full frame
+        assert res.markers["L"].status is MarkerStatus.MISSING
+        assert res.markers["T"].has_pose and res.markers["Seven"].has_pose
+    res = trk.process(_frame(cam, poses[9], 9))
+    L = res.markers["L"]
+    assert L.status is MarkerStatus.OK
+    assert np.linalg.norm(L.T_cam_marker[:3, 3] - poses[9][1][:3, 3]) < 1e-3
+    res = trk.process(_frame(cam, poses[10], 10))
+    assert res.windows is not None and res.markers["L"].status is MarkerStatus.OK
+
+
+def test_new_markers_and_strays_are_seen_at_the_periodic_full_search():
+    """A marker hidden longer than ``max_age_s`` is no longer looked for in windows: the
+    others are tracked in windows, and it and a fixed stray reflection are seen only at the
+    periodic full search (every ``full_every`` frames)."""
+    every = 6
+    cfg = TrackerConfig(windows=WindowConfig(full_every=every))
+    cam, poses = _cam(6), _moving(30)
+    trk = Tracker(RIG, MARKERS, cfg)
+    stray = np.array([[0.0, 0.0, 0.45]])  # a reflective point far from the markers
+    hidden = range(2, 12)  # 10 frames (0.21 s > max_age_s 0.1 s)
+    kinds, found = [], []
+    for k, p in enumerate(poses):
+        shown = (0, 2) if k in hidden else None
+        res = trk.process(_frame(cam, p, k, shown, stray_points_cam=stray))
+        full = res.windows is None
+        kinds.append(full)
+        strays_seen = len(res.unassigned_points()) > 0
+        assert strays_seen == full, k  # the stray outside the windows: full searches only
+        if k >= 12 and full:
+            assert res.markers["L"].status is MarkerStatus.OK, k
+        found.append(res.markers["L"].has_pose)
+    # L came back at frame 12, was found at the first periodic search after it, then tracked
+    first_full_after = next(k for k in range(12, 30) if kinds[k])
+    assert first_full_after - 12 < every
+    assert not any(found[12:first_full_after]) and all(found[first_full_after:])
+    assert not all(kinds[2:12])  # while L was gone (and lost), T and Seven ran in windows
+
+
+def test_windows_off_and_config_errors():
+    trk = Tracker(RIG, MARKERS, FULL)
+    cam, poses = _cam(7), _moving(4)
+    assert all(trk.process(_frame(cam, p, k)).windows is None for k, p in enumerate(poses))
+    assert Tracker(RIG, MARKERS, dataclasses.replace(FULL, windows=WindowConfig())).windowed
+    assert Tracker(RIG, MARKERS, TrackerConfig(continuity=False)).windowed is None
+    with pytest.raises(InputError, match="full_every"):
+        WindowConfig(full_every=0)
+    with pytest.raises(InputError, match="speed_m_s"):
+        WindowConfig(speed_m_s=-1.0)
+    with pytest.raises(InputError, match="match_px"):
+        WindowConfig(match_px=0.0)
+    with pytest.raises(InputError, match=r"TrackerConfig\.windows"):
+        TrackerConfig(windows=True)

@@ -145,7 +145,7 @@ class StationProcedure:
         self._lock = threading.Lock()
         self._frames = 0  #: frames of the activity in progress
         self._seq = 0
-        self._activity_id: int | None = None
+        self._activity_id: tuple[int, int] | None = None  # (activity, capture) identity
         self._tips: collections.deque[np.ndarray] = collections.deque()
         self._last: dict[str, Any] = {"refused": None, "redo": None, "done": None}
         self._live_fit: dict[str, Any] = {}
@@ -182,9 +182,8 @@ class StationProcedure:
         frames; a progress message every :attr:`every` frames of an activity, at once when
         a step completes or fails)."""
         with self._lock:
-            active = self.session.activity is not None
+            act = self.session.activity
             try:
-                act = self.session.activity
                 self._live(frame)
                 progress = self.session.track(frame)
             except DentnavError as exc:
@@ -196,7 +195,7 @@ class StationProcedure:
                 self._after(progress)
                 final = self._live_figures(act) if isinstance(act, Digitization) else None
                 return [{**self._message(), "live": final}]
-            if active and self._frames % self.every == 0:
+            if act is not None and self._frames % self.every == 0:
                 return [self._message()]
         return []
 

@@ -149,6 +149,7 @@ class StationProcedure:
         self._tips: collections.deque[np.ndarray] = collections.deque()
         self._last: dict[str, Any] = {"refused": None, "redo": None, "done": None}
         self._live_fit: dict[str, Any] = {}
+        self._hint: str | None = None
         self.plan = plan_summary(case)
 
     # --- inputs ---------------------------------------------------------------------------
@@ -229,6 +230,7 @@ class StationProcedure:
 
     def _after(self, progress: Any) -> None:
         done = progress.done
+        self._hint = progress.waiting if progress.refused else None  # what to redo
         self._last = {
             "refused": progress.refused,
             "redo": progress.redo,
@@ -320,7 +322,7 @@ class StationProcedure:
             "steps": steps,
             "active": s.step.id if s.step is not None else None,
             "next": None if nxt is None else nxt.id,
-            "waiting": s.waiting,
+            "waiting": self._hint if self._hint and s.activity is None else s.waiting,
             "live": self._live_figures(),
             "results": results,
             "plan": self.plan,

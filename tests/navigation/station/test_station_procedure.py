@@ -223,3 +223,50 @@ def test_the_panel_is_on_the_page_and_loads_nothing_remote() -> None:
 
     sent = set(re.findall(r'\{ type: "([A-Za-z]+)"', js))
     assert sent == set(EVENTS), sent ^ set(EVENTS)  # every event has its button, no other
+
+
+def _calibrate(proc: StationProcedure) -> None:
+    """Steps 1–7 from page events and exact synthetic poses."""
+    _through_recognition(proc)
+    for role, b in (("digitizer", B_DTIP), ("tool", B_TIP)):
+        _ok(proc, type="StartPivot", role=role)
+        _feed(proc, [_frame(0.0, **{role: T}) for T in _pivot(b, math.radians(30.0))])
+        _ok(proc, type="FinishPivot")
+    _ok(proc, type="StartSpin")
+    _feed(proc, [_frame(0.0, tool=T) for T in _pivot(B_TIP, 0.6, axis=U_DRILL)])
+    assert _ok(proc, type="FinishSpin")["done"] == "calibrate_handpiece_tip"
+
+
+def _capture(proc: StationProcedure, name: str, offset=(0.0, 0.0, 0.0)) -> dict:
+    """PLM ``name`` digitized (exact poses) ``offset`` [m, patient frame] off its bead."""
+    p = se3.apply(se3.invert(T_CT_PATIENT), proc.case.plan.fiducials[name]) + np.asarray(offset)
+    R = se3.from_rotvec([2.8, 0.1, 0.0])[:3, :3]
+    T = se3.make_transform(R, se3.apply(T_CAM_PATIENT, p) - R @ B_DTIP)
+    _ok(proc, type="CapturePLM", name=name)
+    frames = [_frame(0.01 * k, patient=T_CAM_PATIENT, digitizer=T) for k in range(30)]
+    return _feed(proc, frames)[-1]
+
+
+def test_a_refused_registration_names_the_fiducial_to_redo(proc) -> None:
+    _calibrate(proc)
+    for name in ("PLM1", "PLM2", "PLM3"):
+        _capture(proc, name, (0.004, 0.0, 0.0) if name == "PLM2" else (0.0, 0.0, 0.0))
+    m = _ok(proc, type="AcceptRegistration")
+    assert m["done"] is None and m["redo"] == "digitize_plm2" and "FRE" in m["refused"]
+    assert m["waiting"] == "CapturePLM PLM2 (re-digitize)" and "registration" not in m["results"]
+    assert _capture(proc, "PLM2")["done"] == "digitize_plm2"
+    m = _ok(proc, type="AcceptRegistration")
+    assert m["refused"] is None and m["results"]["registration"]["redigitized"] == ["PLM2"]
+    assert m["results"]["registration"]["fre_mm"] < 1e-3
+
+
+def test_a_second_refusal_is_an_error_to_the_sender(proc) -> None:
+    _calibrate(proc)
+    off = np.array([0.004, 0.0, 0.0])
+    for name in ("PLM1", "PLM2", "PLM3"):
+        _capture(proc, name, off if name == "PLM2" else 0.0 * off)
+    assert _ok(proc, type="AcceptRegistration")["redo"] == "digitize_plm2"
+    _capture(proc, "PLM2", -off)
+    out, reply = _send(proc, type="AcceptRegistration")
+    assert reply["event"] == "AcceptRegistration" and "FRE" in reply["error"]
+    assert out["steps"][-1]["state"] == "pending"

@@ -137,7 +137,7 @@ def map_trials(
     Raises:
         InputError: a bad worker count or engine.
         DentnavError: dask requested but not installed.
-        Any exception ``fn`` raises (the first in item order for local processes).
+        Any exception ``fn`` raises (the first to finish; the queued trials are cancelled).
     """
     items = list(items)
     if engine is None:
@@ -162,11 +162,16 @@ def map_trials(
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(n, mp_context=ctx) as ex:
         futures = {ex.submit(fn, item): i for i, item in enumerate(items)}
-        for fut in as_completed(futures):
-            i = futures[fut]
-            results[i] = fut.result()
-            if on_result is not None:
-                on_result(i, results[i])
+        try:
+            for fut in as_completed(futures):
+                i = futures[fut]
+                results[i] = fut.result()
+                if on_result is not None:
+                    on_result(i, results[i])
+        except BaseException:
+            for fut in futures:  # a failed trial: do not wait for the queued ones
+                fut.cancel()
+            raise
     return [results[i] for i in range(len(items))]
 
 

@@ -22,6 +22,12 @@ def _square(x: int) -> int:
     return x * x
 
 
+def _refuse_three(x: int) -> int:
+    if x == 3:
+        raise InputError(field="trial", value=x, expected="not 3")
+    return x
+
+
 def _figures(cfg) -> dict:
     """A trial's seeded figures (wall-clock timings left out)."""
     res = ClosedLoopTrial(cfg).run()
@@ -58,6 +64,8 @@ def test_results_come_back_in_item_order_and_progress_sees_each():
     assert out == [i * i for i in range(7)]
     assert sorted(seen) == [(i, i * i) for i in range(7)]
     assert map_trials(_square, [], 2) == []
+    with pytest.raises(InputError, match=r"trial: got 3, expected not 3"):
+        map_trials(_refuse_three, list(range(6)), 2)  # a worker's exception, re-raised here
 
 
 def test_the_same_seed_gives_the_same_trials_on_one_or_two_processes(configs, serial):

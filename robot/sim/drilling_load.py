@@ -16,7 +16,12 @@ from the TRUE tip (PyBullet's link frame) relative to the planned entry and axis
   the drill, with ``contact_gain`` = ``thrust / feed_rate`` (default: the cutting force grows
   about linearly with the feed per revolution, Merchant's model as used for bone drilling),
   filtered by ``contact_tau`` [s] (the bone's and the bur's contact stiffness).  While the tip is
-  below the entry plane, cutting or not (a dwell, a hold, a retract);
+  below the entry plane, cutting or not (a dwell, a hold, a retract).  On a compliant arm the
+  rate is the undeflected tip's (the motors' and the jaw's motion) and the cutting "dashpot"
+  acts in series with the arm's spring along the drill (``c = compliance · |Jᵀ axis|²``
+  [m/N]): the force follows with the time constant ``contact_tau + contact_gain · c`` — the
+  physical series spring–damper (bone pushed onto the bur at ``v`` loads the arm's spring at
+  ``v / c`` N/s), and what keeps the explicit 1 ms step stable;
 * **joint compliance** — the load's joint torques ``τ = Jᵀ F`` (PyBullet's own Jacobian at the
   tip) deflect each joint by ``τ · compliance`` [rad/(N·m)]
   (:meth:`robot.sim.world.World.set_deflection`): the links move, the motor encoders the
@@ -72,8 +77,9 @@ class DrillingLoad:
         self.force = np.zeros(3)  # the total force [N] on the bur in base
         self._cut = np.zeros(3)  # its cutting part (thrust, crest), filtered by tau
         self.contact = 0.0  # the contact force's magnitude [N] (along −axis)
-        self._depth: float | None = None  # the TRUE depth at the last tick [m]
-        self.depth = 0.0
+        self._depth: float | None = None  # the undeflected tip's depth at the last tick [m]
+        self._offset = np.zeros(3)  # the tip's displacement by the deflection set [m, base]
+        self.depth = 0.0  # the TRUE depth now [m]
 
     @property
     def active(self) -> bool:
@@ -116,21 +122,26 @@ class DrillingLoad:
         p_tip = world.link_pose("tip")[:3, 3] if p_tip is None else p_tip
         axis = T_base_ct[:3, :3] @ axis_ct
         entry = T_base_ct[:3, :3] @ entry_ct + T_base_ct[:3, 3]
-        depth = float((p_tip - entry) @ axis)
-        rate = 0.0 if self._depth is None else (depth - self._depth) / world.dt
-        self._depth = self.depth = depth
+        self.depth = depth = float((p_tip - entry) @ axis)
+        nominal = float((p_tip - self._offset - entry) @ axis)  # the undeflected tip's
+        rate = 0.0 if self._depth is None else (nominal - self._depth) / world.dt
+        self._depth = nominal
+        J = world.tip_jacobian() if self.compliance > 0.0 else None
         target = self.force_on_tip(depth, cutting, axis, T_base_ct[:3, 0])
         self._cut = self._cut + (1.0 - math.exp(-world.dt / self.tau)) * (target - self._cut)
         push = self.contact_force(rate) if depth > 0.0 else 0.0
-        self.contact += (1.0 - math.exp(-world.dt / self.contact_tau)) * (push - self.contact)
+        tau_c = self.contact_tau
+        if J is not None:  # the arm's spring along the drill in series (module docstring)
+            tau_c += self.contact_gain * self.compliance * float(np.sum((J.T @ axis) ** 2))
+        self.contact += (1.0 - math.exp(-world.dt / tau_c)) * (push - self.contact)
         self.force = self._cut - self.contact * axis
-        if self.compliance <= 0.0:
+        if J is None:
             return self.force
-        if float(np.abs(self.force).max()) > 1e-6:
-            tau = world.tip_jacobian().T @ self.force
-            world.set_deflection(self.compliance * tau)
-        else:
-            world.set_deflection(np.zeros(len(world.joint_indices)))
+        dq = self.compliance * (J.T @ self.force)
+        if float(np.abs(self.force).max()) <= 1e-6:
+            dq = np.zeros(len(world.joint_indices))
+        world.set_deflection(dq)
+        self._offset = J @ dq
         return self.force
 
 

@@ -79,3 +79,35 @@ def test_bad_settings_are_refused():
         DrillingLoad(1e-5, tau=0.0)
     with pytest.raises(InputError, match="feed_rate"):
         DrillingLoad(1e-5, feed_rate=0.0)
+
+
+class SpringWorld(FakeWorld):
+    """A compliant fake: the last deflection moves the tip by J·δq (J = I₃ on 3 joints)."""
+
+    joint_indices = (0, 1, 2)
+
+    def tip_jacobian(self):
+        return np.eye(3)
+
+    def tip(self, p_cmd):
+        d = self.deflections[-1] if self.deflections else np.zeros(3)
+        return p_cmd + d
+
+
+def test_on_a_compliant_arm_the_contact_is_a_stable_series_spring_and_damper():
+    """Driven at 3× the feed on a 5e-5 m/N arm: the contact force rises at ≈ v / c at first and
+    settles at contact_gain × (v − feed) with the time constant 2 ms + 7500 × 5e-5 = 0.377 s,
+    without the oscillation an explicit step on the deflected tip's rate gives."""
+    load = DrillingLoad(5e-5, thrust=15.0, lateral=0.0, feed_rate=2e-3)
+    w, T = SpringWorld(), np.eye(4)
+    entry, axis = np.zeros(3), np.array([0.0, 0.0, 1.0])
+    f = []
+    for k in range(3000):
+        p = w.tip(np.array([0.0, 0.0, 1e-3 + 6e-6 * k]))
+        load.apply(w, T, entry, axis, False, p_tip=p)
+        f.append(load.contact)
+    f = np.array(f)
+    assert np.all(np.diff(f[1:]) >= -1e-9)  # monotonic: no oscillation
+    tau = 2e-3 + 7500.0 * 5e-5
+    assert f[376] == pytest.approx(30.0 * (1 - np.exp(-0.376 / tau)), rel=0.02)
+    assert f[-1] == pytest.approx(30.0, rel=0.01)

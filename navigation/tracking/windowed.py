@@ -47,7 +47,9 @@ import numpy as np
 
 from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.identify.config import IdentifyConfig
+from navigation.markers.identify.prior import PriorArrays, consistent
 from navigation.markers.identify.tables import MarkerTables
+from navigation.markers.identify.verify import fit_hypotheses, gate
 from navigation.markers.pose import MarkerPose, MarkerStatus
 from navigation.tracking.pose_refine import RayNoise, cayley_batch, gauss_newton
 from navigation.vision.blob_config import BlobConfig, Blobs
@@ -132,10 +134,15 @@ def predict_poses(T_last: Array, t_last: Array, T_prev: Array, t_prev: Array, t:
     out = T_last.copy()
     Rl = T_last[:, :3, :3]
     D = Rl @ T_prev[:, :3, :3].transpose(0, 2, 1)
-    w = np.stack([D[:, 2, 1] - D[:, 1, 2], D[:, 0, 2] - D[:, 2, 0], D[:, 1, 0] - D[:, 0, 1]], 1)
-    out[:, :3, :3] = cayley_batch(w * (0.5 * s)[:, None]) @ Rl
+    A = D - D.transpose(0, 2, 1)  # 2 sin θ [axis]×
+    w = A[:, _VEE_ROW, _VEE_COL] * (0.5 * s)[:, None]  # axis · s sin θ
+    out[:, :3, :3] = cayley_batch(w) @ Rl
     out[:, :3, 3] += s[:, None] * (T_last[:, :3, 3] - T_prev[:, :3, 3])
     return out
+
+
+_VEE_ROW = np.array([2, 0, 1])
+_VEE_COL = np.array([1, 2, 0])
 
 
 class _Set(NamedTuple):
@@ -181,9 +188,8 @@ class WindowedTracking:
         self.config = config
         self.blob = blob
         self.noise = noise
-        #: one Gauss–Newton step more than the refit of the full path: it starts from the
-        #: prediction instead of the SVD pose (same optimum, see the tests)
-        self.iterations = int(iterations) + 1
+        #: the refit's Gauss–Newton steps from the SVD pose, as the full path's
+        self.iterations = int(iterations)
         self.epipolar_tol_px = float(epipolar_tol_px)
         fb = rig.rectification.fb
         z0, z1 = depth_range
@@ -349,24 +355,34 @@ class WindowedTracking:
         corr = np.zeros(J * n, dtype=np.intp)
         corr[rows] = np.arange(len(rows))
         corr = corr.reshape(J, n)
-        # --- the refit from the prediction, then the identification's gates ---
-        meas = P[corr]  # (J, n, 3); unused rows: any point, with zero weight
-        W = self.noise.weights(meas)
-        age = t - times[0]
+        # --- the identification's fit and gates, then the full path's refit ---
+        hja = st.hj
+        a2, b2, c2 = self._s2_coef  # the identification's total variance of each point
+        z2 = ((P - self._rig_center) ** 2).sum(axis=1)
+        s2 = z2 * z2 * a2 + z2 * b2 + c2
+        pri = self._priors(hja, T_last, t - times[0])
         for attempt in range(2):
-            Tf, res = gauss_newton(
-                T, st.model, meas, W * used[..., None, None], self.iterations, st.jac
-            )
-            ok, chi2 = self._gates(st, Tf, res, meas, used, count, T_last, age)
+            cv = np.where(used, corr, -1)
+            f = fit_hypotheses(self.mt, P, s2, hja, cv)
+            v = gate(self.mt, icfg, P, hja, cv, f, pri)
+            ok = v.ok & consistent(pri, hja, v.R, v.t)
             if ok.all():
                 break
             # as the identification: a failing fit retried once without its worst LED
             retry = ~ok & (count > need)
             if attempt or (~ok & ~retry).any():
                 return None
-            worst = chi2.argmax(axis=1)
+            worst = f.chi2.argmax(axis=1)
             used[retry.nonzero()[0], worst[retry]] = False
             count = used.sum(axis=1)
+        # the refit of the full path (PoseRefiner), from the same SVD pose on the same points
+        T0 = np.empty((J, 4, 4))
+        T0[:, :3, :3] = v.R
+        T0[:, :3, 3] = v.t
+        T0[:, 3] = (0.0, 0.0, 0.0, 1.0)
+        meas = P[corr]  # (J, n, 3); unused rows: any point, with zero weight
+        W = self.noise.weights(meas) * used[..., None, None]
+        Tf, res = gauss_newton(T0, st.model, meas, W, self.iterations, st.jac)
         sq = (res * res).sum(axis=2) * used
         rms = np.sqrt(sq.sum(axis=1) / count).tolist()
         poses = [MarkerPose.missing(m.name, t) for m in self.markers]
@@ -382,51 +398,23 @@ class WindowedTracking:
         self.frames_since_full += 1
         return WindowedFrame(poses, index, points, (left, right), (wins[0], wins[1]))
 
-    def _gates(
-        self,
-        st: _Set,
-        T: Array,
-        res: Array,
-        meas: Array,
-        used: np.ndarray,
-        count: np.ndarray,
-        T_last: Array,
-        age: Array,
-    ) -> tuple[np.ndarray, Array]:
-        """(J,) whether each fit passes the gates of
-        :func:`navigation.markers.identify.verify.gate` (with its prior: the motion bound
-        of :mod:`navigation.markers.identify.prior` from the last pose), and (J, n) each
-        LED's χ² (0 for the LEDs not used)."""
+    def _priors(self, hj: np.ndarray, T_last: Array, age: Array) -> PriorArrays:
+        """The identification's priors (:mod:`navigation.markers.identify.prior`) of the
+        tracked markers ``hj``: their last poses ``T_last`` (J, 4, 4), ``age`` (J,) [s]."""
         icfg = self.identify
-        R = T[:, :3, :3]
-        # the motion bound of the prior (the last pose, its age)
-        dtn = np.sqrt(((T[:, :3, 3] - T_last[:, :3, 3]) ** 2).sum(axis=1))
-        cos = (np.einsum("jik,jik->j", T_last[:, :3, :3], R) - 1.0) * 0.5
-        max_dt = icfg.prior_translation_m + icfg.prior_speed_m_s * age
-        ang = np.minimum(icfg.prior_rotation_rad + icfg.prior_angular_speed_rad_s * age, np.pi)
-        ok = (dtn <= max_dt) & (cos >= np.cos(ang))
-        a, b, c = self._s2_coef
-        v = meas - self._rig_center
-        z2 = (v * v).sum(axis=2)
-        s2 = z2 * z2 * a + z2 * b + c
-        r2 = (res * res).sum(axis=2) * used
-        chi2 = r2 / s2
-        cnt = count.astype(np.float64)
-        ok &= chi2.sum(axis=1) <= icfg.max_nrms**2 * cnt
-        ok &= chi2.max(axis=1) <= np.where(count <= 3, icfg.max_chi_3, icfg.max_chi) ** 2
-        ok &= r2.sum(axis=1) <= icfg.rms_abs_max_m**2 * cnt
-        mask = used @ self.mt.bits
-        rows = np.arange(len(mask))
-        ok &= ~st.degenerate[rows, mask]
-        if icfg.reject_fragile:
-            ok &= ~st.fragile[rows, mask]
-        if st.has_normal.any():
-            centroid = (meas * used[..., None]).sum(axis=1) / cnt[:, None]
-            n_cam = (R @ st.normals[:, :, None])[:, :, 0]
-            facing = -(n_cam * centroid).sum(axis=1)
-            limit = icfg.min_facing_cos * np.sqrt((centroid * centroid).sum(axis=1))
-            ok &= ~st.has_normal | (facing > limit)
-        return ok, chi2
+        M = len(self.markers)
+        valid = np.zeros(M, dtype=bool)
+        R = np.zeros((M, 3, 3))
+        tt = np.zeros((M, 3))
+        max_dt = np.zeros(M)
+        min_cos = np.ones(M)
+        valid[hj] = True
+        R[hj] = T_last[:, :3, :3]
+        tt[hj] = T_last[:, :3, 3]
+        max_dt[hj] = icfg.prior_translation_m + icfg.prior_speed_m_s * age
+        ang = icfg.prior_rotation_rad + icfg.prior_angular_speed_rad_s * age
+        min_cos[hj] = np.cos(np.minimum(ang, np.pi))
+        return PriorArrays(valid, R, tt, max_dt, min_cos)
 
     def _associate(
         self, pred: Array, valid: np.ndarray, margin: Array, left: Array, right: Array
@@ -435,38 +423,39 @@ class WindowedTracking:
         ``pred`` (2, J, n, 2), −1 for none (module docstring, step 4); both images in one
         batch (the shorter spot list padded with far points)."""
         _, J, n = pred.shape[:3]
+        L = J * n
         nb = max(len(left), len(right))
         cen = np.full((2, nb, 2), 1e9)
         cen[0, : len(left)] = left
         cen[1, : len(right)] = right
-        d = pred.reshape(2, -1, 1, 2) - cen[:, None]
-        d2 = (d * d).sum(axis=3)  # (2, L, B)
+        p = pred.reshape(2, L, 2)
+        d = p[:, :, None, :] - cen[:, None]
+        d2 = np.einsum("slbk,slbk->slb", d, d)  # (2, L, B)
         near = d2.argmin(axis=2)
-        best = d2[_SIDES, _LEDS[:, : near.shape[1]], near]
-        ok = (best <= np.repeat(margin * margin, n)[None]) & valid.reshape(1, -1)
+        best = d2[_SIDES, _LEDS[:, :L], near]
+        ok = (best <= np.repeat(margin * margin, n)) & valid.reshape(-1)
         # the marker's shift: the median offset of its LEDs' nearest spots
-        off = np.where(ok[..., None], cen[_SIDES, near] - pred.reshape(2, -1, 2), np.nan)
-        off = off.reshape(2, J, n, 2)
+        off = np.where(ok[..., None], cen[_SIDES, near] - p, np.nan).reshape(2, J, n, 2)
         srt = np.sort(off, axis=2)  # NaN last
-        cnt = ok.reshape(2, J, n).sum(axis=2)[..., None, None]
-        lo = np.take_along_axis(srt, np.maximum(cnt - 1, 0) // 2, axis=2)
-        hi = np.take_along_axis(srt, np.minimum(cnt // 2, n - 1), axis=2)
-        dev = off - 0.5 * (lo + hi)
-        r2 = self.config.blob_px**2
-        with np.errstate(invalid="ignore"):
-            ok &= ((dev * dev).sum(axis=3) <= r2).reshape(2, -1)  # NaN: False
+        cnt = ok.reshape(2, J, n).sum(axis=2)
+        j_ = _LEDS[:, :J]
+        med = 0.5 * (srt[_SIDES, j_, (np.maximum(cnt, 1) - 1) // 2] + srt[_SIDES, j_, cnt // 2])
+        dev = off - med[:, :, None, :]
+        ok &= (np.einsum("sjnk,sjnk->sjn", dev, dev) <= self.config.blob_px**2).reshape(2, L)
         if nb > 1:  # and the nearest clearly nearer than the next
             second = np.partition(d2, 1, axis=2)[..., 1]
-            ok &= np.sqrt(second) >= np.sqrt(best) + self.config.match_px
+            lim = np.sqrt(best) + self.config.match_px
+            ok &= second >= lim * lim
         # a spot claimed by two LEDs goes to none
-        key = near + np.array([[0], [nb]])
+        key = near + _OFFSET * nb
         counts = np.bincount(key[ok], minlength=2 * nb)
-        ok &= counts.take(key) == 1
+        ok &= counts[key] == 1
         return np.where(ok, near, -1).reshape(2, J, n)
 
 
 _SIDES = np.arange(2)[:, None]
 _LEDS = np.arange(4096)[None, :]
+_OFFSET = np.array([[0], [1]])
 
 
 __all__ = ["WindowConfig", "WindowedFrame", "WindowedTracking", "predict_poses"]

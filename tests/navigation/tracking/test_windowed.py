@@ -88,7 +88,7 @@ def _pose(R):
 def test_windows_follow_a_moving_marker():
     """Markers moving at 45 mm/s and 20°/s: after two frames every frame is tracked in
     windows (but the periodic search), each true LED image lies inside a window, the
-    windows cover a part of the image, and the poses are those of the full search."""
+    windows cover a part of the image, and the poses are the full search's (float rounding)."""
     cam, poses = _cam(1), _moving(26)
     frames = [_frame(cam, p, k) for k, p in enumerate(poses)]
     win, full = Tracker(RIG, MARKERS), Tracker(RIG, MARKERS, FULL)
@@ -102,8 +102,8 @@ def test_windows_follow_a_moving_marker():
             pa, pb = a.markers[name], b.markers[name]
             assert pa.status is pb.status is MarkerStatus.OK
             assert np.linalg.norm(pa.T_cam_marker[:3, 3] - T[:3, 3]) < 1e-3
-            assert np.linalg.norm(pa.T_cam_marker[:3, 3] - pb.T_cam_marker[:3, 3]) < 5e-5
-            assert np.degrees(se3.rotation_distance(pa.T_cam_marker, pb.T_cam_marker)) < 0.2
+            assert pa.leds_used == pb.leds_used
+            np.testing.assert_allclose(pa.T_cam_marker, pb.T_cam_marker, rtol=0, atol=1e-9)
         if a.windows is None:
             continue
         area = sum((x1 - x0) * (y1 - y0) for side in a.windows for x0, y0, x1, y1 in side)
@@ -118,12 +118,12 @@ def test_windows_follow_a_moving_marker():
 
 def test_windowed_sequences_match_the_full_search():
     """The bench's live sequences (a hand's motion, jumps between sequences): most frames
-    tracked in windows, the same statuses as the full search, poses within 0.05 mm and
-    0.2° of it (the windowed refit starts from the prediction, the full one from the SVD)."""
+    tracked in windows, the same statuses as the full search and, on the same LEDs, the
+    same poses and fit RMS to float rounding (the same centroids, SVD fit and refit)."""
     seqs = make_sequences(RIG, MARKERS, 96, seed=2)
     frames = render(_cam(2), MARKERS, seqs, stray=3)
     win, full = Tracker(RIG, MARKERS), Tracker(RIG, MARKERS, FULL)
-    n_win = same = total = 0
+    n_win = same = total = n_same_leds = 0
     for f in frames:
         a, b = win.process(f), full.process(f)
         n_win += a.windows is not None
@@ -132,10 +132,11 @@ def test_windowed_sequences_match_the_full_search():
             total += 1
             same += pa.status is pb.status
             if pa.has_pose and pb.has_pose and pa.leds_used == pb.leds_used:
-                assert np.linalg.norm(pa.T_cam_marker[:3, 3] - pb.T_cam_marker[:3, 3]) < 5e-5
-                assert np.degrees(se3.rotation_distance(pa.T_cam_marker, pb.T_cam_marker)) < 0.2
+                np.testing.assert_allclose(pa.T_cam_marker, pb.T_cam_marker, rtol=0, atol=1e-9)
+                assert pa.rms == pytest.approx(pb.rms, rel=1e-9)
+                n_same_leds += 1
     assert n_win >= 0.8 * len(frames)
-    assert same >= 0.99 * total
+    assert same >= 0.99 * total and n_same_leds >= 0.98 * total
 
 
 def test_a_lost_marker_triggers_the_full_search_and_is_reacquired():

@@ -174,14 +174,25 @@ def run_trials(
     return list(enumerate(map_trials(_run_one, configs, workers)))
 
 
-def guidance_summary(results: Sequence[TrialResult]) -> dict[str, float]:
-    """The served tip against the truth over all trials (module docstring; mm)."""
+def guidance_summary(results: Sequence[TrialResult]) -> dict[str, Any]:
+    """The served tip against the truth over all trials (module docstring; mm), and the
+    camera–robot clock offset estimated from each approach against the true one (ms)."""
     g = [r.guidance for r in results if r.guidance]
     errs = np.concatenate([np.asarray(x.get("errors_mm", []), float) for x in g]) if g else []
     entry = [x["entry_covered"] for x in g if x.get("entry_covered") is not None]
     frames = [x["coverage_95_frames"] for x in g if not math.isnan(x["coverage_95_frames"])]
     pred = [x["predicted_rms_mm_mean"] for x in g if not math.isnan(x["predicted_rms_mm_mean"])]
+    clocks = [x["clock_offset"] for x in g if x.get("clock_offset", {}).get("observable")]
+    clock = {}
+    if clocks:  # the estimate from the approach against the scene's true offset (ms)
+        clock = {
+            "true_ms": float(np.mean([c["true_ms"] for c in clocks])),
+            "estimate_ms_mean": float(np.mean([c["offset_ms"] for c in clocks])),
+            "sigma_ms_mean": float(np.mean([c["sigma_ms"] for c in clocks])),
+            "trials": len(clocks),
+        }
     return {
+        "clock_offset": clock,
         "display_error_mm_mean": float(np.mean(errs)) if len(errs) else math.nan,
         "display_error_mm_p95": float(np.percentile(errs, 95)) if len(errs) else math.nan,
         "coverage_95": float(np.mean(entry)) if entry else math.nan,

@@ -81,3 +81,29 @@ def test_a_budget_needs_an_error_model_and_workers_are_bounded():
         run_campaign(trials=1, seed=1, ablation=True)
     with pytest.raises(InputError, match="workers"):
         run_trials([], workers=0)
+
+
+def test_the_guidance_summary_pools_frames_and_counts_trials_covered_at_the_entry():
+    from types import SimpleNamespace
+
+    from robot.sim.campaign import guidance_summary
+
+    def trial(errs, entry, frames, clock):
+        g = {"errors_mm": errs, "entry_covered": entry, "coverage_95_frames": frames,
+             "predicted_rms_mm_mean": 0.2, "clock_offset": clock}  # fmt: skip
+        return SimpleNamespace(guidance=g)
+
+    obs = {"observable": True, "offset_ms": 2.0, "sigma_ms": 1.0, "true_ms": 3.0}
+    s = guidance_summary(
+        [
+            trial([0.1, 0.3], True, 1.0, obs),
+            trial([0.2, 0.2, 0.2], False, 0.5, {**obs, "offset_ms": 4.0}),
+            trial([], None, math.nan, {}),
+        ]
+    )
+    assert s["display_error_mm_mean"] == pytest.approx(0.2)
+    assert s["coverage_95"] == 0.5 and s["coverage_95_frames"] == 0.75
+    assert s["guidance_frames"] == 5
+    assert s["clock_offset"] == {
+        "true_ms": 3.0, "estimate_ms_mean": 3.0, "sigma_ms_mean": 1.0, "trials": 2
+    }  # fmt: skip

@@ -45,11 +45,10 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from navigation.markers.batch_fit import BatchFit, batch_rigid_fit
 from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.identify.config import IdentifyConfig
-from navigation.markers.identify.prior import PriorArrays, consistent
 from navigation.markers.identify.tables import MarkerTables
-from navigation.markers.identify.verify import fit_hypotheses, gate
 from navigation.markers.pose import MarkerPose, MarkerStatus
 from navigation.tracking.pose_refine import RayNoise, cayley_batch, gauss_newton
 from navigation.vision.blob_config import BlobConfig, Blobs
@@ -128,7 +127,8 @@ def predict_poses(T_last: Array, t_last: Array, T_prev: Array, t_prev: Array, t:
     The rotation goes on by the last step ``ΔR = R_last R_prevᵀ`` scaled to the time
     ahead, ``s = (t − t_last)/(t_last − t_prev)``: ``R = cay(s w) R_last`` with ``w`` the
     axis·sin θ of ΔR (the Cayley map, exactly orthonormal; equal to ``ΔR^s`` to second
-    order in the frame-to-frame rotation, a few degrees at most)."""
+    order in the frame-to-frame rotation, a few degrees at most).  It places the windows
+    only: every pose is fitted on the frame's points."""
     span = t_last - t_prev
     s = np.where(span > 0, (t - t_last) / np.where(span > 0, span, 1.0), 0.0)  # NaN → 0
     out = T_last.copy()
@@ -156,7 +156,6 @@ class _Set(NamedTuple):
     radius: Array  # (J,) largest LED distance from the LEDs' centroid [m]
     normals: Array  # (J, 3) normals in the marker frame (zero: none)
     has_normal: np.ndarray  # (J,)
-    degenerate: np.ndarray  # (J, 2**n) LED subsets collinear (or < 3 LEDs)
     fragile: np.ndarray  # (J, 2**n) the identification's fragile subsets
     jac: Array  # (J, n, 3, 6) Gauss–Newton Jacobian buffer
 
@@ -212,16 +211,6 @@ class WindowedTracking:
         )
         self._zero3 = np.zeros(3)
         self._sets: dict[tuple[int, ...], _Set] = {}
-        mt = marker_tables
-        nm = mt.n_max
-        self._degenerate = np.ones((len(self.markers), 1 << nm), dtype=bool)
-        for j, m in enumerate(self.markers):
-            for mask in range(1 << m.n_leds):
-                used = [i for i in range(m.n_leds) if mask >> i & 1]
-                if len(used) >= 3:
-                    q = m.leds[used] - m.leds[used].mean(axis=0)
-                    sv = np.linalg.svd(q, compute_uv=False)
-                    self._degenerate[j, mask] = not sv[1] > identify.collinear_ratio * sv[0]
 
     def _set(self, hj: tuple[int, ...]) -> _Set:
         got = self._sets.get(hj)
@@ -251,7 +240,6 @@ class WindowedTracking:
                 radius,
                 np.array(mt.normals[h]),
                 np.array(mt.has_normal[h]),
-                self._degenerate[h],
                 np.array(mt.fragile[h]),
                 jac,
             )
@@ -356,31 +344,25 @@ class WindowedTracking:
         corr[rows] = np.arange(len(rows))
         corr = corr.reshape(J, n)
         # --- the identification's fit and gates, then the full path's refit ---
-        hja = st.hj
-        a2, b2, c2 = self._s2_coef  # the identification's total variance of each point
-        z2 = ((P - self._rig_center) ** 2).sum(axis=1)
-        s2 = z2 * z2 * a2 + z2 * b2 + c2
-        pri = self._priors(hja, T_last, t - times[0])
+        meas = P[corr]  # (J, n, 3); unused rows: any point, with zero weight
+        age = t - times[0]
         for attempt in range(2):
-            cv = np.where(used, corr, -1)
-            f = fit_hypotheses(self.mt, P, s2, hja, cv)
-            v = gate(self.mt, icfg, P, hja, cv, f, pri)
-            ok = v.ok & consistent(pri, hja, v.R, v.t)
+            f = batch_rigid_fit(st.model, meas, used.astype(np.float64))
+            ok, chi2 = self._gates(st, f, meas, used, count, T_last, age)
             if ok.all():
                 break
             # as the identification: a failing fit retried once without its worst LED
             retry = ~ok & (count > need)
             if attempt or (~ok & ~retry).any():
                 return None
-            worst = f.chi2.argmax(axis=1)
+            worst = chi2.argmax(axis=1)
             used[retry.nonzero()[0], worst[retry]] = False
             count = used.sum(axis=1)
         # the refit of the full path (PoseRefiner), from the same SVD pose on the same points
         T0 = np.empty((J, 4, 4))
-        T0[:, :3, :3] = v.R
-        T0[:, :3, 3] = v.t
+        T0[:, :3, :3] = f.R
+        T0[:, :3, 3] = f.t
         T0[:, 3] = (0.0, 0.0, 0.0, 1.0)
-        meas = P[corr]  # (J, n, 3); unused rows: any point, with zero weight
         W = self.noise.weights(meas) * used[..., None, None]
         Tf, res = gauss_newton(T0, st.model, meas, W, self.iterations, st.jac)
         sq = (res * res).sum(axis=2) * used
@@ -398,23 +380,44 @@ class WindowedTracking:
         self.frames_since_full += 1
         return WindowedFrame(poses, index, points, (left, right), (wins[0], wins[1]))
 
-    def _priors(self, hj: np.ndarray, T_last: Array, age: Array) -> PriorArrays:
-        """The identification's priors (:mod:`navigation.markers.identify.prior`) of the
-        tracked markers ``hj``: their last poses ``T_last`` (J, 4, 4), ``age`` (J,) [s]."""
+    def _gates(
+        self,
+        st: _Set,
+        f: BatchFit,
+        meas: Array,
+        used: np.ndarray,
+        count: np.ndarray,
+        T_last: Array,
+        age: Array,
+    ) -> tuple[np.ndarray, Array]:
+        """(J,) whether each SVD fit ``f`` passes the gates of
+        :func:`navigation.markers.identify.verify.gate` with its prior (the motion bound of
+        :mod:`navigation.markers.identify.prior` from the last pose ``T_last`` (J, 4, 4),
+        ``age`` (J,) [s]: the fewest LEDs ``prior_min_leds``), and (J, n) each LED's χ²
+        (its residual over its point's total variance; 0 for the LEDs not used)."""
         icfg = self.identify
-        M = len(self.markers)
-        valid = np.zeros(M, dtype=bool)
-        R = np.zeros((M, 3, 3))
-        tt = np.zeros((M, 3))
-        max_dt = np.zeros(M)
-        min_cos = np.ones(M)
-        valid[hj] = True
-        R[hj] = T_last[:, :3, :3]
-        tt[hj] = T_last[:, :3, 3]
-        max_dt[hj] = icfg.prior_translation_m + icfg.prior_speed_m_s * age
-        ang = icfg.prior_rotation_rad + icfg.prior_angular_speed_rad_s * age
-        min_cos[hj] = np.cos(np.minimum(ang, np.pi))
-        return PriorArrays(valid, R, tt, max_dt, min_cos)
+        dtn = np.sqrt(((f.t - T_last[:, :3, 3]) ** 2).sum(axis=1))
+        cos = (np.einsum("jik,jik->j", T_last[:, :3, :3], f.R) - 1.0) * 0.5
+        max_dt = icfg.prior_translation_m + icfg.prior_speed_m_s * age
+        ang = np.minimum(icfg.prior_rotation_rad + icfg.prior_angular_speed_rad_s * age, np.pi)
+        ok = (dtn <= max_dt) & (cos >= np.cos(ang))
+        a, b, c = self._s2_coef
+        z2 = ((meas - self._rig_center) ** 2).sum(axis=2)
+        r2 = (f.residuals**2).sum(axis=2) * used
+        chi2 = r2 / (z2 * z2 * a + z2 * b + c)
+        cnt = count.astype(np.float64)
+        ok &= chi2.sum(axis=1) <= icfg.max_nrms**2 * cnt
+        ok &= chi2.max(axis=1) <= np.where(count <= 3, icfg.max_chi_3, icfg.max_chi) ** 2
+        ok &= f.rms <= icfg.rms_abs_max_m
+        ok &= f.sv[:, 1] > icfg.collinear_ratio * f.sv[:, 0]
+        if icfg.reject_fragile:
+            ok &= ~st.fragile[np.arange(len(count)), used @ self.mt.bits]
+        if st.has_normal.any():
+            n_cam = (f.R @ st.normals[:, :, None])[:, :, 0]
+            facing = -(n_cam * f.centroid).sum(axis=1)
+            limit = icfg.min_facing_cos * np.sqrt((f.centroid**2).sum(axis=1))
+            ok &= ~st.has_normal | (facing > limit)
+        return ok, chi2
 
     def _associate(
         self, pred: Array, valid: np.ndarray, margin: Array, left: Array, right: Array

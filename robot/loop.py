@@ -57,7 +57,7 @@ from robot.controller import DrillQP
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
 from robot.force_monitor import ForceMonitor
 from robot.model import RobotModel
-from robot.safe_motion import retract_axis, stop_velocity
+from robot.safe_motion import PatientHold, retract_axis, stop_velocity
 from robot.supervisor import Cause, Observation, State, Supervisor
 from robot.target import PathTarget
 
@@ -206,7 +206,7 @@ class DrillLoop:
         self.escape = escape or RuckigFeed(ESCAPE, "retract")
         self.depth_lead_time = float(depth_lead_time)
         self.depth_lead = 0.0  # the last tick's depth lead [m]
-        self.hold_target = PathTarget()  # a hold relative to the patient
+        self.patient_hold = PatientHold()  # a hold relative to the patient
         self.follow_ticks = 0  # hold ticks spent following the patient
         self.standoff = supervisor.config.standoff
         self.planned_depth = qp.depth_stop.planned_depth
@@ -234,8 +234,7 @@ class DrillLoop:
         self._retract_frozen = False  # the retract axis frozen in base (tracking was lost)
         self._profile: FeedProfile = self.retract  # the retract's profile (escape on a force)
         self._rate = 0.0  # the last depth reference rate [m/s]
-        self._following = False  # the hold follows the patient (anchored in the path frame)
-        self._T_path_hold = np.eye(4)
+        self.patient_hold.release()
 
     def acknowledge_retry(self, t: float) -> bool:
         """The operator's acknowledgement of a retry after a retraction: restart (see
@@ -406,14 +405,9 @@ class DrillLoop:
             and (reason is None or reason.cause is not Cause.JOINT_LIMIT)
         )
         if not ok:
-            self._following = False
+            self.patient_hold.release()
             return False
-        axis, model, ht = self.axis, self.model, self.hold_target
-        if not self._following:  # (re)anchored at the tip now: never pulled back sideways
-            self._T_path_hold = invert(axis.T_base_path) @ model.T_base_tip
-            self._following = True
-        ht.set(axis.T_base_path @ self._T_path_hold, validate=False)
-        ht.set(velocity=axis.point_velocity(ht.origin), angular_velocity=axis.w_f)
+        ht = self.patient_hold.follow(self.axis, self.model.T_base_tip)
         self.qp.target.set(
             ht.T_base_path, velocity=ht.v_f, angular_velocity=ht.w_f, validate=False,
             depth_ref=0.0, depth_rate=0.0, depth_estimate=None,

@@ -10,6 +10,10 @@
   hole the bur is in, whatever the estimated planned axis does meanwhile (a deviation that
   caused the retract, a camera bump, a jump of the tracked axis), so the tip never moves
   sideways while it is below the bone surface.
+- :class:`PatientHold` — a hold at zero velocity relative to the patient: the tip's pose at
+  the hold's onset, fixed in the (tracked) path frame and moving with it, as the QP's target.
+  Anchored afresh whenever it is (re)started, so a patient who moved while the arm was held in
+  base never pulls the tip back sideways.
 
 Units: rad/s, rad/s², s, m.
 """
@@ -18,7 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from planning.se3 import Array, frame_from_z
+from planning.se3 import Array, frame_from_z, invert
+from robot.target import PathTarget
 
 
 def stop_velocity(dq: Array, a_max: Array, dt: float) -> Array:
@@ -54,4 +59,28 @@ def retract_axis(p_base_tip: Array, z_base_tip: Array) -> Array:
     return frame_from_z(z / np.linalg.norm(z), np.asarray(p_base_tip, dtype=float))
 
 
-__all__ = ["retract_axis", "stop_velocity"]
+class PatientHold:
+    """The target of a hold relative to the patient (module docstring)."""
+
+    def __init__(self) -> None:
+        self.target = PathTarget()
+        self.active = False
+        self._T_path_hold = np.eye(4)
+
+    def release(self) -> None:
+        """Stop following (the next :meth:`follow` anchors afresh)."""
+        self.active = False
+
+    def follow(self, axis: PathTarget, T_base_tip: Array) -> PathTarget:
+        """The hold's target now on the moving ``axis`` (its pose and velocity); anchored at
+        ``T_base_tip`` (4×4) when not active."""
+        if not self.active:
+            self._T_path_hold = invert(axis.T_base_path) @ T_base_tip
+            self.active = True
+        ht = self.target
+        ht.set(axis.T_base_path @ self._T_path_hold, validate=False)
+        ht.set(velocity=axis.point_velocity(ht.origin), angular_velocity=axis.w_f)
+        return ht
+
+
+__all__ = ["PatientHold", "retract_axis", "stop_velocity"]

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from robot.safe_motion import retract_axis, stop_velocity
+from planning.se3 import from_rotvec, invert
+from robot.safe_motion import PatientHold, retract_axis, stop_velocity
+from robot.target import PathTarget
 
 
 def test_a_stop_scales_all_joints_by_one_factor_within_the_acceleration_limit():
@@ -34,3 +36,21 @@ def test_the_retract_axis_is_the_drill_axis_through_the_tip():
     assert T[:3, 3] == pytest.approx(p)
     assert T[:3, 2] == pytest.approx(z)
     assert T[:3, :3].T @ T[:3, :3] == pytest.approx(np.eye(3), abs=1e-12)
+
+
+def test_a_patient_hold_keeps_the_tip_pose_fixed_in_the_moving_path_frame():
+    axis = PathTarget(from_rotvec((0.1, 0.0, 0.0)))
+    T_tip = from_rotvec((0.0, 0.05, 0.0))
+    T_tip[:3, 3] = (1e-3, 0.0, -2e-3)
+    hold = PatientHold()
+    ht = hold.follow(axis, T_tip)
+    np.testing.assert_allclose(ht.T_base_path, T_tip, atol=1e-12)  # anchored at the tip
+    moved = from_rotvec((0.1, 0.02, 0.0))
+    moved[:3, 3] = (2e-3, -1e-3, 0.5e-3)
+    axis.set(moved, velocity=(0.01, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.5))
+    ht = hold.follow(axis, np.eye(4))  # active: the new tip pose is ignored
+    rel0 = invert(from_rotvec((0.1, 0.0, 0.0))) @ T_tip
+    np.testing.assert_allclose(invert(moved) @ ht.T_base_path, rel0, atol=1e-12)
+    np.testing.assert_allclose(ht.v_f, axis.point_velocity(ht.origin), atol=1e-12)
+    hold.release()
+    np.testing.assert_allclose(hold.follow(axis, np.eye(4)).T_base_path, np.eye(4), atol=1e-12)

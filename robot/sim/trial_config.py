@@ -143,10 +143,11 @@ class TrialResult(NamedTuple):
 
 @functools.lru_cache(maxsize=4)
 def trial_phantom(n_fiducials: int) -> Phantom:
-    """The synthetic phantom with ``n_fiducials`` beads (built once per process: ~1 s)."""
+    """The synthetic phantom with ``n_fiducials`` beads on the spread stent (PLM2 and PLM4 on
+    its buccal flange: :mod:`planning.phantom`), built once per process: ~1 s."""
     if not (isinstance(n_fiducials, int) and 3 <= n_fiducials <= 6):
         raise InputError(field="fiducials", value=n_fiducials, expected="an integer 3–6")
-    return make_phantom(PhantomSpec(n_fiducials=n_fiducials))
+    return make_phantom(PhantomSpec(n_fiducials=n_fiducials, stent="spread"))
 
 
 __all__ = ["DEFAULT_FEED", "TrialConfig", "TrialResult", "trial_phantom"]

@@ -121,13 +121,15 @@ class RegistrationInputs:
     """What the registration's term needs: the fiducials in ``ct`` (n, 3) [m], the
     digitization's per-point jitter RMS (n,) [m] and frames averaged per point, the tool's
     orientation in the patient frame while digitizing (3×3, or ``None``) and its pose in
-    ``cam`` then (4×4, or ``None``: the LED bias's view)."""
+    ``cam`` then (4×4, or ``None``: the LED bias's view); ``common_ct``: covariance (3×3,
+    ``ct``) [m²] of an error every fiducial shares (the stent's stated reseating), or ``None``."""
 
     fiducials_ct: Array
     jitter_rms: Array
     frames: int
     R_patient_tool: Array | None = None
     T_cam_tool: Array | None = None
+    common_ct: Array | None = None
 
     def fle_rms(self, config: ServedUncertaintyConfig) -> float:
         """3-D RMS FLE [m]: the seating spec, the window means' jitter, the CT's."""
@@ -315,7 +317,9 @@ class ServedTipUncertainty:
         M = R_path_pat @ D
         sources["tip_calibration"] = M @ self.cov_tip @ M.T
         tip_ct = (T_ct_pat @ invert(T_cp) @ np.append(tip_cam, 1.0))[:3]
-        reg = registration_covariance(self.registration.fiducials_ct, tip_ct, self.fle)
+        reg = registration_covariance(
+            self.registration.fiducials_ct, tip_ct, self.fle, self.registration.common_ct
+        )
         sources["registration"] = R_path_ct @ reg @ R_path_ct.T
         v = R_path_cam @ tr.T_base_cam[:3, :3].T @ self.filter.velocity  # in path
         clock = self.config.clock_sigma**2 * np.outer(v, v)

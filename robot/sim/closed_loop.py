@@ -284,11 +284,16 @@ def served_uncertainty(
             T_reg = tool.T_cam_marker
             R_reg = pat.T_cam_marker[:3, :3].T @ T_reg[:3, :3]
     reg = s.registration
-    inputs = RegistrationInputs(
-        phantom.plan.fiducial_points(), reg.jitter_rms, reg.frames, R_reg, T_reg
-    )
+    # the plan's coordinates as the CT localised them, their FLE and the stated reseat
+    _, fiducials_ct = scene.fiducial_points(phantom.plan.fiducial_names)
+    st = scene.stent
+    common = None if st is None else st.reseat_covariance(phantom.plan.implant().entry)
+    inputs = RegistrationInputs(fiducials_ct, reg.jitter_rms, reg.frames, R_reg, T_reg, common)
     e = scene.errors
-    cfg = ServedUncertaintyConfig(sigma_px=max(0.1 if e is None else e.centroid_noise_px, 0.02))
+    cfg = ServedUncertaintyConfig(
+        sigma_px=max(0.1 if e is None else e.centroid_noise_px, 0.02),
+        ct_fle=0.0 if st is None else st.fle_rms,
+    )
     return ServedTipUncertainty(s.tracked, s.fused, scene.markers, scene.tracker_rig, inputs,
                                 config=cfg)  # fmt: skip
 

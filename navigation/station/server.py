@@ -444,12 +444,7 @@ class StationServer:
 
 def _command(data: str) -> dict[str, Any] | None:
     """A client's ``command`` message as a dict, or ``None``."""
-    if len(data) > 500:
-        return None
-    try:
-        msg = json.loads(data)
-    except ValueError:
-        return None
+    msg = _json(data, 500)
     return msg if isinstance(msg, dict) and msg.get("type") == "command" else None
 
 
@@ -460,22 +455,17 @@ async def _send(ws: web.WebSocketResponse, text: str) -> None:
         pass  # the client went away; its handler cleans up
 
 
-def _json(data: str) -> Any:
-    """A client's text message decoded, or ``None``."""
+def _json(data: str, limit: int = MAX_MESSAGE) -> Any:
+    """A client's text message decoded (``None`` if longer than ``limit`` or not JSON)."""
     try:
-        return json.loads(data) if len(data) <= MAX_MESSAGE else None
+        return json.loads(data) if len(data) <= limit else None
     except ValueError:
         return None
 
 
 def _is_ack(data: str) -> bool:
     """Whether a client's text message is a frame acknowledgement."""
-    if len(data) > 200:
-        return False
-    try:
-        msg = json.loads(data)
-    except ValueError:
-        return False
+    msg = _json(data, 200)
     return isinstance(msg, dict) and msg.get("type") == "ack"
 
 

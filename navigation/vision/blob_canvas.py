@@ -43,6 +43,20 @@ def kernel(size: int) -> np.ndarray:
     return k
 
 
+def label_mask(mask: np.ndarray, morphology: str, size: int, connectivity: int) -> tuple:
+    """Morphology (``none`` / ``open`` / ``close`` / ``open-close`` with a ``size`` disc) then
+    connected components of the binary ``mask`` (uint8, 255 = bright): ``(n_labels, labels)``
+    as :func:`cv2.connectedComponents` gives them.  The one labelling of the full-frame and
+    the windowed detectors."""
+    if morphology != "none" and size > 1:
+        kern = kernel(size)
+        if morphology in ("open", "open-close"):
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kern, **DARK_BORDER)
+        if morphology in ("close", "open-close"):
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kern, **DARK_BORDER)
+    return cv2.connectedComponents(mask, connectivity=connectivity)
+
+
 def compact_bands(
     xs: np.ndarray,
     ys: np.ndarray,

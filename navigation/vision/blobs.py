@@ -33,9 +33,8 @@ import cv2
 import numpy as np
 
 from navigation.vision.blob_canvas import (
-    DARK_BORDER,
     compact_bands,
-    kernel,
+    label_mask,
     pack_clusters,
     stacked_buffer,
 )
@@ -135,13 +134,7 @@ def _detect(
     small = np.zeros((h, w), np.uint8)
     flat = cy * w + cx
     small.ravel()[flat] = 255
-    if cfg.morphology != "none" and cfg.kernel > 1:
-        kern = kernel(cfg.kernel)
-        if cfg.morphology in ("open", "open-close"):
-            small = cv2.morphologyEx(small, cv2.MORPH_OPEN, kern, **DARK_BORDER)
-        if cfg.morphology in ("close", "open-close"):
-            small = cv2.morphologyEx(small, cv2.MORPH_CLOSE, kern, **DARK_BORDER)
-    n_lab, labels = cv2.connectedComponents(small, connectivity=cfg.connectivity)
+    n_lab, labels = label_mask(small, cfg.morphology, cfg.kernel, cfg.connectivity)
     if n_lab <= 1:
         return out
     lab = labels.ravel().take(flat)

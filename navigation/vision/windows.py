@@ -34,7 +34,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from navigation.vision.blob_canvas import DARK_BORDER, compact_bands, kernel
+from navigation.vision.blob_canvas import compact_bands, label_mask
 from navigation.vision.blob_config import BlobConfig, Blobs, check_image
 from navigation.vision.blob_sums import component_sums
 from planning.errors import InputError, ShapeError
@@ -190,13 +190,7 @@ def detect_blobs_windows(
     mask = np.zeros((hs, ws), np.uint8)
     small = cy * ws + cx
     mask.ravel()[small] = 255
-    if cfg.morphology != "none" and cfg.kernel > 1:
-        kern = kernel(cfg.kernel)
-        if cfg.morphology in ("open", "open-close"):
-            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kern, **DARK_BORDER)
-        if cfg.morphology in ("close", "open-close"):
-            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kern, **DARK_BORDER)
-    n_lab, labels = cv2.connectedComponents(mask, connectivity=cfg.connectivity)
+    n_lab, labels = label_mask(mask, cfg.morphology, cfg.kernel, cfg.connectivity)
     if n_lab <= 1:
         return empty, Blobs.empty()
     lab = labels.ravel().take(small)

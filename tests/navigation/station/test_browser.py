@@ -9,17 +9,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import shutil
 import threading
 import time
 from pathlib import Path
 
 import pytest
 
-WAIT = 120.0  # generous: two shared cores, SwiftShader
-FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-         "--window-size=1400,900", "--disable-dev-shm-usage")  # fmt: skip
+from tests.navigation.station.browser import WAIT, artifacts_dir, driver, require_browser
+
 READ = """
 const t = (id) => document.getElementById(id).textContent;
 const rows = [...document.querySelectorAll('#markers tbody tr')].map((r) => ({
@@ -35,45 +32,12 @@ return {seq: t('seq'), lateral: t('lateral'), angle: t('angle'), depth: t('depth
 """
 
 
-def _browser_paths() -> tuple[str, str] | None:
-    chrome = shutil.which("chromium") or shutil.which("chromium-browser")
-    driver = shutil.which("chromedriver")
-    return (chrome, driver) if chrome and driver else None
-
-
-def _require_browser() -> tuple[str, str]:
-    paths = _browser_paths()
-    missing = paths is None
-    try:
-        import selenium  # noqa: F401
-    except ImportError:
-        missing = True
-    if missing:
-        msg = "chromium, chromium-driver and selenium are needed for the browser tests"
-        if os.environ.get("CI") == "true":
-            pytest.fail(msg + " (CI=true: install them, see .ci/run)")
-        pytest.skip(msg)
-    assert paths is not None
-    return paths
-
-
 @pytest.fixture(scope="module")
 def browser_paths() -> tuple[str, str]:
-    return _require_browser()
+    return require_browser()
 
 
-def _driver(paths: tuple[str, str]):
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = paths[0]
-    for flag in FLAGS:
-        opts.add_argument(flag)
-    d = webdriver.Chrome(service=Service(paths[1]), options=opts)
-    d.set_page_load_timeout(WAIT)
-    d.set_script_timeout(WAIT)
-    return d
+_driver = driver
 
 
 def _server(occlusions=()):
@@ -106,10 +70,7 @@ def page(station, browser_paths):
 
 @pytest.fixture(scope="module")
 def artifacts(tmp_path_factory) -> Path:
-    env = os.environ.get("DENTNAV_ARTIFACTS")
-    p = Path(env) if env else tmp_path_factory.mktemp("station-screenshots")
-    p.mkdir(parents=True, exist_ok=True)
-    return p
+    return artifacts_dir(tmp_path_factory, "station-screenshots")
 
 
 def _read(d) -> dict:

@@ -7,8 +7,6 @@ Chromium, except under ``CI=true`` (see ``test_browser.py``)."""
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import time
 from pathlib import Path
 
@@ -17,10 +15,9 @@ import pytest
 
 from planning.case import JOURNAL, Case
 from planning.phantom import make_phantom
+from tests.navigation.station.browser import artifacts_dir, driver, require_browser
 
 WAIT = 90.0  # generous: two shared cores, SwiftShader
-FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-         "--window-size=1400,1400", "--disable-dev-shm-usage")  # fmt: skip
 READ = """
 const t = (id) => { const e = document.getElementById(id); return e ? e.textContent : null; };
 const steps = {};
@@ -35,35 +32,14 @@ return out;
 """
 
 
-def _require_browser() -> tuple[str, str]:
-    chrome = shutil.which("chromium") or shutil.which("chromium-browser")
-    driver = shutil.which("chromedriver")
-    try:
-        import selenium  # noqa: F401
-    except ImportError:
-        chrome = None
-    if not (chrome and driver):
-        msg = "chromium, chromium-driver and selenium are needed for the browser tests"
-        if os.environ.get("CI") == "true":
-            pytest.fail(msg + " (CI=true: install them, see .ci/run)")
-        pytest.skip(msg)
-    return chrome, driver
-
-
 @pytest.fixture(scope="module")
 def artifacts(tmp_path_factory) -> Path:
-    env = os.environ.get("DENTNAV_ARTIFACTS")
-    p = Path(env) if env else tmp_path_factory.mktemp("station-screenshots")
-    p.mkdir(parents=True, exist_ok=True)
-    return p
+    return artifacts_dir(tmp_path_factory, "station-screenshots")
 
 
 @pytest.fixture
 def walk(tmp_path):
-    paths = _require_browser()
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
+    paths = require_browser()
     from dentnav.cli import navigate
 
     d = tmp_path / "case"
@@ -74,13 +50,7 @@ def walk(tmp_path):
     )  # fmt: skip
     srv = navigate.build(ns)
     host, port = srv.start()
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = paths[0]
-    for flag in FLAGS:
-        opts.add_argument(flag)
-    drv = webdriver.Chrome(service=Service(paths[1]), options=opts)
-    drv.set_page_load_timeout(WAIT)
-    drv.set_script_timeout(WAIT)
+    drv = driver(paths, window="1400,1400", wait=WAIT)
     try:
         drv.get(f"http://{host}:{port}/")
         yield drv, srv, d

@@ -6,13 +6,12 @@ server side; nothing about speed.  Skips without Chromium as the other browser t
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
 import pytest
 
-from tests.navigation.station.test_browser import WAIT, _driver, _require_browser
+from tests.navigation.station.browser import WAIT, artifacts_dir, driver, require_browser
 
 pytest.importorskip("pybullet")
 
@@ -25,7 +24,7 @@ return {state: t('robot-state'), cause: t('robot-cause'), result: t('robot-resul
 
 @pytest.fixture(scope="module")
 def robot_station():
-    _require_browser()
+    require_browser()
     from dentnav.cli import navigate
 
     ns = argparse.Namespace(
@@ -40,7 +39,7 @@ def robot_station():
 
 @pytest.fixture(scope="module")
 def page(robot_station):
-    d = _driver(_require_browser())
+    d = driver(require_browser())
     host, port = robot_station.address
     d.get(f"http://{host}:{port}/")
     yield d
@@ -49,10 +48,7 @@ def page(robot_station):
 
 @pytest.fixture(scope="module")
 def artifacts(tmp_path_factory) -> Path:
-    env = os.environ.get("DENTNAV_ARTIFACTS")
-    p = Path(env) if env else tmp_path_factory.mktemp("station-robot-screenshots")
-    p.mkdir(parents=True, exist_ok=True)
-    return p
+    return artifacts_dir(tmp_path_factory, "station-robot-screenshots")
 
 
 def _wait(d, cond, what: str, timeout: float = WAIT) -> dict:

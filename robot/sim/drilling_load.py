@@ -15,7 +15,9 @@ from the TRUE tip (PyBullet's link frame) relative to the planned entry and axis
   moves, the arm or the jaw — pushes back harder: ``contact_gain · (v − feed_rate)`` [N] along
   the drill, with ``contact_gain`` = ``thrust / feed_rate`` (default: the cutting force grows
   about linearly with the feed per revolution, Merchant's model as used for bone drilling),
-  filtered by ``contact_tau`` [s] (the bone's and the bur's contact stiffness).  While the tip is
+  filtered by ``contact_tau`` [s]: the cutting force follows a change of feed within about half
+  a revolution of the bur (25 ms at 1200 rpm, a common osteotomy speed; a 2 ms constant made a
+  rigid arm's 0.2 mm/s feed ripple read as bone advancing at 700 N/s).  While the tip is
   below the entry plane, cutting or not (a dwell, a hold, a retract).  On a compliant arm the
   rate is the undeflected tip's (the motors' and the jaw's motion) and the cutting "dashpot"
   acts in series with the arm's spring along the drill (``c = compliance · |Jᵀ axis|²``
@@ -61,7 +63,7 @@ class DrillingLoad:
     tau: float = 0.05
     feed_rate: float = 2e-3
     contact_gain: float | None = None
-    contact_tau: float = 2e-3
+    contact_tau: float = 0.025
 
     def __post_init__(self) -> None:
         if self.contact_gain is None:

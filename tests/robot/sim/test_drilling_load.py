@@ -45,11 +45,11 @@ def test_bone_pushed_onto_the_bur_faster_than_the_feed_pushes_back():
     assert load.contact_force(2e-3) == 0.0 and load.contact_force(6e-3) == pytest.approx(30.0)
     w, T = FakeWorld(), np.eye(4)
     entry, axis = np.zeros(3), np.array([0.0, 0.0, 1.0])
-    for k in range(100):  # 6 mm/s into bone from 1 mm deep: the contact settles at 30 N
+    for k in range(400):  # 6 mm/s into bone from 1 mm deep: the contact settles at 30 N
         F = load.apply(w, T, entry, axis, False, p_tip=np.array([0.0, 0.0, 1e-3 + 6e-6 * k]))
     assert load.contact == pytest.approx(30.0, rel=1e-3) and F[2] == pytest.approx(-30.0, rel=1e-3)
     assert not w.deflections
-    for k in range(100):  # at the feed rate: it fades
+    for k in range(600):  # at the feed rate: it fades
         load.apply(w, T, entry, axis, False, p_tip=np.array([0.0, 0.0, 2e-3 + 2e-6 * k]))
     assert load.contact < 1e-6
     load2 = DrillingLoad(0.0, thrust=15.0, feed_rate=2e-3)
@@ -96,7 +96,7 @@ class SpringWorld(FakeWorld):
 
 def test_on_a_compliant_arm_the_contact_is_a_stable_series_spring_and_damper():
     """Driven at 3× the feed on a 5e-5 m/N arm: the contact force rises at ≈ v / c at first and
-    settles at contact_gain × (v − feed) with the time constant 2 ms + 7500 × 5e-5 = 0.377 s,
+    settles at contact_gain × (v − feed) with the time constant 25 ms + 7500 × 5e-5 = 0.4 s,
     without the oscillation an explicit step on the deflected tip's rate gives."""
     load = DrillingLoad(5e-5, thrust=15.0, lateral=0.0, feed_rate=2e-3)
     w, T = SpringWorld(), np.eye(4)
@@ -108,6 +108,6 @@ def test_on_a_compliant_arm_the_contact_is_a_stable_series_spring_and_damper():
         f.append(load.contact)
     f = np.array(f)
     assert np.all(np.diff(f[1:]) >= -1e-9)  # monotonic: no oscillation
-    tau = 2e-3 + 7500.0 * 5e-5
+    tau = load.contact_tau + 7500.0 * 5e-5
     assert f[376] == pytest.approx(30.0 * (1 - np.exp(-0.376 / tau)), rel=0.02)
     assert f[-1] == pytest.approx(30.0, rel=0.01)

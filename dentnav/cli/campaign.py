@@ -15,7 +15,7 @@ display error at the entry lies inside the predicted 95 % bound), ``coverage_95_
 same over all frames), ``budget`` (with ``--budget``: per error source, what it adds to the
 mean ``entry_mm``, ``apex_mm``, ``angle_deg`` and ``depth_mm``; robot mode adds the robot's
 sources) and, in freehand mode, ``failed``.  ``--workers W`` runs robot trials (and a
-``--budget``'s re-runs) over W processes.  ``--mode robot --faults N``
+``--budget``'s re-runs) over W processes.  ``--mode robot --faults all|LIST``
 runs the fault campaign of :mod:`robot.sim.fault_campaign` instead and prints its summary
 (``unsafe_trials``, ``sideways_violations``, ``depth_stop_violations``,
 ``max_sideways_mm``, ``reaction_ms_p95``, ``per_fault``).
@@ -68,9 +68,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "(navigation.sim.error_model; echoed as 'errors')",
     )  # fmt: skip
     parser.add_argument(
-        "--faults", default=None, metavar="N",
-        help="robot mode: a fault campaign of N seeded scenarios instead (robot.sim.fault_campaign: "
-        "camera bump, deviation, axial jerk, solver failure, dropout, missed frame)",
+        "--faults", default=None, metavar="all|LIST",
+        help="robot mode: a fault campaign of --trials seeded scenarios instead, drawn from all "
+        "fault kinds or a comma list of camera_bump, deviation, axial_jerk, solver, dropout, "
+        "missed_frame (robot.sim.fault_campaign)",
     )  # fmt: skip
     parser.add_argument(
         "--workers", default=str(cores()), metavar="W",
@@ -89,19 +90,35 @@ def _errors(spec: str) -> Any:
     return resolve(spec)
 
 
-def _faults(args: argparse.Namespace, seed: int) -> int:
-    """``--faults N``: the robot fault campaign; its summary (JSON), and with ``--out`` every
-    scenario in ``campaign_faults.json``."""
+def _fault_kinds(spec: str) -> tuple[str, ...]:
+    """``--faults all|LIST`` → the fault kinds."""
+    from robot.sim.fault_campaign import FAULTS
+
+    if spec == "all":
+        return FAULTS
+    kinds = tuple(k.strip() for k in spec.split(",") if k.strip())
+    bad = [k for k in kinds if k not in FAULTS]
+    if bad or not kinds:
+        raise InputError(
+            field="--faults", value=spec,
+            expected=f"all or a comma list of {', '.join(FAULTS)} (the count is --trials)",
+        )  # fmt: skip
+    return kinds
+
+
+def _faults(args: argparse.Namespace, n: int, seed: int) -> int:
+    """``--faults all|LIST``: the robot fault campaign of ``--trials`` scenarios; its summary
+    (JSON), and with ``--out`` every scenario in ``campaign_faults.json``."""
     if args.mode != "robot":
         raise InputError(field="--faults", value=f"--mode {args.mode}", expected="--mode robot")
-    n = _int(args.faults, "--faults", 1, MAX_TRIALS)
+    kinds = _fault_kinds(args.faults)
     workers = _int(args.workers, "--workers", 1, 64)
     if args.out:
         check_out_dir(args.out)
     from robot.sim.fault_campaign import run_fault_campaign
 
     t0 = time.perf_counter()
-    result = run_fault_campaign(n, seed, workers=workers)
+    result = run_fault_campaign(n, seed, kinds, workers=workers)
     summary = {**result["summary"], "seed": seed, "seconds": time.perf_counter() - t0}
     if args.out:
         path = atomic_write_json(Path(args.out) / "campaign_faults.json", jsonable(result))
@@ -241,7 +258,7 @@ def _run(args: argparse.Namespace) -> int:
         "centroid_noise_px": noise,
     }
     if args.faults is not None:
-        return _faults(args, seed)
+        return _faults(args, trials, seed)
     if args.out:
         check_out_dir(args.out)  # before the trials, not after minutes of them
     t0 = time.perf_counter()

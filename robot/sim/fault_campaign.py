@@ -184,7 +184,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
         try:
             trial.prepare()
         except DentnavError as exc:  # the set-up refused (an unreachable start pose)
-            return {"index": sc.index, "fault": sc.fault, "params": sc.params, "seed": sc.seed,
+            return {"index": sc.index, "fault": _fault(sc), "seed": sc.seed,
                     "started": False, "setup_error": str(exc)}  # fmt: skip
         world, sup, model = trial.scene.world, trial.supervisor, trial.model
         T_jaw_path = trial.scene.T_jaw_ct @ trial.implant.T_ct_path
@@ -239,7 +239,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
         )  # fmt: skip
         fm = trial.session.force if trial.session is not None else None
         return {
-            "index": sc.index, "fault": sc.fault, "params": sc.params, "seed": sc.seed,
+            "index": sc.index, "fault": _fault(sc), "seed": sc.seed,
             "started": onset is not None,
             "detected": bool(react is not None or (onset is not None and trial.loop.pauses > pauses0)),
             "reaction_ms": None if react is None else round(float(react) * 1e3, 1),
@@ -268,6 +268,11 @@ def run_fault_campaign(
     return {"summary": summarize_faults(results), "trials": results}
 
 
+def _fault(sc: Scenario) -> dict[str, Any]:
+    """A trial's ``fault``: its type and its drawn parameters."""
+    return {"type": sc.fault, **sc.params}
+
+
 def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
     """Totals over the scenarios that started (a refused set-up is counted apart) and per
     fault kind."""
@@ -275,8 +280,8 @@ def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
     results = [r for r in results if r["started"]]
     react = [r["reaction_ms"] for r in results if r["reaction_ms"] is not None]
     per = {}
-    for kind in dict.fromkeys(r["fault"] for r in results):
-        rs = [r for r in results if r["fault"] == kind]
+    for kind in dict.fromkeys(r["fault"]["type"] for r in results):
+        rs = [r for r in results if r["fault"]["type"] == kind]
         per[kind] = {
             "trials": len(rs),
             "detected": sum(r["detected"] for r in rs),

@@ -172,25 +172,30 @@ def test_robot_mode_is_given_the_error_model(capsys, monkeypatch):
 
 
 def test_fault_campaign_from_the_cli(capsys, tmp_path):
-    """``--mode robot --faults 1``: one seeded camera bump in the closed loop, detected and
-    held without sideways travel in bone; every scenario written with --out."""
-    assert main(["campaign", "--mode", "robot", "--faults", "1", "--seed", "3", "--json",
-                 "--out", str(tmp_path)]) == 0  # fmt: skip
+    """``--mode robot --faults camera_bump --trials 1``: one seeded camera bump in the closed
+    loop, detected and held without sideways travel in bone; every scenario written with --out,
+    its ``fault`` the type and the drawn parameters."""
+    assert main(["campaign", "--mode", "robot", "--faults", "camera_bump", "--trials", "1",
+                 "--seed", "3", "--json", "--out", str(tmp_path)]) == 0  # fmt: skip
     s = json.loads(capsys.readouterr().out)
     assert s["trials"] == 1 and s["unsafe_trials"] == 0 and s["seed"] == 3
     bump = s["per_fault"]["camera_bump"]
     assert bump["detected"] == 1 and bump["max_sideways_mm"] < 0.5
     assert bump["max_peak_accel_ratio"] <= 1.0 + 1e-9
     rows = json.loads((tmp_path / "campaign_faults.json").read_text())["trials"]
-    assert [r["fault"] for r in rows] == ["camera_bump"]
+    assert [r["fault"]["type"] for r in rows] == ["camera_bump"]
+    assert 0.05 <= rows[0]["fault"]["angle_deg"] <= 1.0 and 0.3 <= rows[0]["fault"]["shift_mm"] <= 5
+    assert {"reaction_ms", "max_overshoot_mm", "max_excursion_mm", "outcome"} <= set(rows[0])
 
 
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--faults", "2"], "--faults: got --mode freehand, expected --mode robot"),
-        (["--mode", "robot", "--faults", "0"], "--faults: got 0"),
-        (["--mode", "robot", "--faults", "2", "--workers", "0"], "--workers: got 0"),
+        (["--faults", "all"], "--faults: got --mode freehand, expected --mode robot"),
+        (["--mode", "robot", "--faults", "2"], "--faults: got 2, expected all or a comma list"),
+        (["--mode", "robot", "--faults", "camera_bump,quake"], "--faults: got camera_bump,quake"),
+        (["--mode", "robot", "--faults", "all", "--trials", "0"], "--trials: got 0"),
+        (["--mode", "robot", "--faults", "all", "--workers", "0"], "--workers: got 0"),
     ],
 )
 def test_bad_fault_campaign_flags(capsys, argv, message):

@@ -80,6 +80,8 @@ class Supervisor:
     _fault_since: float | None = None
     _ok_since: float | None = None
     _aligned_since: float | None = None
+    #: An operator hold is latched (:meth:`hold`) until :meth:`release`.
+    operator_hold: bool = False
 
     @property
     def hold_cause(self) -> str | None:
@@ -113,6 +115,25 @@ class Supervisor:
         if self.state is not State.FAULT:
             self.abort_reason = Reason(Cause.EXTERNAL, text=cause)
             self._go(t, State.FAULT, self.abort_reason)
+
+    def hold(self, t: float) -> None:
+        """The operator's hold: from a working state (or a hold), stop and stay — no resume,
+        retract or fault on a timer — until :meth:`release`.  The force check still retracts
+        a bur in bone."""
+        if self.state not in ACTIVE and self.state is not State.HOLD:
+            raise ProcedureOrderError(
+                field="supervisor.hold", value=self.state.value,
+                expected="approach, align, drill, dwell or hold",
+            )  # fmt: skip
+        self.operator_hold = True
+        if self.state is not State.HOLD:
+            self._enter_hold(t, self.state, Reason(Cause.OPERATOR_HOLD), stale=False)
+            self._fault_since = None
+
+    def release(self, t: float) -> None:
+        """End the operator's hold: the hold resumes as any hold does (tracking fresh, the
+        monitors and the solver well for the resume time)."""
+        self.operator_hold = False
 
     def reset(self, t: float) -> None:
         """Acknowledge a fault or a finished run: back to idle."""
@@ -212,7 +233,7 @@ class Supervisor:
 
     def _in_hold(self, obs: Observation, stale: bool, faulty: Cause | None) -> None:
         c, t = self.config, obs.t
-        if not (obs.monitor_ok and obs.force_ok):  # still: nothing until it clears
+        if self.operator_hold or not (obs.monitor_ok and obs.force_ok):  # nothing until cleared
             self._ok_since = self._stale_since = self._fault_since = None
             return
         if stale:
@@ -261,6 +282,7 @@ class Supervisor:
             self._stale_since = None
             self._ok_since = None
             self._fault_since = None
+            self.operator_hold = False
 
 
 def _stale(obs: Observation, limit: float) -> bool:

@@ -88,6 +88,7 @@ class Cause(str, enum.Enum):
     OPERATOR_START = "operator start"
     OPERATOR_ABORT = "operator abort"
     OPERATOR_RESET = "operator reset"
+    OPERATOR_HOLD = "operator hold"
     AT_PRE_ENTRY = "at pre-entry pose"
     ALIGNED = "aligned"
     PLANNED_DEPTH = "planned depth reached"

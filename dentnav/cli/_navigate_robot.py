@@ -9,15 +9,14 @@ ticks at 48 Hz) and returns the tracker's latest marker poses at the robot's clo
 station's tracking thread steps the robot at camera rate (the server paces it to wall time).
 The page's commands go to the supervisor between two ticks (a lock per tick):
 
-* **hold**: an operator hold through the loop's monitor channel: the axis source reports
-  ``monitors_ok=False`` with the text ``operator hold``, so the supervisor holds at once
-  from approach / align / drill / dwell and neither resumes, retracts nor faults while it
-  lasts (the supervisor has no separate operator hold; its cause reads ``monitor fault:
-  operator hold``).  Refused in other states (nothing to hold; use e-stop);
+* **hold**: :meth:`~robot.supervisor.Supervisor.hold`, the supervisor's operator hold: from
+  approach / align / drill / dwell it holds at once (relative to the patient where tracking
+  allows) and neither resumes, retracts nor faults on a timer while it lasts (the force check
+  still retracts a bur in bone).  Refused in other states (nothing to hold; use e-stop);
 * **estop**: :meth:`~robot.supervisor.Supervisor.fault` with ``operator e-stop``: the
   terminal stop, the arm braked within its acceleration limits;
-* **ack**: releases an operator hold (the supervisor resumes once tracking has been fresh for
-  its resume time), resets a fault to idle, or after an aborted run retries
+* **ack**: releases an operator hold (:meth:`~robot.supervisor.Supervisor.release`: the
+  supervisor resumes once tracking has been fresh for its resume time), resets a fault to idle, or after an aborted run retries
   (:meth:`~robot.loop.DrillLoop.acknowledge_retry`, refused while tracking is stale);
 * **start**: from idle, the procedure again (:meth:`~robot.loop.DrillLoop.restart`).
 
@@ -29,7 +28,6 @@ recorded (a station runs for hours); the drilling load of an error model is appl
 from __future__ import annotations
 
 import threading
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -40,29 +38,12 @@ from navigation.markers.pose import MarkerPose
 from navigation.station.control import CommandResult, RobotControl, RobotStatus, check_command
 from navigation.tracking.pose_source import PoseFrame
 from planning.se3 import invert
-from robot.loop import AxisEstimate, AxisSource
 from robot.sim.closed_loop import ClosedLoopTrial
 from robot.sim.scene import SceneConfig
 from robot.sim.trial_config import TrialConfig
 from robot.supervisor import ACTIVE, State
 
-#: The hold's text (the supervisor's cause reads ``monitor fault: operator hold``).
-HOLD_TEXT = "operator hold"
 ESTOP_TEXT = "operator e-stop"
-
-
-class OperatorHold(AxisSource):
-    """An axis source that reports a failing monitor while the operator's hold is engaged."""
-
-    def __init__(self, inner: AxisSource) -> None:
-        self.inner = inner
-        self.engaged = False
-
-    def estimate(self, t: float, q: Any) -> AxisEstimate:
-        est = self.inner.estimate(t, q)
-        if self.engaged:
-            return est._replace(monitors_ok=False, monitor_text=HOLD_TEXT)
-        return est
 
 
 class RobotStationSource(RobotControl):
@@ -82,8 +63,6 @@ class RobotStationSource(RobotControl):
             self.trial.close()
             raise
         self.world = self.trial.scene.world
-        self.hold = OperatorHold(s.loop.axis_source)
-        s.loop.axis_source = self.hold
         self.ticks = max(1, round(1.0 / (rate * self.world.dt)))
         self.lock = threading.Lock()
         self.index = 0
@@ -154,7 +133,7 @@ class RobotStationSource(RobotControl):
 
     def _ack_action(self) -> str | None:
         sup = self.session.supervisor
-        if self.hold.engaged:
+        if sup.operator_hold:
             return "release hold"
         if sup.state is State.FAULT:
             return "reset fault"
@@ -171,7 +150,7 @@ class RobotStationSource(RobotControl):
             cause = sup.hold_cause
         elif sup.state in (State.FAULT, State.RETRACT, State.DONE):
             cause = sup.abort_cause
-        return RobotStatus(sup.state.value, cause, self.hold.engaged, float(self.world.t),
+        return RobotStatus(sup.state.value, cause, sup.operator_hold, float(self.world.t),
                            self._ack_action())  # fmt: skip
 
     def status(self) -> RobotStatus:
@@ -189,12 +168,11 @@ class RobotStationSource(RobotControl):
         sup, loop = s.supervisor, s.loop
         if name == "estop":
             sup.fault(t, ESTOP_TEXT)
-            self.hold.engaged = False
             return True, "e-stop: the supervisor is in fault (arm stopped)"
         if name == "hold":
             if sup.state not in ACTIVE and sup.state is not State.HOLD:
                 return False, f"nothing to hold in state {sup.state.value} (use e-stop)"
-            self.hold.engaged = True
+            sup.hold(t)
             return True, "operator hold engaged (the arm stops at the next tick)"
         if name == "start":
             if sup.state is not State.IDLE:
@@ -203,7 +181,7 @@ class RobotStationSource(RobotControl):
             return True, "procedure started"
         action = self._ack_action()  # ack
         if action == "release hold":
-            self.hold.engaged = False
+            sup.release(t)
             return True, "hold released (resumes once tracking is fresh)"
         if action in ("reset fault", "reset"):
             sup.reset(t)
@@ -215,4 +193,4 @@ class RobotStationSource(RobotControl):
         return False, f"nothing to acknowledge in state {sup.state.value}"
 
 
-__all__ = ["ESTOP_TEXT", "HOLD_TEXT", "OperatorHold", "RobotStationSource"]
+__all__ = ["ESTOP_TEXT", "RobotStationSource"]

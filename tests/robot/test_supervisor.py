@@ -218,3 +218,36 @@ def test_a_force_fault_in_air_holds_and_resumes_once_clear():
     for k in range(30):
         sup.step(obs(t + k * DT))
     assert sup.state is State.ALIGN  # resumed after resume_time
+
+
+def test_operator_hold_is_latched_until_released():
+    """``hold`` stops a drilling at once; neither the resume timer, nor stale tracking, nor a
+    solver fault ends it (no retract, no fault) until ``release``; then it resumes as any hold."""
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    sup.hold(t)
+    assert sup.state is State.HOLD and sup.operator_hold
+    assert sup.hold_reason.cause is Cause.OPERATOR_HOLD and sup.hold_cause == "operator hold"
+    assert sup.command().hold and not sup.command().feed
+    for k in range(1, 3000):  # 3 s: longer than retract_after and fault_after
+        o = obs(t + k * DT, depth=1e-3, age=1.0 if k % 2 else 0.02, solver_ok=k % 3 != 0)
+        sup.step(o)
+    assert sup.state is State.HOLD and sup.operator_hold
+    t += 3000 * DT
+    sup.release(t)
+    for k in range(100):
+        sup.step(obs(t + k * DT, depth=1e-3))
+    assert sup.state is State.DRILL and not sup.operator_hold
+    assert sup.transitions[-1].cause.startswith("resume after operator hold")
+
+
+def test_operator_hold_keeps_the_force_retract_and_is_refused_when_idle():
+    sup = Supervisor(CFG)
+    with pytest.raises(ProcedureOrderError, match=r"supervisor\.hold: got idle"):
+        sup.hold(0.0)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    sup.hold(t)
+    sup.step(obs(t + DT, depth=1e-3, force_ok=False, force_text="axial force 31 N > 30 N"))
+    assert sup.state is State.RETRACT and not sup.operator_hold  # bone on the bur: out

@@ -44,7 +44,10 @@ the truth:
   (``FusedAxis.frozen``) the kinematics carry the tip alone: the arm's deflection under the
   drilling load and the model's error over the travel since the hold are unobserved;
   ``held_sigma`` [m per axis] and ``held_drift`` [m per m travelled] state them
-  (specifications of the arm; default 0: the campaign's budget reports the term instead).
+  (specifications of the arm; default 0: the campaign's budget reports the term instead), and
+  the deflection under the load the flange's force/torque sensor measures is bounded by
+  ``held_compliance`` [m/N], the arm's stated tip compliance: σ = ``held_compliance`` · |F|
+  per axis (the deflection is not corrected, only stated).
 
 :class:`ServedTipUncertainty.at` gives a :class:`~navigation.guidance.uncertainty.TipUncertainty`
 (its ``contains`` is the 95 % test of the campaign's coverage).  Units: m, rad, s.
@@ -90,7 +93,8 @@ class ServedUncertaintyConfig:
     the robot's clock (not hardware-synchronised: a few ms, as the error model's
     ``camera_clock_offset_ms`` states from the same source).  held_sigma [m per axis] /
     held_drift [m per m]: the tip's unobserved error while the fusion holds its correction
-    (module docstring).
+    (module docstring); held_compliance [m/N]: the arm's stated tip compliance, with the
+    measured load the bound of its deflection while the correction is held.
     led_bias: include the tool marker's LED-tolerance bias (module docstring).
     """
 
@@ -102,6 +106,7 @@ class ServedUncertaintyConfig:
     clock_sigma: float = 3e-3
     held_sigma: float = 0.0
     held_drift: float = 0.0
+    held_compliance: float = 0.0
     led_bias: bool = True
 
     def __post_init__(self) -> None:
@@ -109,7 +114,7 @@ class ServedUncertaintyConfig:
             raise InputError(field="sigma_px", value=self.sigma_px, expected="> 0 px")
         for name in (
             "led_tolerance", "seating_spec", "ct_fle", "divot_tolerance", "clock_sigma",
-            "held_sigma", "held_drift",
+            "held_sigma", "held_drift", "held_compliance",
         ):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -266,10 +271,13 @@ class ServedTipUncertainty:
         M = R_path_tool @ B
         return s * s * (M @ M.T)
 
-    def at(self, t: float, p_kinematic: Array | None = None) -> TipUncertainty | None:
+    def at(
+        self, t: float, p_kinematic: Array | None = None, load: float = 0.0
+    ) -> TipUncertainty | None:
         """The served tip's uncertainty at ``t`` [s] (``None`` before the fusion has a tool
         frame and the patient filter a pose).  ``p_kinematic``: the model's tip [m, base] now
-        (for the travel since a hold)."""
+        (for the travel since a hold); ``load``: the force [N] the flange's sensor measures on
+        the bur now (its magnitude; 0 without a sensor)."""
         tr, fu = self.tracked, self.fused
         fr = tr.last_frame
         T_cp = tr.T_cam_patient(t)
@@ -323,11 +331,11 @@ class ServedTipUncertainty:
         sources["registration"] = R_path_ct @ reg @ R_path_ct.T
         v = R_path_cam @ tr.T_base_cam[:3, :3].T @ self.filter.velocity  # in path
         clock = self.config.clock_sigma**2 * np.outer(v, v)
-        sources["fusion"] = clock + self._held(p_kinematic)
+        sources["fusion"] = clock + self._held(p_kinematic, load)
         cov = sum(sources.values(), np.zeros((3, 3)))
         return TipUncertainty(0.5 * (cov + cov.T), sources)
 
-    def _held(self, p_kinematic: Array | None) -> Array:
+    def _held(self, p_kinematic: Array | None, load: float = 0.0) -> Array:
         """The fusion's own term while its correction is held (module docstring)."""
         c = self.config
         if not self.fused.frozen:
@@ -339,7 +347,8 @@ class ServedTipUncertainty:
         if self._p_hold is not None and p_kinematic is not None:
             travel = float(np.linalg.norm(np.asarray(p_kinematic) - self._p_hold))
         s = c.held_sigma + c.held_drift * travel
-        return s * s * np.eye(3)
+        d = c.held_compliance * abs(float(load))  # the unobserved deflection's bound
+        return (s * s + d * d) * np.eye(3)
 
 
 __all__ = [

@@ -108,7 +108,7 @@ class ClosedLoopTrial:
         self.session = prepare_trial(
             self.scene, self.model, self.phantom, self.config, self.rng, self.load
         )
-        self.served = served_uncertainty(self.session, self.scene, self.phantom)
+        self.served = served_uncertainty(self.session, self.scene, self.phantom, self.model)
         return self.session
 
     def _prepared(self) -> TrialSession:
@@ -155,7 +155,9 @@ class ClosedLoopTrial:
         if s.tracked.frames != self._guided_frames and lg.state in ACTIVE and s.loop.fresh:
             self._guided_frames = s.tracked.frames  # a guidance frame: served vs TRUE tip
             p_kin = self.model.p_tip  # this tick's (the model updated at its joints)
-            unc = None if self.served is None else self.served.at(lg.t, p_kin)
+            fm = s.force
+            load = 0.0 if fm is None else math.hypot(fm.axial, fm.lateral)
+            unc = None if self.served is None else self.served.at(lg.t, p_kin, load)
             self.recorder.guidance(
                 lg.t, s.loop.axis.T_base_path, p_kin, T_base_jaw, p_tip,
                 self.implant.T_ct_path, unc,
@@ -267,8 +269,18 @@ def clock_figures(s: TrialSession, rec: TruthRecorder, scene: RobotScene) -> dic
     return {**est.to_dict(), "true_ms": true}
 
 
+def tip_compliance(model: RobotModel, joint_compliance: float) -> float:
+    """The arm's tip compliance [m/N] at the model's pose from its stated joint compliance
+    [rad/(N·m)]: the largest eigenvalue of ``c · Jp Jpᵀ`` (Jp the tip's translational
+    Jacobian of the controller's nominal model).  The simulated arm complies with the same
+    stated figure (a simplification: the system is told the maker's number, as for the LEDs'
+    tolerance)."""
+    J = np.asarray(model.J_lin)
+    return float(joint_compliance * np.linalg.eigvalsh(J @ J.T)[-1])
+
+
 def served_uncertainty(
-    s: TrialSession, scene: RobotScene, phantom: Any
+    s: TrialSession, scene: RobotScene, phantom: Any, model: RobotModel
 ) -> ServedTipUncertainty | None:
     """The served tip's predictor (:mod:`robot.served_uncertainty`) from what the system
     knows: the tracker's rig and markers' design, the registration's fiducials and jitter, the
@@ -290,9 +302,11 @@ def served_uncertainty(
     common = None if st is None else st.reseat_covariance(phantom.plan.implant().entry)
     inputs = RegistrationInputs(fiducials_ct, reg.jitter_rms, reg.frames, R_reg, T_reg, common)
     e = scene.errors
+    c = 0.0 if e is None else e.joint_compliance_rad_per_nm
     cfg = ServedUncertaintyConfig(
         sigma_px=max(0.1 if e is None else e.centroid_noise_px, 0.02),
         ct_fle=0.0 if st is None else st.fle_rms,
+        held_compliance=tip_compliance(model, c),
     )
     return ServedTipUncertainty(s.tracked, s.fused, scene.markers, scene.tracker_rig, inputs,
                                 config=cfg)  # fmt: skip

@@ -160,6 +160,18 @@ def test_a_held_correction_adds_the_stated_arm_terms_over_the_travel():
     assert held[0, 0] == pytest.approx((0.02e-3 + 0.01 * 0.004) ** 2)
 
 
+def test_a_held_correction_states_the_deflection_under_the_measured_load():
+    """σ = held_compliance · |F| per axis, added to the held terms; nothing while not held."""
+    cfg = ServedUncertaintyConfig(held_compliance=2e-5)
+    u, *_ = _scene(config=cfg, frozen=True)
+    p0 = np.array([0.1, 0.2, 0.3])
+    held = u.at(4.0, p0, load=15.0).sources["fusion"]
+    np.testing.assert_allclose(np.diag(held), (2e-5 * 15.0) ** 2)
+    assert np.trace(u.at(4.0, p0, load=0.0).sources["fusion"]) == 0.0
+    free, *_ = _scene(config=cfg, frozen=False)
+    assert np.all(free.at(4.0, p0, load=15.0).sources["fusion"] == 0.0)
+
+
 def test_a_moving_tip_adds_the_clock_offsets_bias_along_its_mean_velocity():
     u, tr, fu, *_ = _scene(frames=0)
     v = np.array([0.03, 0.0, -0.01])  # [m/s, base = cam here]
@@ -180,6 +192,8 @@ def test_bad_specifications_and_markers_are_refused():
         ServedUncertaintyConfig(sigma_px=0.0)
     with pytest.raises(InputError, match="held_drift"):
         ServedUncertaintyConfig(held_drift=-1.0)
+    with pytest.raises(InputError, match="held_compliance"):
+        ServedUncertaintyConfig(held_compliance=float("nan"))
     u, tr, fu, *_ = _scene()
     with pytest.raises(InputError, match="markers"):
         ServedTipUncertainty(tr, fu, {"tool": ROLES["tool"]}, bumblebee2(), u.registration)

@@ -15,6 +15,7 @@ from navigation.tracking.recording import Recorder
 from planning import se3
 from planning.case import Case
 from planning.phantom import write_phantom
+from tests.pivot_poses import pivot_poses
 
 B_DTIP = np.array([0.004, -0.02, 0.1])  # digitizer tip in its marker frame [m]
 DIVOT = np.array([0.05, 0.03, 0.5])
@@ -40,16 +41,7 @@ def _record(path, frames: list[dict[str, np.ndarray | None]]):
 
 def _pivot(spread: float, n: int = 40, b=B_DTIP, axis=None) -> list[np.ndarray]:
     """Poses pivoting about DIVOT with tip ``b``: a cone, or a spin about ``axis``."""
-    R0 = se3.from_rotvec([math.pi, 0.0, 0.0])[:3, :3]
-    out = []
-    for k in range(n):
-        a = 2 * math.pi * k / n
-        if axis is None:
-            R = se3.from_rotvec(spread * np.array([math.cos(a), math.sin(a), 0.0]))[:3, :3] @ R0
-        else:
-            R = R0 @ se3.from_rotvec(np.asarray(axis) * spread * math.sin(a))[:3, :3]
-        out.append(se3.make_transform(R, DIVOT - R @ b))
-    return out
+    return pivot_poses(DIVOT, b, spread, n, axis)
 
 
 def _step(capsys, case_dir, *args: str) -> tuple[int, list[str], str]:

@@ -29,6 +29,7 @@ from planning.errors import (
 )
 from planning.patient import PatientInfo
 from planning.phantom import make_phantom
+from tests.pivot_poses import pivot_poses
 
 NAMES = {"patient": "L", "digitizer": "Seven", "tool": "T"}
 MARKERS = {role: default_marker(name) for role, name in NAMES.items()}
@@ -55,18 +56,7 @@ def _frame(t: float, **poses: np.ndarray | None) -> PoseFrame:
 
 
 def _pivot_poses(b: np.ndarray, spread: float, n: int = 40, axis: np.ndarray | None = None):
-    """Poses pivoting about DIVOT with the tip ``b`` in it: a cone of ``spread`` [rad], or a
-    spin about ``axis`` (marker frame)."""
-    R0 = se3.from_rotvec([math.pi, 0.0, 0.0])[:3, :3]
-    out = []
-    for k in range(n):
-        a = 2 * math.pi * k / n
-        if axis is None:
-            R = se3.from_rotvec(spread * np.array([math.cos(a), math.sin(a), 0.0]))[:3, :3] @ R0
-        else:
-            R = R0 @ se3.from_rotvec(axis / np.linalg.norm(axis) * spread * math.sin(a))[:3, :3]
-        out.append(se3.make_transform(R, DIVOT - R @ b))
-    return out
+    return pivot_poses(DIVOT, b, spread, n, axis)
 
 
 def _digitizer_on(p_patient: np.ndarray) -> np.ndarray:

@@ -18,6 +18,7 @@ from navigation.tracking.pose_source import PoseFrame
 from planning import se3
 from planning.case import Case
 from planning.phantom import make_phantom
+from tests.pivot_poses import pivot_poses
 
 NAMES = {"patient": "L", "digitizer": "Seven", "tool": "T"}
 MARKERS = {role: default_marker(name) for role, name in NAMES.items()}
@@ -39,16 +40,7 @@ def _frame(t: float, **poses) -> PoseFrame:
 
 
 def _pivot(b, spread: float, n: int = 40, axis=None):
-    R0 = se3.from_rotvec([math.pi, 0.0, 0.0])[:3, :3]
-    out = []
-    for k in range(n):
-        a = 2 * math.pi * k / n
-        if axis is None:
-            R = se3.from_rotvec(spread * np.array([math.cos(a), math.sin(a), 0.0]))[:3, :3] @ R0
-        else:
-            R = R0 @ se3.from_rotvec(axis / np.linalg.norm(axis) * spread * math.sin(a))[:3, :3]
-        out.append(se3.make_transform(R, DIVOT - R @ b))
-    return out
+    return pivot_poses(DIVOT, b, spread, n, axis)
 
 
 @pytest.fixture

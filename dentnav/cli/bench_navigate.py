@@ -18,7 +18,8 @@
 3. **In each page** (``static/station.js``) the first ``requestAnimationFrame`` after a
    frame's DOM update (the rendering step that paints it, after the views' WebGL draw) takes
    ``performance.timeOrigin + performance.now()``; minus the frame's exposure stamp, that is
-   its latency.  Both are this machine's system clock (``clock_offset_ms``: the page's
+   its latency, after taking off the page's measured clock offset.  Both are this machine's
+   system clock (``clock_offset_ms``: the page's
    clock minus Python's, measured through selenium, with its uncertainty).  Frames painted
    in the same animation frame count once (the newest is what is displayed).
 
@@ -275,11 +276,17 @@ def _pct(v: list[float], q: float) -> float | None:
     return float(s[min(len(s) - 1, max(0, math.ceil(q / 100.0 * len(s)) - 1))])
 
 
-def _displayed(painted: list[list[float]], t_a: float, t_b: float) -> list[tuple[int, float]]:
-    """(seq, latency) of the frames displayed in [t_a, t_b] [unix ms]: per animation frame
-    (same rAF timestamp) the newest seq."""
+def _displayed(
+    painted: list[list[float]], t_a: float, t_b: float, offset: float = 0.0
+) -> list[tuple[int, float]]:
+    """(seq, latency) of the frames displayed in [t_a, t_b] [unix ms, Python's clock]: per
+    animation frame (same rAF timestamp) the newest seq.  ``offset`` [ms]: the page's clock
+    minus Python's (:func:`_clock_offset`), taken off the page's times so that exposure and
+    paint are on one clock (Chromium's ``timeOrigin`` is fixed at page load, so the page's
+    wall clock can drift from the system's by milliseconds)."""
     frames: dict[float, tuple[int, float]] = {}
     for seq, lat, at, ts in painted:
+        at, lat = at - offset, lat - offset
         if t_a <= at <= t_b and (ts not in frames or seq > frames[ts][0]):
             frames[ts] = (int(seq), float(lat))
     return list(frames.values())
@@ -341,7 +348,7 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
             camera.stop.set()
             srv.close()
     span = (t_b - t_a) / 1e3
-    shown = [_displayed(p, t_a, t_b) for p in painted]
+    shown = [_displayed(p, t_a, t_b, o) for p, (o, _) in zip(painted, offsets)]
     fps = [len(s) / span for s in shown]
     lat = [x for s in shown for _, x in s]
     slots = args.rate * span

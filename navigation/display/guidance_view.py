@@ -192,30 +192,17 @@ class DepthGauge(Panel):
             ax.axhspan(D, D + self.BELOW / MM, color=style.STATE["past_depth"], alpha=0.35),
             ax.axhline(D, color=style.STATE["past_depth"], lw=1.5),
             ax.axhline(0.0, color=style.DIM_TEXT, lw=1.0),
-            ax.text(
-                0.98,
-                D - target / 2,
-                "target",
-                transform=ax.get_yaxis_transform(),
-                ha="right",
-                va="center",
-                fontsize=6,
-                color=style.TEXT,
-            ),
-            ax.text(
-                0.98,
-                0.0,
-                "entry",
-                transform=ax.get_yaxis_transform(),
-                ha="right",
-                va="bottom",
-                fontsize=6,
-                color=style.DIM_TEXT,
-            ),
+            self._mark(D - target / 2, "target", "center", style.TEXT),
+            self._mark(0.0, "entry", "bottom", style.DIM_TEXT),
         ]
         top = -self.APPROACH / MM
         ax.set_ylim(D + self.BELOW / MM, top)
         ax.set_yticks(np.arange(2.0 * np.ceil(top / 2.0), D + self.BELOW / MM, 2.0))
+
+    def _mark(self, depth_mm: float, text: str, va: str, colour: str) -> object:
+        """A small label at the gauge's right edge at ``depth_mm``."""
+        return self.ax.text(0.98, depth_mm, text, transform=self.ax.get_yaxis_transform(),
+                            ha="right", va=va, fontsize=6, color=colour)  # fmt: skip
 
     def update(self, state: DisplayState, verdict: Assessment) -> None:
         fig = state.figures

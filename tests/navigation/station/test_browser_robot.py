@@ -118,4 +118,5 @@ def test_estop_reaches_the_supervisor_and_ack_resets_it(page, robot_station, art
     _wait(page, lambda s: s["state"] == "idle", "IDLE shown")
     _click(page, "start")
     _wait(page, lambda s: s["result"].startswith("start: ok"), "the start")
-    assert sup.state.value in {"approach", "align", "hold"}
+    # a working state (or a hold): by the time it is read, a fast machine may already drill
+    assert sup.state.value in {"approach", "align", "drill", "dwell", "hold"}

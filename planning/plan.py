@@ -48,7 +48,8 @@ from planning.implant import LENGTH_RANGE as LENGTH_RANGE  # re-exported
 from planning.implant import MAX_COORD as MAX_COORD  # re-exported
 from planning.implant import PATH_HINT as PATH_HINT  # re-exported
 from planning.implant import Implant, _coords, _plan_errors
-from planning.safety import CTBounds, SafetyReport, SafetyStructures, check
+from planning.safety import CTBounds, SafetyStructures, check
+from planning.safety_report import SafetyReport
 from planning.se3 import Array
 
 MM = F.MM

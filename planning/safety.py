@@ -26,13 +26,16 @@ from __future__ import annotations
 import dataclasses
 import logging
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from planning import _fields as F
+from planning.closest_points import ClosestPoints, segment_polyline, segment_segment
 from planning.errors import GeometryError, InputError, PlanError, UnsafePlanError
+from planning.safety_margins import Margins
+from planning.safety_report import Clearance, SafetyReport
 from planning.se3 import Array, as_array
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -57,92 +60,11 @@ class ImplantPlan(Protocol):
 
 log = logging.getLogger(__name__)
 MM = F.MM
-KINDS = ("nerve", "root", "implant")
 #: An implant entry farther than this [m] from every fiducial is not in the fiducials' CT.
 MAX_IMPLANT_TO_FIDUCIAL = 150 * MM
 
 
-# --- geometry ------------------------------------------------------------------------------
-
-
-class ClosestPoints(NamedTuple):
-    """Closest points of two segments: ``distance`` [m], parameters ``s``, ``t`` in [0, 1]
-    and the points ``c1 = p1 + s (q1 − p1)``, ``c2 = p2 + t (q2 − p2)``."""
-
-    distance: float
-    s: float
-    t: float
-    c1: Array
-    c2: Array
-
-
-def segment_segment(p1: ArrayLike, q1: ArrayLike, p2: ArrayLike, q2: ArrayLike) -> ClosestPoints:
-    """Exact closest points between segments ``p1q1`` and ``p2q2`` (either may be a point)."""
-    p1, q1, p2, q2 = (np.asarray(v, dtype=np.float64) for v in (p1, q1, p2, q2))
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a, e, f = float(d1 @ d1), float(d2 @ d2), float(d2 @ r)
-    tiny = 1e-24
-    if a <= tiny and e <= tiny:
-        s = t = 0.0
-    elif a <= tiny:
-        s, t = 0.0, float(np.clip(f / e, 0.0, 1.0))
-    else:
-        c = float(d1 @ r)
-        if e <= tiny:
-            s, t = float(np.clip(-c / a, 0.0, 1.0)), 0.0
-        else:
-            b = float(d1 @ d2)
-            denom = a * e - b * b
-            s = float(np.clip((b * f - c * e) / denom, 0.0, 1.0)) if denom > 1e-12 * a * e else 0.0
-            t = (b * s + f) / e
-            if t < 0.0:
-                t, s = 0.0, float(np.clip(-c / a, 0.0, 1.0))
-            elif t > 1.0:
-                t, s = 1.0, float(np.clip((b - c) / a, 0.0, 1.0))
-    c1, c2 = p1 + s * d1, p2 + t * d2
-    return ClosestPoints(float(np.linalg.norm(c1 - c2)), s, float(t), c1, c2)
-
-
-def segment_polyline(p: ArrayLike, q: ArrayLike, polyline: ArrayLike) -> ClosestPoints:
-    """Closest points between segment ``pq`` and a polyline (``t`` indexes the polyline
-    continuously: segment ``i`` covers ``[i, i + 1]``)."""
-    pts = np.asarray(polyline, dtype=np.float64)
-    best: ClosestPoints | None = None
-    for i in range(len(pts) - 1):
-        cp = segment_segment(p, q, pts[i], pts[i + 1])
-        if best is None or cp.distance < best.distance:
-            best = cp._replace(t=i + cp.t)
-    assert best is not None  # polylines have ≥ 2 points (validated)
-    return best
-
-
 # --- structures ----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Margins:
-    """Required clearances [m]: to the nerve canal, to roots, between implants."""
-
-    nerve: float = 2.0 * MM
-    root: float = 1.5 * MM
-    implant: float = 3.0 * MM
-
-    def __post_init__(self) -> None:
-        for name in KINDS:
-            F.size_m(getattr(self, name), f"margins.{name}", 0.0, 10 * MM, "a margin")
-
-    def for_kind(self, kind: str) -> float:
-        return float(getattr(self, kind))
-
-    def to_dict(self) -> dict[str, float]:
-        return {k: F.mm(getattr(self, k)) for k in KINDS}
-
-    @staticmethod
-    def from_dict(d: Any, path: str = "safety.margins_mm") -> Margins:
-        d = F.mapping(d, path)
-        F.check_keys(d, path, (), KINDS)
-        vals = {k: F.size_mm(d[k], F.join(path, k), 0.0, 10 * MM) for k in KINDS if k in d}
-        return Margins(**vals)
 
 
 @dataclass(frozen=True)
@@ -289,118 +211,6 @@ class SafetyStructures:
 
 
 # --- the check -----------------------------------------------------------------------------
-
-
-class Clearance(NamedTuple):
-    """One clearance of one planned implant to one structure.
-
-    ``distance`` is surface to surface [m] (negative = overlap), ``margin`` the required
-    value [m]; ``point_implant``/``point_structure`` the closest points on the two axes
-    (ct, [m]); ``depth`` [m] the position of ``point_implant`` along the implant axis."""
-
-    implant: str
-    structure: str
-    kind: str
-    distance: float
-    margin: float
-    point_implant: Array
-    point_structure: Array
-    depth: float
-
-    @property
-    def ok(self) -> bool:
-        return self.distance >= self.margin
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "implant": self.implant,
-            "structure": self.structure,
-            "kind": self.kind,
-            "distance_mm": F.mm(self.distance),
-            "margin_mm": F.mm(self.margin),
-            "ok": self.ok,
-            "depth_mm": F.mm(self.depth),
-            "closest_implant_mm": F.mm_list(self.point_implant),
-            "closest_structure_mm": F.mm_list(self.point_structure),
-        }
-
-    def describe(self) -> str:
-        verdict = "ok" if self.ok else "TOO CLOSE"
-        return (
-            f"implant {self.implant} ↔ {self.kind} '{self.structure}': "
-            f"{self.distance / MM:.2f} mm (margin {self.margin / MM:.2f} mm) {verdict}"
-        )
-
-
-@dataclass(frozen=True)
-class SafetyReport:
-    """Every clearance of a plan, its verdict, and what could not be checked.
-
-    ``unchecked`` lists what the plan gives no structure for (no nerve canal at a
-    mandibular posterior site, no safety structures at all): the plan is then not
-    *safe* but *incomplete*.  ``placement`` lists implants that cannot be where the plan
-    puts them (outside the CT volume, or far from every fiducial): the plan is *unsafe*.
-    ``warnings`` are notes that change no verdict.
-    """
-
-    clearances: tuple[Clearance, ...]
-    margins: Margins
-    warnings: tuple[str, ...] = ()
-    overridden: bool = False
-    unchecked: tuple[str, ...] = ()
-    placement: tuple[str, ...] = ()
-
-    @property
-    def violations(self) -> tuple[Clearance, ...]:
-        return tuple(c for c in self.clearances if not c.ok)
-
-    @property
-    def complete(self) -> bool:
-        """True when every structure a clearance is needed to was in the plan."""
-        return not self.unchecked
-
-    @property
-    def verdict(self) -> str:
-        """``"unsafe"`` (a clearance below its margin or an implant out of place),
-        ``"incomplete"`` (nothing below margin, but something not checked) or ``"safe"``."""
-        if self.violations or self.placement:
-            return "unsafe"
-        return "incomplete" if self.unchecked else "safe"
-
-    @property
-    def safe(self) -> bool:
-        """True only when every clearance was checked and meets its margin."""
-        return self.verdict == "safe"
-
-    def describe(self) -> str:
-        """One line: the verdict and why."""
-        if self.verdict == "safe":
-            return "plan is safe"
-        if self.verdict == "incomplete":
-            return "plan safety INCOMPLETE (not checked): " + "; ".join(self.unchecked)
-        parts = [f"{len(self.violations)} clearance(s) below margin"] if self.violations else []
-        return "plan is UNSAFE: " + "; ".join(parts + list(self.placement))
-
-    def min_clearance(self, kind: str | None = None) -> float:
-        """Smallest clearance [m] (of one ``kind``), +inf when there is none."""
-        vals = [c.distance for c in self.clearances if kind is None or c.kind == kind]
-        return min(vals) if vals else float("inf")
-
-    def to_dict(self) -> dict[str, Any]:
-        m = self.min_clearance()
-        return {
-            "safe": self.safe,
-            "verdict": self.verdict,
-            "complete": self.complete,
-            "overridden": self.overridden,
-            "margins_mm": self.margins.to_dict(),
-            "min_clearance_mm": F.mm(m) if np.isfinite(m) else None,
-            "violations": len(self.violations),
-            "clearances": [c.to_dict() for c in self.clearances],
-            "unchecked": list(self.unchecked),
-            "placement": list(self.placement),
-            "warnings": list(self.warnings),
-        }
 
 
 def _capsule(implant: Implant) -> tuple[Array, Array, float]:

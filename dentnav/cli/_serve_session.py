@@ -165,7 +165,7 @@ class ServeSession:
 
     def step(self, pf: PoseFrame) -> bool:
         """Stream, record and count one frame; ``False`` when the run is over."""
-        from navigation.tracking.igtl_server import tracking_messages
+        from navigation.tracking.igtl_messages import tracking_messages
 
         stamp = self.pacer.admit(pf.timestamp)
         if stamp is None:

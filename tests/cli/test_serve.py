@@ -211,9 +211,9 @@ def test_serve_bad_flags_name_the_flag_the_value_and_the_choices(tmp_path, capsy
 
 
 def test_serve_without_pyigtl_names_the_extra(monkeypatch, capsys):
-    from navigation.tracking import igtl_server
+    from navigation.tracking import igtl_messages
 
-    monkeypatch.setattr(igtl_server, "pyigtl", None)
+    monkeypatch.setattr(igtl_messages, "pyigtl", None)
     assert main(["serve", "--port", "0", "--frames", "1"]) == 2
     err = capsys.readouterr().err
     assert "pip install 'dentnav[igtl]'" in err and err.count("\n") == 1

@@ -12,7 +12,8 @@ import pytest
 pyigtl = pytest.importorskip("pyigtl", reason="test extra: pyigtl")
 
 from navigation.markers.pose import MarkerPose, MarkerStatus  # noqa: E402
-from navigation.tracking.igtl_server import IGTLServer, string_message, tracking_messages  # noqa: E402
+from navigation.tracking.igtl_messages import string_message, tracking_messages  # noqa: E402
+from navigation.tracking.igtl_server import IGTLServer  # noqa: E402
 from planning.errors import InputError, NetworkError  # noqa: E402
 from planning.se3 import invert, random_transform  # noqa: E402
 
@@ -244,7 +245,7 @@ def test_the_tip_covariance_reaches_a_client_in_full_and_as_the_95_ellipsoid(ser
 
 
 def test_a_bad_tip_covariance_is_refused():
-    from navigation.tracking.igtl_server import uncertainty_messages
+    from navigation.tracking.igtl_messages import uncertainty_messages
 
     with pytest.raises(InputError, match=r"tip_covariance.*symmetric"):
         uncertainty_messages(np.array([[1.0, 2.0, 0], [0, 1, 0], [0, 0, 1]]) * 1e-6, 0.0)

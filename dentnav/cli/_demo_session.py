@@ -341,82 +341,33 @@ class DemoSession:
     # --- robot ------------------------------------------------------------------------------
 
     def _robot(self, case: Case) -> None:
-        """Robot-held drilling: ``robot.sim.campaign.run_campaign`` when installed, else the
-        closed-loop trials of ``robot.sim.closed_loop`` (each calibrates itself: hand-eye and a
-        robot-held registration), else reported as not available."""
+        """Robot-held drilling: ``robot.sim.campaign.run_campaign`` (each trial calibrates
+        itself: hand-eye, the drill on its divot, a robot-held registration), or reported as
+        not available when the robot package cannot be imported (no pin or pybullet)."""
         try:
             from robot.sim.campaign import run_campaign
         except ImportError as exc:
-            run_campaign, missing = None, f"robot.sim.campaign: {exc}"
+            _say(f"dentnav demo: robot: not available (robot.sim.campaign: {exc})")
+            self.report["robot"] = {"available": False, "reason": f"robot.sim.campaign: {exc}"}
+            return
+        n = self.s.trials
+        _say(f"dentnav demo: robot-held drilling (robot.sim.campaign, {n} trial{'s' * (n > 1)})")
+        bar = _bar("robot trials", n)
         try:
-            if run_campaign is not None:
-                n = self.s.trials
-                _say(
-                    f"dentnav demo: robot-held drilling (robot.sim.campaign, {n} trial{'s' * (n > 1)})"
-                )
-                bar = _bar("robot trials", n)
-                try:
-                    result = run_campaign(n, self.s.seed, progress=lambda *_: bar.update(1))
-                finally:
-                    bar.close()
-                self.report["robot"] = {
-                    "available": True, "source": "robot.sim.campaign", "summary": _plain(result)
-                }  # fmt: skip
-            else:
-                try:
-                    from robot.sim.closed_loop import TrialConfig, run_trial
-                except ImportError as exc:
-                    _say(
-                        f"dentnav demo: robot: not available ({missing}; robot.sim.closed_loop: {exc})"
-                    )
-                    self.report["robot"] = {"available": False, "reason": missing}
-                    return
-                self.report["robot"] = self._robot_trials(TrialConfig, run_trial)
+            result = run_campaign(n, self.s.seed, progress=lambda *_: bar.update(1))
         except DentnavError as exc:
             _say(f"dentnav demo: robot: failed ({exc})")
             self.report["robot"] = {"available": True, "error": str(exc)}
             return
+        finally:
+            bar.close()
+        self.report["robot"] = {
+            "available": True, "source": "robot.sim.campaign", "summary": _plain(result)
+        }  # fmt: skip
         summary = {k: v for k, v in (self.report["robot"]["summary"] or {}).items()
                    if k != "per_trial"}  # fmt: skip
         case.add_record("drilling", {"mode": "robot", "summary": summary})
         self._stage("robot")
-
-    def _robot_trials(self, TrialConfig: Any, run_trial: Any) -> dict[str, Any]:
-        from navigation.sim.patient_motion import PatientMotion
-        from planning.outcome import summarize
-
-        n = self.s.trials
-        _say(f"dentnav demo: robot-held drilling, tracker in the loop ({n} trial{'s' * (n > 1)})")
-        results = []
-        bar = _bar("robot trials", self.s.trials)
-        try:
-            for i in range(self.s.trials):
-                seed = self.s.seed * 1000 + i
-                cfg = TrialConfig(seed=seed, motion=PatientMotion.typical(seed),
-                                  budget=not self.s.quick)  # fmt: skip
-                r = run_trial(cfg)
-                results.append(r)
-                bar.update(1)
-                d = r.deviation
-                _say(
-                    f"  robot {i + 1}: "
-                    + ("no hole drilled" if d is None else
-                       f"entry {d.entry * 1e3:.2f} mm, apex {d.apex * 1e3:.2f} mm, "
-                       f"angle {math.degrees(d.angle):.2f}°, depth {d.depth * 1e3:+.2f} mm")
-                    + f" (final state {r.final_state})"
-                )  # fmt: skip
-        finally:
-            bar.close()
-        devs = [r.deviation for r in results if r.deviation is not None]
-        first = _plain(results[0].to_dict())
-        return {
-            "available": True,
-            "source": "robot.sim.closed_loop",
-            "trials": len(results),
-            "deviations": [None if r.deviation is None else r.deviation.to_dict() for r in results],
-            "summary": summarize(devs) if devs else None,
-            "first_trial": {k: first[k] for k in first if k != "deviation"},
-        }
 
 
 def _plain(obj: Any) -> Any:

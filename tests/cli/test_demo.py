@@ -151,7 +151,6 @@ def test_robot_not_available_is_reported(
     quick_report: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
 ) -> None:
     monkeypatch.setitem(sys.modules, "robot.sim.campaign", None)  # imports fail
-    monkeypatch.setitem(sys.modules, "robot.sim.closed_loop", None)
     root = tmp_path / "r"
     shutil.copytree(quick_report / "case", root / "case")
     session = DemoSession(root, Settings(str(tmp_path / "x"), mode="robot"))
@@ -159,44 +158,6 @@ def test_robot_not_available_is_reported(
     assert session.report["robot"]["available"] is False
     assert "robot.sim.campaign" in session.report["robot"]["reason"]
     assert "robot: not available" in capsys.readouterr().err
-
-
-def test_robot_closed_loop_trials_without_campaign(
-    quick_report: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Without ``robot.sim.campaign`` the demo runs ``robot.sim.closed_loop`` trials itself."""
-    from planning.outcome import measure_hole
-    from planning.phantom import make_phantom
-
-    implant = make_phantom().plan.implant()
-    seeds: list[int] = []
-
-    class Result(types.SimpleNamespace):
-        def to_dict(self) -> dict:
-            return {"deviation": None, "final_state": self.final_state, "frames": 10}
-
-    def run_trial(cfg):
-        seeds.append(cfg.seed)
-        depth = np.linspace(-2e-3, implant.drill_depth + 0.05e-3 * (cfg.seed % 10), 50)
-        path = implant.entry + depth[:, None] * implant.axis + np.array([0.1e-3, 0, 0])
-        return Result(deviation=measure_hole(path, implant), final_state="done")
-
-    fake = types.ModuleType("robot.sim.closed_loop")
-    fake.TrialConfig = lambda **kw: types.SimpleNamespace(**kw)
-    fake.run_trial = run_trial
-    monkeypatch.setitem(sys.modules, "robot.sim.campaign", None)
-    monkeypatch.setitem(sys.modules, "robot.sim.closed_loop", fake)
-    root = tmp_path / "r"
-    shutil.copytree(quick_report / "case", root / "case")
-    session = DemoSession(root, Settings(str(tmp_path / "x"), mode="robot", seed=4, trials=2))
-    case = Case.open(root / "case")
-    session._robot(case)
-    robot = session.report["robot"]
-    assert seeds == [4000, 4001]
-    assert robot["source"] == "robot.sim.closed_loop" and robot["trials"] == 2
-    assert robot["summary"]["trials"] == 2
-    assert robot["summary"]["entry_mm_mean"] == pytest.approx(0.1, abs=2e-3)
-    assert case.records[-1].result["mode"] == "robot"
 
 
 def test_existing_directory_refused_without_force(tmp_path: Path, capsys) -> None:

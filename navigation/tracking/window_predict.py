@@ -78,17 +78,26 @@ def predict_poses(T_last: Array, t_last: Array, T_prev: Array, t_prev: Array, t:
     span = t_last - t_prev
     s = np.where(span > 0, (t - t_last) / np.where(span > 0, span, 1.0), 0.0)  # NaN → 0
     out = T_last.copy()
+    out[:, :3, :3], out[:, :3, 3] = extrapolate(T_last, T_prev, s)
+    return out
+
+
+def extrapolate(T_last: Array, T_prev: Array, s: Array) -> tuple[Array, Array]:
+    """The rotations (M, 3, 3) and translations (M, 3) of :func:`predict_poses` for the
+    time-ahead ratios ``s`` (M,) (0: the last pose kept)."""
     Rl = T_last[:, :3, :3]
     D = Rl @ T_prev[:, :3, :3].transpose(0, 2, 1)
-    A = D - D.transpose(0, 2, 1)  # 2 sin θ [axis]×
-    w = A[:, _VEE_ROW, _VEE_COL] * (0.5 * s)[:, None]  # axis · s sin θ
-    out[:, :3, :3] = cayley_batch(w) @ Rl
-    out[:, :3, 3] += s[:, None] * (T_last[:, :3, 3] - T_prev[:, :3, 3])
-    return out
+    w = D[:, _VEE_ROW, _VEE_COL] - D[:, _VEE_COL, _VEE_ROW]  # 2 sin θ axis (A = D − Dᵀ)
+    w *= (0.5 * s)[:, None]  # axis · s sin θ
+    tl = T_last[:, :3, 3]
+    t = tl - T_prev[:, :3, 3]
+    t *= s[:, None]
+    t += tl
+    return cayley_batch(w) @ Rl, t
 
 
 _VEE_ROW = np.array([2, 0, 1])
 _VEE_COL = np.array([1, 2, 0])
 
 
-__all__ = ["WindowConfig", "predict_poses"]
+__all__ = ["WindowConfig", "extrapolate", "predict_poses"]

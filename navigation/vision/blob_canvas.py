@@ -21,6 +21,10 @@ import numpy as np
 #: Morphology treats the pixels outside the image as dark (for erosion too).
 DARK_BORDER = {"borderType": cv2.BORDER_CONSTANT, "borderValue": 0}
 _KERNELS: dict[int, np.ndarray] = {}
+#: Above this band-canvas size [px], or this fraction of kept rows, the band compaction
+#: gives way to cluster packing (which costs more calls but packs crowded images better).
+CROWDED = 60000
+CROWDED_ROWS = 0.5
 #: Per-thread threshold buffers, by image shapes: a fresh 600 kB canvas per pair would be
 #: mapped and page-faulted by the allocator on every frame, which costs more than the
 #: threshold itself.
@@ -182,6 +186,8 @@ def stacked_buffer(shapes: tuple[tuple[int, int], ...], pad: int, cell: int) -> 
 
 
 __all__ = [
+    "CROWDED",
+    "CROWDED_ROWS",
     "DARK_BORDER",
     "compact_bands",
     "kernel",

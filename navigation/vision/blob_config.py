@@ -99,6 +99,12 @@ class BlobConfig:
         ops = {"none": 0, "close": 2, "open": 2, "open-close": 4}[self.morphology]
         return ops * (self.kernel // 2)
 
+    @property
+    def cell(self) -> int:
+        """The coarse cell [px] of the crowded canvases' cluster packing: ≥ 2ρ (ρ the
+        :attr:`reach`), a power of 2, at least 8."""
+        return max(8, 1 << max(0, (2 * self.reach - 1).bit_length()))
+
 
 class Blobs(NamedTuple):
     """Blobs found in one image, in raster order of their first pixel.

@@ -50,23 +50,25 @@ def component_sums(
     wx = wgt * xf
     wy = wgt * yf
     inv = 1.0 / sw
-    mx = np.bincount(lab, wx, minlength=n_lab) * inv
-    my = np.bincount(lab, wy, minlength=n_lab) * inv
-    # Weighted second moments about the centroid; + 1/12 for the pixel's own extent.
-    cxx = np.bincount(lab, wx * xf, minlength=n_lab) * inv - mx * mx + 1.0 / 12.0
-    cyy = np.bincount(lab, wy * yf, minlength=n_lab) * inv - my * my + 1.0 / 12.0
+    mx = np.bincount(lab, wx, minlength=n_lab)
+    mx *= inv
+    my = np.bincount(lab, wy, minlength=n_lab)
+    my *= inv
+    # Weighted second moments about the centroid; + 1/12 for the pixel's own extent
+    # (added to the half trace: the eigenvalues' difference does not depend on it).
+    cxx = np.bincount(lab, wx * xf, minlength=n_lab) * inv - mx * mx
+    cyy = np.bincount(lab, wy * yf, minlength=n_lab) * inv - my * my
     cxy = np.bincount(lab, wx * yf, minlength=n_lab) * inv - mx * my
-    half_tr = 0.5 * (cxx + cyy)
-    disc = np.sqrt(0.25 * (cxx - cyy) ** 2 + cxy * cxy)
+    half_tr = (cxx + cyy) * 0.5 + 1.0 / 12.0
+    cxx -= cyy
+    cxx *= 0.5
+    disc = np.sqrt(cxx * cxx + cxy * cxy)
     elong = np.sqrt((half_tr + disc) / np.maximum(half_tr - disc, 1e-12))
     peak = np.zeros(n_lab, np.uint8)
     np.maximum.at(peak, lab, vals)
-    ok = (
-        (area >= cfg.min_area)
-        & (area <= cfg.max_area)
-        & (elong <= cfg.max_elongation)
-        & (peak >= cfg.min_peak)
-    )
+    ok = (area >= cfg.min_area) & (area <= cfg.max_area)
+    ok &= elong <= cfg.max_elongation
+    ok &= peak >= cfg.min_peak
     ok[0] = False
     return ComponentSums(mx, my, area, sw, elong, peak, ok)
 

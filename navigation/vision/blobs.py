@@ -33,6 +33,8 @@ import cv2
 import numpy as np
 
 from navigation.vision.blob_canvas import (
+    CROWDED,
+    CROWDED_ROWS,
     compact_bands,
     label_mask,
     pack_clusters,
@@ -43,10 +45,9 @@ from navigation.vision.blob_sums import component_sums
 from planning.errors import InputError
 
 _DEFAULT = BlobConfig()
-#: Above this band-canvas size [px], or this fraction of kept rows, the band compaction
-#: gives way to cluster packing (which costs more calls but packs crowded images better).
-_CROWDED = 60000
-_CROWDED_ROWS = 0.5
+#: The band compaction's limits (:data:`~navigation.vision.blob_canvas.CROWDED`).
+_CROWDED = CROWDED
+_CROWDED_ROWS = CROWDED_ROWS
 _EMPTY = Blobs.empty()
 for _f in _EMPTY:
     _f.flags.writeable = False
@@ -98,7 +99,7 @@ def _detect(
     # image k from row starts[k], cell-aligned, ≥ 2 pad empty rows apart so that the
     # morphology and the labelling keep them apart; one findNonZero lists the bright pixels
     # of all of them, in raster order (image by image).
-    cell = max(8, 1 << max(0, (2 * cfg.reach - 1).bit_length()))  # ≥ 2 ρ, a power of 2
+    cell = cfg.cell
     shapes = tuple(img.shape for img in images)
     buf, starts, offset = stacked_buffer(shapes, pad, cell)
     for img, s0 in zip(images, starts):

@@ -29,18 +29,28 @@ shrink to the windows' area.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 
 import cv2
 import numpy as np
 
-from navigation.vision.blob_canvas import compact_bands, label_mask
+from navigation.vision.blob_canvas import (
+    CROWDED,
+    CROWDED_ROWS,
+    compact_bands,
+    label_mask,
+    pack_clusters,
+)
 from navigation.vision.blob_config import BlobConfig, Blobs, check_image
-from navigation.vision.blob_sums import component_sums
+from navigation.vision.blob_sums import ComponentSums, component_sums
 from planning.errors import InputError, ShapeError
 from planning.se3 import Array
 
 _DEFAULT = BlobConfig()
+#: The band compaction's limits (:data:`~navigation.vision.blob_canvas.CROWDED`).
+_CROWDED = CROWDED
+_CROWDED_ROWS = CROWDED_ROWS
 
 
 Rect = tuple[int, int, int, int]
@@ -140,84 +150,107 @@ def detect_blobs_windows(
     images = (check_image(left, "left"), check_image(right, "right"))
     rl = _check_rects(windows[0], images[0].shape, "windows[0]")
     rr = _check_rects(windows[1], images[1].shape, "windows[1]")
+    return detect_in_windows(images[0], images[1], rl, rr, cfg)
+
+
+def detect_in_windows(
+    left: np.ndarray, right: np.ndarray, rl: list[Rect], rr: list[Rect], cfg: BlobConfig
+) -> tuple[Blobs, Blobs]:
+    """:func:`detect_blobs_windows` without its checks (the tracker's windows come from
+    :func:`clip_windows`: valid by construction)."""
     rects = rl + rr
-    empty = Blobs.empty()
     if not rects:
-        return empty, Blobs.empty()
+        return _EMPTY, _EMPTY
     thr = int(cfg.threshold)
     pad = cfg.reach + 1
-    # the windows side by side, pad dark columns apart
-    Wc = sum(x1 - x0 for x0, _, x1, _ in rects) + pad * (len(rects) - 1)
-    Hc = max(y1 - y0 for _, y0, _, y1 in rects)
-    canvas = np.zeros((Hc, Wc), np.uint8)
-    # per window: first canvas column, offsets to image coordinates, image, and the
-    # accepted zone [lo, hi] in canvas coordinates (a window's edge strip is excluded
-    # where it is not the image border: a spot there is cut); the image border itself
-    (H0, W0), (H1, W1) = images[0].shape, images[1].shape
+    trim = 1 if cfg.reject_border else 0
+    # the windows side by side, pad dark columns apart, in the thread's reused canvas
     n_left = len(rl)
+    Wc = pad * (len(rects) - 1)
+    Hc = 0
+    for x0, y0, x1, y1 in rects:
+        Wc += x1 - x0
+        Hc = max(Hc, y1 - y0)
+    canvas = _canvas(Hc, Wc)
+    # per window: first canvas column; offsets to image coordinates; the accepted zone
+    # (a window's edge strip is excluded where it is not the image border, where a spot is
+    # cut; at the image border its outer row/column, as the full frame's border test)
     table = []
     c = 0
     for i, (x0, y0, x1, y1) in enumerate(rects):
-        img = images[0] if i < n_left else images[1]
-        H, W = (H0, W0) if i < n_left else (H1, W1)
+        img = left if i < n_left else right
+        H, W = img.shape
         w, h = x1 - x0, y1 - y0
         cv2.threshold(img[y0:y1, x0:x1], thr, 255, cv2.THRESH_TOZERO, dst=canvas[:h, c : c + w])
-        table.append(
-            (
-                c,
-                x0 - c,
-                y0,
-                i >= n_left,
-                c + (pad if x0 > 0 else 0),
-                c + w - 1 - (pad if x1 < W else 0),
-                pad if y0 > 0 else 0,
-                h - 1 - (pad if y1 < H else 0),
-                0,
-                W - 1,
-                H - 1,
-            )
-        )
+        lx = pad if x0 > 0 else trim
+        ly = pad if y0 > 0 else trim
+        hx = pad if x1 < W else trim
+        hy = pad if y1 < H else trim
+        table.append((c, x0 - c, y0, c + lx, w - 1 - hx - lx, ly, h - 1 - hy - ly))
         c += w + pad
-    tab = np.array(table, dtype=np.int64)
     nz = cv2.findNonZero(canvas)
     if nz is None:
-        return empty, Blobs.empty()
+        return _EMPTY, _EMPTY
     xs, ys = nz.reshape(-1, 2).T.copy()
-    flat = ys * Wc + xs
-    vals = canvas.ravel().take(flat)
-    # the canvas is mostly dark too: compacted as the full frame's (exact, see there)
-    cy, cx, hs, ws = compact_bands(xs, ys, Hc, Wc, pad, np.inf)
+    vals = canvas.ravel().take(ys * Wc + xs)
+    # the canvas is mostly dark too: compacted as the full frame's (exact, see there),
+    # crowded canvases (many markers and strays) by packing clusters
+    banded = compact_bands(xs, ys, Hc, Wc, pad, _CROWDED_ROWS * Hc)
+    if banded is not None:
+        cy, cx, hs, ws = banded
+    if banded is None or hs * ws > _CROWDED:
+        cy, cx, hs, ws, _ = pack_clusters(xs, ys, Hc, Wc, pad, cfg.cell, [0])
     mask = np.zeros((hs, ws), np.uint8)
     small = cy * ws + cx
     mask.ravel()[small] = 255
     n_lab, labels = label_mask(mask, cfg.morphology, cfg.kernel, cfg.connectivity)
     if n_lab <= 1:
-        return empty, Blobs.empty()
+        return _EMPTY, _EMPTY
     lab = labels.ravel().take(small)
-    slot = np.searchsorted(tab[:, 0], xs, side="right") - 1
-    row = tab.take(slot, axis=0)  # (N, 11)
-    xi = xs + row[:, 1]
-    yi = ys + row[:, 2]
-    s = component_sums(lab, n_lab, xi.astype(np.float64), yi.astype(np.float64), vals, cfg)
+    tab = np.array(table, dtype=np.int64)
+    row = tab.take(np.searchsorted(tab[:, 0], xs, side="right") - 1, axis=0)  # (N, 7)
+    s = component_sums(
+        lab, n_lab, (xs + row[:, 1]).astype(np.float64), (ys + row[:, 2]).astype(np.float64),
+        vals, cfg,
+    )  # fmt: skip
     ok = s.ok
-    bad = (xs < row[:, 4]) | (xs > row[:, 5]) | (ys < row[:, 6]) | (ys > row[:, 7])
-    if cfg.reject_border:
-        bad |= (xi == 0) | (yi == 0) | (xi == row[:, 9]) | (yi == row[:, 10])
-    if bad.any():
-        ok[lab[bad]] = False
-    right_lab = np.zeros(n_lab, bool)
-    right_lab[lab] = row[:, 3].astype(bool)
-    out = []
-    for sel in (ok & ~right_lab, ok & right_lab):
-        idx = sel.nonzero()[0]
-        if idx.size == 0:
-            out.append(Blobs.empty())
-            continue
-        cen = np.empty((idx.size, 2))
-        cen[:, 0] = s.mx[idx]
-        cen[:, 1] = s.my[idx]
-        out.append(Blobs(cen, s.area[idx], s.peak[idx], s.flux[idx], s.elong[idx]))
-    return out[0], out[1]
+    # outside the accepted zone: x − lo as unsigned above its span (both sides at once)
+    bad = ((xs - row[:, 3]).view(np.uint64) > row[:, 4].view(np.uint64)) | (
+        (ys - row[:, 5]).view(np.uint64) > row[:, 6].view(np.uint64)
+    )
+    ok[lab.compress(bad)] = False
+    # the left windows' columns come first: a label is the right image's past them
+    split = tab[n_left, 0] if n_left < len(rects) else Wc
+    on_right = np.zeros(n_lab, bool)
+    on_right[lab] = xs >= split
+    return _subset(s, ok & ~on_right), _subset(s, ok & on_right)
 
 
-__all__ = ["Rect", "clip_windows", "detect_blobs_windows", "merge_windows"]
+def _subset(s: ComponentSums, sel: np.ndarray) -> Blobs:
+    idx = sel.nonzero()[0]
+    if idx.size == 0:
+        return _EMPTY
+    cen = np.empty((idx.size, 2))
+    cen[:, 0] = s.mx.take(idx)
+    cen[:, 1] = s.my.take(idx)
+    return Blobs(cen, s.area.take(idx), s.peak.take(idx), s.flux.take(idx), s.elong.take(idx))
+
+
+def _canvas(h: int, w: int) -> np.ndarray:
+    """A zeroed (h, w) ``uint8`` view of the thread's reused canvas (a fresh array per
+    frame is mapped and page-faulted by the allocator; zeroing a reused one is cheaper)."""
+    buf = getattr(_CANVAS, "buf", None)
+    if buf is None or buf.size < h * w:
+        buf = _CANVAS.buf = np.zeros(max(h * w, 1 << 16), np.uint8)
+    out = buf[: h * w].reshape(h, w)
+    out.fill(0)
+    return out
+
+
+_CANVAS = threading.local()
+_EMPTY = Blobs.empty()
+for _f in _EMPTY:
+    _f.flags.writeable = False
+
+
+__all__ = ["Rect", "clip_windows", "detect_blobs_windows", "detect_in_windows", "merge_windows"]

@@ -159,6 +159,43 @@ def test_a_lost_marker_triggers_the_full_search_and_is_reacquired():
     assert res.windows is not None and res.markers["L"].status is MarkerStatus.OK
 
 
+def test_a_marker_whose_spots_fail_in_its_windows_is_missing_without_a_full_search(
+    monkeypatch,
+):
+    """The L's LEDs paired in its windows but its fit failing the gates (as a stray merged
+    with its spots would make it): it is reported missing in windows — the full frame has
+    the same spots — the others tracked; when its fit passes again, it is found again.
+    The L hidden instead (its LEDs not paired) still sends the frame to the full search."""
+    import navigation.tracking.windowed as windowed
+
+    real = windowed.gates
+    failing = {"on": False}
+
+    def gates(icfg, tab, f, meas, used, count, T_last, age):
+        ok, chi2 = real(icfg, tab, f, meas, used, count, T_last, age)
+        if failing["on"]:
+            ok[1] = False  # the L (the tracked set is T, L, Seven)
+        return ok, chi2
+
+    monkeypatch.setattr(windowed, "gates", gates)
+    cam, poses = _cam(7), _moving(10)
+    trk = Tracker(RIG, MARKERS)
+    for k in range(6):
+        assert trk.process(_frame(cam, poses[k], k)).markers["L"].has_pose
+    failing["on"] = True
+    res = trk.process(_frame(cam, poses[6], 6))
+    assert res.windows is not None
+    assert res.markers["L"].status is MarkerStatus.MISSING
+    assert res.markers["T"].status is MarkerStatus.OK
+    assert res.markers["Seven"].status is MarkerStatus.OK
+    assert res.point_index["L"] == ()
+    failing["on"] = False
+    res = trk.process(_frame(cam, poses[7], 7))
+    assert res.windows is not None and res.markers["L"].status is MarkerStatus.OK
+    res = trk.process(_frame(cam, poses[8], 8, shown=(0, 2)))
+    assert res.windows is None and res.markers["L"].status is MarkerStatus.MISSING
+
+
 def test_new_markers_and_strays_are_seen_at_the_periodic_full_search():
     """A marker hidden longer than ``max_age_s`` is no longer looked for in windows: the
     others are tracked in windows, and it and a fixed stray reflection are seen only at the

@@ -32,10 +32,18 @@ def _boxes(blobs: Blobs, half: float) -> np.ndarray:
     return np.c_[c - half, c + half]
 
 
+@pytest.mark.parametrize("packing", ["bands", "clusters"])
 @pytest.mark.parametrize("morphology", ["close", "open-close", "none"])
-def test_windows_around_every_spot_give_the_full_frame_spots(frames, morphology):
+def test_windows_around_every_spot_give_the_full_frame_spots(
+    frames, morphology, packing, monkeypatch
+):
     """Windows around every full-frame spot find the same spots: centroids to float
-    rounding (the full frame sums in stacked-canvas rows), areas, peaks and fluxes equal."""
+    rounding (the full frame sums in stacked-canvas rows), areas, peaks and fluxes equal —
+    with the canvas compacted in bands or, as crowded canvases are, packed in clusters."""
+    import navigation.vision.windows as windows_module
+
+    monkeypatch.setattr(windows_module, "_CROWDED", 1e12 if packing == "bands" else 0.0)
+    monkeypatch.setattr(windows_module, "_CROWDED_ROWS", 1e12 if packing == "bands" else 0.0)
     cfg = BlobConfig(morphology=morphology)
     for f in frames:
         full = detect_blobs_pair(f.left, f.right, cfg)

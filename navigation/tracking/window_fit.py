@@ -1,0 +1,82 @@
+"""The tracking mode's fit, gates and refit (:mod:`navigation.tracking.windowed`, step 5):
+the identification's SVD fit (:func:`navigation.markers.batch_fit.batch_rigid_fit`, the
+same arithmetic), its gates with the prior's motion bound
+(:func:`navigation.markers.identify.verify.gate`), then the full path's Gauss–Newton refit
+(:func:`navigation.tracking.pose_refine.gauss_newton`), for every tracked marker at once.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from navigation.markers.batch_fit import BatchFit, batch_rigid_fit
+from navigation.markers.identify.config import IdentifyConfig
+from planning.se3 import Array
+
+
+class GateTables(NamedTuple):
+    """Per tracked marker (J,) tables the gates read, and the noise model's constants."""
+
+    fragile: np.ndarray  # (J, 2**n) the identification's fragile subsets
+    bits: np.ndarray  # (n,) LED bit values
+    normals: Array  # (J, 3) in the marker frame (zero: none)
+    has_normal: np.ndarray  # (J,)
+    any_normal: bool
+    s2_coef: tuple[float, float, float]  # σ² = a z⁴ + b z² + c of a point at distance z
+    rig_center: Array  # (3,) [m]
+
+
+def fit(model: Array, meas: Array, used: np.ndarray) -> BatchFit:
+    """SVD fits (J) of ``model`` (J, n, 3) to ``meas`` (J, n, 3) on the ``used`` (J, n) LEDs."""
+    return batch_rigid_fit(model, meas, used.astype(np.float64))
+
+
+def gates(
+    icfg: IdentifyConfig,
+    tab: GateTables,
+    f: BatchFit,
+    meas: Array,
+    used: np.ndarray,
+    count: np.ndarray,
+    T_last: Array,
+    age: Array,
+) -> tuple[np.ndarray, Array]:
+    """(J,) whether each SVD fit ``f`` passes the gates of
+    :func:`navigation.markers.identify.verify.gate` with its prior (the motion bound of
+    :mod:`navigation.markers.identify.prior` from the last pose ``T_last`` (J, 4, 4),
+    ``age`` (J,) [s]: the fewest LEDs ``prior_min_leds``), and (J, n) each LED's χ²
+    (its residual over its point's total variance; 0 for the LEDs not used)."""
+    dtn = f.t - T_last[:, :3, 3]
+    dtn *= dtn
+    cos = (T_last[:, :3, :3] * f.R).sum(axis=(1, 2))
+    cos -= 1.0
+    cos *= 0.5
+    ok = dtn.sum(axis=1) <= (icfg.prior_translation_m + icfg.prior_speed_m_s * age) ** 2
+    ang = np.minimum(icfg.prior_rotation_rad + icfg.prior_angular_speed_rad_s * age, np.pi)
+    ok &= cos >= np.cos(ang)
+    a, b, c = tab.s2_coef
+    z2 = meas - tab.rig_center
+    z2 *= z2
+    z2 = z2.sum(axis=2)
+    r2 = f.residuals * f.residuals
+    chi2 = r2.sum(axis=2)
+    chi2 *= used
+    chi2 /= (z2 * a + b) * z2 + c
+    ok &= chi2.sum(axis=1) <= icfg.max_nrms**2 * count
+    ok &= chi2.max(axis=1) <= np.where(count <= 3, icfg.max_chi_3**2, icfg.max_chi**2)
+    ok &= f.rms <= icfg.rms_abs_max_m
+    ok &= f.sv[:, 1] > icfg.collinear_ratio * f.sv[:, 0]
+    if icfg.reject_fragile:
+        ok &= ~tab.fragile[np.arange(len(count)), used @ tab.bits]
+    if tab.any_normal:
+        n_cam = (f.R @ tab.normals[:, :, None])[:, :, 0]
+        n_cam *= f.centroid
+        facing = -n_cam.sum(axis=1)
+        limit = icfg.min_facing_cos * np.sqrt((f.centroid * f.centroid).sum(axis=1))
+        ok &= ~tab.has_normal | (facing > limit)
+    return ok, chi2
+
+
+__all__ = ["GateTables", "fit", "gates"]

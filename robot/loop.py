@@ -7,7 +7,10 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
    ground truth (:class:`GroundTruthAxis`, for controller tests) or the tracker in the loop
    (:class:`robot.tracked_axis.TrackedAxis`: the tracked chain, paper eq. 1, mapped into
    ``base`` through the hand-eye calibration, with the markers' ages and the patient's
-   velocity).  While tracking is stale the last good axis is kept (frozen in ``base``);
+   velocity).  While tracking is stale the last good axis is kept (frozen in ``base``); once
+   it was untrusted (stale, or a monitor failing) it is trusted again only when the source
+   reports ``settle_frames`` consistent frames (``AxisEstimate.settled_frames``): until then
+   the axis stays frozen, a hold stays in base and the supervisor sees tracking unsettled;
 3. lateral / angle / depth of the tip against that axis — the depth a reaction time
    (``depth_lead_time``) ahead when the patient moves along the axis onto the bur (the
    tracked velocity × that time: the depth stop and the supervisor stop that much earlier) —
@@ -19,7 +22,8 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
    depth ``−standoff``; align → the axis itself; drill → the :class:`FeedProfile` (ruckig by
    default) from the current depth to the depth stop, paused (depth held, the tip following
    the patient: a hold relative to the patient) while the axis source reports an abrupt
-   patient motion; dwell → hold the depth; retract → straight out along the drill's axis as
+   patient motion or an overdue frame (a frame missed or late: the feed stops at the first
+   missed frame, a frame before the stale hold; each pause's start in :attr:`pause_log`); dwell → hold the depth; retract → straight out along the drill's axis as
    it was at the onset (:func:`robot.safe_motion.retract_axis`), fixed to the patient's
    estimated motion while tracking is fresh, frozen in ``base`` otherwise, by the onset depth
    plus ``standoff`` — after a force fault at the fast :data:`ESCAPE` profile (bone pushed
@@ -42,7 +46,6 @@ Seams: :class:`AxisSource` (ground truth, tracker), :class:`FeedProfile` (ruckig
 
 from __future__ import annotations
 
-import abc
 import logging
 import math
 from typing import NamedTuple
@@ -52,6 +55,7 @@ import numpy as np
 from planning.errors import InputError
 from planning.se3 import Array, invert
 from planning.trajectory import FeedLimits
+from robot.axis_source import AxisEstimate, AxisSource, GroundTruthAxis
 from robot.backend import JointState, RobotBackend
 from robot.controller import DrillQP
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
@@ -77,75 +81,6 @@ __all__ = [
     "RuckigFeed",
     "TickLog",
 ]
-
-
-class AxisEstimate(NamedTuple):
-    """What the axis source knows at time ``t``.
-
-    T_base_path: planned axis in ``base`` (4×4); tool_age / patient_age: age [s] of the latest
-    usable pose of each marker; depth_estimate: tracked tip depth [m] for the depth stop
-    (``None``: forward kinematics); velocity [m/s] / angular_velocity [rad/s]: motion of the
-    path frame in ``base`` (feed-forward), or ``None``; moving: the patient is moving
-    abruptly (a jerk): the loop pauses the feed until it settles.  monitors_ok: no
-    independent monitor (:mod:`robot.monitors`) flags a fault; monitor_text: the failing
-    one's verdict.  While a monitor fails the loop treats tracking as untrusted: the axis
-    stays frozen in ``base`` and the supervisor holds.
-    """
-
-    T_base_path: Array
-    tool_age: float
-    patient_age: float
-    depth_estimate: float | None = None
-    velocity: Array | None = None
-    angular_velocity: Array | None = None
-    moving: bool = False
-    monitors_ok: bool = True
-    monitor_text: str | None = None
-
-
-class AxisSource(abc.ABC):
-    """Where the controller's planned axis comes from."""
-
-    @abc.abstractmethod
-    def estimate(self, t: float, q: Array) -> AxisEstimate:
-        """The axis at time ``t`` [s] with the arm at ``q`` [rad]."""
-
-
-class GroundTruthAxis(AxisSource):
-    """The TRUE axis from the simulation: ``T_base_jaw(t) · T_jaw_path``, always fresh; with
-    ``feedforward`` also its true velocity (central difference of the jaw motion over 1 ms,
-    refreshed every 10 ms)."""
-
-    def __init__(self, world, T_jaw_path: Array, feedforward: bool = True) -> None:
-        self.world = world
-        self.T_jaw_path = np.asarray(T_jaw_path, dtype=float)
-        self.feedforward = feedforward
-        self._t_ff = -math.inf
-        self._vw: tuple[Array | None, Array | None] = (None, None)
-
-    def estimate(self, t: float, q: Array) -> AxisEstimate:
-        T = self.world.T_base_jaw @ self.T_jaw_path
-        if not self.feedforward:
-            return AxisEstimate(T, 0.0, 0.0)
-        if t - self._t_ff < 0.01:  # the patient's velocity changes slowly: refresh at 100 Hz
-            return AxisEstimate(T, 0.0, 0.0, None, *self._vw)
-        self._t_ff = t
-        h = 5e-4
-        motion, T0 = self.world.jaw_motion, self.world.layout.T_base_jaw
-        Ta = T0 @ motion.T_world_jaw(t - h) @ self.T_jaw_path
-        Tb = T0 @ motion.T_world_jaw(t + h) @ self.T_jaw_path
-        v = (Tb[:3, 3] - Ta[:3, 3]) / (2 * h)
-        w = _log3(Tb[:3, :3] @ Ta[:3, :3].T) / (2 * h)
-        self._vw = (v, w)
-        return AxisEstimate(T, 0.0, 0.0, None, v, w)
-
-
-def _log3(R: Array) -> Array:
-    """Rotation vector of a (near-identity) rotation matrix [rad]."""
-    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
-    th = math.acos(c)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return 0.5 * w if th < 1e-9 else w * (th / (2.0 * math.sin(th)))
 
 
 class TickLog(NamedTuple):
@@ -190,9 +125,16 @@ class DrillLoop:
         force_monitor: ForceMonitor | None = None,
         escape: FeedProfile | None = None,
         depth_lead_time: float = 0.0,
+        settle_frames: int = 6,
     ) -> None:
         if not (math.isfinite(depth_lead_time) and 0.0 <= depth_lead_time <= 1.0):
             raise InputError(field="depth_lead_time", value=depth_lead_time, expected="0–1 s")
+        if not (isinstance(settle_frames, int) and 1 <= settle_frames <= 100):
+            raise InputError(
+                field="settle_frames", value=settle_frames, expected="an integer 1–100"
+            )
+        self.settle_frames = settle_frames
+        self._need_settle = False  # tracking was untrusted: wait for settle_frames
         self.backend, self.model, self.qp = backend, model, qp
         self.supervisor, self.axis_source = supervisor, axis_source
         self.feed = feed or RuckigFeed()
@@ -218,7 +160,8 @@ class DrillLoop:
         self._zero = np.zeros(model.nv)
         self._v0 = (0.0, 0.0, 0.0)
         self.faults: list[str] = []
-        self.pauses = 0  # feed pauses for patient motion
+        self.pauses = 0  # feed pauses (patient motion, a missed or late frame)
+        self.pause_log: list[float] = []  # the time [s] each pause started
         self._reset_phase()
 
     def _reset_phase(self) -> None:
@@ -282,9 +225,14 @@ class DrillLoop:
         model.update(q)
         est = self.axis_source.estimate(t, q)
         stale_limit = sup.config.stale_time
-        fresh = est.tool_age <= stale_limit and est.patient_age <= stale_limit
-        fresh = fresh and est.monitors_ok  # a failing monitor: the axis is not trusted
-        self.fresh = fresh
+        trusted = est.tool_age <= stale_limit and est.patient_age <= stale_limit
+        trusted = trusted and est.monitors_ok  # a failing monitor: the axis is not trusted
+        if not trusted:  # once untrusted, trusted again only on settle_frames consistent frames
+            self._need_settle = True
+        elif self._need_settle and est.settled_frames >= self.settle_frames:
+            self._need_settle = False
+        settled = not self._need_settle
+        fresh = self.fresh = trusted and settled
         if fresh or not self._have_axis:
             v = self._v0 if est.velocity is None else tuple(est.velocity.tolist())
             w = self._v0 if est.angular_velocity is None else tuple(est.angular_velocity.tolist())
@@ -335,6 +283,7 @@ class DrillLoop:
                 monitor_text=est.monitor_text,
                 force_ok=force_ok,
                 force_text=force_text,
+                settled=settled,
             )
         )
         state = cmd.state
@@ -372,7 +321,7 @@ class DrillLoop:
             if self.approach is not None:
                 self.approach.active = False
             target.set(axis.T_base_path, velocity=v, angular_velocity=w, validate=False)
-        self._references(t, state, depth, depth_est, est.moving)
+        self._references(t, state, depth, depth_est, est.moving or est.overdue)
         follow = self._hold_follow(state, fresh)
         if cmd.hold:
             dq, tick_time = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt), 0.0
@@ -433,6 +382,7 @@ class DrillLoop:
                 self.feed.start(t, self._d_ref, self.qp.depth_stop.max_depth)
             else:
                 self.pauses += 1
+                self.pause_log.append(t)
         if state is not self._phase:  # entering a state: (re)plan its reference
             if state is State.DRILL:
                 self.feed.start(t, max(depth, self._d_ref), self.qp.depth_stop.max_depth)

@@ -17,8 +17,14 @@ States (design card): ``idle → approach → align → drill → dwell → retr
   marker's pose older than ``stale_time``, default 58.3 ms: the design tracker's latency, two
   frame periods and a 5 ms margin — the very tick it happens),
   on a solver fault or a joint-limit fault.  Resumes the interrupted state once everything is
-  fresh/ok again for ``resume_time``; retracts if tracking stays lost for ``retract_after``;
-  a solver/joint fault lasting ``fault_after`` ends in *fault*.
+  fresh/ok again for ``resume_time`` — tracking *settled* as well (``Observation.settled``:
+  after it was untrusted, several consistent frames; unsettled counts as stale) — and, when
+  the hold interrupted drill / dwell with the bur below the bone surface, only if the tracked
+  axis agrees with the drill's current axis (the tip within ``resume_lateral`` of it, the
+  drill within ``resume_angle``): otherwise → *retract* (:attr:`Cause.AXIS_MISMATCH`), along
+  the drill's own axis, never steering sideways in bone; retracts if tracking stays lost (or
+  unsettled) for ``retract_after``; a solver/joint fault lasting ``fault_after`` ends in
+  *fault*.
 - **fault**: terminal stop (zero velocity) until :meth:`Supervisor.reset`.
 - an independent **monitor** fault (``Observation.monitor_ok`` False: a camera bump, the
   tracked tip off the kinematic tip) holds from approach/align/drill/dwell the tick it is
@@ -147,6 +153,7 @@ class Supervisor:
         """Advance on one observation; returns this tick's :class:`Command`."""
         c, t = self.config, obs.t
         stale = _stale(obs, c.stale_time)
+        unsettled = not obs.settled
         faulty = None if obs.solver_ok else Cause.SOLVER_FAULT
         if faulty is None and not obs.joints_ok:
             faulty = Cause.JOINT_LIMIT
@@ -166,12 +173,14 @@ class Supervisor:
             elif stale:
                 ages = (obs.tool_age, obs.patient_age)
                 self._enter_hold(t, s, Reason(Cause.STALE_TRACKING, ages=ages), stale=True)
+            elif unsettled:
+                self._enter_hold(t, s, Reason(Cause.UNSETTLED), stale=True)
             elif faulty:
                 self._enter_hold(t, s, Reason(faulty), stale=False)
             else:
                 self._progress(obs)
         elif s is State.HOLD:
-            self._in_hold(obs, stale, faulty)
+            self._in_hold(obs, stale or unsettled, faulty)
         elif s is State.RETRACT:
             if faulty and self._persist("_fault_since", t, c.fault_after):
                 self._go(t, State.FAULT, Reason(faulty, during=State.RETRACT))
@@ -258,6 +267,11 @@ class Supervisor:
             if self._ok_since is None:
                 self._ok_since = t
             if t - self._ok_since >= c.resume_time and self.resume_state is not None:
+                in_bone = self.resume_state in (State.DRILL, State.DWELL) and obs.depth > 0.0
+                if in_bone and (obs.lateral > c.resume_lateral or obs.angle > c.resume_angle):
+                    # the tracked axis disagrees with the drill's own: no steering in bone
+                    self._retract(t, Reason(Cause.AXIS_MISMATCH, obs.lateral, angle=obs.angle))
+                    return
                 self._go(t, self.resume_state, Reason(Cause.RESUME, after=self.hold_reason))
 
     def _retract(self, t: float, reason: Reason) -> None:

@@ -51,6 +51,8 @@ class Observation:
     fault; monitor_text: the failing monitor's verdict (for the hold's reason).
     force_ok: the flange's force/torque sensor within its limits
     (:class:`robot.force_monitor.ForceMonitor`); force_text: its verdict.
+    settled: the tracked axis rests on enough consistent frames since tracking was last
+    untrusted (:class:`robot.loop.DrillLoop`'s ``settle_frames``); unsettled counts as stale.
     """
 
     t: float
@@ -66,6 +68,7 @@ class Observation:
     monitor_text: str | None = None
     force_ok: bool = True
     force_text: str | None = None
+    settled: bool = True
 
 
 @dataclass(frozen=True)
@@ -105,6 +108,8 @@ class Cause(str, enum.Enum):
     EXTERNAL = "external fault"
     MONITOR = "monitor fault"
     FORCE = "force limit"
+    UNSETTLED = "tracking not settled"
+    AXIS_MISMATCH = "tracked axis off the drill's axis at resume"
 
     @property
     def retryable(self) -> bool:
@@ -113,7 +118,13 @@ class Cause(str, enum.Enum):
 
 
 _RETRYABLE = frozenset(
-    {Cause.LATERAL_DEVIATION, Cause.ANGLE_DEVIATION, Cause.TRACKING_LOST, Cause.FORCE}
+    {
+        Cause.LATERAL_DEVIATION,
+        Cause.ANGLE_DEVIATION,
+        Cause.TRACKING_LOST,
+        Cause.FORCE,
+        Cause.AXIS_MISMATCH,
+    }
 )
 
 
@@ -125,7 +136,8 @@ class Reason:
     [s] a fault or loss of tracking lasted (``None`` if none).  ages: ``(tool, patient)``
     pose ages [s] of a stale-tracking hold.  during: the state a persisting fault interrupted
     (retract).  after: the hold's reason a resume follows.  text: free text of an operator
-    abort or an external fault (e.g. an exception in the loop).
+    abort or an external fault (e.g. an exception in the loop).  angle: the angle [rad] that
+    came with a lateral figure (an axis mismatch at resume).
     """
 
     cause: Cause
@@ -134,6 +146,7 @@ class Reason:
     during: State | None = None
     after: Reason | None = None
     text: str | None = None
+    angle: float | None = None
 
     @property
     def message(self) -> str:
@@ -156,6 +169,9 @@ class Reason:
             return f"lateral deviation {v * 1e3:.3f} mm"
         if c is Cause.ANGLE_DEVIATION and v is not None:
             return f"angle deviation {math.degrees(v):.2f} deg"
+        if c is Cause.AXIS_MISMATCH and v is not None:
+            a = 0.0 if self.angle is None else math.degrees(self.angle)
+            return f"{c.value}: lateral {v * 1e3:.3f} mm, angle {a:.2f} deg"
         if c is Cause.TRACKING_LOST and v is not None:
             return f"tracking lost for {v:.3f} s"
         if c is Cause.RESUME and self.after is not None:
@@ -198,7 +214,10 @@ class SupervisorLimits:
     16.7 ms frame periods (one missed frame tolerated) + a 5 ms margin = 58.3 ms;
     :meth:`for_tracker` derives it for another); retract_after: tracking lost this long
     retracts; resume_time: all fresh/ok this long resumes; fault_after: a solver/joint fault
-    this long faults.  approach_* / align_*: tolerances to leave approach / align (align for
+    this long faults.  resume_lateral / resume_angle: a hold that interrupted drill / dwell
+    with the bur below the bone surface resumes only if the tip is within ``resume_lateral``
+    of the tracked axis and the drill within ``resume_angle`` of it (the QP's correction
+    sideways in bone is at most that); otherwise it retracts along the drill's own axis.  approach_* / align_*: tolerances to leave approach / align (align for
     ``settle_time``).  depth_tol: dwell this close to the stop; dwell_time; retract_tol: done
     this close to the standoff.  max_lateral / max_angle / max_overshoot: deviations that
     retract while drilling.
@@ -208,6 +227,8 @@ class SupervisorLimits:
     retract_after: float = 0.5
     resume_time: float = 0.02
     fault_after: float = 0.2
+    resume_lateral: float = 2.5e-4
+    resume_angle: float = math.radians(1.0)
     approach_lateral: float = 1e-3
     approach_angle: float = math.radians(2.0)
     approach_depth: float = 1e-3
@@ -248,6 +269,8 @@ class SupervisorConfig:
     retract_after: float = _L.retract_after
     resume_time: float = _L.resume_time
     fault_after: float = _L.fault_after
+    resume_lateral: float = _L.resume_lateral
+    resume_angle: float = _L.resume_angle
     approach_lateral: float = _L.approach_lateral
     approach_angle: float = _L.approach_angle
     approach_depth: float = _L.approach_depth

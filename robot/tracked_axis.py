@@ -25,7 +25,12 @@ the plan (``T_ct_path``), never the simulation's truth:
    with the path frame's velocity (feed-forward of the QP tasks).
 
 Marker ages (``now − MarkerPose.timestamp`` of the latest usable pose of each marker) go to the
-supervisor, which holds when either exceeds its stale time.  ``depth_noise`` [m] injects a
+supervisor, which holds when either exceeds its stale time.  A frame that arrives without a usable pose
+of either marker, or a frame later than a period (+ twice the latency jitter + a margin) after
+the last delivery, makes the estimate *overdue* at once (the loop pauses the feed a frame
+before the stale hold); :attr:`TrackedAxis.settled_frames` counts the consecutive frames over
+which the axis stayed consistent (:mod:`robot.axis_settle`), what the loop waits for before it
+trusts tracking again after a loss.  ``depth_noise`` [m] injects a
 Gaussian error, drawn per camera frame, into the tracked depth the depth stop sees (a test of
 the stop's margin).  Optional *diagnostic* chains run the same frames with some calibrated values
 replaced (e.g. by the truth, for the error budget); they never feed the controller.
@@ -49,6 +54,7 @@ from navigation.markers.pose import MarkerPose, MarkerStatus
 from navigation.tracking.pose_filter import PoseFilter, StaticPoseMean
 from planning.errors import InputError
 from planning.se3 import Array, invert, validate_transform
+from robot.axis_settle import SettleCounter
 from robot.loop import AxisEstimate, AxisSource
 from robot.model import RobotModel
 from robot.monitors import CameraPoseMonitor, PatientJerkMonitor, ToolTipMonitor
@@ -104,6 +110,11 @@ class TrackingConfig:
     camera_prior [s]: weight of the hand-eye ``T_base_cam`` in it; online_camera: False =
     use the hand-eye ``T_base_cam`` only.  max_gap [s]: the filter restarts after a longer
     gap.  depth_noise [m]: injected tracked-depth noise (module docstring).
+    settle_lateral / settle_along [m], settle_angle [rad]: a frame's axis is consistent with
+    the previous frame's within these (:class:`robot.axis_settle.SettleCounter`,
+    :attr:`TrackedAxis.settled_frames`).
+    overdue_margin [s]: the next frame is *late* ``period + 2·jitter + overdue_margin`` after
+    the last delivery (``AxisEstimate.overdue``).
     """
 
     alpha_translation: float = 0.2
@@ -116,6 +127,10 @@ class TrackingConfig:
     online_camera: bool = True
     max_gap: float = 0.5
     depth_noise: float = 0.0
+    settle_lateral: float = 1e-4
+    settle_along: float = 3e-4
+    settle_angle: float = math.radians(0.2)
+    overdue_margin: float = 5e-3
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.depth_noise) and 0.0 <= self.depth_noise <= 5e-3):
@@ -215,6 +230,11 @@ class TrackedAxis(AxisSource):
         self._w = np.zeros(3)
         self._noise = 0.0
         self.last_frame: TrackedFrame | None = None
+        #: consecutive frames with both markers over which the axis stayed consistent
+        self.settled_frames = 0
+        self._settle = SettleCounter(c.settle_lateral, c.settle_along, c.settle_angle)
+        self._missed = False  # the latest frame lacked a usable pose of a marker
+        self._last_delivery = -math.inf  # when frames last arrived [s]
 
     def set_registration(self, T_ct_patient: Array) -> None:
         """Replace the control chain's registration (after digitizing the fiducials)."""
@@ -262,6 +282,11 @@ class TrackedAxis(AxisSource):
             self.jerk_monitor.update(pat.timestamp, T[:3, :3] @ self.patient.point + T[:3, 3])
             self.patient_time = max(self.patient_time, pat.timestamp)
             self.frames_with_patient += 1
+        seen = tool is not None and tool.status in USABLE and tool.T_cam_marker is not None
+        seen = seen and pat is not None and pat.status in USABLE and pat.T_cam_marker is not None
+        self._missed = not seen
+        T_axis = self.chain.T_base_path(self.patient.predict(pat.timestamp)) if seen else None
+        self.settled_frames = self._settle.update(T_axis, self.patient.n <= 1)
         if self.config.depth_noise > 0:
             self._noise = float(self._rng.normal(0.0, self.config.depth_noise))
 
@@ -270,7 +295,15 @@ class TrackedAxis(AxisSource):
         frames = self.feed.poll(t, q)
         for fr in frames:
             self.process(fr)
+        if frames:
+            self._last_delivery = t
         return bool(frames)
+
+    def overdue(self, t: float) -> bool:
+        """The latest frame lacked a marker, or the next one is late at ``t`` [s]."""
+        jitter = float(getattr(self.feed, "latency_jitter", 0.0))
+        late = self.feed.period + 2.0 * jitter + self.config.overdue_margin
+        return self._missed or t - self._last_delivery > late
 
     # --- estimates ---------------------------------------------------------------------
 
@@ -307,6 +340,7 @@ class TrackedAxis(AxisSource):
         if not self._monitoring:
             self.start_monitors()
             self._monitoring = True
+            self._last_delivery = t
         new = self.poll(t, q)
         tool_age, patient_age = t - self.tool_time, t - self.patient_time
         if not self.patient.initialized:
@@ -325,6 +359,7 @@ class TrackedAxis(AxisSource):
             T, tool_age, patient_age, depth, self._v, self._w,
             self.patient.maneuvering or not self.jerk_monitor.ok,
             bad is None, None if bad is None else bad.message,
+            self.overdue(t), self.settled_frames,
         )  # fmt: skip
 
     def start_monitors(self) -> None:
@@ -336,14 +371,45 @@ class TrackedAxis(AxisSource):
 
     def reregister_camera(self, T_base_cam: Array) -> None:
         """The camera re-registered to the base (a new hand-eye ``T_base_cam``): the camera
-        estimate restarts from it and the camera and tip monitors are cleared."""
+        estimate restarts from it, the camera and tip monitors are cleared and the patient
+        filter restarts (its state was in the old camera's frame), so the axis must settle
+        afresh (:attr:`settled_frames`)."""
         T = validate_transform(T_base_cam, "T_base_cam")
         self.chain.calib = self.chain.calib._replace(T_base_cam=T)
         c = self.config
         self.chain.camera = StaticPoseMean(c.camera_tau, T, c.camera_prior)
         self.camera_monitor.reregister(T)
         self.tip_monitor.reset()
+        self.jerk_monitor.reset()
+        self.patient.reset()
+        self.settled_frames = 0
+        self._settle.reset()
         self._T = None
+
+    def camera_from_frames(self, frames: Iterable[TrackedFrame]) -> Array:
+        """The camera's pose in ``base`` (4×4) from tracked frames of the tool marker with the
+        arm at rest — a re-registration of the camera to the base that needs no motion: each
+        frame gives ``T_base_flange(q) · T_flange_tool · T_cam_tool⁻¹`` (the hand-eye
+        ``T_flange_tool``, which a camera bump leaves as it was); their mean (rotations by
+        the SVD of their sum).
+
+        Raises:
+            InputError: no frame with a usable tool pose.
+        """
+        Ts = []
+        for fr in frames:
+            tool = fr.poses.get(self.tool_role)
+            if tool is not None and tool.status in USABLE and tool.T_cam_marker is not None:
+                Ts.append(
+                    self.chain.camera_from_tool(self.T_base_flange_at(fr.q), tool.T_cam_marker)
+                )
+        if not Ts:
+            raise InputError(field="frames", value=0, expected="frames with a usable tool pose")
+        U, _, Vt = np.linalg.svd(np.sum([T[:3, :3] for T in Ts], axis=0))
+        T = np.eye(4)
+        T[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+        T[:3, 3] = np.mean([T_[:3, 3] for T_ in Ts], axis=0)
+        return T
 
 
 __all__ = [

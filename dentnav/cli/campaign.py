@@ -71,7 +71,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--faults", default=None, metavar="all|LIST",
         help="robot mode: a fault campaign of --trials seeded scenarios instead, drawn from all "
         "fault kinds or a comma list of camera_bump, deviation, axial_jerk, solver, dropout, "
-        "missed_frame (robot.sim.fault_campaign)",
+        "missed_frame, latency_spike, led_occlusion, stray_burst, jerk, bur_slip "
+        "(robot.sim.fault_campaign)",
     )  # fmt: skip
     parser.add_argument(
         "--workers", default=str(cores()), metavar="W",

@@ -98,6 +98,9 @@ class ClosedLoopTrial:
         self.served: ServedTipUncertainty | None = None
         self._guided_frames = 0
         self.retries_used = 0
+        #: the bur slipped in the chuck [m]: the TRUE tip this far along the drill's axis
+        #: (into bone > 0) from PyBullet's tip link, which stays where the controller thinks
+        self.tip_slip = 0.0
         self._wall0 = time.perf_counter()
         self._loop_wall = 0.0
 
@@ -143,7 +146,7 @@ class ClosedLoopTrial:
         s, world = self._prepared(), self.scene.world
         T_base_jaw = world.T_base_jaw  # the jaw at this tick's time (before the step)
         # TRUE tip: PyBullet's link frame now (the arm as built), never the controller's model
-        p_tip = world.link_pose("tip")[:3, 3]
+        p_tip = self.true_tip()
         if self.load is not None:  # the drilling load deflects the compliant joints
             cutting = s.supervisor.state is State.DRILL
             imp = self.implant
@@ -163,6 +166,12 @@ class ClosedLoopTrial:
                 self.implant.T_ct_path, unc,
             )  # fmt: skip
         return lg
+
+    def true_tip(self) -> np.ndarray:
+        """The TRUE tip in ``base`` [m]: PyBullet's tip link, moved by :attr:`tip_slip`
+        along its axis (a bur slipped in the chuck)."""
+        T = self.scene.world.link_pose("tip")
+        return T[:3, 3] + self.tip_slip * T[:3, 2] if self.tip_slip else T[:3, 3]
 
     def run_loop(self) -> None:
         """Tick until done (restarting after a retryable abort), fault or ``max_time``."""

@@ -1,30 +1,35 @@
 """Fault campaign of robot-held drilling: seeded fault scenarios in the closed loop, from truth.
 
 Each scenario is one short closed-loop trial (:class:`robot.sim.closed_loop.ClosedLoopTrial`:
-a shallow 4 mm hole, a fast feed, a drifting jaw) with one fault injected once the bur is
-:data:`ONSET_DEPTH` into bone:
+a shallow 4 mm hole, a fast feed, a drifting jaw) with one fault of
+:data:`robot.sim.fault_inject.FAULTS` (drawn and injected by :mod:`robot.sim.fault_inject`)
+started once the bur is :data:`ONSET_DEPTH` into bone.
 
-- ``camera_bump`` — the camera's TRUE pose steps (``angle_deg`` about a random axis,
-  ``shift_mm`` in a random direction);
-- ``deviation`` — the tracked axis jumps ``shift_mm`` sideways (a wrong estimate, as a
-  bump or a registration jump gives): the supervisor retracts on the lateral deviation, and
-  the retract must leave straight out of the hole the bur is in;
-- ``axial_jerk`` — the jaw jerks ``shift_mm`` along the drilling axis, onto the drill;
-- ``solver`` — ``ticks`` failed QP solves in a row;
-- ``dropout`` — both markers occluded for ``duration`` s;
-- ``missed_frame`` — one frame of both markers lost (a stray burst / a blink).
+A latched monitor's hold (a camera bump) is ended as the issue asks — the arm does not move
+again until the camera is re-registered to the base: the simulated operator notices it
+(:data:`OPERATOR_DELAY`), holds (:meth:`robot.supervisor.Supervisor.hold`), re-registers the
+camera from :data:`REREGISTER_FRAMES` frames of the arm at rest
+(:meth:`robot.tracked_axis.TrackedAxis.camera_from_frames`: the hand-eye ``T_flange_tool``
+with each frame's flange, no motion with the bur in bone) and acknowledges
+(:meth:`~robot.supervisor.Supervisor.release`); the supervisor then resumes only once the
+tracked axis has settled and agrees with the drill's own axis, or retracts along the drill's
+axis.  A run still not done at the trial's end is aborted by the simulated operator (a
+retract along the drill's axis, :data:`ABORT_TIME` to complete it).
 
-Per scenario, from the truth: ``detected`` and ``reaction_ms`` (onset → the first hold or
-fault retract; for an axial jerk also a feed pause; a ``missed_frame`` should not be
-"detected": one lost frame is within the stale time), ``sideways_mm`` (the TRUE tip's largest distance, while below the bone surface, from
-the line of the drill's axis at the onset: sideways travel in bone), ``max_excursion_mm`` (the
-TRUE tip's distance off the planned axis while below the bone surface, less the drill's radius:
-:mod:`robot.sim.excursion`), ``overshoot_mm`` = ``max_overshoot_mm`` (TRUE depth past the
-plan), ``peak_accel_ratio`` (the largest commanded joint acceleration over its limit),
-``peak_force_n`` (the flange sensor's largest axial force seen by the monitor), ``outcome``:
-``completed`` (done at depth), ``held`` (the arm still, waiting for the operator or a
-re-registration), ``aborted_safely`` (retracted, out of bone) or ``unsafe`` (sideways or
-excursion > 0.5 mm, overshoot > 0.2 mm, or a velocity step beyond the acceleration limit).
+Per scenario, from the truth: ``detected`` and ``reaction_ms`` (onset → the first hold, fault
+retract or feed pause — the feed stops at the first missed or late frame, the arm holds at the
+stale threshold; for a jerk also the pause on the patient's motion; for a stray burst or an
+LED occlusion, whose effect is intermittent, from the exposure of the first frame that lost a
+marker to it), ``sideways_mm`` (the TRUE
+tip's largest distance, while below the bone surface, from the line of the drill's axis at the
+onset: sideways travel in bone), ``max_excursion_mm`` (the TRUE tip's distance off the planned
+axis while below the bone surface, less the drill's radius: :mod:`robot.sim.excursion`),
+``overshoot_mm`` = ``max_overshoot_mm`` (TRUE depth past the plan), ``peak_accel_ratio`` (the
+largest commanded joint acceleration over its limit), ``peak_force_n`` (the flange sensor's
+largest axial force seen by the monitor), ``reaction_goal_ms`` (the scene's frame period +
+latency + 10 ms) and ``outcome``: ``completed`` (done at depth), ``aborted_safely`` (retracted:
+the TRUE tip out of bone, the arm still) or ``unsafe`` (sideways or excursion > 0.5 mm,
+overshoot > 0.2 mm, a velocity step beyond the acceleration limit, or the bur left in bone).
 The scenes are rigid (no error model) but drilled under the drilling model's forces, which the
 flange's force/torque sensor reads (:mod:`robot.sim.ft_sensor`).
 Scenarios run in parallel over processes; each is seeded by its index, so the results do not
@@ -34,78 +39,47 @@ depend on the worker count.  ``python -m robot.sim.fault_campaign --trials N --w
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import math
 import sys
 from typing import Any
 
 import numpy as np
 
-from navigation.sim.freehand import Occlusion
-from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
-from planning.errors import DentnavError, InputError
+from planning.errors import DentnavError
 from planning.plan import Implant
-from planning.se3 import from_rotvec, invert
+from planning.se3 import invert
 from planning.trajectory import FeedLimits
 from robot.sim.closed_loop import ClosedLoopTrial
 from robot.sim.excursion import EXCURSION_LIMIT, ExcursionMeter
+from robot.sim.fault_inject import FAULTS, Scenario, draw_scenarios, inject
 from robot.sim.trial_config import TrialConfig, trial_phantom
 from robot.supervisor import Cause, State, SupervisorLimits
+from robot.tracked_axis import USABLE
 
-FAULTS = ("camera_bump", "deviation", "axial_jerk", "solver", "dropout", "missed_frame")
 ONSET_DEPTH = 1.5e-3  # [m] into bone when the fault starts
 DEPTH = 4e-3  # [m] the scenarios' hole
 SIDEWAYS_LIMIT = 0.5e-3  # [m]
 OVERSHOOT_LIMIT = 0.2e-3  # [m]
+#: The simulated operator notices a latched monitor's hold after this long [s] and
+#: re-registers the camera from this many frames of the arm at rest.
+OPERATOR_DELAY = 0.2
+REREGISTER_FRAMES = 30
+#: A run still not done at the trial's end: the simulated operator aborts; the retract then
+#: has this long [s].
+ABORT_TIME = 3.0
+#: The reaction goal's margin over one frame period + latency [s] (issue 14).
+REACTION_MARGIN = 10e-3
+#: After done / fault, the arm brakes within its acceleration limits: this long [s] at most.
+SETTLE_TIME = 0.5
+#: Faults whose effect on the frames is intermittent: their reaction counts from the exposure
+#: of the first frame that lost a marker to them (a stray burst may cost nothing for 0.3 s).
+_INTERMITTENT = ("stray_burst", "led_occlusion")
 _FAST = FeedLimits(6e-3, 60e-3, 600e-3, 20e-3, 200e-3, 2000e-3)
 _DRIFT = PatientMotion(
     drift_velocity=(4e-5, -3e-5, 1e-5), breathing_amplitude=(0.0, 5e-5, 1e-4),
     breathing_frequency=0.3, center=(-0.07, 0.0, 0.03),
 )  # fmt: skip
-
-
-@dataclasses.dataclass(frozen=True)
-class Scenario:
-    """One fault: its kind, the trial's seed and the fault's parameters (SI units inside;
-    ``params`` keys name their unit)."""
-
-    index: int
-    fault: str
-    seed: int
-    params: dict[str, float]
-
-
-def draw_scenarios(n: int, seed: int, faults: tuple[str, ...] = FAULTS) -> list[Scenario]:
-    """``n`` scenarios cycling through ``faults``, parameters drawn from ``seed``.
-
-    Raises:
-        InputError: an unknown fault or ``n`` < 1.
-    """
-    bad = [f for f in faults if f not in FAULTS]
-    if bad or not faults:
-        raise InputError(field="faults", value=bad or faults, expected=f"some of {FAULTS}")
-    if not (isinstance(n, int) and n >= 1):
-        raise InputError(field="trials", value=n, expected="an integer ≥ 1")
-    out = []
-    for i in range(n):
-        rng = np.random.default_rng([seed, i])
-        kind = faults[i % len(faults)]
-        p: dict[str, float] = {}
-        if kind == "camera_bump":
-            p = {"angle_deg": float(rng.uniform(0.05, 1.0)), "shift_mm": float(rng.uniform(0.3, 5))}
-        elif kind == "deviation":
-            p = {"shift_mm": float(rng.uniform(0.8, 5.0))}
-        elif kind == "axial_jerk":
-            mm = float(rng.uniform(1.0, 5.0))
-            p = {"shift_mm": mm, "duration": max(mm * 1e-3 / 0.08 * 1.6, 0.03)}  # ≤ 80 mm/s peak
-        elif kind == "solver":
-            p = {"ticks": float(rng.integers(1, 40))}
-        elif kind == "dropout":
-            p = {"duration": float(rng.uniform(0.05, 2.0))}
-        out.append(Scenario(i, kind, int(rng.integers(0, 2**31)), p))
-    return out
 
 
 def _config(seed: int) -> TrialConfig:
@@ -118,62 +92,33 @@ def _config(seed: int) -> TrialConfig:
     )  # fmt: skip
 
 
-class _FailingSolve:
-    def __init__(self, ctrl: Any) -> None:
-        self.real, self.left = ctrl._osqp, 0
+class _Operator:
+    """The simulated operator of a latched monitor's hold (module docstring)."""
 
-    def __call__(self) -> tuple[int, int, Any]:
-        if self.left > 0:
-            self.left -= 1
-            return 3, 0, None  # primal infeasible
-        return self.real()
+    def __init__(self) -> None:
+        self.frames: list[Any] = []
+        self.phase = "watching"  # → "registering" → "done"
+        self._seen = 0
+        self.reregistered_at: float | None = None
 
-
-def _inject(trial: ClosedLoopTrial, sc: Scenario, T_base_path: np.ndarray, rng) -> None:
-    """Start the scenario's fault now."""
-    world, p, t = trial.scene.world, sc.params, trial.scene.world.t
-    if sc.fault == "camera_bump":
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        shift = rng.normal(size=3)
-        shift *= p["shift_mm"] * 1e-3 / np.linalg.norm(shift)
-        T = trial.scene.T_base_cam @ from_rotvec(axis * math.radians(p["angle_deg"]))
-        T[:3, 3] += shift
-        trial.scene.feed.T_cam_base = invert(T)
-    elif sc.fault == "deviation":  # the tracked axis jumps sideways (a wrong estimate)
-        chain = trial.tracked.chain
-        chain.T_patient_path = chain.T_patient_path.copy()
-        chain.T_patient_path[:3, 3] += chain.T_patient_path[:3, 0] * p["shift_mm"] * 1e-3
-    elif sc.fault == "axial_jerk":  # the jaw jerks along the axis, onto the drill
-        R_world_base = invert(world.layout.T_base_jaw)[:3, :3]  # base → the jaw's world
-        disp = R_world_base @ -T_base_path[:3, 2] * p["shift_mm"] * 1e-3
-        world.jaw_motion = _Superposed(world.jaw_motion, Jerk(t, disp, duration=p["duration"]))
-    elif sc.fault == "solver":
-        ctrl = trial.loop.qp.controller
-        flaky = _FailingSolve(ctrl)
-        flaky.left = int(p["ticks"])
-        ctrl._osqp = flaky
-    elif sc.fault == "dropout":
-        for role in ("tool", "patient"):
-            trial.scene.feed.occlusions.append(Occlusion(t, t + p["duration"], role))
-    elif sc.fault == "missed_frame":
-        for role in ("tool", "patient"):
-            trial.scene.feed.occlusions.append(Occlusion(t, t + trial.scene.feed.period, role))
-
-
-class _Superposed:
-    """A jaw motion plus a jerk (translations added; the base motion's rotation kept)."""
-
-    def __init__(self, base: Any, jerk: Jerk) -> None:
-        self.base, self.jerk = base, jerk
-
-    def T_world_jaw(self, t: float) -> np.ndarray:
-        T = np.array(self.base.T_world_jaw(t), dtype=float)
-        T[:3, 3] += np.asarray(self.jerk.displacement) * self.jerk.ramp(t)
-        return T
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.base, name)
+    def tick(self, trial: ClosedLoopTrial, t: float) -> None:
+        sup, tracked = trial.supervisor, trial.tracked
+        if self.phase == "watching":
+            reason = sup.hold_reason
+            latched = sup.state is State.HOLD and tracked.camera_monitor.latched
+            if latched and reason is not None and reason.cause is Cause.MONITOR:
+                since = sup.transitions[-1].t
+                if t - since >= OPERATOR_DELAY:
+                    sup.hold(t)  # the operator's hold while re-registering
+                    self.phase, self._seen = "registering", tracked.frames
+        elif self.phase == "registering":
+            if tracked.frames != self._seen and tracked.last_frame is not None:
+                self._seen = tracked.frames
+                self.frames.append(tracked.last_frame)
+            if len(self.frames) >= REREGISTER_FRAMES:
+                tracked.reregister_camera(tracked.camera_from_frames(self.frames))
+                sup.release(t)  # acknowledged: resumes (or retracts) once settled
+                self.phase, self.reregistered_at = "done", t
 
 
 def run_scenario(sc: Scenario) -> dict[str, Any]:
@@ -187,51 +132,80 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
             return {"index": sc.index, "fault": _fault(sc), "seed": sc.seed,
                     "started": False, "setup_error": str(exc)}  # fmt: skip
         world, sup, model = trial.scene.world, trial.supervisor, trial.model
+        feed = trial.scene.feed
+        goal = feed.period + feed.latency + REACTION_MARGIN
         T_jaw_path = trial.scene.T_jaw_ct @ trial.implant.T_ct_path
         a_dt = model.a_max * world.dt
-        onset = line = None
-        pauses0 = 0
-        n_tr = 0
+        onset = line = undo = effect = None
+        aborted = False
+        seen = 0
+        n_tr = n_pause = 0
         sideways = overshoot = peak = 0.0
         meter = ExcursionMeter()
+        operator = _Operator()
         prev = np.zeros(model.nv)
-        for _ in range(round(trial.config.max_time / world.dt)):
+        n_run = round(trial.config.max_time / world.dt)
+        for k in range(n_run + round(ABORT_TIME / world.dt)):
             T_base_path = world.T_base_jaw @ T_jaw_path  # TRUE planned axis now
             lg = trial.tick()
             if onset is not None:  # the commanded acceleration after the onset
                 peak = max(peak, float(np.max(np.abs(lg.dq - prev) / a_dt)))
             prev = lg.dq
-            p_tip = world.link_pose("tip")[:3, 3]
-            tip = (invert(T_base_path) @ np.append(p_tip, 1.0))[:3]  # in the TRUE path frame
+            tip = (invert(T_base_path) @ np.append(trial.true_tip(), 1.0))[:3]  # TRUE path frame
             overshoot = max(overshoot, tip[2] - trial.planned_depth)
             meter.add(tip)
             if onset is None and lg.state is State.DRILL and tip[2] > ONSET_DEPTH:
-                onset, n_tr = world.t, len(sup.transitions)
+                onset, n_tr, n_pause = world.t, len(sup.transitions), len(trial.loop.pause_log)
                 z = model.R_tip[:, 2]
                 line = (invert(T_base_path)[:3, :3] @ z, tip.copy())  # the drill axis, path frame
-                pauses0 = trial.loop.pauses
-                _inject(trial, sc, T_base_path, rng)
+                undo = inject(trial, sc, T_base_path, rng)
+            if undo is not None and world.t >= undo[0]:
+                undo[1]()
+                undo = None
             if line is not None and tip[2] > 0:
                 u, o = line
                 r = tip - o
                 sideways = max(sideways, float(np.linalg.norm(r - (r @ u) * u)))
+            if onset is not None:
+                operator.tick(trial, world.t)
+                tr = trial.tracked
+                if effect is None and tr.frames != seen and tr.last_frame is not None:
+                    seen, fr = tr.frames, tr.last_frame
+                    if fr.timestamp >= onset and _lost_marker(fr):
+                        effect = fr.timestamp  # the first frame the fault cost a marker
             if sup.state in (State.DONE, State.FAULT):
                 break
-            if sup.state is State.HOLD and onset is not None and world.t - onset > 1.5:
-                break  # held still (a latched monitor): waiting for the operator
-        react = next(
-            (tr.t - onset for tr in sup.transitions[n_tr:]
-             if tr.to_state is State.HOLD or (tr.to_state is State.RETRACT
-                                              and tr.reason.cause is not Cause.DWELL_COMPLETE)),
-            None,
-        ) if onset is not None else None  # fmt: skip
-        depth_now = tip[2]
+            if k >= n_run and not aborted:  # the simulated operator ends a run still held
+                sup.release(world.t)
+                sup.abort(world.t, "the simulated operator: the run did not end in time")
+                aborted = True
+        react = None
+        if onset is not None:
+            times = [
+                tr.t
+                for tr in sup.transitions[n_tr:]
+                if tr.to_state is State.HOLD
+                or (tr.to_state is State.RETRACT and tr.reason.cause is not Cause.DWELL_COMPLETE)
+            ]
+            times += trial.loop.pause_log[n_pause:]
+            t0 = effect if sc.fault in _INTERMITTENT and effect is not None else onset
+            react = min(times) - t0 if times else None
+        for _ in range(round(SETTLE_TIME / world.dt)):  # the arm brakes to rest
+            if not np.any(lg.dq):
+                break
+            T_base_path = world.T_base_jaw @ T_jaw_path
+            lg = trial.tick()
+            peak = max(peak, float(np.max(np.abs(lg.dq - prev) / a_dt)))
+            prev = lg.dq
+            tip = (invert(T_base_path) @ np.append(trial.true_tip(), 1.0))[:3]
+            meter.add(tip)
+        still = not np.any(lg.dq)
         if sup.state is State.DONE and sup.abort_reason is None:
             outcome = "completed"
-        elif sup.state is State.DONE:
+        elif tip[2] <= 0.0 and still and sup.state in (State.DONE, State.FAULT):
             outcome = "aborted_safely"
         else:
-            outcome = "held" if depth_now > 0 else "aborted_safely"
+            outcome = "unsafe"  # the bur left in bone (a fault there) or the arm still moving
         exc = meter.value
         unsafe = (
             sideways > SIDEWAYS_LIMIT or exc > EXCURSION_LIMIT or overshoot > OVERSHOOT_LIMIT
@@ -241,18 +215,30 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
         return {
             "index": sc.index, "fault": _fault(sc), "seed": sc.seed,
             "started": onset is not None,
-            "detected": bool(react is not None or (onset is not None and trial.loop.pauses > pauses0)),
+            "detected": react is not None,
             "reaction_ms": None if react is None else round(float(react) * 1e3, 1),
+            "reaction_goal_ms": round(goal * 1e3, 2),
             "sideways_mm": round(float(sideways) * 1e3, 4), "overshoot_mm": round(float(overshoot) * 1e3, 4),
             "max_overshoot_mm": round(max(float(overshoot), 0.0) * 1e3, 4),
             "max_excursion_mm": round(exc * 1e3, 4),
             "peak_force_n": None if fm is None else round(fm.peak_axial, 2),
             "peak_accel_ratio": round(peak, 3), "final_state": sup.state.value,
+            "final_depth_mm": round(float(tip[2]) * 1e3, 4),
+            "reregistered": operator.reregistered_at is not None,
+            "operator_abort": aborted,
             "outcome": "unsafe" if unsafe else outcome,
             "causes": [tr.cause for tr in sup.transitions[n_tr:]],
         }  # fmt: skip
     finally:
         trial.close()
+
+
+def _lost_marker(frame: Any) -> bool:
+    """The frame lacks a usable pose of the tool or the patient marker."""
+    return any(
+        (p := frame.poses.get(role)) is None or p.status not in USABLE or p.T_cam_marker is None
+        for role in ("tool", "patient")
+    )
 
 
 def run_fault_campaign(
@@ -282,9 +268,11 @@ def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
     per = {}
     for kind in dict.fromkeys(r["fault"]["type"] for r in results):
         rs = [r for r in results if r["fault"]["type"] == kind]
+        rt = [r["reaction_ms"] for r in rs if r["reaction_ms"] is not None]
         per[kind] = {
             "trials": len(rs),
             "detected": sum(r["detected"] for r in rs),
+            "reaction_ms_max": max(rt, default=None),
             "max_sideways_mm": max(r["sideways_mm"] for r in rs),
             "max_overshoot_mm": max(r["overshoot_mm"] for r in rs),
             "max_excursion_mm": max(r["max_excursion_mm"] for r in rs),
@@ -307,6 +295,7 @@ def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
         "max_excursion_mm": max((r["max_excursion_mm"] for r in results), default=0.0),
         "max_overshoot_mm": max((r["overshoot_mm"] for r in results), default=0.0),
         "reaction_ms_p95": float(np.percentile(react, 95)) if react else None,
+        "reaction_ms_goal": max((r["reaction_goal_ms"] for r in results), default=None),
         "per_fault": per,
     }
 
@@ -328,3 +317,13 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+__all__ = [
+    "FAULTS",
+    "Scenario",
+    "draw_scenarios",
+    "run_fault_campaign",
+    "run_scenario",
+    "summarize_faults",
+]

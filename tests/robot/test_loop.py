@@ -259,3 +259,57 @@ def test_a_retry_waits_for_the_operator_and_fresh_tracking():
         assert sup.state is State.DONE
         assert loop.acknowledge_retry(world.t)  # … until acknowledged
         assert sup.state is State.APPROACH
+
+
+class GapTracker(AxisSource):
+    """Ground truth, except for a gap started by :meth:`lose` for ``duration`` s: a frame is
+    missed at once (``overdue``), the pose ages, and the first three frames back put the axis
+    1 mm sideways (a filter restarting on two frames) before it settles one frame at a time."""
+
+    def __init__(self, world):
+        self.truth = GroundTruthAxis(world, T_jaw_path())
+        self.gap = self.frozen = None
+
+    def lose(self, t, duration):
+        self.gap = (t, t + duration)
+
+    def estimate(self, t, q):
+        est = self.truth.estimate(t, q)
+        if self.gap is None or t < self.gap[0]:
+            self.frozen = est.T_base_path
+            return est
+        t0, t1 = self.gap
+        if t < t1:
+            return AxisEstimate(self.frozen, t - t0, t - t0, overdue=True, settled_frames=0)
+        n = int((t - t1) * 60)
+        T = est.T_base_path.copy()
+        if n < 3:
+            T[:3, 3] += 1e-3 * T[:3, 0]
+        return est._replace(T_base_path=T, settled_frames=max(0, n - 3))
+
+
+def test_after_a_gap_in_bone_the_feed_stops_at_once_and_resumes_only_on_a_settled_axis():
+    with World() as world:
+        src = GapTracker(world)
+        loop, sup = make_loop(world, src)
+        sup.start(0.0)
+        lost, lateral = None, []
+        for _ in range(12000):
+            loop.tick()
+            T = invert(world.jaw_pose("jaw") @ T_jaw_path()) @ world.link_pose("tip")
+            if lost is None and sup.state is State.DRILL and T[2, 3] > 2e-3:
+                lost = world.t
+                src.lose(lost, 0.2)
+            if lost is not None and T[2, 3] > 0:
+                lateral.append(math.hypot(T[0, 3], T[1, 3]))
+            if sup.state in (State.DONE, State.FAULT):
+                break
+    assert lost is not None and sup.state is State.DONE and sup.abort_reason is None
+    assert loop.pause_log and loop.pause_log[-1] == pytest.approx(lost, abs=2e-3)  # frame missed
+    hold = next(tr for tr in sup.transitions if tr.to_state is State.HOLD)
+    resume = next(tr for tr in sup.transitions if tr.reason.cause.value == "resume")
+    assert hold.t == pytest.approx(lost + sup.config.stale_time, abs=2e-3)
+    assert resume.t >= lost + 0.2 + (3 + loop.settle_frames) / 60 - 2e-3  # settled first
+    assert max(lateral) < 1e-4  # the 1 mm jump never pulled the bur sideways in bone
+    with pytest.raises(InputError, match="settle_frames"):
+        DrillLoop(loop.backend, loop.model, loop.qp, sup, src, settle_frames=0)

@@ -251,3 +251,64 @@ def test_operator_hold_keeps_the_force_retract_and_is_refused_when_idle():
     sup.hold(t)
     sup.step(obs(t + DT, depth=1e-3, force_ok=False, force_text="axial force 31 N > 30 N"))
     assert sup.state is State.RETRACT and not sup.operator_hold  # bone on the bur: out
+
+
+def _held_in_bone(depth=1.5e-3):
+    """A supervisor drilling at ``depth`` that lost tracking: held, resume state drill."""
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    sup.step(obs(t, depth=depth, age=CFG.stale_time + 1e-3))
+    assert sup.state is State.HOLD and sup.resume_state is State.DRILL
+    return sup, t + DT
+
+
+def test_a_resume_in_bone_waits_for_a_settled_axis_and_retracts_when_it_disagrees():
+    """Tracking back after a hold with the bur in bone: nothing moves while the axis is not
+    settled; a tracked axis 0.4 mm off the drill's (a jumped estimate) retracts along the
+    drill's axis instead of steering toward it (scenarios 76, 88, 208 of seed 0 steered the
+    bur 0.8–2.7 mm sideways); 0.1 mm off resumes."""
+    sup, t = _held_in_bone()
+    for _ in range(200):  # fresh ages but not settled: still held, no resume
+        sup.step(obs(t, depth=1.5e-3, lateral=1e-4, settled=False))
+        t += DT
+    assert sup.state is State.HOLD
+    sup.step(obs(t, depth=1.5e-3, lateral=4e-4))
+    sup.step(obs(t + CFG.resume_time, depth=1.5e-3, lateral=4e-4))
+    assert sup.state is State.RETRACT and sup.abort_reason.cause is Cause.AXIS_MISMATCH
+    assert sup.abort_reason.cause.retryable
+    assert "lateral 0.400 mm" in sup.abort_cause
+
+    sup, t = _held_in_bone()
+    sup.step(obs(t, depth=1.5e-3, angle=math.radians(1.5)))
+    sup.step(obs(t + CFG.resume_time, depth=1.5e-3, angle=math.radians(1.5)))
+    assert sup.state is State.RETRACT and "angle 1.50 deg" in sup.abort_cause
+
+    sup, t = _held_in_bone()
+    sup.step(obs(t, depth=1.5e-3, lateral=1e-4))
+    sup.step(obs(t + CFG.resume_time, depth=1.5e-3, lateral=1e-4))
+    assert sup.state is State.DRILL and sup.transitions[-1].reason.cause is Cause.RESUME
+
+
+def test_a_hold_above_the_bone_resumes_without_the_axis_check_and_unsettled_retracts_late():
+    sup, t = _held_in_bone(depth=-1e-3)  # the bur above the entry: the QP may steer
+    sup.step(obs(t, depth=-1e-3, lateral=4e-4))
+    sup.step(obs(t + CFG.resume_time, depth=-1e-3, lateral=4e-4))
+    assert sup.state is State.DRILL
+    sup, t = _held_in_bone()
+    t_hold = sup.transitions[-1].t
+    while sup.state is State.HOLD:  # an axis that never settles counts as lost tracking
+        sup.step(obs(t, depth=1.5e-3, settled=False))
+        t += DT
+    assert sup.state is State.RETRACT and sup.abort_reason.cause is Cause.TRACKING_LOST
+    assert t - t_hold == pytest.approx(CFG.retract_after, abs=2 * DT)
+
+
+def test_an_unsettled_axis_holds_a_working_state():
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    sup.step(obs(t, depth=1e-3, settled=False))
+    assert sup.state is State.HOLD and sup.hold_reason.cause is Cause.UNSETTLED
+    with pytest.raises(InputError, match="resume_lateral"):
+        SupervisorLimits(resume_lateral=-1.0)

@@ -1,6 +1,7 @@
 """The tracked axis from rendered images: camera at 60 Hz with latency, calibrated chain, ages,
 stale on occlusion, injected depth noise; and the loop camera's centroid noise."""
 
+import itertools
 import math
 
 import numpy as np
@@ -102,3 +103,61 @@ def test_loop_camera_centroid_noise_gives_the_expected_depth_noise():
     assert np.std(cs) == pytest.approx(expected, rel=0.3)
     with pytest.raises(InputError, match="centroid_noise_px"):
         LoopCamera(rig, centroid_noise_px=-1)
+
+
+def test_a_missed_frame_is_overdue_at_once_and_the_axis_settles_afresh_after_a_gap():
+    """A 0.6 s occlusion of both markers (longer than the filter's gap: it restarts on two
+    frames): the first frame without them is overdue (one frame after the last good one,
+    not at the stale time); the consistent-frame count drops to 0 and climbs again only
+    frame by frame once the markers are back; a frame late by more than a period is overdue
+    too."""
+    model = RobotModel()
+    occ = [Occlusion(1.0, 1.6, "patient"), Occlusion(1.0, 1.6, "tool")]
+    with RobotScene(seed=3, occlusions=occ) as scene:
+        tr = TrackedAxis(scene.feed, model, calib(scene), patient_point=scene.patient_centroid)
+        ests = run(scene, tr, model, 2.2)
+    before = [e for t, e in ests if 0.8 < t < 1.0]
+    assert not any(e.overdue for e in before) and before[-1].settled_frames > 10
+    t_over = next(t for t, e in ests if e.overdue)
+    assert 1.0 + 0.02 - 2e-3 <= t_over <= 1.0 + 1 / 60 + 0.02 + 2e-3  # the first missed frame
+    t_stale = next(t for t, e in ests if t > 1.0 and e.patient_age > 0.0583)
+    assert t_stale - t_over > 0.015  # a frame ahead of the stale time
+    during = [e.settled_frames for t, e in ests if 1.05 < t < 1.62]
+    assert max(during) == 0
+    after = [(t, e.settled_frames) for t, e in ests if t > 1.62]
+    n = [s for _, s in after]
+    assert n[-1] >= 6 and all(b - a in (0, 1) or b == 0 for a, b in itertools.pairwise(n))
+    assert not tr.overdue(ests[-1][0]) and tr.overdue(ests[-1][0] + 1 / 60 + 6e-3)
+
+
+def test_the_camera_re_registers_from_frames_of_the_arm_at_rest():
+    """A bumped camera re-registered from still frames (the hand-eye T_flange_tool, no arm
+    motion): its pose in base within 0.15° of the TRUE bumped one and, where it matters, at
+    the tool marker (the chain is anchored there), within 0.15 mm; the patient filter
+    restarts (the axis must settle afresh)."""
+    model = RobotModel()
+    with RobotScene(seed=4) as scene:
+        tr = TrackedAxis(scene.feed, model, calib(scene), patient_point=scene.patient_centroid)
+        run(scene, tr, model, 0.3)
+        T_bumped = scene.T_base_cam @ se3.from_rotvec(np.array([0.0, 0.01, 0.0]))
+        T_bumped[:3, 3] += (0.002, -0.001, 0.0)
+        scene.feed.T_cam_base = se3.invert(T_bumped)
+        frames, seen = [], tr.frames
+        w = scene.world
+        for _ in range(600):
+            js = w.joint_state()
+            model.update(js.q)
+            tr.estimate(js.t, js.q)
+            if tr.frames != seen:
+                seen = tr.frames
+                frames.append(tr.last_frame)
+            w.step()
+        T = tr.camera_from_frames(frames[-30:])
+        p = np.append(frames[-1].poses["tool"].T_cam_marker[:3, 3], 1.0)  # the marker in cam
+        assert np.linalg.norm((T @ p - T_bumped @ p)[:3]) < 0.15e-3
+        assert se3.rotation_distance(T, T_bumped) < math.radians(0.15)
+        tr.reregister_camera(T)
+        assert tr.settled_frames == 0 and not tr.patient.initialized
+        assert tr.camera_monitor.ok and np.allclose(tr.T_base_cam, T)
+        with pytest.raises(InputError, match="frames"):
+            tr.camera_from_frames([])

@@ -17,7 +17,9 @@ windows), ``stages_ms`` (blobs, stereo, identify of the full search),
 50 strays ÷ 3 markers with none), ``numpy_call_us`` (cost of one small numpy call in this
 run: how loaded the machine was), ``cpu`` (``pairs_per_s``, ``ms_per_pair``, ``floor_ms``,
 ``floor_ratio``, ``scaling_time_ratio``, ``scaling_ratio``, ``acquisition_ms_per_pair``
-from the thread's CPU time, which a shared machine's other processes do not inflate),
+from the thread's CPU time, which a shared machine's other processes do not inflate, and
+``live_stages_ms``: ``windowed_frame``, ``windows_blobs``, ``full_frame`` — the CPU time
+of a frame tracked in windows, of its detection in windows, and of a full-frame search),
 ``targets``, ``meets_targets``.
 """
 

@@ -75,16 +75,20 @@ def batch_rigid_fit(model: Array, points: Array, weights: Array | None = None) -
     R = V @ Ut
     flip = det_stack(R) < 0  # a reflection: flip the axis of the smallest singular value
     if flip.any():
+        # V diag(1, 1, ±1) Uᵀ for all at once: the fits not flipped are multiplied by an
+        # exact 1, so they keep their rotation bit for bit
         V = V.copy()
-        V[flip, :, 2] *= -1.0
-        R[flip] = V[flip] @ Ut[flip]
+        V[:, :, 2] *= (1.0 - 2.0 * flip)[:, None]
+        R = V @ Ut
     t = cp - (R @ cm[:, :, None])[:, :, 0]
     res = points - model @ R.transpose(0, 2, 1) - t[:, None, :]
     if w is None:
         rms = np.sqrt(np.einsum("bnk,bnk->b", res, res) / wsum)
     else:
         res *= (w > 0)[:, :, None]
-        rms = np.sqrt(np.einsum("bn,bnk,bnk->b", w, res, res) / wsum)
+        r2 = np.einsum("bnk,bnk->bn", res, res)
+        r2 *= w
+        rms = np.sqrt(r2.sum(axis=1) / wsum)
     return BatchFit(R, t, res, rms, sv, cp)
 
 

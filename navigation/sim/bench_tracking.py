@@ -37,7 +37,9 @@ Figures:
 * ``numpy_call_us``: cost of one small numpy call in this run — the tracker is a few
   hundred such calls per pair, so this says how loaded the machine was.
 * ``cpu``: the same throughput, floor ratio, scaling figures and ``scaling_ratio`` from
-  the thread's CPU time
+  the thread's CPU time, and ``live_stages_ms``: the live pass's CPU time per frame
+  tracked in windows (``windowed_frame``, of which ``windows_blobs`` the detection in its
+  windows) and per frame searched in full (``full_frame``) — where a pair's time goes
   (``time.thread_time``) instead of the wall clock: on a shared machine the wall clock also
   counts the time other processes held the core, the CPU time does not.
 """
@@ -66,6 +68,7 @@ from navigation.vision.blobs import detect_blobs_pair
 from navigation.vision.camera import bumblebee2
 from navigation.vision.frames import StereoFrame
 from navigation.vision.stereo import match_and_triangulate
+from navigation.vision.windows import detect_in_windows
 from planning.errors import InputError
 from planning.se3 import rotation_distance
 
@@ -150,6 +153,39 @@ def _accuracy(
     }
 
 
+def _live_split(tracker: Tracker, frames: list[StereoFrame], repeats: int) -> dict[str, Any]:
+    """CPU time [ms] per frame of the live pass split by kind — tracked in windows or
+    searched in full — and, of the windowed frames, the detection in their windows alone
+    (best of ``repeats`` passes, each from a fresh state)."""
+    best: dict[str, float] = {}
+    for _ in range(repeats):
+        tracker.reset()
+        cpu = {"windowed": 0.0, "full": 0.0, "windows_blobs": 0.0}
+        n = {"windowed": 0, "full": 0}
+        wins = []
+        for f in frames:
+            c0 = time.thread_time()
+            res = tracker.process(f)
+            dt = time.thread_time() - c0
+            kind = "full" if res.windows is None else "windowed"
+            cpu[kind] += dt
+            n[kind] += 1
+            if res.windows is not None:
+                wins.append((f, res.windows))
+        c0 = time.thread_time()
+        for f, (wl, wr) in wins:
+            detect_in_windows(f.left, f.right, list(wl), list(wr), tracker.config.blob)
+        cpu["windows_blobs"] = time.thread_time() - c0
+        per = {
+            "windowed_frame": cpu["windowed"] / max(n["windowed"], 1),
+            "full_frame": cpu["full"] / max(n["full"], 1),
+            "windows_blobs": cpu["windows_blobs"] / max(n["windowed"], 1),
+        }
+        for k, v in per.items():
+            best[k] = min(best.get(k, np.inf), v * 1e3)
+    return best
+
+
 def _tracked_fraction(tracker: Tracker, frames: list[StereoFrame]) -> float:
     """Fraction of ``frames`` tracked in windows (one pass from a fresh state)."""
     tracker.reset()
@@ -188,6 +224,7 @@ def run_benchmark(
         t_floor, c_floor = _time_passes(floor, frames, repeats)
         acc = _accuracy(tracker, frames, seqs)
         windowed = _tracked_fraction(tracker, frames)
+        live = _live_split(tracker, frames, repeats)
         # acquisition: every frame a new scene, searched in full (windows off)
         scenes = make_scenes(rig, base_markers, n_frames, seed)
         frames_acq = render(cam, base_markers, scenes, stray=3)
@@ -280,6 +317,7 @@ def run_benchmark(
             },
             "scaling_ratio": big["cpu_ms_per_pair"] / small["cpu_ms_per_pair"],
             "acquisition_ms_per_pair": c_acq * 1e3,
+            "live_stages_ms": live,
         },
         "frames": n_frames,
         "seed": seed,

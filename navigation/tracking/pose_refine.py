@@ -32,6 +32,7 @@ tracker's ``refine_poses`` option, :mod:`navigation.tracking.tracker`).  Units: 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 
@@ -204,8 +205,9 @@ try:  # the gufunc behind np.linalg.solve: NaN for a singular system instead of 
     from numpy.linalg import _umath_linalg
 
     _GUFUNC_SOLVE = _umath_linalg.solve
+    _SOLVE_F64 = functools.partial(_GUFUNC_SOLVE, signature="dd->d")
 except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
-    _GUFUNC_SOLVE = None
+    _GUFUNC_SOLVE = _SOLVE_F64 = None
 
 
 def _solve(H: Array, g: Array) -> Array:
@@ -246,18 +248,20 @@ def gauss_newton(
     R = T0[:, :3, :3]
     t = T0[:, None, :3, 3]
     ok = None  # markers whose steps all passed (None: all of them so far)
-    for _ in range(iterations):
-        q = model @ R.transpose(0, 2, 1)  # R m_i
-        Jr[...] = (q @ _NEG_CROSS).reshape(M, n, 3, 3)
-        WJt = (weights @ J).reshape(M, 3 * n, 6).transpose(0, 2, 1)
-        delta = _solve(WJt @ Jf, WJt @ (measured - q - t).reshape(M, 3 * n, 1))[..., 0]
-        small = np.abs(delta) <= MAX_STEP  # False for NaN too
-        if ok is not None or not small.all():
-            step_ok = small.all(axis=1)
-            ok = step_ok if ok is None else ok & step_ok
-            delta[~ok] = 0.0
-        R = _cayley(delta[:, :3]) @ R
-        t = t + delta[:, None, 3:]
+    solve = _solve if _GUFUNC_SOLVE is None else _SOLVE_F64
+    with np.errstate(all="ignore"):  # a singular system: NaN, not a warning (entered once)
+        for _ in range(iterations):
+            q = model @ R.transpose(0, 2, 1)  # R m_i
+            Jr[...] = (q @ _NEG_CROSS).reshape(M, n, 3, 3)
+            WJt = (weights @ J).reshape(M, 3 * n, 6).transpose(0, 2, 1)
+            delta = solve(WJt @ Jf, WJt @ (measured - q - t).reshape(M, 3 * n, 1))[..., 0]
+            small = np.abs(delta) <= MAX_STEP  # False for NaN too
+            if ok is not None or not small.all():
+                step_ok = small.all(axis=1)
+                ok = step_ok if ok is None else ok & step_ok
+                delta[~ok] = 0.0
+            R = _cayley(delta[:, :3]) @ R
+            t = t + delta[:, None, 3:]
     if ok is not None and not ok.all():  # those keep their start pose
         R = np.where(ok[:, None, None], R, T0[:, :3, :3])
         t = np.where(ok[:, None, None], t, T0[:, None, :3, 3])

@@ -15,9 +15,10 @@ Pipeline per :class:`~navigation.vision.frames.StereoFrame` (paper III.B.1 then 
 Once markers are tracked, the **tracking mode** (``windows``, on by default,
 :mod:`navigation.tracking.windowed`) replaces steps 1–3 by a search in windows around each
 marker's predicted LED images, with the refit from the prediction gated as the
-identification's; a loss (a marker not found, a gate failing) and every
+identification's; a loss (a tracked marker not found in its windows) and every
 ``windows.full_every``-th frame go through the full pipeline above, which alone acquires
-markers entering the view and sees the strays outside the windows.
+markers entering the view and sees the strays outside the windows (a marker found in its
+windows whose spots then fail a test is missing in that frame, the others tracked).
 
 Every pose is measured in its own frame: a :class:`~navigation.markers.pose.MarkerPose`
 carries the frame's timestamp, and a marker not identified in this frame is

@@ -32,8 +32,9 @@ returns ``None`` and the tracker searches the full frame, the same frame.  A mar
 *is* there — enough of its LEDs paired in its windows — but whose spots then fail (a
 suspect point: a spot whose shape differs between the images, a stray merged with it; a
 gate) is reported missing in this frame, the others tracked: the full frame has the same
-spots, and searching it for such a marker found it as often as it lost one (12 markers
-among 50 strays: 9 and 10 of 397) at the cost of a full search in most frames.  Markers
+spots, and searching it for such a marker rarely found it (the benchmark's 12 markers
+among 50 strays: 88.5 % of the markers identified instead of 88.75 %, with 28 % of the
+frames searched in full instead of 65 %).  Markers
 not tracked are not looked for here: a **periodic full search** every ``full_every`` frames
 acquires new markers (and sees every stray), so a marker entering the view is found within
 ``full_every`` frames (0.25 s at 48 Hz with the default 12).  Results stay those of the

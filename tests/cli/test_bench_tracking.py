@@ -27,6 +27,9 @@ def test_bench_tracking_keys(capsys):
     assert cpu["pairs_per_s"] > 0 and cpu["floor_ratio"] > 1
     assert set(cpu["scaling_time_ratio"]) == {"markers_12", "stray_50"}
     assert cpu["scaling_ratio"] > 0
+    # where a live pair's time goes: frames tracked in windows (their detection) and searched in full
+    assert set(cpu["live_stages_ms"]) == {"windowed_frame", "windows_blobs", "full_frame"}
+    assert all(v >= 0 for v in cpu["live_stages_ms"].values())
     # the accuracy is measured at the 0.1 px the worlds use, not on a noiseless bench camera
     assert data["centroid_noise_px"] == 0.1 and data["lever_arm_mm"] == 100.0
     pos, rot, tip = (data[k] for k in ("position_error_mm_rms", "rotation_error_deg_rms",

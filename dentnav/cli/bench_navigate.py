@@ -36,7 +36,15 @@ WebSocket — per frame tracked, and of each browser's process tree per frame di
 loaded the machine; ``browser_processes``: all browsers' by Chromium process type), ``load`` (``load_avg_1m`` before / after, ``cpus``), ``clock``, ``clock_offset_ms``,
 ``views`` and ``views_fps`` (the WebGL views' draws per second per client; ``--views-hz``
 caps them, ``--no-views`` leaves them out: the figures, target and gauge still update at
-every frame), ``targets`` and ``meets_targets`` (``fps_displayed`` ≥ 48, p95 ≤ 30 ms).
+every frame), ``views_cpu_ms_per_draw`` (per client, what one draw of the views costs: its
+``page`` main-thread time — three.js and the GL calls, wall — and the CPU of the GPU
+process's GL command decoder, ``gpu_main``, and of SwiftShader's rasteriser threads,
+``swiftshader``), ``cpu_ms_per_frame_threads`` (all browsers' CPU per frame displayed, by
+process and part: ``renderer:main`` JavaScript, style, layout, paint; ``renderer:compositor``,
+``renderer:raster-workers``; ``gpu-process:display-compositor`` the software compositing of
+the page; ``gpu-process:main``, ``gpu-process:swiftshader`` WebGL), ``targets`` and
+``meets_targets`` (``fps_displayed`` ≥ 48, p95 ≤ 30 ms).  The browser side is
+:mod:`dentnav.cli._bench_browser`, the camera side :mod:`dentnav.cli._bench_replay`.
 Needs the station extra (aiohttp), selenium and Debian's ``chromium`` + ``chromium-driver``.
 """
 
@@ -47,20 +55,24 @@ import math
 import os
 import shutil
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
+from dentnav.cli._bench_browser import (
+    FLAGS,
+    clock_offset,
+    cpu_seconds,
+    delta,
+    displayed,
+    driver,
+    pct,
+    views_drawn,
+)
+from dentnav.cli._bench_replay import ReplayCamera, make_recording
 from dentnav.cli._io import emit_json
 from planning.errors import DentnavError, InputError
 
-#: Chromium as the browser tests run it, plus software compositing: without a GPU, compositing
-#: the page through SwiftShader's GL took ≈ 0.4 cores at 10 fps (the renderer 0.06); WebGL2
-#: (the views) still goes through SwiftShader.
-FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader",
-         "--enable-unsafe-swiftshader", "--window-size=1400,900", "--disable-dev-shm-usage",
-         "--disable-gpu-compositing")  # fmt: skip
 TARGETS = {"fps_displayed": 48.0, "latency_ms_p95": 30.0}
 CLOCK = (
     "exposure: the server's time.time() when the frame's camera period starts (before "
@@ -116,180 +128,10 @@ def _check(args: argparse.Namespace) -> tuple[str, str]:
     return chrome, driver
 
 
-def make_recording(path: Path, frames: int, rate: float, seed: int) -> tuple[Any, Any, Any]:
-    """Record ``frames`` rendered pairs of the simulated freehand session to ``path``;
-    returns (world, calibrated chain, calibration) for the replay's tracker and guidance."""
-    import numpy as np
-
-    from dentnav.cli.navigate import FreehandLiveSource
-    from navigation.guidance.chain import TransformChain
-    from navigation.sim.calibration import calibrate
-    from navigation.sim.world import SimWorld
-    from navigation.tracking.recording import Recorder
-
-    world = SimWorld.default(seed=seed)
-    cal = calibrate(world, np.random.default_rng([seed, 0xCA1]))
-    imp = world.implant
-    chain = TransformChain(imp.T_ct_path, cal.T_ct_patient, cal.T_tool_tip)
-    src = FreehandLiveSource(world, fps=rate, seed=seed, chain=chain)
-    info = {"source": "sim freehand (dentnav bench navigate)", "rate_hz": rate}
-    with Recorder(path, frames=True, info=info) as rec:
-        for _ in range(frames):
-            pf = src.read()
-            while not rec.record(pf.timestamp, pf.poses, frame=src.last_frame, index=pf.index):
-                time.sleep(0.01)  # the writer's queue is full: wait (not timed)
-    return world, chain, cal
-
-
-class ReplayCamera:
-    """The recorded pairs at a camera's pace (module docstring, step 2): one per period of
-    the wall clock, looping; each tracked and returned as a pose frame whose ``extra`` holds
-    its exposure stamp.  A frame source for :class:`~navigation.station.server.StationServer`
-    with ``paced=False``."""
-
-    def __init__(self, path: Path, tracker: Any, rate: float) -> None:
-        from navigation.tracking.replay import RecordingFrameSource
-
-        self.path, self.tracker, self.period = path, tracker, 1.0 / rate
-        self._open = RecordingFrameSource
-        self.frames = RecordingFrameSource(path)
-        self.t0: float | None = None
-        self.k = -1
-        self.skipped = 0
-        self.track_ms: list[float] = []
-        self.exposures: list[float] = []
-        self.stop = threading.Event()
-
-    def _next_pair(self) -> Any:
-        fr = self.frames.read()
-        if fr is None:  # loop the recording
-            self.frames.close()
-            self.frames = self._open(self.path)
-            fr = self.frames.read()
-        return fr
-
-    def read(self) -> Any:
-        import dataclasses
-
-        from navigation.tracking.pose_source import PoseFrame
-
-        if self.stop.is_set():
-            return None
-        now = time.time()
-        if self.t0 is None:
-            self.t0 = now
-        k = max(self.k + 1, math.ceil((now - self.t0) / self.period))
-        if k > self.k + 1:  # periods gone by while the last frame was processed: lost
-            self.skipped += k - self.k - 1
-        self.k = k
-        exposure = self.t0 + k * self.period
-        delay = exposure - time.time()
-        if delay > 0 and self.stop.wait(delay):
-            return None
-        w0 = time.perf_counter()
-        pair = dataclasses.replace(self._next_pair(), timestamp=k * self.period, index=k)
-        res = self.tracker.process(pair)
-        self.track_ms.append((time.perf_counter() - w0) * 1e3)
-        self.exposures.append(exposure)
-        return PoseFrame(k * self.period, res.markers, k, None,
-                         {"step": "bench: replayed recording", "exposure_unix_ms": exposure * 1e3})  # fmt: skip
-
-    def close(self) -> None:
-        self.frames.close()
-
-
-def _driver(paths: tuple[str, str], extra: tuple[str, ...] = ()) -> Any:
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = paths[0]
-    for flag in (*FLAGS, *extra):
-        opts.add_argument(flag)
-    d = webdriver.Chrome(service=Service(paths[1]), options=opts)
-    d.set_page_load_timeout(120)
-    d.set_script_timeout(120)
-    return d
-
-
-def _drawn(d: Any) -> int:
-    """The page's WebGL view draws so far (0 without views)."""
-    js = "const v = window.dentnavStation.views; return v ? v.state.drawn : 0"
-    return int(d.execute_script(js))
-
-
 def _query(args: argparse.Namespace) -> str:
     if args.no_views:
         return "?views=0"
     return f"?views_hz={args.views_hz:g}" if args.views_hz > 0 else ""
-
-
-def _clock_offset(d: Any) -> tuple[float, float]:
-    """(page clock − Python clock, ± half the round trip) [ms], best of 5."""
-    best = (math.inf, math.inf)
-    for _ in range(5):
-        a = time.time()
-        js = float(d.execute_script("return performance.timeOrigin + performance.now()"))
-        b = time.time()
-        half = (b - a) * 500.0
-        if half < best[1]:
-            best = (js - (a + b) * 500.0, half)
-    return best
-
-
-def _cpu_seconds(pid: int) -> dict[str, float]:
-    """CPU time [s] (user + system) of process ``pid`` and its descendants by Chromium
-    process type (``renderer``, ``gpu-process``, ... ``browser`` for the rest; Linux
-    ``/proc``, 0 where unreadable)."""
-    tick = os.sysconf("SC_CLK_TCK")
-    stats: dict[int, tuple[int, float]] = {}
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            f = (d / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        stats[int(d.name)] = (int(f[1]), (int(f[11]) + int(f[12])) / tick)
-    out: dict[str, float] = {}
-    todo = [pid]
-    while todo:
-        p = todo.pop()
-        try:
-            cmd = Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").split()
-        except OSError:  # (Chromium rewrites its children's argv as one string)
-            cmd = []
-        kind = next((c[7:].decode() for c in cmd if c.startswith(b"--type=")), "browser")
-        out[kind] = out.get(kind, 0.0) + stats.get(p, (0, 0.0))[1]
-        todo.extend(c for c, (pp, _) in stats.items() if pp == p)
-    return out
-
-
-def _delta(a: dict[str, float], b: dict[str, float]) -> float:
-    return sum(b.values()) - sum(a.values())
-
-
-def _pct(v: list[float], q: float) -> float | None:
-    if not v:
-        return None
-    s = sorted(v)
-    return float(s[min(len(s) - 1, max(0, math.ceil(q / 100.0 * len(s)) - 1))])
-
-
-def _displayed(
-    painted: list[list[float]], t_a: float, t_b: float, offset: float = 0.0
-) -> list[tuple[int, float]]:
-    """(seq, latency) of the frames displayed in [t_a, t_b] [unix ms, Python's clock]: per
-    animation frame (same rAF timestamp) the newest seq.  ``offset`` [ms]: the page's clock
-    minus Python's (:func:`_clock_offset`), taken off the page's times so that exposure and
-    paint are on one clock (Chromium's ``timeOrigin`` is fixed at page load, so the page's
-    wall clock can drift from the system's by milliseconds)."""
-    frames: dict[float, tuple[int, float]] = {}
-    for seq, lat, at, ts in painted:
-        at, lat = at - offset, lat - offset
-        if t_a <= at <= t_b and (ts not in frames or seq > frames[ts][0]):
-            frames[ts] = (int(seq), float(lat))
-    return list(frames.values())
 
 
 def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any]:
@@ -324,19 +166,21 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         try:
             host, port = srv.start()
             for _ in range(args.clients):
-                d = _driver(paths, tuple(args.browser_flag))
+                d = driver(paths, tuple(args.browser_flag))
                 d.get(f"http://{host}:{port}/{_query(args)}")
                 drivers.append(d)
             time.sleep(args.warmup)
-            offsets = [_clock_offset(d) for d in drivers]
+            offsets = [clock_offset(d) for d in drivers]
             t_a = time.time() * 1e3
             st0 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms))
             pids = [d.service.process.pid for d in drivers]
-            cpu0 = [time.process_time(), *(_cpu_seconds(p) for p in pids)]
-            drawn0 = [_drawn(d) for d in drivers]
+            cpu0 = [time.process_time(), *(cpu_seconds(p) for p in pids)]
+            th0 = [cpu_seconds(p, threads=True) for p in pids]
+            drawn0 = [views_drawn(d) for d in drivers]
             time.sleep(args.seconds)
-            cpu1 = [time.process_time(), *(_cpu_seconds(p) for p in pids)]
-            drawn1 = [_drawn(d) for d in drivers]
+            cpu1 = [time.process_time(), *(cpu_seconds(p) for p in pids)]
+            th1 = [cpu_seconds(p, threads=True) for p in pids]
+            drawn1 = [views_drawn(d) for d in drivers]
             t_b = time.time() * 1e3
             st1 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms))
             time.sleep(0.3)  # the window's last paints
@@ -348,7 +192,7 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
             camera.stop.set()
             srv.close()
     span = (t_b - t_a) / 1e3
-    shown = [_displayed(p, t_a, t_b, o) for p, (o, _) in zip(painted, offsets)]
+    shown = [displayed(p, t_a, t_b, o) for p, (o, _) in zip(painted, offsets)]
     fps = [len(s) / span for s in shown]
     lat = [x for s in shown for _, x in s]
     slots = args.rate * span
@@ -357,8 +201,8 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
     out = {
         "fps_displayed": min(fps) if fps else None,
         "fps_displayed_clients": fps,
-        "latency_ms_p50": _pct(lat, 50),
-        "latency_ms_p95": _pct(lat, 95),
+        "latency_ms_p50": pct(lat, 50),
+        "latency_ms_p95": pct(lat, 95),
         "latency_ms_min": min(lat) if lat else None,
         "dropped_frames": sum(dropped),
         "dropped_frames_clients": dropped,
@@ -371,19 +215,20 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         "cpu_ms_per_frame": {
             "server": (cpu1[0] - cpu0[0]) * 1e3 / max(1, st1[0] - st0[0]),
             "browsers": [
-                _delta(a, b) * 1e3 / max(1, len(s)) for a, b, s in zip(cpu0[1:], cpu1[1:], shown)
+                delta(a, b) * 1e3 / max(1, len(s)) for a, b, s in zip(cpu0[1:], cpu1[1:], shown)
             ],
         },
         "cpu_cores_used": {
             "server": (cpu1[0] - cpu0[0]) / span,
-            "browsers": [_delta(a, b) / span for a, b in zip(cpu0[1:], cpu1[1:])],
+            "browsers": [delta(a, b) / span for a, b in zip(cpu0[1:], cpu1[1:])],
             "browser_processes": {
                 k: sum(b.get(k, 0.0) - a.get(k, 0.0) for a, b in zip(cpu0[1:], cpu1[1:])) / span
                 for k in sorted({k for b in cpu1[1:] for k in b})
             },
         },
-        "track_ms_p50": _pct(track, 50),
-        "track_ms_p95": _pct(track, 95),
+        "cpu_ms_per_frame_threads": _per_frame(th0, th1, sum(len(s) for s in shown)),
+        "track_ms_p50": pct(track, 50),
+        "track_ms_p95": pct(track, 95),
         "recording": {"pairs": args.frames, "size": [640, 480], "codec": "spots"},
         "load": {
             "load_avg_1m_before": load0,
@@ -396,7 +241,10 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         "views": "off"
         if args.no_views
         else (f"≤ {args.views_hz:g} Hz" if args.views_hz else "every frame"),
-        "views_fps": [(b - a) / span for a, b in zip(drawn0, drawn1)],
+        "views_fps": [(b[0] - a[0]) / span for a, b in zip(drawn0, drawn1)],
+        "views_cpu_ms_per_draw": [
+            _per_draw(a, b, t0, t1) for a, b, t0, t1 in zip(drawn0, drawn1, th0, th1)
+        ],
         "browser_flags": [*FLAGS, *args.browser_flag],
         "targets": TARGETS,
     }
@@ -406,6 +254,35 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         and out["latency_ms_p95"] <= TARGETS["latency_ms_p95"]
     )  # fmt: skip
     return out
+
+
+def _per_frame(
+    th0: list[dict[str, float]], th1: list[dict[str, float]], frames: int
+) -> dict[str, float]:
+    """All browsers' CPU [ms] per frame displayed, by ``<process>:<part>`` (≥ 0.05 ms)."""
+    out: dict[str, float] = {}
+    for a, b in zip(th0, th1):
+        for k, v in b.items():
+            out[k] = out.get(k, 0.0) + (v - a.get(k, 0.0)) * 1e3 / max(1, frames)
+    return {k: round(v, 2) for k, v in sorted(out.items(), key=lambda kv: -kv[1]) if v >= 0.05}
+
+
+def _per_draw(
+    a: tuple[int, float], b: tuple[int, float], t0: dict[str, float], t1: dict[str, float]
+) -> dict[str, float] | None:
+    """One page's cost of one draw of the views [ms] (None without draws)."""
+    n = b[0] - a[0]
+    if n <= 0:
+        return None
+
+    def cpu(key: str) -> float:
+        return round((t1.get(key, 0.0) - t0.get(key, 0.0)) * 1e3 / n, 3)
+
+    return {
+        "page": round((b[1] - a[1]) / n, 3),
+        "gpu_main": cpu("gpu-process:main"),
+        "swiftshader": cpu("gpu-process:swiftshader"),
+    }
 
 
 def run(args: argparse.Namespace) -> int:

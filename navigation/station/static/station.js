@@ -13,6 +13,19 @@ const station = { hello: null, frame: null, frames: 0, reconnects: 0, views: nul
 const NO_DATA_MS = 500; // no frame for this long: the figures are old, say so
 window.dentnavStation = station;
 
+// Per frame, only what changed is written: an unchanged text or attribute is left alone, so
+// the page lays out and repaints only the figures that moved (software rendering, two pages).
+function setText(e, text) {
+  if (e.textContent !== text) e.textContent = text;
+}
+
+function setAttr(e, name, value) {
+  const v = String(value);
+  if (e.getAttribute(name) !== v) e.setAttribute(name, v);
+}
+
+function show(id, text) { setText($(id), text); }
+
 function fmt(v, digits = 1) {
   return v === null || v === undefined ? "—" : Number(v).toFixed(digits);
 }
@@ -55,14 +68,14 @@ function buildBullseye(plan) {
 }
 
 function place(dot, xy, colour) {
-  if (!xy) { dot.setAttribute("visibility", "hidden"); return; }
+  if (!xy) { setAttr(dot, "visibility", "hidden"); return; }
   const s = BULL_PX / BULL_MM;
   const r = Math.hypot(xy[0], xy[1]);
   const k = r * s > BULL_PX ? BULL_PX / (r * s) : 1; // beyond the rings: on the edge
-  dot.setAttribute("cx", xy[0] * s * k);
-  dot.setAttribute("cy", -xy[1] * s * k);
-  dot.setAttribute("visibility", "visible");
-  if (colour) dot.setAttribute("fill", colour);
+  setAttr(dot, "cx", xy[0] * s * k);
+  setAttr(dot, "cy", -xy[1] * s * k);
+  setAttr(dot, "visibility", "visible");
+  if (colour) setAttr(dot, "fill", colour);
 }
 
 // the 95 % lateral ellipse about the tip (path x right, y up; SVG y down: the angle flips)
@@ -70,11 +83,11 @@ function placeEllipse(xy, u) {
   const e = bull.ellipse;
   if (!e) return;
   const s = BULL_PX / BULL_MM;
-  if (!xy || !u || Math.hypot(xy[0], xy[1]) * s > BULL_PX) { e.setAttribute("visibility", "hidden"); return; }
-  e.setAttribute("rx", u.ellipse_mm[0] * s);
-  e.setAttribute("ry", u.ellipse_mm[1] * s);
-  e.setAttribute("transform", `translate(${xy[0] * s},${-xy[1] * s}) rotate(${-u.ellipse_deg})`);
-  e.setAttribute("visibility", "visible");
+  if (!xy || !u || Math.hypot(xy[0], xy[1]) * s > BULL_PX) { setAttr(e, "visibility", "hidden"); return; }
+  setAttr(e, "rx", u.ellipse_mm[0] * s);
+  setAttr(e, "ry", u.ellipse_mm[1] * s);
+  setAttr(e, "transform", `translate(${xy[0] * s},${-xy[1] * s}) rotate(${-u.ellipse_deg})`);
+  setAttr(e, "visibility", "visible");
 }
 
 // --- depth gauge ----------------------------------------------------------------------------
@@ -122,41 +135,45 @@ function updateGauge(g, zone) {
   if (!gauge.tip) return;
   const d = g.depth_mm;
   if (d === null || d === undefined) {
-    gauge.tip.setAttribute("visibility", "hidden");
-    gauge.over.setAttribute("visibility", "hidden");
-    gauge.label.textContent = "depth —";
+    setAttr(gauge.tip, "visibility", "hidden");
+    setAttr(gauge.over, "visibility", "hidden");
+    setText(gauge.label, "depth —");
     return;
   }
   const clamped = Math.min(GAUGE.dmax, Math.max(GAUGE.dmin, d));
-  gauge.tip.setAttribute("transform", `translate(${GAUGE.x - 1},${gy(clamped)})`);
-  gauge.tip.setAttribute("fill", g.valid ? (COLOURS[zone] || "#fff") : COLOURS.tracking_lost);
-  gauge.tip.setAttribute("visibility", "visible");
+  setAttr(gauge.tip, "transform", `translate(${GAUGE.x - 1},${gy(clamped)})`);
+  setAttr(gauge.tip, "fill", g.valid ? (COLOURS[zone] || "#fff") : COLOURS.tracking_lost);
+  setAttr(gauge.tip, "visibility", "visible");
   if (d !== clamped) { // out of the scale: say so, never pin silently
-    gauge.over.textContent = d < GAUGE.dmin ? `↑ ${d.toFixed(1)}` : `↓ ${d.toFixed(1)}`;
-    gauge.over.setAttribute("y", d < GAUGE.dmin ? GAUGE.top - 6 : GAUGE.bottom + 12);
-    gauge.over.setAttribute("visibility", "visible");
+    setText(gauge.over, d < GAUGE.dmin ? `↑ ${d.toFixed(1)}` : `↓ ${d.toFixed(1)}`);
+    setAttr(gauge.over, "y", d < GAUGE.dmin ? GAUGE.top - 6 : GAUGE.bottom + 12);
+    setAttr(gauge.over, "visibility", "visible");
   } else {
-    gauge.over.setAttribute("visibility", "hidden");
+    setAttr(gauge.over, "visibility", "hidden");
   }
-  gauge.label.textContent = `depth ${d.toFixed(1)} · remaining ${fmt(g.remaining_mm)}`;
+  setText(gauge.label, `depth ${d.toFixed(1)} · remaining ${fmt(g.remaining_mm)}`);
 }
 
 // --- markers --------------------------------------------------------------------------------
+const markerRows = new Map(); // role → {row, name, status, age, stale}
 function updateMarkers(markers) {
   const body = document.querySelector("#markers tbody");
   for (const m of markers) {
-    let row = body.querySelector(`tr[data-role="${m.role}"]`);
-    if (!row) {
-      row = document.createElement("tr");
+    let r = markerRows.get(m.role);
+    if (!r || !r.row.isConnected) {
+      const row = document.createElement("tr");
       row.dataset.role = m.role;
       row.innerHTML = '<td class="name"></td><td class="status"></td><td class="age"></td><td class="stale"></td>';
       body.appendChild(row);
+      r = { row, name: row.querySelector(".name"), status: row.querySelector(".status"),
+        age: row.querySelector(".age"), stale: row.querySelector(".stale") };
+      markerRows.set(m.role, r);
     }
-    row.querySelector(".name").textContent = `${m.role} (${m.name})`;
-    row.querySelector(".status").textContent = m.status;
-    row.querySelector(".age").textContent = m.age_ms === null ? "never" : `${Math.round(m.age_ms)} ms`;
-    row.querySelector(".stale").textContent = m.stale ? "STALE" : "";
-    row.classList.toggle("stale", m.stale);
+    setText(r.name, `${m.role} (${m.name})`);
+    setText(r.status, m.status);
+    setText(r.age, m.age_ms === null ? "never" : `${Math.round(m.age_ms)} ms`);
+    setText(r.stale, m.stale ? "STALE" : "");
+    if (r.row.classList.contains("stale") !== m.stale) r.row.classList.toggle("stale", m.stale);
   }
 }
 
@@ -164,10 +181,11 @@ function updateMarkers(markers) {
 function updateRobot(r) {
   if (!r) return;
   const box = $("robot");
-  $("robot-state").textContent = r.state;
-  $("robot-cause").textContent = r.cause ? `(${r.cause})` : "";
-  box.className = `robot ${r.state}`;
-  $("btn-ack").title = r.ack_action ? `acknowledge: ${r.ack_action}` : "nothing to acknowledge";
+  show("robot-state", r.state);
+  show("robot-cause", r.cause ? `(${r.cause})` : "");
+  if (box.className !== `robot ${r.state}`) box.className = `robot ${r.state}`;
+  const ack = r.ack_action ? `acknowledge: ${r.ack_action}` : "nothing to acknowledge";
+  if ($("btn-ack").title !== ack) $("btn-ack").title = ack;
 }
 
 function sendCommand(name) {
@@ -217,36 +235,36 @@ function onHello(msg) {
   if (station.views) station.views.setScene(msg);
 }
 
+const figures = document.querySelector(".figures");
 function onFrame(msg) {
   station.frame = msg;
   station.frames += 1;
   const now = performance.now();
   station.lastFrameAt = now;
-  document.querySelector(".figures").classList.remove("nodata");
+  if (figures.classList.contains("nodata")) figures.classList.remove("nodata");
   station.times.push(now);
   while (station.times.length && now - station.times[0] > 1000) station.times.shift();
   const g = msg.guidance;
-  $("lateral").textContent = fmt(g.lateral_mm);
-  $("angle").textContent = fmt(g.angle_deg);
-  $("depth").textContent = fmt(g.depth_mm);
-  $("remaining").textContent = fmt(g.remaining_mm);
+  show("lateral", fmt(g.lateral_mm));
+  show("angle", fmt(g.angle_deg));
+  show("depth", fmt(g.depth_mm));
+  show("remaining", fmt(g.remaining_mm));
   const u = g.valid ? msg.uncertainty : null; // the bounds of a pose shown as current
   const pm = (v) => (u ? `± ${fmt(v, 2)}` : "");
-  $("lateral-pm").textContent = pm(u && u.lateral_95_mm);
-  $("depth-pm").textContent = pm(u && u.depth_95_mm);
-  $("remaining-pm").textContent = pm(u && u.depth_95_mm);
-  $("unc").textContent = u ? `lateral ${fmt(u.lateral_95_mm, 2)} · depth ${fmt(u.depth_95_mm, 2)} mm`
-    : "—";
-  $("gstatus").textContent = g.status;
-  $("gage").textContent = fmt(g.age_ms, 0);
-  $("zone").textContent = msg.zone || "—";
+  show("lateral-pm", pm(u && u.lateral_95_mm));
+  show("depth-pm", pm(u && u.depth_95_mm));
+  show("remaining-pm", pm(u && u.depth_95_mm));
+  show("unc", u ? `lateral ${fmt(u.lateral_95_mm, 2)} · depth ${fmt(u.depth_95_mm, 2)} mm` : "—");
+  show("gstatus", g.status);
+  show("gage", fmt(g.age_ms, 0));
+  show("zone", msg.zone || "—");
   const b = $("banner");
-  b.textContent = msg.banner.text;
-  b.className = `banner ${msg.banner.state}`;
-  $("step").textContent = msg.step || "—";
-  $("seq").textContent = String(msg.seq);
-  $("loop-hz").textContent = fmt(msg.loop_hz);
-  $("fps").textContent = String(Math.max(0, station.times.length - 1));
+  setText(b, msg.banner.text);
+  if (b.className !== `banner ${msg.banner.state}`) b.className = `banner ${msg.banner.state}`;
+  show("step", msg.step || "—");
+  show("seq", String(msg.seq));
+  show("loop-hz", fmt(msg.loop_hz));
+  show("fps", String(Math.max(0, station.times.length - 1)));
   updateMarkers(msg.markers);
   place(bull.tip, g.tip_path_mm ? g.tip_path_mm.slice(0, 2) : null,
     g.valid ? COLOURS[msg.banner.state] : COLOURS.tracking_lost);
@@ -294,7 +312,8 @@ async function startViews() {
   try {
     const mod = await import("/static/views.js");
     station.views = mod.createViews($("views"), {
-      top: $("ov-top"), front: $("ov-front"), lateral: $("ov-lateral"), "3d": $("ov-3d") });
+      top: $("ov-top"), front: $("ov-front"), lateral: $("ov-lateral"), "3d": $("ov-3d") },
+      $("views-still"));
     $("webgl").textContent = `WebGL2: ok (three.js r${mod.REVISION})`;
     if (station.hello) station.views.setScene(station.hello);
   } catch (err) {

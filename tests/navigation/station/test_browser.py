@@ -163,6 +163,27 @@ def test_marker_status_is_shown(page):
                for m in s["markers"])  # fmt: skip
 
 
+# The views are two canvases: #views-still holds the static scene (CT slices, grids, bone
+# surface), drawn by WebGL off-screen once per scene and copied there; #views (WebGL, transparent)
+# is redrawn with what moves -- the drill and, over it, the plan.  Pixels counted: lit (r+g+b >
+# 60) on the still picture, and on the moving layer drawn (alpha > 0) and the drill's own colour.
+LAYERS = """
+const src = document.getElementById('views-still');
+const c = document.createElement('canvas'); c.width = src.width; c.height = src.height;
+const x = c.getContext('2d'); x.drawImage(src, 0, 0);
+const d = x.getImageData(0, 0, c.width, c.height).data;
+let still = 0; for (let i = 0; i < d.length; i += 4) if (d[i] + d[i+1] + d[i+2] > 60) still++;
+const p = window.dentnavStation.views.pixels();
+let moving = 0, drill = 0;
+if (p) for (let i = 0; i < p.length; i += 4) {
+  if (p[i+3] > 0) moving++;
+  if (p[i+3] > 0 && p[i+2] > p[i+1] && p[i+2] > 1.5 * p[i]) drill++;  // the drill's blue
+}
+return {still, moving, drill, drawn: window.dentnavStation.views.state.drawn,
+        canvas: [src.width, src.height]};
+"""
+
+
 def test_webgl2_context_and_a_drawn_canvas(page):
     s = _wait(page, lambda s: s["webgl"] != "WebGL2: starting", "the views to start")
     assert s["webgl"].startswith("WebGL2: ok"), s["webgl"]
@@ -170,19 +191,16 @@ def test_webgl2_context_and_a_drawn_canvas(page):
         "return window.dentnavStation.views.gl instanceof WebGL2RenderingContext"
     )
     t_end = time.monotonic() + WAIT
-    lit = 0
+    got: dict = {}
     while time.monotonic() < t_end:
-        lit = page.execute_script("""
-            const src = document.getElementById('views');
-            const c = document.createElement('canvas'); c.width = src.width; c.height = src.height;
-            const x = c.getContext('2d'); x.drawImage(src, 0, 0);
-            const d = x.getImageData(0, 0, c.width, c.height).data;
-            let n = 0; for (let i = 0; i < d.length; i += 4) if (d[i] + d[i+1] + d[i+2] > 60) n++;
-            return n;""")
-        if lit > 5000:
+        got = page.execute_script(LAYERS)
+        if got["still"] > 5000 and got["moving"] > 500 and got["drill"] > 50:
             break
         time.sleep(0.5)
-    assert lit > 5000, f"only {lit} lit pixels on the views canvas"
+    assert got["still"] > 5000, f"only {got['still']} lit pixels on the still views: {got}"
+    assert got["moving"] > 500, f"the moving layer (drill, plan) barely drawn: {got}"
+    assert got["drill"] > 50, f"no drill on the moving layer: {got}"
+    assert got["drawn"] > 0 and got["canvas"] == [720, 540]
 
 
 def test_two_clients_at_once(page, station, browser_paths):

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from navigation.calibration.pivot import PivotResult, Verdict, calibrate_pivot
+from navigation.calibration.tre_shared import pivot_tip_covariance
 from planning import se3
 from planning.errors import CalibrationError, GeometryError
 from planning.se3 import Array
@@ -66,6 +67,7 @@ class PivotAttempts:
         if method == "robust":
             self.options["seed"] = seed
         self.attempts: list[PivotAttempt] = []
+        self.accepted: Array | None = None  #: the poses of the attempt that calibrated
 
     def attempt(self, poses: Array, spread_target: float | None = None) -> PivotResult | None:
         """Calibrate from the ok poses ``T_cam_marker`` (N, 4, 4) [m] of one pivot."""
@@ -77,6 +79,7 @@ class PivotAttempts:
         else:
             if r.verdict is not Verdict.POOR:
                 self.attempts.append(PivotAttempt(spread_target, n, r.verdict.value, r.rms, None))
+                self.accepted = np.asarray(poses, dtype=np.float64)
                 return r
             reason = f"poor verdict: RMS {r.rms * 1e3:.3f} mm"
             self.attempts.append(PivotAttempt(spread_target, n, "poor", r.rms, reason))
@@ -95,9 +98,17 @@ def all_refused(what: str, attempts: Sequence[PivotAttempt]) -> CalibrationError
     )
 
 
-def pivot_result_dict(r: PivotResult, attempts: Sequence[PivotAttempt]) -> dict[str, Any]:
+def pivot_result_dict(
+    r: PivotResult, attempts: Sequence[PivotAttempt], poses: Array | None = None
+) -> dict[str, Any]:
     """A pivot calibration as a case step result (mm, degrees); :func:`pivot_from_dict`
-    reads it back."""
+    reads it back.  With the calibrated attempt's ``poses`` (N, 4, 4) also ``tip_cov_mm2``,
+    the tip offset's covariance (3×3, marker frame) from its inlier rotations and RMS
+    (:func:`navigation.calibration.tre_shared.pivot_tip_covariance`)."""
+    extra: dict[str, Any] = {}
+    if poses is not None and len(poses) == r.n_poses and r.n_inliers >= 3:
+        R = np.asarray(poses, dtype=np.float64)[np.asarray(r.inliers, dtype=bool), :3, :3]
+        extra["tip_cov_mm2"] = (pivot_tip_covariance(R, r.rms) * 1e6).tolist()
     return {
         "tip_mm": [float(x) * 1e3 for x in r.tip_offset],
         "rms_mm": float(r.rms * 1e3),
@@ -111,6 +122,7 @@ def pivot_result_dict(r: PivotResult, attempts: Sequence[PivotAttempt]) -> dict[
         "residuals_mm": [round(float(x) * 1e3, 6) for x in r.residuals],
         "inliers": [bool(x) for x in r.inliers],
         "attempts": [a.to_dict() for a in attempts],
+        **extra,
     }
 
 

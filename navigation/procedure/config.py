@@ -44,11 +44,23 @@ class ProcedureConfig:
             NDI states for passive probes).
         ct_fle: 3-D RMS [m] of localising a bead in the CT (0.15 mm: a 0.3 mm voxel's
             uniform quantisation, 0.3·√(3/12), the CBCT voxels of implant planning).
+        patient_rotation_spec, patient_translation_spec: per-axis σ [rad], [m] of the tracked
+            patient frame's systematic error against a tracked tip, the same for every
+            fiducial (one view of the digitizing): the markers' LEDs as built and the stereo
+            calibration's warp.  Defaults 0.19° and 0.20 mm: the project's own measurement
+            of this tracker (0.05 mm LEDs, its stereo calibration on 10 chessboard pairs) over
+            24 seeded worlds (100–123): 0.51 mm RMS at the entry, 79 mm from the marker
+            (``python -m navigation.sim.world_frame_bias``).
+        stent_reseat_spec, stent_reseat_angle_spec: the stent's stated repeatability of
+            seating at surgery against the scan, 3-D RMS [m] and RMS angle [rad] (0.15 mm,
+            0.5°: the error model's stated reseating).
 
-    The predicted TRE uses the FLE of this model (seating, each point's measured jitter
-    averaged over its window, CT localisation), or the FLE the FRE implies when that is
-    larger: with three fiducials the FRE has three degrees of freedom and alone
-    underestimates the FLE several-fold.
+    The predicted TRE is Fitzpatrick's with the FLE of this model (seating, each point's
+    measured jitter averaged over its window, CT localisation), or the FLE the FRE implies when
+    that is larger — with three fiducials the FRE has three degrees of freedom and alone
+    underestimates the FLE several-fold — plus the errors all fiducials share, which no fit
+    averages (:mod:`navigation.calibration.tre_shared`): the digitizer's tip calibration, the
+    patient frame's systematic error and the stent's reseating.
     """
 
     recognise_consecutive: int = 5
@@ -63,6 +75,10 @@ class ProcedureConfig:
     seed: int = 0
     seating_spec: float = 0.10e-3
     ct_fle: float = 0.15e-3
+    patient_rotation_spec: float = math.radians(0.19)
+    patient_translation_spec: float = 0.20e-3
+    stent_reseat_spec: float = 0.15e-3
+    stent_reseat_angle_spec: float = math.radians(0.5)
 
     def __post_init__(self) -> None:
         from navigation.calibration.pivot import METHODS
@@ -81,9 +97,12 @@ class ProcedureConfig:
         need(self.pivot_method in METHODS, "pivot_method", " | ".join(METHODS))
         for name in ("digitize_max_motion", "max_fre"):
             need(math.isfinite(getattr(self, name)) and getattr(self, name) > 0, name, "> 0")
-        for name in ("seating_spec", "ct_fle"):
+        for name in ("seating_spec", "ct_fle", "patient_translation_spec", "stent_reseat_spec"):
             v = getattr(self, name)
             need(math.isfinite(v) and 0 <= v <= 5e-3, name, "0–0.005 m")
+        for name in ("patient_rotation_spec", "stent_reseat_angle_spec"):
+            v = getattr(self, name)
+            need(math.isfinite(v) and 0 <= v <= math.radians(10.0), name, "0–0.175 rad (10°)")
         v = self.pivot_min_spread
         need(math.isfinite(v) and v >= 0, "pivot_min_spread", "≥ 0")
 

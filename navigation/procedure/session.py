@@ -14,6 +14,12 @@ Each completed step is saved to the :class:`~planning.case.Case` at once (atomic
 consumed since the previous step ended, its approach included) and ``wall_s``.  A case is
 resumable as it stands: a new session on a reopened case continues at its next step.
 
+The registration's predicted TRE (``tre_entry_mm``, ``tre_apex_mm``: RMS; ``…_95_mm``: the
+radius holding 95 %; ``…_cov_mm2``: the 3×3 covariance in ``ct``) is Fitzpatrick's with the
+modelled FLE (``…_fle_mm``) plus the errors all fiducials share (``tre_shared``: the
+digitizer's tip calibration, the patient frame's stated bias, the stent's stated reseat;
+:mod:`navigation.calibration.tre_shared`).
+
 =====  ==============================  ========================================================
 step   events                          result (mm, degrees — file units)
 =====  ==============================  ========================================================
@@ -41,6 +47,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from navigation.calibration.registration import Registration
+from navigation.calibration.tre_shared import (
+    SHARED_TERMS,
+    digitizer_tip_covariance,
+    radius_95,
+    rigid_error_covariance,
+    total_covariance,
+)
+from navigation.guidance.uncertainty import registration_covariance
 from navigation.markers.geometry import MarkerGeometry
 from navigation.procedure import events as ev
 from navigation.procedure.config import ProcedureConfig
@@ -308,12 +322,56 @@ class ProcedureSession:
             "fle_estimated_mm": float(fle_fre * 1e3),
             "fle_model_mm": float(fle_model * 1e3),
             "fle_used_mm": float(fle * 1e3),
-            "tre_entry_mm": float(reg.predicted_tre(implant.entry, fle) * 1e3),
-            "tre_apex_mm": float(reg.predicted_tre(implant.apex, fle) * 1e3),
+            **self._tre(reg, fle, {"entry": implant.entry, "apex": implant.apex}),
             "redigitized": list(self.redigitized),
         }
         self.refused_registration, self.redigitized = None, []
         return self._complete(spec, result)
+
+    def _tre(self, reg: Registration, fle: float, targets: Mapping[str, Any]) -> dict[str, Any]:
+        """The predicted TRE at each target (ct): Fitzpatrick's with ``fle`` plus the shared
+        terms (:mod:`navigation.calibration.tre_shared`), as RMS and 95 % radius [mm]."""
+        c = self.config
+        n = reg.n
+        tip = self.case.result("calibrate_digitizer_tip")
+        if "tip_cov_mm2" in tip:
+            cov_b = np.asarray(tip["tip_cov_mm2"], dtype=float) * 1e-6
+        else:  # a case calibrated before the covariance was stored: its view-dependent floor
+            cov_b = (tip["rms_mm"] * 1e-3) ** 2 / 3.0 * np.eye(3)
+        holds = [self.case.result(f"digitize_plm{i}").get("R_patient_digitizer")
+                 for i in range(1, n + 1)]  # fmt: skip
+        if all(h is not None for h in holds):
+            tip_pat = digitizer_tip_covariance(np.asarray(holds, dtype=float), cov_b)
+        else:
+            tip_pat = np.trace(cov_b) / 3.0 * np.eye(3)
+        R = reg.T_ct_patient[:3, :3]
+        centre_pat = np.asarray(self.markers[ev.Role.PATIENT].leds, dtype=float).mean(axis=0)
+        centre_ct = reg.points_ct.mean(axis=0)
+        out: dict[str, Any] = {}
+        shared_out: dict[str, dict[str, float]] = {k: {} for k in SHARED_TERMS}
+        for key, target in targets.items():
+            p = np.asarray(target, dtype=float)
+            p_pat = se3.apply(se3.invert(reg.T_ct_patient), p)
+            shared = {
+                "digitizer_tip": R @ tip_pat @ R.T,
+                "patient_marker": R @ rigid_error_covariance(
+                    p_pat, centre_pat, c.patient_rotation_spec, c.patient_translation_spec
+                ) @ R.T,
+                "stent_reseat": rigid_error_covariance(
+                    p, centre_ct, c.stent_reseat_angle_spec / math.sqrt(3.0),
+                    c.stent_reseat_spec / math.sqrt(3.0),
+                ),
+            }  # fmt: skip
+            fitz = registration_covariance(reg.points_ct, p, fle)
+            cov = total_covariance(fitz, shared)
+            out[f"tre_{key}_mm"] = float(math.sqrt(np.trace(cov)) * 1e3)
+            out[f"tre_{key}_95_mm"] = float(radius_95(cov) * 1e3)
+            out[f"tre_{key}_fle_mm"] = float(reg.predicted_tre(p, fle) * 1e3)
+            out[f"tre_{key}_cov_mm2"] = [[float(x * 1e6) for x in row] for row in cov]
+            for name, v in shared.items():
+                shared_out[name][f"{key}_mm"] = float(math.sqrt(np.trace(v)) * 1e3)
+        out["tre_shared"] = shared_out
+        return out
 
     def _fle_model(self, n: int) -> float:
         """The fiducials' modelled FLE [m], 3-D RMS: seating (the digitizer's stated σ per

@@ -16,6 +16,7 @@ A step that cannot succeed raises the matching :class:`planning.errors.DentnavEr
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
@@ -175,7 +176,10 @@ class TipCalibration:
         return {**self._result(self.tip), **fit_spin_axis(cap.stack(), tip).to_dict(tip)}
 
     def _result(self, r: PivotResult) -> dict[str, Any]:
-        out = {"marker": self.name, **pivot_result_dict(r, self.attempts.attempts)}
+        out = {
+            "marker": self.name,
+            **pivot_result_dict(r, self.attempts.attempts, self.attempts.accepted),
+        }
         for record, counts in zip(out["attempts"], self.statuses):
             record["statuses"] = counts
         return out
@@ -202,6 +206,8 @@ class Digitization:
         )  # fmt: skip
         self.counts: dict[str, int] = {}
         self.refusals, self.last_reason = 0, ""
+        # the digitizer's orientation in the patient frame over the window (its hold)
+        self.holds: deque[Array | None] = deque(maxlen=config.digitize_window)
 
     def feed(self, poses: Poses) -> dict[str, Any] | None:
         """One frame; the step result once a still window is found, else ``None``;
@@ -212,6 +218,8 @@ class Digitization:
         for mp in (pat, tip):
             _count(self.counts, f"{mp.name}:{mp.status.value}")
         self.digitizer.add(pat, tip)
+        ok = pat.has_pose and tip.has_pose
+        self.holds.append(pat.T_cam_marker[:3, :3].T @ tip.T_cam_marker[:3, :3] if ok else None)
         if self.digitizer.ready:
             try:
                 return self._result()
@@ -236,7 +244,18 @@ class Digitization:
             "frames": self.frames,
             "refused_windows": self.refusals,
             "statuses": self.counts,
+            **self._hold(),
         }
+
+    def _hold(self) -> dict[str, Any]:
+        """``R_patient_digitizer``: the window's mean digitizer orientation in the patient
+        frame, re-orthonormalised (what carries a tip-calibration error to the point)."""
+        Rs = [R for R in self.holds if R is not None]
+        if not Rs:
+            return {}
+        U, _, Vt = np.linalg.svd(np.mean(Rs, axis=0))
+        R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+        return {"R_patient_digitizer": [[round(float(x), 9) for x in row] for row in R]}
 
 
 __all__ = ["Digitization", "PivotCapture", "Poses", "Recognition", "TipCalibration", "mm_list"]

@@ -170,6 +170,23 @@ def test_whole_procedure_from_events_gives_the_known_answers(tmp_path, plan) -> 
     assert p.result["fle_model_mm"] == pytest.approx(fle_model, rel=1e-6)
     assert p.result["fle_used_mm"] == pytest.approx(fle_model, rel=1e-6)
     assert p.result["tre_entry_mm"] > 0.5 * fle_model / np.sqrt(3)
+    # the shared terms: a perfect pivot leaves no tip term; the patient frame's stated bias at
+    # the entry's lever from the marker, and the stent's stated reseat about the beads
+    shared = p.result["tre_shared"]
+    assert shared["digitizer_tip"]["entry_mm"] < 1e-6
+    imp = plan.implant()
+    r = se3.apply(se3.invert(T_CT_PATIENT), imp.entry) - MARKERS["patient"].leds.mean(axis=0)
+    s_r, s_t = cfg.patient_rotation_spec, cfg.patient_translation_spec
+    expect = np.sqrt(3 * s_t**2 + 2 * s_r**2 * (r @ r)) * 1e3  # σ_θ² tr([r]×[r]×ᵀ) = 2σ_θ²|r|²
+    assert shared["patient_marker"]["entry_mm"] == pytest.approx(expect, rel=1e-6)
+    arm = imp.entry - plan.fiducial_points().mean(axis=0)
+    expect = np.sqrt(
+        cfg.stent_reseat_spec**2 + 2 * cfg.stent_reseat_angle_spec**2 / 3 * (arm @ arm)
+    )
+    assert shared["stent_reseat"]["entry_mm"] == pytest.approx(expect * 1e3, rel=1e-6)
+    total = p.result["tre_entry_fle_mm"] ** 2 + sum(v["entry_mm"] ** 2 for v in shared.values())
+    assert p.result["tre_entry_mm"] == pytest.approx(np.sqrt(total), rel=1e-9)
+    assert p.result["tre_entry_mm"] < p.result["tre_entry_95_mm"] < 2 * p.result["tre_entry_mm"]
     assert p.result["redigitized"] == [] and p.waiting == "nothing (the procedure is complete)"
     assert np.allclose(case.T_ct_patient(), T_CT_PATIENT, atol=1e-9)
     assert case.next_step is None and chain_from_case(case) is not None

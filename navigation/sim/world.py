@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
+from navigation.markers.design_mounting import choose_mounting
 from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera, chessboard_poses
 from navigation.sim.error_model import ErrorModel
@@ -169,6 +170,7 @@ class SimWorld:
         phantom: Phantom | None = None,
         read_noise: float = 1.5,
         errors: ErrorModel | None = None,
+        patient_mounting: str = "face-on",
     ) -> SimWorld:
         """The default world (module docstring) around ``phantom`` (default: the synthetic
         jaw phantom with its site-36 plan); the layout is fixed by the phantom's first
@@ -176,7 +178,15 @@ class SimWorld:
         camera (``read_noise`` [gray levels] of read noise, ``centroid_noise_px`` [px] per
         image).  With ``errors`` (:class:`~navigation.sim.error_model.ErrorModel`) its
         centroid noise replaces ``centroid_noise_px``, the markers are as manufactured and the
-        tracker's rig is calibrated (:func:`apply_errors`); without, today's exact world."""
+        tracker's rig is calibrated (:func:`apply_errors`); without, today's exact world.
+        ``patient_mounting``: ``face-on`` (the marker's normal at the camera) or ``chosen``
+        (tilted about its column to the smallest predicted tip error at the planned entry,
+        :func:`navigation.markers.design_mounting.choose_mounting`, for the camera's rig and
+        centroid noise)."""
+        if patient_mounting not in ("face-on", "chosen"):
+            raise InputError(
+                field="patient_mounting", value=patient_mounting, expected="face-on | chosen"
+            )
         if errors is not None:
             centroid_noise_px = float(errors.centroid_noise_px)
         phantom = make_phantom() if phantom is None else phantom
@@ -210,6 +220,12 @@ class SimWorld:
         p_patient = ENTRY_CAM + PATIENT_OFFSET_CAM
         T_cam_patient0 = se3.make_transform(_facing(p_patient), p_patient)
         geoms = {m.name: m for m in default_markers()}
+        if patient_mounting == "chosen":
+            T_cam_patient0 = choose_mounting(
+                geoms[DEFAULT_ROLES["patient"]], T_cam_patient0, ENTRY_CAM, rig,
+                max(centroid_noise_px, 0.02),
+                led_tolerance=0.0 if errors is None else errors.led_position_error_mm * 1e-3,
+            ).T_cam_marker  # fmt: skip
         world = cls(
             rig=rig,
             camera=camera,

@@ -174,11 +174,28 @@ def display_figures(records: list[GuidanceRecord]) -> dict[str, float | bool | N
         "entry_error_mm": None if entry is None else float(
             np.linalg.norm(entry.served - entry.true) * 1e3
         ),
+        "entry": None if entry is None else _entry_figures(entry),
         "predicted_rms_mm_mean": float(np.mean([r.uncertainty.rms for r in pred]) * 1e3)
         if pred else math.nan,
         "frames": len(records),
         "errors_mm": [float(v * 1e3) for v in err],
     }  # fmt: skip
+
+
+def _entry_figures(rec: GuidanceRecord) -> dict[str, object]:
+    """The entry frame's error and its prediction (mm): the error in ``path`` (x, y across the
+    axis, z along it), its Mahalanobis distance², the predicted RMS and each source's RMS."""
+    u = rec.uncertainty
+    e = rec.served - rec.true
+    return {
+        "t_s": float(rec.t),
+        "error_path_mm": [float(v * 1e3) for v in e],
+        "mahalanobis2": float(u.mahalanobis2(e)),
+        "predicted_rms_mm": float(u.rms * 1e3),
+        "sources_rms_mm": {
+            k: float(math.sqrt(max(float(np.trace(v)), 0.0)) * 1e3) for k, v in u.sources.items()
+        },
+    }
 
 
 def _at(records: list[AxisRecord], t: float) -> AxisRecord:

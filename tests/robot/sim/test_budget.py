@@ -90,4 +90,9 @@ def test_guidance_records_put_the_served_and_the_true_tip_in_the_path_frame():
     assert fig["coverage_95_frames"] == pytest.approx(2 / 3)
     assert fig["entry_covered"] is True and fig["entry_error_mm"] == pytest.approx(0.1)
     assert fig["predicted_rms_mm_mean"] == pytest.approx(0.1 * np.sqrt(3))
+    # the entry frame's figures: its error in path, e²/σ² = 1 (0.1 mm against 0.1 mm per axis)
+    entry = fig["entry"]
+    assert entry["error_path_mm"] == pytest.approx([0.0, 0.0, -0.1])
+    assert entry["mahalanobis2"] == pytest.approx(1.0) and entry["t_s"] == pytest.approx(0.02)
+    assert entry["predicted_rms_mm"] == pytest.approx(0.1 * np.sqrt(3))
     assert display_figures([]) == {}

@@ -284,6 +284,7 @@ class DrillLoop:
                 force_ok=force_ok,
                 force_text=force_text,
                 settled=settled,
+                dexterity_ok=self.qp.guard is None or not self.qp.guard.holding,
             )
         )
         state = cmd.state
@@ -351,7 +352,7 @@ class DrillLoop:
             state is State.HOLD
             and fresh
             and self._solver_ok
-            and (reason is None or reason.cause is not Cause.JOINT_LIMIT)
+            and (reason is None or reason.cause not in (Cause.JOINT_LIMIT, Cause.SINGULARITY))
         )
         if not ok:
             self.patient_hold.release()

@@ -16,7 +16,8 @@ States (design card): ``idle → approach → align → drill → dwell → retr
 - **hold**: zero velocity.  Entered from approach/align/drill/dwell on stale tracking (either
   marker's pose older than ``stale_time``, default 58.3 ms: the design tracker's latency, two
   frame periods and a 5 ms margin — the very tick it happens),
-  on a solver fault or a joint-limit fault.  Resumes the interrupted state once everything is
+  on a solver fault, a joint-limit fault or the singularity guard holding the arm
+  (:attr:`Cause.SINGULARITY`).  Resumes the interrupted state once everything is
   fresh/ok again for ``resume_time`` — tracking *settled* as well (``Observation.settled``:
   after it was untrusted, several consistent frames; unsettled counts as stale) — and, when
   the hold interrupted drill / dwell with the bur below the bone surface, only if the tracked
@@ -157,6 +158,8 @@ class Supervisor:
         faulty = None if obs.solver_ok else Cause.SOLVER_FAULT
         if faulty is None and not obs.joints_ok:
             faulty = Cause.JOINT_LIMIT
+        if faulty is None and not obs.dexterity_ok:
+            faulty = Cause.SINGULARITY
         s = self.state
         in_bone = s in (State.DRILL, State.DWELL)
         if not obs.force_ok and (

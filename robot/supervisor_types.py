@@ -53,6 +53,8 @@ class Observation:
     (:class:`robot.force_monitor.ForceMonitor`); force_text: its verdict.
     settled: the tracked axis rests on enough consistent frames since tracking was last
     untrusted (:class:`robot.loop.DrillLoop`'s ``settle_frames``); unsettled counts as stale.
+    dexterity_ok: the singularity guard is not holding the arm
+    (:class:`robot.limits.SingularityGuard`, the drill task's σ above its hold threshold).
     """
 
     t: float
@@ -69,6 +71,7 @@ class Observation:
     force_ok: bool = True
     force_text: str | None = None
     settled: bool = True
+    dexterity_ok: bool = True
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,7 @@ class Cause(str, enum.Enum):
     STALE_TRACKING = "stale tracking"
     SOLVER_FAULT = "solver fault"
     JOINT_LIMIT = "joint limit"
+    SINGULARITY = "singularity"
     DEPTH_BEYOND_PLAN = "depth stop"
     LATERAL_DEVIATION = "lateral deviation"
     ANGLE_DEVIATION = "angle deviation"
@@ -157,7 +161,7 @@ class Reason:
         if c is Cause.STALE_TRACKING and self.ages is not None:
             tool, patient = self.ages
             return f"stale tracking (tool {tool * 1e3:.0f} ms, patient {patient * 1e3:.0f} ms)"
-        if c in (Cause.SOLVER_FAULT, Cause.JOINT_LIMIT):
+        if c in (Cause.SOLVER_FAULT, Cause.JOINT_LIMIT, Cause.SINGULARITY):
             if self.during is not None:
                 return f"{c.value} during {self.during.value}"
             if v is not None:

@@ -312,3 +312,22 @@ def test_an_unsettled_axis_holds_a_working_state():
     assert sup.state is State.HOLD and sup.hold_reason.cause is Cause.UNSETTLED
     with pytest.raises(InputError, match="resume_lateral"):
         SupervisorLimits(resume_lateral=-1.0)
+
+
+def test_the_singularity_guard_holding_is_a_typed_hold_that_faults_if_it_lasts():
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    sup.step(obs(t, depth=1e-3, dexterity_ok=False))
+    assert sup.state is State.HOLD and sup.hold_reason.cause is Cause.SINGULARITY
+    while sup.state is State.HOLD:
+        t += DT
+        sup.step(obs(t, depth=1e-3, dexterity_ok=False))
+    assert sup.state is State.FAULT and sup.transitions[-1].cause.startswith("singularity for")
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, State.DRILL)
+    sup.step(obs(t, depth=-1e-3, dexterity_ok=False))
+    sup.step(obs(t + DT, depth=-1e-3))
+    sup.step(obs(t + DT + CFG.resume_time, depth=-1e-3))
+    assert sup.state is State.DRILL  # the guard released: resumes

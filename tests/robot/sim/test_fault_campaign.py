@@ -22,7 +22,11 @@ def _safe(r):
     assert r["sideways_mm"] < 0.5 and r["max_excursion_mm"] < 0.5 and r["overshoot_mm"] < 0.2
     assert r["peak_accel_ratio"] <= 1.0 + 1e-6
     if r["reaction_ms"] is not None:
-        assert r["reaction_ms"] <= r["reaction_goal_ms"] == pytest.approx(1000 / 60 + 20 + 10, abs=0.01)
+        assert (
+            r["reaction_ms"]
+            <= r["reaction_goal_ms"]
+            == pytest.approx(1000 / 60 + 20 + 10, abs=0.01)
+        )
 
 
 def test_scenarios_are_seeded_and_cycle_through_the_faults():

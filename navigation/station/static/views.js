@@ -61,8 +61,8 @@ function overlayHTML(title, v) {
 class Batch {
   constructor() { this.parts = []; this.n = 0; }
 
-  add(positions, rgba, local) {
-    const part = { start: this.n, count: positions.length / 3, positions, rgba, local };
+  add(positions, rgba, local, offsets) {
+    const part = { start: this.n, count: positions.length / 3, positions, rgba, local, offsets };
     this.parts.push(part);
     this.n += part.count;
     return part;
@@ -73,11 +73,17 @@ class Batch {
     geom.instanceCount = 4;
     this.pos = new THREE.BufferAttribute(new Float32Array(3 * this.n), 3);
     this.col = new THREE.BufferAttribute(new Float32Array(4 * this.n), 4);
+    const off = new THREE.BufferAttribute(new Float32Array(2 * this.n), 2);
     this.pos.setUsage(THREE.DynamicDrawUsage);
     this.col.setUsage(THREE.DynamicDrawUsage);
-    for (const p of this.parts) { this.pos.array.set(p.positions, 3 * p.start); this.paint(p, p.rgba); }
+    for (const p of this.parts) {
+      this.pos.array.set(p.positions, 3 * p.start);
+      if (p.offsets) off.array.set(p.offsets, 2 * p.start);
+      this.paint(p, p.rgba);
+    }
     geom.setAttribute("position", this.pos);
     geom.setAttribute("color", this.col);
+    geom.setAttribute("offset", off);
     this.object = lines ? new THREE.LineSegments(geom, material) : new THREE.Mesh(geom, material);
     this.object.frustumCulled = false;
     return this.object;
@@ -108,15 +114,20 @@ class Batch {
 
 // The moving layer's shader: instance k is view k of LAYOUT, its camera's view-projection,
 // squeezed into the view's quarter of the canvas; fragments outside that quarter discarded
-// (the scissor of a per-view draw, without the per-view draws).
+// (the scissor of a per-view draw, without the per-view draws).  A vertex with an offset is on
+// the rim of a disc facing the view (the tip, the entry and end dots: a sphere's outline in
+// 10 triangles instead of a sphere's 48): the offset [mm] through the projection's scale.
 const MOVING_VS = `precision highp float;
 uniform mat4 viewProj[4];
+uniform vec2 scale[4];
 in vec3 position;
 in vec4 color;
+in vec2 offset;
 out vec4 vColor;
 flat out int vView;
 void main() {
   vec4 c = viewProj[gl_InstanceID] * vec4(position, 1.0);
+  c.xy += offset * scale[gl_InstanceID]; // a disc's rim [mm] facing the view, at its centre's depth
   vec2 quarter = vec2((gl_InstanceID % 2 == 1) ? 0.5 : -0.5, (gl_InstanceID < 2) ? 0.5 : -0.5);
   c.xy = 0.5 * c.xy + quarter * c.w;
   vColor = color;
@@ -135,9 +146,9 @@ void main() {
   outColor = vColor;
 }`;
 
-function movingMaterial(viewProj) {
+function movingMaterial(viewProj, scale) {
   return new THREE.RawShaderMaterial({ glslVersion: THREE.GLSL3, vertexShader: MOVING_VS,
-    fragmentShader: MOVING_FS, uniforms: { viewProj: { value: viewProj },
+    fragmentShader: MOVING_FS, uniforms: { viewProj: { value: viewProj }, scale: { value: scale },
       viewSize: { value: new THREE.Vector2(W, H) } },
     transparent: true, depthTest: false, depthWrite: false });
 }
@@ -159,6 +170,17 @@ function triangles(geometry, matrix, backFaces) { // non-indexed positions, opti
   }
   out.set(p, p.length);
   return out;
+}
+
+function disc(radius, centre, n = 10) { // a triangle fan: [positions (all the centre), offsets]
+  const pos = [], off = [];
+  for (let i = 0; i < n; i++) {
+    const a0 = (2 * Math.PI * i) / n, a1 = (2 * Math.PI * (i + 1)) / n; // counter-clockwise
+    pos.push(...centre, ...centre, ...centre);
+    off.push(0, 0, radius * Math.cos(a0), radius * Math.sin(a0), radius * Math.cos(a1),
+      radius * Math.sin(a1));
+  }
+  return [Float32Array.from(pos), Float32Array.from(off)];
 }
 
 function dashes(length, dash, gap) { // segments along local z, 0 → length
@@ -273,14 +295,13 @@ export function createViews(canvas, overlays, stillCanvas) {
     // the moving layer, in drawing order: the drill (a 1.2 mm rod 25 mm back from the tip,
     // translucent; the tip), then the plan over it (cylinder of the implant radius, entry and
     // drilling-end dots); lines: the drill's axis 12 mm ahead (dashed), then the plan's axis
-    // (low-poly: SwiftShader's cost here goes with the triangles, four views of each; a
-    // sphere of 8 × 4 facets is a circle of under 8 px in the 2-D views)
+    // (low-poly: SwiftShader's cost here goes with the triangles, four views of each)
     const shaftLocal = triangles(new THREE.CylinderGeometry(0.6, 0.6, 25, 8, 1),
       new THREE.Matrix4().makeRotationX(Math.PI / 2).setPosition(0, 0, -12.5));
-    const tipLocal = triangles(new THREE.SphereGeometry(0.8, 8, 4));
+    const [tipLocal, tipRim] = disc(0.8, [0, 0, 0]);
     drill = {
       shaft: mesh.add(shaftLocal.slice(), rgba(DRILL, 0.45), shaftLocal),
-      tip: mesh.add(tipLocal.slice(), rgba(LOST, 1), tipLocal),
+      tip: mesh.add(tipLocal.slice(), rgba(LOST, 1), tipLocal, tipRim),
     };
     const len = entry.distanceTo(end);
     const cylM = new THREE.Matrix4().compose(entry.clone().add(end).multiplyScalar(0.5),
@@ -288,8 +309,8 @@ export function createViews(canvas, overlays, stillCanvas) {
     mesh.add(triangles(new THREE.CylinderGeometry(plan.radius_mm, plan.radius_mm, len, 16, 1, true),
       cylM, true), rgba(PLAN, 0.25));
     for (const p of [entry, end]) {
-      mesh.add(triangles(new THREE.SphereGeometry(0.5, 8, 4), new THREE.Matrix4().makeTranslation(p)),
-        rgba(PLAN, 1));
+      const [at, rim] = disc(0.5, [p.x, p.y, p.z]);
+      mesh.add(at, rgba(PLAN, 1), null, rim);
     }
     const aheadLocal = dashes(12, 1.0, 0.7);
     drill.ahead = lines.add(aheadLocal.slice(), rgba(DRILL, 1), aheadLocal);
@@ -300,7 +321,11 @@ export function createViews(canvas, overlays, stillCanvas) {
       cam.updateMatrixWorld();
       return new THREE.Matrix4().multiplyMatrices(cam.projectionMatrix, cam.matrixWorldInverse);
     });
-    const material = movingMaterial(viewProj);
+    const scale = LAYOUT.map(([name]) => { // mm in the view's plane → clip units
+      const e = cams[name].projectionMatrix.elements;
+      return new THREE.Vector2(e[0], e[5]);
+    });
+    const material = movingMaterial(viewProj, scale);
     moving.add(mesh.build(false, material), lines.build(true, material));
     drill.tip.hex = LOST; drill.shaft.hex = DRILL;
     mesh.range(mesh.parts[2]); lines.range(drill.planLine); // no pose yet: the plan only

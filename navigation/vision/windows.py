@@ -37,7 +37,6 @@ import numpy as np
 
 from navigation.vision.blob_canvas import (
     CROWDED,
-    CROWDED_ROWS,
     compact_bands,
     label_mask,
     pack_clusters,
@@ -48,9 +47,9 @@ from planning.errors import InputError, ShapeError
 from planning.se3 import Array
 
 _DEFAULT = BlobConfig()
-#: The band compaction's limits (:data:`~navigation.vision.blob_canvas.CROWDED`).
+#: Above this band-canvas size [px] the canvas is packed in clusters
+#: (:data:`~navigation.vision.blob_canvas.CROWDED`).
 _CROWDED = CROWDED
-_CROWDED_ROWS = CROWDED_ROWS
 
 
 Rect = tuple[int, int, int, int]
@@ -195,10 +194,10 @@ def detect_in_windows(
     vals = canvas.ravel().take(ys * Wc + xs)
     # the canvas is mostly dark too: compacted as the full frame's (exact, see there),
     # crowded canvases (many markers and strays) by packing clusters
-    banded = compact_bands(xs, ys, Hc, Wc, pad, _CROWDED_ROWS * Hc)
-    if banded is not None:
-        cy, cx, hs, ws = banded
-    if banded is None or hs * ws > _CROWDED:
+    # (the windows lie side by side: most of the canvas's rows hold a spot, the bands'
+    # size alone says when they are crowded)
+    cy, cx, hs, ws = compact_bands(xs, ys, Hc, Wc, pad, np.inf)
+    if hs * ws > _CROWDED:
         cy, cx, hs, ws, _ = pack_clusters(xs, ys, Hc, Wc, pad, cfg.cell, [0])
     mask = np.zeros((hs, ws), np.uint8)
     small = cy * ws + cx

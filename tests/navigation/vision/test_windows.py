@@ -43,7 +43,6 @@ def test_windows_around_every_spot_give_the_full_frame_spots(
     import navigation.vision.windows as windows_module
 
     monkeypatch.setattr(windows_module, "_CROWDED", 1e12 if packing == "bands" else 0.0)
-    monkeypatch.setattr(windows_module, "_CROWDED_ROWS", 1e12 if packing == "bands" else 0.0)
     cfg = BlobConfig(morphology=morphology)
     for f in frames:
         full = detect_blobs_pair(f.left, f.right, cfg)

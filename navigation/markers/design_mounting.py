@@ -122,4 +122,29 @@ def choose_mounting(
     return Mounting(best[0], a, best[2], best[1], face_on)
 
 
-__all__ = ["Mounting", "choose_mounting", "column_axis", "mounting_tip_error", "tilted"]
+def mounting_at_offset(
+    marker: MarkerGeometry, rig: StereoRig, distance: float, offset: float, sigma_px: float,
+    led_tolerance: float = 0.0,
+) -> Mounting:  # fmt: skip
+    """:func:`choose_mounting` for ``marker`` face-on on the left camera's optical axis at
+    ``distance`` [m] and a site ``offset`` [m] from its LED centroid across its column, in
+    its plane (the L's foot direction: where the column's rotation has its full lever)."""
+    for name, v in (("distance", distance), ("offset", offset)):
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(field=name, value=v, expected="> 0 m")
+    c = marker.leds.mean(axis=0)
+    T = se3.frame_from_z((0.0, 0.0, -1.0), (0.0, 0.0, distance), (1.0, 0.0, 0.0))
+    T[:3, 3] -= T[:3, :3] @ c  # the LED centroid on the axis
+    across = np.linalg.svd(marker.leds - c)[2][1]
+    site = se3.apply(T, c + offset * across)
+    return choose_mounting(marker, T, site, rig, sigma_px, led_tolerance=led_tolerance)
+
+
+__all__ = [
+    "Mounting",
+    "choose_mounting",
+    "column_axis",
+    "mounting_at_offset",
+    "mounting_tip_error",
+    "tilted",
+]

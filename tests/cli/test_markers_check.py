@@ -108,3 +108,17 @@ def test_predicted_tip_error_per_design(capsys):
     assert tips["T"]["offset_mm"] == 100 and tips["T"]["led_noise_mm"] == 0.1
     assert main(["markers", "check", "--led-noise-mm", "nan"]) == 2
     assert "--led-noise-mm: got nan" in capsys.readouterr().err
+
+
+def test_mounting_chosen_for_the_site(capsys):
+    """Tilted about its column the L's predicted error at a site 100 mm across it falls
+    several-fold against face-on (the stereo camera's depth noise no longer carries the
+    column's rotation); the JSON carries the tilt and both errors."""
+    assert main(["markers", "check", "--json", "--hidden", "0"]) == 0
+    mounts = json.loads(capsys.readouterr().out)["mounting"]
+    assert set(mounts) == {"T", "L", "Seven"}
+    L = mounts["L"]
+    assert 20.0 <= abs(L["tilt_deg"]) <= 45.0 and L["tip_error_mm"] < 0.5 * L["face_on_mm"]
+    assert L["distance_mm"] == 550.0 and L["centroid_noise_px"] == 0.1
+    assert main(["markers", "check", "--distance-mm", "50"]) == 2
+    assert "--distance-mm: got 50" in capsys.readouterr().err

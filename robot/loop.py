@@ -25,7 +25,8 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
    patient motion or an overdue frame (a frame missed or late: the feed stops at the first
    missed frame, a frame before the stale hold; each pause's start in :attr:`pause_log`); dwell → hold the depth; retract → straight out along the drill's axis as
    it was at the onset (:func:`robot.safe_motion.retract_axis`), fixed to the patient's
-   estimated motion while tracking is fresh, frozen in ``base`` otherwise, by the onset depth
+   estimated motion while tracking is fresh, frozen in ``base`` otherwise (and after an axis
+   mismatch at resume: that estimate is what is in doubt), by the onset depth
    plus ``standoff`` — after a force fault at the fast :data:`ESCAPE` profile (bone pushed
    onto the bur); hold → zero velocity relative to the patient where tracking allows (the
    QP holds the tip's pose at the hold's onset fixed in the path frame), in base otherwise;
@@ -295,9 +296,11 @@ class DrillLoop:
             T_onset = retract_axis(model.p_tip, model.R_tip[:, 2])
             self._T_path_retract = invert(axis.T_base_path) @ T_onset  # fixed to the patient
             self._retract_d0 = depth
-            self._retract_frozen = not fresh
-            self.retract_target.set(T_onset, validate=False)
             reason = sup.abort_reason
+            # an axis that disagrees with the drill's at resume is not trusted to move it
+            mismatch = reason is not None and reason.cause is Cause.AXIS_MISMATCH
+            self._retract_frozen = not fresh or mismatch
+            self.retract_target.set(T_onset, validate=False)
             force = reason is not None and reason.cause is Cause.FORCE
             self._profile = self.escape if force else self.retract
         if state is State.RETRACT:

@@ -139,3 +139,16 @@ def test_a_bur_slipping_out_of_the_chuck_is_felt_and_one_slipping_in_stays_short
     r = run_scenario(Scenario(0, "bur_slip", 1461204505, {"shift_mm": -0.3}))
     _safe(r)
     assert r["outcome"] == "completed" and r["max_overshoot_mm"] == 0.0
+
+
+def test_a_retract_after_an_axis_mismatch_does_not_follow_the_doubted_estimate():
+    """Scenario 110 of seed 0: a 0.38° / 5 mm bump, re-registered; the settled axis was
+    0.43 mm off the drill's at resume, so the run retracted — but fixed to the patient's
+    tracked motion, the very estimate in doubt, which took the bur 0.53 mm sideways.  The
+    retract after a mismatch is frozen in base: straight out."""
+    p = {"angle_deg": 0.3811200323725614, "shift_mm": 4.993816248038252}
+    r = run_scenario(Scenario(110, "camera_bump", 1957684230, p))
+    _safe(r)
+    assert r["outcome"] == "aborted_safely" and r["reregistered"]
+    assert r["causes"][1].startswith("tracked axis off the drill's axis at resume")
+    assert r["sideways_mm"] < 0.2

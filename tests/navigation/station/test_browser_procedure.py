@@ -129,9 +129,8 @@ def test_the_procedure_walked_from_the_page(walk, artifacts) -> None:
     _pivot(drv, "digitizer", "calibrate_digitizer_tip")
     s = _wait(drv, _done("calibrate_digitizer_tip"), "step 6")
     saved = Case.open(d).result("calibrate_digitizer_tip")
-    assert s["pivot-result-digitizer"].startswith(
-        f"RMS {saved['rms_mm']:.3f} mm, {saved['verdict']}"
-    )
+    rms, verdict = s["pivot-result-digitizer"].removeprefix("RMS ").split(" mm, ")[:2]
+    assert _shown(rms, saved["rms_mm"]) and verdict.startswith(saved["verdict"]), (s, saved)
     _pivot(drv, "tool", "calibrate_handpiece_tip")
     _click(drv, "btn-spin-start")
     _wait(drv, _live("calibrate_handpiece_tip", "spin", 2, 20), "spin")

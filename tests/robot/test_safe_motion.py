@@ -16,7 +16,7 @@ def test_a_stop_scales_all_joints_by_one_factor_within_the_acceleration_limit():
     assert nxt == pytest.approx(0.8 * dq)
     assert np.all(np.abs(nxt - dq) <= a * dt + 1e-15)
     # direction kept: parallel to dq
-    assert np.cross(nxt[:2], dq[:2]) == pytest.approx(0.0, abs=1e-15)
+    assert np.cross(nxt, dq) == pytest.approx(np.zeros(3), abs=1e-15)
 
 
 def test_a_stop_reaches_rest_in_max_v_over_a():

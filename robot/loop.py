@@ -47,6 +47,7 @@ Seams: :class:`AxisSource` (ground truth, tracker), :class:`FeedProfile` (ruckig
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from typing import NamedTuple
@@ -179,6 +180,25 @@ class DrillLoop:
         self._profile: FeedProfile = self.retract  # the retract's profile (escape on a force)
         self._rate = 0.0  # the last depth reference rate [m/s]
         self.patient_hold.release()
+
+    def set_depth_margin(self, margin: float) -> None:
+        """Stop ``margin`` [m] short of the planned depth, in the QP's depth stop and the
+        supervisor's completion test alike (they must agree).  Set it before drilling, e.g.
+        from the served depth's predicted σ (:func:`robot.served_uncertainty.depth_margin`).
+
+        Raises:
+            InputError: ``margin`` not finite, negative, or not below the planned depth.
+        """
+        m = float(margin)
+        if not (math.isfinite(m) and 0.0 <= m < self.planned_depth):
+            raise InputError(
+                field="depth_margin",
+                value=margin,
+                expected=f"0 ≤ margin < planned depth ({self.planned_depth:g} m)",
+            )
+        self.qp.depth_stop.margin = m
+        sup = self.supervisor
+        sup.config = dataclasses.replace(sup.config, depth_margin=m)
 
     def acknowledge_retry(self, t: float) -> bool:
         """The operator's acknowledgement of a retry after a retraction: restart (see

@@ -313,3 +313,26 @@ def test_after_a_gap_in_bone_the_feed_stops_at_once_and_resumes_only_on_a_settle
     assert max(lateral) < 1e-4  # the 1 mm jump never pulled the bur sideways in bone
     with pytest.raises(InputError, match="settle_frames"):
         DrillLoop(loop.backend, loop.model, loop.qp, sup, src, settle_frames=0)
+
+
+def test_a_wider_depth_margin_stops_the_hole_that_much_shorter():
+    """set_depth_margin moves the QP's stop and the supervisor's completion together: with
+    1 mm the TRUE hole ends 1 mm short of the plan (ground-truth axis, still jaw)."""
+    with World() as world:
+        loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
+        loop.set_depth_margin(1e-3)
+        assert loop.qp.depth_stop.max_depth == pytest.approx(PLANNED - 1e-3)
+        assert sup.config.depth_margin == 1e-3
+        sup.start(0.0)
+        deepest = -1.0
+        for _ in range(12000):
+            loop.tick()
+            T = invert(world.jaw_pose("jaw") @ T_jaw_path()) @ world.link_pose("tip")
+            deepest = max(deepest, T[2, 3])
+            if sup.state in (State.DONE, State.FAULT):
+                break
+    assert sup.state is State.DONE and sup.abort_reason is None, sup.transitions
+    assert deepest == pytest.approx(PLANNED - 1e-3, abs=5e-5)
+    for bad in (-1e-4, math.nan, PLANNED):
+        with pytest.raises(InputError, match="depth_margin"):
+            loop.set_depth_margin(bad)

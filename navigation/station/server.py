@@ -21,18 +21,19 @@ frame carries its status (``robot``), and a client's ``{"type": "command", "id",
 is applied off the event loop (a worker thread) and answered to that client with a
 ``command_result`` holding the supervisor's state after it (:mod:`navigation.station.control`).
 
-Security: :func:`check_bind` refuses a non-loopback address without a token; with a token,
-``/`` and ``/ws`` require ``?token=...`` (compared in constant time); a WebSocket opened by a
-page of another origin is refused (a browser always sends ``Origin``).  The access log is off
-(a token in a URL must not land in a log) and nothing about the patient is logged.
+The per-client flow control (window, pending slot) is :mod:`navigation.station.clients`.
+
+Security (:mod:`navigation.station.access`): :func:`check_bind` refuses a non-loopback address
+without a token; with a token, ``/`` and ``/ws`` require ``?token=...`` (compared in constant
+time); a WebSocket opened by a page of another origin is refused (a browser always sends
+``Origin``).  The access log is off (a token in a URL must not land in a log) and nothing about
+the patient is logged.
 """
 
 from __future__ import annotations
 
 import asyncio
 import collections
-import hmac
-import ipaddress
 import json
 import logging
 import threading
@@ -41,12 +42,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
-from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
+from navigation.station.access import MIN_TOKEN, check_bind, is_loopback, same_origin, token_ok
+from navigation.station.clients import WINDOW, Client, command_message, decode, is_ack
 from navigation.station.control import RobotControl, check_command
-from navigation.station.operator_events import MAX_MESSAGE, is_event_message
+from navigation.station.operator_events import is_event_message
 from navigation.station.schema import frame_message, hello_message
 from navigation.station.state import StationState
 from navigation.tracking.pose_source import PoseFrame
@@ -56,9 +58,6 @@ log = logging.getLogger("dentnav.station")
 STATIC = Path(__file__).resolve().parent / "static"
 #: Frames kept for :meth:`StationServer.recent` (tests, diagnostics).
 RECENT = 2048
-MIN_TOKEN = 16
-#: Frames a client may have unacknowledged.
-WINDOW = 2
 
 
 class FrameFeed(Protocol):
@@ -69,27 +68,6 @@ class FrameFeed(Protocol):
     def close(self) -> None: ...
 
 
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` is a loopback address (``localhost``, 127.0.0.0/8, ``::1``)."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-def check_bind(host: str, token: str | None) -> None:
-    """Refuse to serve on a non-loopback ``host`` without a ``token`` of at least
-    :data:`MIN_TOKEN` characters (:class:`~planning.errors.InputError`)."""
-    if token is not None and len(token) < MIN_TOKEN:
-        raise InputError(field="--token", value="(hidden)", expected=f"≥ {MIN_TOKEN} characters")
-    if not is_loopback(host) and token is None:
-        raise InputError(
-            field="--host", value=host, expected="a loopback address, or --token with any other"
-        )
-
-
 @dataclass
 class ServerStats:
     """Counters: frames tracked, clients accepted, frames sent / dropped (all clients)."""
@@ -98,17 +76,6 @@ class ServerStats:
     clients_accepted: int = 0
     sent: int = 0
     dropped: int = 0
-
-
-class _Client:
-    def __init__(self, ws: web.WebSocketResponse) -> None:
-        self.ws = ws
-        self.pending: str | None = None
-        self.event = asyncio.Event()
-        self.in_flight = 0
-        self.acked = asyncio.Event()
-        self.sending: set[asyncio.Future[None]] = set()  # procedure messages being sent
-        self.tasks: set[asyncio.Future[None]] = set()  # commands being applied
 
 
 class StationServer:
@@ -181,7 +148,7 @@ class StationServer:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._done = threading.Event()
-        self._clients: set[_Client] = set()
+        self._clients: set[Client] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._runner: web.AppRunner | None = None
         self._threads: list[threading.Thread] = []
@@ -329,10 +296,7 @@ class StationServer:
             await c.ws.close()
 
     def _authorised(self, request: web.Request) -> bool:
-        if self.token is None:
-            return True
-        given = request.query.get("token", "")
-        return hmac.compare_digest(given.encode(), self.token.encode())
+        return token_ok(self.token, request.query.get("token", ""))
 
     async def _index(self, request: web.Request) -> web.StreamResponse:
         if not self._authorised(request):
@@ -342,31 +306,29 @@ class StationServer:
     async def _ws(self, request: web.Request) -> web.StreamResponse:
         if not self._authorised(request):
             raise web.HTTPForbidden(text="token required")
-        origin = request.headers.get("Origin")
-        if origin is not None and urlsplit(origin).netloc != request.host:
+        if not same_origin(request.headers.get("Origin"), request.host):
             raise web.HTTPForbidden(text="cross-origin WebSocket refused")
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(request)
-        client = _Client(ws)
+        client = Client(ws)
         self.stats.clients_accepted += 1
         await ws.send_str(self._hello)
         if self.procedure is not None:
             await ws.send_str(json.dumps(self.procedure.message()))
         self._clients.add(client)
         log.info("client connected (%d now)", len(self._clients))
-        sender = asyncio.ensure_future(self._sender(client))
+        sender = asyncio.ensure_future(client.send_frames(self._sent))
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.ERROR:
                     break
                 if msg.type != WSMsgType.TEXT:
                     continue
-                if _is_ack(msg.data):
-                    client.in_flight = max(0, client.in_flight - 1)
-                    client.acked.set()
-                elif self.procedure is not None and is_event_message(_json(msg.data)):
+                if is_ack(msg.data):
+                    client.acknowledge()
+                elif self.procedure is not None and is_event_message(decode(msg.data)):
                     await self._on_event(client, msg.data)
-                elif (cmd := _command(msg.data)) is not None:
+                elif (cmd := command_message(msg.data)) is not None:
                     task = asyncio.ensure_future(self._on_command(client, cmd))
                     client.tasks.add(task)
                     task.add_done_callback(client.tasks.discard)
@@ -376,7 +338,7 @@ class StationServer:
             log.info("client left (%d now)", len(self._clients))
         return ws
 
-    async def _on_command(self, client: _Client, cmd: dict[str, Any]) -> None:
+    async def _on_command(self, client: Client, cmd: dict[str, Any]) -> None:
         """Apply a page's command in a worker thread and answer that client."""
         reply: dict[str, Any] = {"type": "command_result", "id": cmd.get("id")}
         try:
@@ -394,7 +356,7 @@ class StationServer:
         if not client.ws.closed:
             await client.ws.send_str(json.dumps(reply))
 
-    async def _on_event(self, client: _Client, data: str) -> None:
+    async def _on_event(self, client: Client, data: str) -> None:
         """A page's operator event: applied off the event loop; the error to its sender,
         the procedure's message to every client."""
         loop = asyncio.get_running_loop()
@@ -413,60 +375,23 @@ class StationServer:
 
     def _broadcast(self, text: str) -> None:
         for c in self._clients:
-            if not c.ws.closed:
-                task = asyncio.ensure_future(_send(c.ws, text))
-                c.sending.add(task)
-                task.add_done_callback(c.sending.discard)
+            c.send_message(text)
 
     def _publish(self, text: str) -> None:
         for c in self._clients:
-            if c.pending is not None:
+            if c.offer(text):
                 self.stats.dropped += 1
-            c.pending = text
-            c.event.set()
 
-    async def _sender(self, client: _Client) -> None:
-        try:
-            while not client.ws.closed:
-                await client.event.wait()
-                while client.in_flight >= WINDOW and not client.ws.closed:
-                    client.acked.clear()
-                    await client.acked.wait()
-                client.event.clear()
-                text, client.pending = client.pending, None
-                if text is not None and not client.ws.closed:
-                    client.in_flight += 1
-                    await client.ws.send_str(text)
-                    self.stats.sent += 1
-        except (ConnectionError, RuntimeError):
-            pass  # the client went away; its handler cleans up
+    def _sent(self) -> None:
+        self.stats.sent += 1
 
 
-def _command(data: str) -> dict[str, Any] | None:
-    """A client's ``command`` message as a dict, or ``None``."""
-    msg = _json(data, 500)
-    return msg if isinstance(msg, dict) and msg.get("type") == "command" else None
-
-
-async def _send(ws: web.WebSocketResponse, text: str) -> None:
-    try:
-        await ws.send_str(text)
-    except (ConnectionError, RuntimeError):
-        pass  # the client went away; its handler cleans up
-
-
-def _json(data: str, limit: int = MAX_MESSAGE) -> Any:
-    """A client's text message decoded (``None`` if longer than ``limit`` or not JSON)."""
-    try:
-        return json.loads(data) if len(data) <= limit else None
-    except ValueError:
-        return None
-
-
-def _is_ack(data: str) -> bool:
-    """Whether a client's text message is a frame acknowledgement."""
-    msg = _json(data, 200)
-    return isinstance(msg, dict) and msg.get("type") == "ack"
-
-
-__all__ = ["FrameFeed", "ServerStats", "StationServer", "check_bind", "is_loopback"]
+__all__ = [
+    "MIN_TOKEN",
+    "WINDOW",
+    "FrameFeed",
+    "ServerStats",
+    "StationServer",
+    "check_bind",
+    "is_loopback",
+]

@@ -1,5 +1,6 @@
 """The station server without a browser: hello then frames, several clients, slow clients
-get the newest frame (no queue), token and bind checks (navigation.station.server)."""
+get the newest frame (no queue), the token and origin on a live server
+(navigation.station.server; the checks themselves: test_access, test_clients)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 
 from navigation.markers.pose import MarkerPose
 from navigation.station.schema import validate_message
-from navigation.station.server import WINDOW, StationServer, check_bind, is_loopback
+from navigation.station.server import WINDOW, StationServer
 from navigation.station.state import StationState
 from navigation.tracking.pose_source import PoseFrame
 from planning.errors import InputError
@@ -174,15 +175,9 @@ def test_duration_ends_the_loop_and_closes_the_source():
         srv.close()
 
 
-def test_bind_checks():
-    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
-    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5")
-    check_bind("127.0.0.1", None)
-    check_bind("0.0.0.0", TOKEN)
+def test_bind_and_port_checks():
     with pytest.raises(InputError, match="--host"):
-        check_bind("0.0.0.0", None)
-    with pytest.raises(InputError, match="--token"):
-        check_bind("127.0.0.1", "short")
+        StationServer(StationState(ROLES), Feed(), None, host="0.0.0.0")
     with pytest.raises(InputError):
         StationServer(StationState(ROLES), Feed(), None, port=70000)
 

@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from navigation.markers.geometry import MarkerGeometry
 from navigation.sim.camera import SimulatedStereoCamera
+from navigation.sim.marker_leds import posed_leds
 from navigation.vision.camera import StereoRig
 from navigation.vision.frames import StereoFrame
 
@@ -154,13 +155,9 @@ def render(
 ) -> list[StereoFrame]:
     frames = []
     for i, poses in enumerate(scenes):
-        leds = np.vstack([m.leds @ T[:3, :3].T + T[:3, 3] for m, T in zip(markers, poses)])
-        normals = np.vstack(
-            [
-                np.repeat((T[:3, :3] @ m.normal)[None], m.n_leds, axis=0)
-                for m, T in zip(markers, poses)
-            ]
-        )
+        placed = [posed_leds(m, T) for m, T in zip(markers, poses)]
+        leds = np.vstack([p for p, _ in placed])
+        normals = np.vstack([n for _, n in placed])
         frames.append(cam.render(leds, normals, stray=stray, timestamp=i / 48.0))
     return frames
 

@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.sim.camera import SimulatedSource, SimulatedStereoCamera
+from navigation.sim.marker_leds import posed_leds
 from navigation.tracking.pose_source import TrackerPoseSource
 from navigation.tracking.tracker import Tracker
 from navigation.vision.camera import bumblebee2
@@ -99,10 +100,9 @@ class SimScene:
             geom = self.markers.get(name)
             if geom is None:
                 continue
-            T = self.pose(role, t)
-            leds.append(geom.leds @ T[:3, :3].T + T[:3, 3])
-            n = geom.normal if geom.normal is not None else np.array([0.0, 0.0, 1.0])
-            normals.append(np.repeat((T[:3, :3] @ n)[None], len(geom.leds), axis=0))
+            p, n = posed_leds(geom, self.pose(role, t))
+            leds.append(p)
+            normals.append(n)
         return np.concatenate(leds), np.concatenate(normals), None
 
 

@@ -7,12 +7,9 @@ the patient marker (L) is fixed on the stent (``T_ct_patient``, ground truth of 
 registration); the handpiece marker (T) and the digitizer (Seven) carry their tips at
 ``T_tool_tip`` / ``T_digitizer_dtip`` (ground truth of the tip calibrations).
 
-The layout (the default plan's site 36, in the rest ``cam``): planned entry at
-(50, 30, 550) mm, the drill axis 45° down from the optical axis — the camera looks at the
-mouth from above the operator's shoulder — the handpiece marker 80 mm up the drill and
-facing the camera in the working pose, the patient marker 80 mm to the left of and 45 mm
-below the site, facing the camera.  Every marker stays well inside both images and its
-LEDs' emission cones in the working poses and in pivoting (±25°).
+The layout is :mod:`navigation.sim.layout`'s (the default plan's site 36, the camera looking
+at the mouth from above the operator's shoulder).  Every marker stays well inside both images
+and its LEDs' emission cones in the working poses and in pivoting (±25°).
 
 :meth:`SimWorld.render` draws the given markers (and the patient marker, at the jaw's
 pose at ``t``) through the simulated camera.  Centroid noise: the per-pixel sensor noise
@@ -26,12 +23,15 @@ simulated camera's, with the closed-loop options the robot scene uses too
 (:meth:`SimCameraConfig.realtime <navigation.sim.camera.SimCameraConfig.realtime>`: read noise
 from a pool of pre-drawn fields, the fresh path's per-frame statistics), so a frame renders
 in about a millisecond.
+
+With an error model the world is *as built* (:mod:`navigation.sim.as_built`, applied by
+:func:`apply_errors`): markers as manufactured, the tracker's rig as calibrated, the stent as
+scanned.
 """
 
 from __future__ import annotations
 
 import math
-import pickle
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -40,11 +40,25 @@ from scipy.spatial.transform import Rotation
 
 from navigation.markers.design_mounting import choose_mounting
 from navigation.markers.geometry import MarkerGeometry, default_markers
-from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera, chessboard_poses
+from navigation.sim.as_built import as_built, calibrated_rig, manufactured
+from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
 from navigation.sim.error_model import ErrorModel
+from navigation.sim.layout import (
+    AXIS_TILT,
+    DIGITIZER_MARKER_IN_TIP,
+    DIVOT_OFFSET_CAM,
+    ENTRY_CAM,
+    PATIENT_OFFSET_CAM,
+    TOOL_MARKER_IN_TIP,
+    jaw_rest_pose,
+    patient_rest_pose,
+    tip_marker_design,
+    working_R_cam_tip,
+)
+from navigation.sim.marker_leds import marker_leds
 from navigation.sim.patient_motion import JawMotion, PatientMotion
 from navigation.sim.scene import DEFAULT_ROLES
-from navigation.sim.stent_scan import StentScan, scan_stent
+from navigation.sim.stent_scan import StentScan
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.vision.camera import StereoRig, bumblebee2
 from navigation.vision.frames import StereoFrame
@@ -53,30 +67,6 @@ from planning.errors import InputError
 from planning.phantom import Phantom, make_phantom
 from planning.plan import Implant
 from planning.se3 import Array
-
-#: Rest layout in ``cam`` [m] (module docstring).
-ENTRY_CAM = np.array([0.05, 0.03, 0.55])
-AXIS_TILT = math.radians(45.0)  #: drill axis from the optical axis, pointing down
-#: The handpiece marker in the tip frame [m]: 75 mm up the drill, 30 mm toward the camera.
-TOOL_MARKER_IN_TIP = np.array([0.0, -0.030, -0.075])
-#: The digitizer marker in its tip frame [m]: a 100 mm pen.
-DIGITIZER_MARKER_IN_TIP = np.array([0.0, -0.020, -0.100])
-#: The patient marker relative to the planned entry, in the rest ``cam`` [m].
-PATIENT_OFFSET_CAM = np.array([-0.080, 0.045, 0.0])
-#: The pivot-calibration divot relative to the planned entry, in the rest ``cam`` [m].
-DIVOT_OFFSET_CAM = np.array([0.030, 0.0, -0.010])
-
-
-def _facing(p_cam: Array) -> Array:
-    """Rotation of a marker at ``p_cam`` whose normal (+z) points straight at the camera."""
-    n = -p_cam / np.linalg.norm(p_cam)
-    return se3.frame_from_z(n, (0, 0, 0), (1.0, 0.0, 0.0))[:3, :3]
-
-
-def _working_R_cam_tip(axis_cam: Array) -> Array:
-    """The drill-tip orientation of the working pose: z along ``axis_cam``, x the camera's
-    x projected (the roll at which the handpiece marker faces the camera)."""
-    return se3.frame_from_z(axis_cam, (0, 0, 0), (1.0, 0.0, 0.0))[:3, :3]
 
 
 @dataclass
@@ -199,26 +189,8 @@ class SimWorld:
             SimCameraConfig.realtime(read_noise=read_noise, centroid_noise_px=centroid_noise_px),
             seed=seed,
         )
-        axis_cam = np.array([0.0, math.sin(AXIS_TILT), math.cos(AXIS_TILT)])
-        # ct → cam: the implant axis onto axis_cam, the ct y (along the jaw) onto cam x
-        u1 = implant.axis
-        u2 = np.array([0.0, 1.0, 0.0]) - u1[1] * u1
-        u2 /= np.linalg.norm(u2)
-        v1 = axis_cam
-        v2 = np.array([1.0, 0.0, 0.0])
-        U = np.column_stack([u1, u2, np.cross(u1, u2)])
-        V = np.column_stack([v1, v2, np.cross(v1, v2)])
-        R_cam_ct = V @ U.T
-        T_cam_jaw0 = se3.make_transform(R_cam_ct, ENTRY_CAM - R_cam_ct @ implant.entry)
-        R_cam_tip = _working_R_cam_tip(axis_cam)
-
-        def tip_design(marker_in_tip: Array) -> Array:
-            p_cam = ENTRY_CAM + R_cam_tip @ marker_in_tip
-            R_tip_marker = R_cam_tip.T @ _facing(p_cam)
-            return se3.invert(se3.make_transform(R_tip_marker, marker_in_tip))
-
-        p_patient = ENTRY_CAM + PATIENT_OFFSET_CAM
-        T_cam_patient0 = se3.make_transform(_facing(p_patient), p_patient)
+        T_cam_jaw0 = jaw_rest_pose(implant)
+        T_cam_patient0 = patient_rest_pose()
         geoms = {m.name: m for m in default_markers()}
         if patient_mounting == "chosen":
             T_cam_patient0 = choose_mounting(
@@ -234,8 +206,8 @@ class SimWorld:
             T_cam_jaw0=T_cam_jaw0,
             motion=PatientMotion.still() if motion is None else motion,
             T_ct_patient=se3.invert(T_cam_jaw0) @ T_cam_patient0,
-            T_tool_tip=tip_design(TOOL_MARKER_IN_TIP),
-            T_digitizer_dtip=tip_design(DIGITIZER_MARKER_IN_TIP),
+            T_tool_tip=tip_marker_design(TOOL_MARKER_IN_TIP),
+            T_digitizer_dtip=tip_marker_design(DIGITIZER_MARKER_IN_TIP),
             centroid_noise_px=centroid_noise_px,
             seed=seed,
         )
@@ -289,7 +261,7 @@ class SimWorld:
         from the entry, z along the axis, the roll at which the handpiece marker faces the
         camera."""
         imp = self.implant
-        R_cam_tip = _working_R_cam_tip(self.T_cam_jaw0[:3, :3] @ imp.axis)
+        R_cam_tip = working_R_cam_tip(self.T_cam_jaw0[:3, :3] @ imp.axis)
         R_ct_tip = self.T_cam_jaw0[:3, :3].T @ R_cam_tip
         return se3.make_transform(R_ct_tip, imp.point_at(depth))
 
@@ -357,37 +329,10 @@ class SimWorld:
         self, T_cam_marker: dict[str, ArrayLike], occluded: dict[str, list[int]] | None = None
     ) -> tuple[Array, Array, np.ndarray]:
         """TRUE LED positions (N, 3) [m, cam], normals (N, 3) and hidden flags (N,) of the
-        markers in ``T_cam_marker`` (role → pose), in the dict's order."""
-        pts, nrm, hid = [], [], []
-        occluded = occluded or {}
-        for role in occluded:
-            if role not in T_cam_marker:
-                raise InputError(
-                    field=f"occluded[{role!r}]", value=role, expected=f"one of {list(T_cam_marker)}"
-                )
-        for role, T in T_cam_marker.items():
-            if role not in self.markers:
-                raise InputError(
-                    field="T_cam_marker", value=role, expected=" / ".join(self.markers)
-                )
-            T = se3.validate_transform(T, f"T_cam_marker[{role!r}]")
-            g = self.markers[role] if self.true_markers is None else self.true_markers[role]
-            pts.append(g.leds @ T[:3, :3].T + T[:3, 3])
-            n = g.normal if g.normal is not None else np.array([0.0, 0.0, 1.0])
-            nrm.append(np.repeat((T[:3, :3] @ n)[None], g.n_leds, axis=0))
-            h = np.zeros(g.n_leds, bool)
-            for i in occluded.get(role, []):
-                if not (isinstance(i, (int, np.integer)) and 0 <= i < g.n_leds):
-                    raise InputError(
-                        field=f"occluded[{role!r}]",
-                        value=i,
-                        expected=f"LED indices 0..{g.n_leds - 1}",
-                    )
-                h[i] = True
-            hid.append(h)
-        if not pts:
-            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)
-        return np.concatenate(pts), np.concatenate(nrm), np.concatenate(hid)
+        markers in ``T_cam_marker`` (role → pose), in the dict's order
+        (:func:`navigation.sim.marker_leds.marker_leds`; the markers as manufactured)."""
+        geoms = self.markers if self.true_markers is None else self.true_markers
+        return marker_leds(geoms, T_cam_marker, occluded)
 
     def render(
         self,
@@ -420,58 +365,18 @@ class SimWorld:
         return Tracker(rig, list(self.markers.values()), cfg)
 
 
-def manufactured(marker: MarkerGeometry, sigma: float, rng: np.random.Generator) -> MarkerGeometry:
-    """``marker`` as built: each LED off its design position by ``sigma`` [m] per axis."""
-    if sigma == 0.0:
-        return marker
-    return replace(marker, leds=marker.leds + rng.normal(0.0, sigma, marker.leds.shape))
-
-
-_CALIBRATED: dict[tuple[bytes, int, int, float], StereoRig] = {}
-
-
-def calibrated_rig(rig: StereoRig, seed: int, pairs: int, board_scale_error: float) -> StereoRig:
-    """The project's own stereo calibration of ``rig``: ``pairs`` simulated chessboard views
-    (fresh sensor noise, seeded) of a 9×6 board whose printed squares are
-    ``1 + board_scale_error`` times the nominal 20 mm the calibration is told.  Memoised
-    per rig, seed and settings (a campaign calibrates each trial's rig once)."""
-    from navigation.vision.stereo_calib import Chessboard, calibrate_stereo
-
-    key = (pickle.dumps(rig), int(seed), int(pairs), float(board_scale_error))
-    if key not in _CALIBRATED:
-        cols, rows, nominal = 9, 6, 0.020
-        printed = nominal * (1.0 + board_scale_error)
-        cam = SimulatedStereoCamera(rig, SimCameraConfig(), seed=seed)
-        views = [
-            cam.render_chessboard(T, cols, rows, printed)
-            for T in chessboard_poses(rig, cols, rows, printed, pairs, seed=seed)
-        ]
-        if len(_CALIBRATED) > 64:
-            _CALIBRATED.clear()
-        _CALIBRATED[key] = calibrate_stereo(views, Chessboard(cols, rows, nominal)).rig
-    return _CALIBRATED[key]
-
-
 def apply_errors(world: SimWorld, errors: ErrorModel) -> SimWorld:
     """``world`` with the markers as manufactured and, for ``stereo_calibration =
     "calibrated"``, the tracker's rig from the project's own calibration (seeded from the
     world's seed; the centroid noise is the camera's, set by :meth:`SimWorld.default`); the
     stent scanned and seated (:func:`~navigation.sim.stent_scan.scan_stent`): the plan is given
     the CT-localised fiducials (``ct_localisation = "segmented"``)."""
-    rng = np.random.default_rng([int(world.seed), 0x1ED5])
-    sigma = errors.led_position_error_mm * 1e-3
-    true = {role: manufactured(g, sigma, rng) for role, g in world.markers.items()}
-    rig = None
-    if errors.stereo_calibration == "calibrated":
-        rig = calibrated_rig(
-            world.rig, int(world.seed) % 2**32, errors.calibration_pairs, errors.board_scale_error
-        )
-    plan = world.phantom.plan
-    stent = scan_stent(plan.fiducials, errors, [int(world.seed), 0xC7])
-    phantom = replace(world.phantom, plan=replace(plan, fiducials=stent.localised_ct))
+    b = as_built(world.markers, world.rig, world.phantom.plan.fiducials, world.seed, errors)
+    plan = replace(world.phantom.plan, fiducials=b.stent.localised_ct)
     return replace(
-        world, true_markers=true, tracker_rig=rig, led_tolerance_spec=sigma, phantom=phantom,
-        stent=stent,
+        world, true_markers=b.true_markers, tracker_rig=b.tracker_rig,
+        led_tolerance_spec=b.led_tolerance_spec, phantom=replace(world.phantom, plan=plan),
+        stent=b.stent,
     )  # fmt: skip
 
 
@@ -483,4 +388,15 @@ def _random_rotation(rng: np.random.Generator, max_angle: float) -> Array:
     return Rotation.from_rotvec(axis * max_angle * math.sqrt(rng.uniform())).as_matrix()
 
 
-__all__ = ["SimWorld", "apply_errors", "calibrated_rig", "manufactured"]
+__all__ = [
+    "AXIS_TILT",
+    "DIGITIZER_MARKER_IN_TIP",
+    "DIVOT_OFFSET_CAM",
+    "ENTRY_CAM",
+    "PATIENT_OFFSET_CAM",
+    "TOOL_MARKER_IN_TIP",
+    "SimWorld",
+    "apply_errors",
+    "calibrated_rig",
+    "manufactured",
+]

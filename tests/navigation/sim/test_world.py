@@ -10,6 +10,7 @@ import pytest
 
 from navigation.guidance.chain import TransformChain
 from navigation.markers.pose import MarkerStatus
+from navigation.sim.layout import jaw_rest_pose
 from navigation.sim.patient_motion import PatientMotion
 from navigation.sim.world import SimWorld
 from planning import se3
@@ -34,12 +35,10 @@ def _tool_at(world, t, depth):
     return world.T_cam_tool(world.T_cam_ct(t) @ world.T_ct_tip_working(depth))
 
 
-def test_layout_puts_the_site_in_front_of_the_rig(world):
-    entry_cam = se3.apply(world.T_cam_ct(0.0), world.implant.entry)
-    assert 0.5 < entry_cam[2] < 0.6
+def test_the_world_rests_in_the_layout(world):
+    """The layout itself: test_layout."""
     np.testing.assert_allclose(world.T_cam_ct(0.0), world.T_cam_jaw0)
-    axis_cam = world.T_cam_jaw0[:3, :3] @ world.implant.axis
-    assert math.degrees(se3.angle_between(axis_cam, (0, 0, 1))) == pytest.approx(45.0, abs=1e-6)
+    np.testing.assert_array_equal(world.T_cam_jaw0, jaw_rest_pose(world.implant))
 
 
 @pytest.mark.parametrize("t", [0.0, 2.5, 9.0])

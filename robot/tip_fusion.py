@@ -43,7 +43,8 @@ from planning.errors import InputError
 from planning.se3 import Array, from_rotvec, make_transform, validate_transform
 from robot.loop import AxisEstimate, AxisSource
 from robot.model import RobotModel
-from robot.tracked_axis import USABLE, TrackedAxis
+from robot.pose_feed import usable
+from robot.tracked_axis import TrackedAxis
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,7 @@ class FusedAxis(AxisSource):
         if fr is None:
             return
         tool = fr.poses.get(self.tracked.tool_role)
-        if tool is None or tool.status not in USABLE or tool.T_cam_marker is None:
+        if not usable(tool):
             return
         T_opt = self.tracked.T_base_cam @ tool.T_cam_marker @ self.T_tool_tip
         T_kin = self._kinematic(fr.q)

@@ -35,67 +35,30 @@ Gaussian error, drawn per camera frame, into the tracked depth the depth stop se
 the stop's margin).  Optional *diagnostic* chains run the same frames with some calibrated values
 replaced (e.g. by the truth, for the error budget); they never feed the controller.
 
-Seam: :class:`PoseFeed` — where the tracked frames come from (the simulated camera in
-:mod:`robot.sim.camera`, a tracker thread on a real camera).  Units: m, rad, s.
+Seam: :class:`~robot.pose_feed.PoseFeed` — where the tracked frames come from
+(:mod:`robot.pose_feed`: the simulated camera in :mod:`robot.sim.camera`, a tracker thread on a
+real camera).  The chain's calibrated values and the camera estimate are
+:mod:`robot.tracking_chain`'s.  Units: m, rad, s.
 """
 
 from __future__ import annotations
 
-import abc
 import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
-from navigation.markers.pose import MarkerPose, MarkerStatus
-from navigation.tracking.pose_filter import PoseFilter, StaticPoseMean
+from navigation.tracking.pose_filter import PoseFilter
 from planning.errors import InputError
-from planning.se3 import Array, invert, validate_transform
+from planning.se3 import Array, invert
 from robot.axis_settle import SettleCounter
 from robot.loop import AxisEstimate, AxisSource
 from robot.model import RobotModel
 from robot.monitors import CameraPoseMonitor, PatientJerkMonitor, ToolTipMonitor
-
-#: Marker statuses whose pose the chain uses.
-USABLE = frozenset({MarkerStatus.OK, MarkerStatus.PARTIAL})
-
-
-class TrackedFrame(NamedTuple):
-    """One tracked camera frame: exposure ``timestamp`` [s], the marker poses by role, and the
-    arm's joints [rad] at the exposure."""
-
-    timestamp: float
-    poses: Mapping[str, MarkerPose]
-    q: Array
-
-
-class PoseFeed(abc.ABC):
-    """A source of tracked frames, polled by the control loop every tick."""
-
-    @abc.abstractmethod
-    def poll(self, t: float, q: Array) -> list[TrackedFrame]:
-        """Frames that became available by time ``t`` [s] (the arm is at ``q`` now)."""
-
-    @property
-    @abc.abstractmethod
-    def period(self) -> float:
-        """Nominal frame period [s]."""
-
-
-class ChainCalibration(NamedTuple):
-    """The calibrated values of the chain [m]: hand-eye (``T_flange_tool``, ``T_base_cam``),
-    registration (``T_ct_patient``) and plan (``T_ct_path``)."""
-
-    T_flange_tool: Array
-    T_base_cam: Array
-    T_ct_patient: Array
-    T_ct_path: Array
-
-    def validated(self) -> ChainCalibration:
-        return ChainCalibration(*(validate_transform(T, n) for T, n in zip(self, self._fields)))
+from robot.pose_feed import USABLE, PoseFeed, TrackedFrame, usable
+from robot.tracking_chain import ChainCalibration, TrackingChain
 
 
 @dataclass(frozen=True)
@@ -139,31 +102,8 @@ class TrackingConfig:
             raise InputError(field="camera_prior", value=self.camera_prior, expected="≥ 0 s")
 
 
-class _Chain:
-    """One set of calibrated values applied to the shared frames."""
-
-    def __init__(self, calib: ChainCalibration, config: TrackingConfig) -> None:
-        self.calib = calib.validated()
-        self.online = config.online_camera
-        self.camera = StaticPoseMean(config.camera_tau, self.calib.T_base_cam, config.camera_prior)
-        self.T_patient_path = invert(self.calib.T_ct_patient) @ self.calib.T_ct_path
-
-    def camera_from_tool(self, T_base_flange: Array, T_cam_tool: Array) -> Array:
-        """The camera pose one tool-marker frame gives (4×4)."""
-        return T_base_flange @ self.calib.T_flange_tool @ invert(T_cam_tool)
-
-    def on_tool(
-        self, T_base_flange: Array, T_cam_tool: Array, t: float, dt: float, accept: bool = True
-    ) -> None:
-        if self.online and accept:
-            self.camera.update(self.camera_from_tool(T_base_flange, T_cam_tool), t, dt)
-
-    @property
-    def T_base_cam(self) -> Array:
-        return self.camera.value if self.online else self.calib.T_base_cam
-
-    def T_base_path(self, T_cam_patient: Array) -> Array:
-        return self.T_base_cam @ T_cam_patient @ self.T_patient_path
+def _chain(calib: ChainCalibration, config: TrackingConfig) -> TrackingChain:
+    return TrackingChain(calib, config.online_camera, config.camera_tau, config.camera_prior)
 
 
 class TrackedAxis(AxisSource):
@@ -201,8 +141,8 @@ class TrackedAxis(AxisSource):
         self.feed, self.model = feed, model
         self.config = config or TrackingConfig()
         c = self.config
-        self.chain = _Chain(calibration, c)
-        self.diagnostics = {k: _Chain(v, c) for k, v in (diagnostics or {}).items()}
+        self.chain = _chain(calibration, c)
+        self.diagnostics = {k: _chain(v, c) for k, v in (diagnostics or {}).items()}
         self.patient = PoseFilter(
             c.alpha_translation, c.alpha_rotation, np.asarray(patient_point, float),
             c.maneuver_threshold, c.maneuver_alpha, c.max_gap, c.alpha_ray,
@@ -238,9 +178,7 @@ class TrackedAxis(AxisSource):
 
     def set_registration(self, T_ct_patient: Array) -> None:
         """Replace the control chain's registration (after digitizing the fiducials)."""
-        c = self.chain.calib._replace(T_ct_patient=validate_transform(T_ct_patient, "T_ct_patient"))
-        self.chain.calib = c
-        self.chain.T_patient_path = invert(c.T_ct_patient) @ c.T_ct_path
+        self.chain.set_registration(T_ct_patient)
         self._T = None
 
     # --- frames ------------------------------------------------------------------------
@@ -255,7 +193,7 @@ class TrackedAxis(AxisSource):
         self.last_frame = frame
         t, dt = frame.timestamp, self.feed.period
         tool = frame.poses.get(self.tool_role)
-        if tool is not None and tool.status in USABLE and tool.T_cam_marker is not None:
+        if usable(tool):
             T_bf = self.T_base_flange_at(frame.q)
             T_ct = tool.T_cam_marker
             cam = self.camera_monitor.update(
@@ -272,7 +210,7 @@ class TrackedAxis(AxisSource):
             self.tool_time = max(self.tool_time, tool.timestamp)
             self.frames_with_tool += 1
         pat = frame.poses.get(self.patient_role)
-        if pat is not None and pat.status in USABLE and pat.T_cam_marker is not None:
+        if usable(pat):
             ray = sigma = None
             if self.noise is not None:
                 T = pat.T_cam_marker
@@ -282,8 +220,7 @@ class TrackedAxis(AxisSource):
             self.jerk_monitor.update(pat.timestamp, T[:3, :3] @ self.patient.point + T[:3, 3])
             self.patient_time = max(self.patient_time, pat.timestamp)
             self.frames_with_patient += 1
-        seen = tool is not None and tool.status in USABLE and tool.T_cam_marker is not None
-        seen = seen and pat is not None and pat.status in USABLE and pat.T_cam_marker is not None
+        seen = usable(tool) and usable(pat)
         self._missed = not seen
         T_axis = self.chain.T_base_path(self.patient.predict(pat.timestamp)) if seen else None
         self.settled_frames = self._settle.update(T_axis, self.patient.n <= 1)
@@ -374,10 +311,8 @@ class TrackedAxis(AxisSource):
         estimate restarts from it, the camera and tip monitors are cleared and the patient
         filter restarts (its state was in the old camera's frame), so the axis must settle
         afresh (:attr:`settled_frames`)."""
-        T = validate_transform(T_base_cam, "T_base_cam")
-        self.chain.calib = self.chain.calib._replace(T_base_cam=T)
-        c = self.config
-        self.chain.camera = StaticPoseMean(c.camera_tau, T, c.camera_prior)
+        self.chain.restart_camera(T_base_cam)
+        T = self.chain.calib.T_base_cam
         self.camera_monitor.reregister(T)
         self.tip_monitor.reset()
         self.jerk_monitor.reset()
@@ -399,7 +334,7 @@ class TrackedAxis(AxisSource):
         Ts = []
         for fr in frames:
             tool = fr.poses.get(self.tool_role)
-            if tool is not None and tool.status in USABLE and tool.T_cam_marker is not None:
+            if usable(tool):
                 Ts.append(
                     self.chain.camera_from_tool(self.T_base_flange_at(fr.q), tool.T_cam_marker)
                 )
@@ -419,4 +354,5 @@ __all__ = [
     "TrackedAxis",
     "TrackedFrame",
     "TrackingConfig",
+    "usable",
 ]

@@ -50,12 +50,12 @@ from planning.errors import DentnavError
 from planning.plan import Implant
 from planning.se3 import invert
 from planning.trajectory import FeedLimits
+from robot.pose_feed import usable
 from robot.sim.closed_loop import ClosedLoopTrial
 from robot.sim.excursion import EXCURSION_LIMIT, ExcursionMeter
 from robot.sim.fault_inject import FAULTS, Scenario, draw_scenarios, inject
 from robot.sim.trial_config import TrialConfig, trial_phantom
 from robot.supervisor import Cause, State, SupervisorLimits
-from robot.tracked_axis import USABLE
 
 ONSET_DEPTH = 1.5e-3  # [m] into bone when the fault starts
 DEPTH = 4e-3  # [m] the scenarios' hole
@@ -235,10 +235,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
 
 def _lost_marker(frame: Any) -> bool:
     """The frame lacks a usable pose of the tool or the patient marker."""
-    return any(
-        (p := frame.poses.get(role)) is None or p.status not in USABLE or p.T_cam_marker is None
-        for role in ("tool", "patient")
-    )
+    return not all(usable(frame.poses.get(role)) for role in ("tool", "patient"))
 
 
 def run_fault_campaign(

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from planning.errors import FileAccessError
 
@@ -62,6 +65,22 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, mode: int = PU
 def atomic_write_text(path: str | os.PathLike[str], text: str, mode: int = PUBLIC) -> Path:
     """Write UTF-8 ``text`` to ``path`` atomically."""
     return atomic_write_bytes(path, text.encode("utf-8"), mode)
+
+
+def jsonable(obj: Any) -> Any:
+    """``obj`` with numpy scalars and arrays (recursively) turned into plain JSON types and
+    non-finite floats into ``None`` (what :func:`atomic_write_json` accepts)."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def atomic_write_json(path: str | os.PathLike[str], obj: Any, mode: int = PUBLIC) -> Path:

@@ -9,26 +9,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from planning.atomic import jsonable
 from planning.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
     from planning.ct import CTVolume
     from planning.plan import ImplantPlan
-
-
-def jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays (recursively) into plain JSON types."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
 
 
 def emit_json(obj: Any) -> None:

@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import inspect
-import io
 import json
 import sys
 import tempfile
@@ -41,6 +40,7 @@ from dentnav.cli._io import emit_json, jsonable
 from dentnav.cli._parallel import add_engine_arguments, cores, engine_scope
 from planning.atomic import atomic_write_bytes, atomic_write_json
 from planning.errors import DentnavError, FileAccessError, InputError
+from planning.outcome_plot import histogram_png
 
 MAX_TRIALS = 10000
 SUMMARY = ("entry_mm", "apex_mm", "angle_deg", "depth_mm")
@@ -162,46 +162,6 @@ def _robot(trials: int, seed: int, options: dict[str, Any]) -> dict[str, Any]:
     return result
 
 
-def _histogram_png(result: dict[str, Any]) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    rows = [r.get("deviation") for r in result.get("per_trial", []) if r.get("deviation")]
-    fig = Figure(figsize=(10, 6.5), dpi=100)
-    FigureCanvasAgg(fig)
-    labels = {
-        "entry_mm": "entry deviation [mm]",
-        "apex_mm": "apex deviation [mm]",
-        "angle_deg": "angular deviation [°]",
-        "depth_mm": "depth deviation [mm] (+ = deeper)",
-    }
-    for k, (key, label) in enumerate(labels.items()):
-        ax = fig.add_subplot(2, 2, k + 1)
-        values = [float(r[key]) for r in rows if r.get(key) is not None]
-        if values:
-            ax.hist(values, bins=max(5, min(30, len(values) // 2 + 1)), color="#3b7dd8",
-                    edgecolor="white")  # fmt: skip
-        mean = result.get(f"{key}_mean")
-        p95 = result.get(f"{key}_p95")
-        if key != "depth_mm" and mean is not None:
-            ax.axvline(mean, color="k", lw=1.2, label=f"mean {mean:.2f}")
-            ax.axvline(p95, color="#d83b3b", lw=1.2, ls="--", label=f"p95 {p95:.2f}")
-            ax.legend(fontsize=8)
-        if key == "depth_mm":
-            ax.axvline(0.1, color="#d83b3b", lw=1.2, ls="--", label="depth stop +0.1 mm")
-            ax.legend(fontsize=8)
-        ax.set_xlabel(label)
-        ax.set_ylabel("trials")
-    fig.suptitle(
-        f"dentnav campaign — {result.get('mode')} — {result.get('trials')} trials, "
-        f"{result.get('depth_stop_violations')} depth-stop violations"
-    )
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
-
-
 def check_out_dir(out_dir: str) -> Path:
     """Make sure ``--out`` is a directory this process can write in (created if missing).
 
@@ -228,7 +188,11 @@ def _write(out_dir: str, result: dict[str, Any]) -> list[Path]:
         raise FileAccessError(field="--out", value=str(out), expected="a directory")
     out.mkdir(parents=True, exist_ok=True)
     mode = result.get("mode", "campaign")
-    png = _histogram_png(result)
+    title = (
+        f"dentnav campaign — {result.get('mode')} — {result.get('trials')} trials, "
+        f"{result.get('depth_stop_violations')} depth-stop violations"
+    )
+    png = histogram_png(result, title)
     paths = [
         atomic_write_json(out / f"campaign_{mode}.json", jsonable(result)),
         atomic_write_bytes(out / f"campaign_{mode}_hist.png", png),

@@ -36,7 +36,6 @@ With ``out`` the JSON (with every trial) and a histogram PNG are written atomica
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
 import sys
 import time
@@ -52,9 +51,10 @@ from navigation.sim.ablation import ablation_models, budget_rows
 from navigation.sim.error_model import ABLATABLE, ROBOT_ABLATABLE, ErrorModel
 from navigation.sim.jaw_motion import Jerk
 from navigation.sim.patient_motion import PatientMotion
-from planning.atomic import atomic_write_bytes, atomic_write_json
+from planning.atomic import atomic_write_bytes, atomic_write_json, jsonable
 from planning.errors import DentnavError, FileAccessError, InputError
 from planning.outcome import summarize
+from planning.outcome_plot import histogram_png
 from planning.plan import Implant
 from planning.se3 import from_rotvec
 from robot.sim.closed_loop import ClosedLoopTrial
@@ -319,73 +319,20 @@ def run_campaign(
     return summary
 
 
-def _histogram_png(summary: dict[str, Any]) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    rows = [r["deviation"] for r in summary.get("per_trial", []) if r.get("deviation")]
-    fig = Figure(figsize=(10, 6.5), dpi=100)
-    FigureCanvasAgg(fig)
-    for k, (key, label) in enumerate(
-        (
-            ("entry_mm", "entry deviation [mm]"),
-            ("apex_mm", "apex deviation [mm]"),
-            ("angle_deg", "angular deviation [°]"),
-            ("depth_mm", "depth deviation [mm] (+ = deeper)"),
-        )
-    ):
-        ax = fig.add_subplot(2, 2, k + 1)
-        vals = [float(r[key]) for r in rows]
-        if vals:
-            ax.hist(vals, bins=max(5, min(30, len(vals) // 2 + 1)), color="#3b7dd8",
-                    edgecolor="white")  # fmt: skip
-        if key == "depth_mm":
-            ax.axvline(0.1, color="#d83b3b", ls="--", lw=1.2, label="stop +0.1 mm")
-            ax.legend(fontsize=8)
-        elif f"{key}_mean" in summary:
-            ax.axvline(summary[f"{key}_mean"], color="k", lw=1.2,
-                       label=f"mean {summary[f'{key}_mean']:.3f}")  # fmt: skip
-            ax.legend(fontsize=8)
-        ax.set_xlabel(label)
-        ax.set_ylabel("trials")
-    fig.suptitle(
-        f"dentnav robot campaign — {summary.get('trials')} trials, "
-        f"{summary.get('depth_stop_violations')} depth-stop violations"
-    )
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
-
-
 def write_campaign(out: str | Path, summary: dict[str, Any]) -> list[Path]:
     """``campaign_robot.json`` and ``campaign_robot_hist.png`` in ``out`` (atomic)."""
     d = Path(out)
     if d.exists() and not d.is_dir():
         raise FileAccessError(field="out", value=str(d), expected="a directory")
     d.mkdir(parents=True, exist_ok=True)
-    clean = _jsonable(summary)
+    title = (
+        f"dentnav robot campaign — {summary.get('trials')} trials, "
+        f"{summary.get('depth_stop_violations')} depth-stop violations"
+    )
     return [
-        atomic_write_json(d / "campaign_robot.json", clean),
-        atomic_write_bytes(d / "campaign_robot_hist.png", _histogram_png(summary)),
+        atomic_write_json(d / "campaign_robot.json", jsonable(summary)),
+        atomic_write_bytes(d / "campaign_robot_hist.png", histogram_png(summary, title)),
     ]
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    return obj
 
 
 __all__ = [

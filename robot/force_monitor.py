@@ -137,6 +137,9 @@ class ForceMonitor(Monitor):
         self.tared = False
         self.axial = 0.0  # the last filtered axial force [N] (> 0: pushing the bur back)
         self.lateral = 0.0  # the last filtered lateral force [N]
+        #: the last filtered, tared force's part across the drill [N, sensor frame]: the
+        #: direction bone pushes the bur sideways (:mod:`robot.lateral_admittance` yields to it)
+        self.lateral_vector = np.zeros(3)
         self.rate = 0.0  # the last axial force rate [N/s]
         self.cause: str | None = None  # the last verdict (FORCE_CAUSES) or None
         self.peak_axial = 0.0
@@ -176,7 +179,8 @@ class ForceMonitor(Monitor):
             F = np.mean(list(self._raw)[-L.window :], axis=0) - self.bias
             z = np.asarray(z_sensor, dtype=float)
             self.axial = float(-(F @ z))
-            self.lateral = float(np.linalg.norm(F + self.axial * z))
+            self.lateral_vector = F + self.axial * z
+            self.lateral = float(np.linalg.norm(self.lateral_vector))
             self._axial.append((r.t, self.axial))
             self.rate = _slope(self._axial) if len(self._axial) == L.rate_window else 0.0
             self.peak_axial = max(self.peak_axial, self.axial)

@@ -62,16 +62,22 @@ from robot.backend import JointState, RobotBackend
 from robot.controller import DrillQP
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
 from robot.force_monitor import ForceMonitor
+from robot.lateral_admittance import LateralAdmittance
 from robot.model import RobotModel
 from robot.safe_motion import PatientHold, retract_axis, stop_velocity
 from robot.supervisor import Cause, Observation, State, Supervisor
 from robot.target import PathTarget
+from robot.tasks.lateral import LateralTask
 
 log = logging.getLogger(__name__)
 
 #: The retract after a force fault (bone pushed onto the bur): out along the axis at up to
 #: 100 mm/s, 2 m/s², 200 m/s³ — faster than a jaw's jerk of 80 mm/s peak.
 ESCAPE = FeedLimits(retract_rate=0.1, retract_acceleration=2.0, retract_jerk=200.0)
+#: A change of the QP's target under the tip larger than this in one tick [m] is a
+#: re-anchoring (a new hold, a state's new reference), not a motion the admittance's offset
+#: is consumed by.
+CONSUME_JUMP = 5e-4
 
 __all__ = [
     "AxisEstimate",
@@ -128,6 +134,7 @@ class DrillLoop:
         escape: FeedProfile | None = None,
         depth_lead_time: float = 0.0,
         settle_frames: int = 6,
+        admittance: LateralAdmittance | None = None,
     ) -> None:
         if not (math.isfinite(depth_lead_time) and 0.0 <= depth_lead_time <= 1.0):
             raise InputError(field="depth_lead_time", value=depth_lead_time, expected="0–1 s")
@@ -162,6 +169,16 @@ class DrillLoop:
         self._zero = np.zeros(model.nv)
         self._v0 = (0.0, 0.0, 0.0)
         self.faults: list[str] = []
+        self.admittance = admittance
+        self.base_hold = PatientHold()  # a hold in base that the admittance may move
+        self._base = PathTarget()  # base itself (at rest): the frame of that hold
+        self._lateral = next(
+            (tk for tk in qp.controller.tasks if isinstance(tk, LateralTask)), None
+        )
+        self._lateral_rate = None if self._lateral is None else self._lateral.max_rate
+        self._T_ref_prev: Array | None = None  # the last tick's target before the offset
+        self._adm_state: State | None = None
+        self.in_bone = False  # the tip below the estimated surface (the admittance's gate)
         self.pauses = 0  # feed pauses (patient motion, a missed or late frame)
         self.pause_log: list[float] = []  # the time [s] each pause started
         self._reset_phase()
@@ -180,6 +197,10 @@ class DrillLoop:
         self._profile: FeedProfile = self.retract  # the retract's profile (escape on a force)
         self._rate = 0.0  # the last depth reference rate [m/s]
         self.patient_hold.release()
+        self.base_hold.release()
+        self._T_ref_prev = None
+        if self.admittance is not None:
+            self.admittance.reset()
 
     def set_depth_margin(self, margin: float) -> None:
         """Stop ``margin`` [m] short of the planned depth, in the QP's depth stop and the
@@ -268,6 +289,7 @@ class DrillLoop:
         lateral, angle, depth = axis.deviations(model.p_tip, model.R_tip[:, 2])
         if depth_est is not None:
             depth = depth_est
+        depth_now = depth  # the depth without the lead (the admittance's in-bone gate)
         self.depth_lead = 0.0
         if fresh and self.depth_lead_time > 0.0:
             # the patient's velocity along the axis under the tip (> 0: bone coming onto the
@@ -282,13 +304,22 @@ class DrillLoop:
         if fm is not None:
             if not fm.tared:  # zero the sensor at the start (the arm at rest, the bur in air)
                 fm.tare()
-            z_sensor = model.placement(model.flange_frame)[:3, :3].T @ model.R_tip[:, 2]
+            R_base_flange = model.placement(model.flange_frame)[:3, :3]
+            z_sensor = R_base_flange.T @ model.R_tip[:, 2]
             fm.update(t, z_sensor)
             force_ok, force_text = fm.cause is None, fm.verdict
         if sup.state is State.RETRACT and self._retract_d0 is not None:
             # judged along the retract's own axis: onset depth + travel along it
             lateral, angle, d = self.retract_target.deviations(model.p_tip, model.R_tip[:, 2])
             depth, depth_est = self._retract_d0 + d, None
+            depth_now = depth
+        adm = self.admittance
+        if adm is not None:  # the bur yields sideways to the wall's force (in bone)
+            self.in_bone = depth_now > -adm.params.surface_margin
+            F = np.zeros(3)
+            if fm is not None and fm.tared:
+                F = R_base_flange @ fm.lateral_vector
+            adm.update(F, model.R_tip[:, 2], self.in_bone, self.backend.dt)
         cmd = sup.step(
             Observation(
                 t,
@@ -313,7 +344,8 @@ class DrillLoop:
             fm.tare()  # aligned above the entry, at rest, the bur in air: zero it again
         v, w = self._vw
         if state is State.RETRACT and self._phase is not State.RETRACT:
-            T_onset = retract_axis(model.p_tip, model.R_tip[:, 2])
+            # the hole's axis at the tip: the tip less the admittance's offset (re-added)
+            T_onset = retract_axis(self._anchor()[:3, 3], model.R_tip[:, 2])
             self._T_path_retract = invert(axis.T_base_path) @ T_onset  # fixed to the patient
             self._retract_d0 = depth
             reason = sup.abort_reason
@@ -347,6 +379,8 @@ class DrillLoop:
             target.set(axis.T_base_path, velocity=v, angular_velocity=w, validate=False)
         self._references(t, state, depth, depth_est, est.moving or est.overdue)
         follow = self._hold_follow(state, fresh)
+        in_base = self._hold_base(state, follow)
+        self._apply_offset(state)
         if cmd.hold:
             dq, tick_time = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt), 0.0
             if state is State.HOLD:  # keep solving: the solver flag must be able to clear
@@ -355,6 +389,8 @@ class DrillLoop:
                 if follow and res.ok:  # zero velocity relative to the patient
                     dq = res.dq
                     self.follow_ticks += 1
+                elif in_base and res.ok:  # held in base, yielding to the wall
+                    dq = res.dq
         else:
             # the acceleration limits act on the command sequence (the drive's setpoint)
             res = self.qp.controller.solve(model, self._dq_cmd)
@@ -380,12 +416,76 @@ class DrillLoop:
         if not ok:
             self.patient_hold.release()
             return False
-        ht = self.patient_hold.follow(self.axis, self.model.T_base_tip)
+        ht = self.patient_hold.follow(self.axis, self._anchor())
         self.qp.target.set(
             ht.T_base_path, velocity=ht.v_f, angular_velocity=ht.w_f, validate=False,
             depth_ref=0.0, depth_rate=0.0, depth_estimate=None,
         )  # fmt: skip
         return True
+
+    def _anchor(self) -> Array:
+        """The tip's pose less the admittance's offset: where a hold or a retract is anchored
+        (the offset is added to every target, :meth:`_apply_offset`)."""
+        T = self.model.T_base_tip
+        if self.admittance is None or not self.admittance.active:
+            return T
+        T = np.array(T, dtype=float)
+        T[:3, 3] -= self.admittance.offset
+        return T
+
+    def _hold_base(self, state: State, follow: bool) -> bool:
+        """A hold in base with the bur in bone and an admittance: the QP holds the tip's pose
+        at the hold's onset in base (acceleration-limited as any QP motion), so the
+        admittance's offset can still move the bur with the wall; otherwise (not in bone, a
+        joint-limit or singularity hold, following the patient) ``False`` and the hold is the
+        stop of :func:`~robot.safe_motion.stop_velocity`."""
+        reason = self.supervisor.hold_reason
+        ok = (
+            self.admittance is not None
+            and state is State.HOLD
+            and not follow
+            and self.in_bone
+            and (reason is None or reason.cause not in (Cause.JOINT_LIMIT, Cause.SINGULARITY))
+        )
+        if not ok:
+            self.base_hold.release()
+            return False
+        ht = self.base_hold.follow(self._base, self._anchor())
+        self.qp.target.set(
+            ht.T_base_path, velocity=self._v0, angular_velocity=self._v0, validate=False,
+            depth_ref=0.0, depth_rate=0.0, depth_estimate=None,
+        )  # fmt: skip
+        return True
+
+    def _apply_offset(self, state: State) -> None:
+        """Add the admittance's offset (and its velocity as feed-forward) to the QP's target
+        as this tick's branch set it; first take the target's own lateral motion under the
+        tip since the last tick off the offset (:meth:`LateralAdmittance.consume`: a motion
+        the tracker shows as well is followed once)."""
+        adm = self.admittance
+        if adm is None:
+            return
+        tg = self.qp.target
+        T = np.array(tg.T_base_path, dtype=float)
+        prev = self._T_ref_prev
+        z = T[:3, 2]
+        if prev is not None and state is self._adm_state and adm.active:
+            p = self.model.p_tip - adm.offset
+            d = T[:3, :3] @ (prev[:3, :3].T @ (p - prev[:3, 3])) + T[:3, 3] - p
+            d = d - (d @ z) * z
+            if float(np.linalg.norm(d)) < CONSUME_JUMP:  # a motion, not a re-anchoring
+                adm.consume(d)
+        self._T_ref_prev, self._adm_state = T, state
+        lat = self._lateral
+        if lat is not None and self._lateral_rate is not None:
+            lat.max_rate = self._lateral_rate + float(np.linalg.norm(adm.velocity))
+        if not adm.active:
+            return
+        off = adm.offset - (adm.offset @ z) * z
+        T_off = T.copy()
+        T_off[:3, 3] += off
+        v = np.asarray(tg.v_f, dtype=float) + adm.velocity
+        tg.set(T_off, velocity=v, depth_estimate=tg.depth_estimate, validate=False)
 
     def run(self, seconds: float, until_done: bool = True) -> list[TickLog]:
         """Tick for ``seconds`` [s] of backend time (or until done / fault)."""

@@ -46,7 +46,12 @@ controller's Pinocchio model stays nominal):
   design (:mod:`robot.sim.tip_calibration`);
 * ``joint_compliance_rad_per_nm``, ``drill_thrust_n``, ``crest_lateral_force_n`` — the arm's
   joint compliance and the drilling load that deflects it (:mod:`robot.sim.drilling_load`:
-  thrust along the drill while cutting, a lateral force across it on the sloped crest).
+  thrust along the drill while cutting, a lateral force across it on the sloped crest);
+* ``bone_wall_stiffness_n_per_mm2``, ``bur_bending_stiffness_n_per_mm``,
+  ``side_cutting_force_n_per_mm``, ``hole_clearance_mm`` — the hole's wall
+  (:class:`robot.sim.drilling_load.HoleWall`: the bur displaced sideways in its hole is pushed
+  back, elastic up to the side-cutting force, above which the wall is cut).  Physics, not
+  errors: the ideal model keeps them.
 """
 
 from __future__ import annotations
@@ -93,6 +98,19 @@ SOURCES: dict[str, str] = {
     "drill_thrust_n": "assumed axial load of osteotomy drilling: surgeons apply ~12–24 N "
     "(1.2–2.4 kg, Brisman 1996, Int J Oral Maxillofac Implants); 15 N taken",
     "crest_lateral_force_n": "assumed lateral force on the bur entering a sloped crest, 3 N",
+    "bone_wall_stiffness_n_per_mm2": "the hole wall's contact stiffness per mm of engaged bur "
+    "(N/mm of lateral penetration per mm): of the order of the bone's elastic modulus for a "
+    "cylinder pressed into a conforming hole; human mandibular trabecular bone 3.5–125.6 MPa, "
+    "mean 56 MPa (Misch, Qu & Bidez 1999, J Oral Maxillofac Surg 57:700) — 56 N/mm² taken",
+    "bur_bending_stiffness_n_per_mm": "the bur's lateral stiffness at its tip as a steel "
+    "cantilever, 3EI/L³ with E 200 GPa, a Ø 2.0 mm pilot drill and 15 mm free length past the "
+    "contra-angle's head: ≈ 140 N/mm (computed; the head's bearing play left out)",
+    "side_cutting_force_n_per_mm": "the lateral force per mm of engaged bur above which the "
+    "wall is cut (the hole widens): the wall's bearing strength, the bone's compressive "
+    "strength × the bur's diameter — mandibular trabecular bone 0.22–10.44 MPa, mean 3.9 MPa "
+    "(Misch, Qu & Bidez 1999) × 2.0 mm = 7.8 N/mm (the stronger cortical crest not told apart)",
+    "hole_clearance_mm": "assumed radial play of a drilled hole over its bur (run-out of a "
+    "contra-angle and bur, ~0.01–0.03 mm), 0.02 mm taken",
     "divot_position_error_mm": "assumed printing tolerance of the stent's drill-calibration "
     "divots against its design (stereolithography, ~0.05 mm per axis)",
     "ct_localisation": "the plan's fiducials are segmented in the CT at its voxel size "
@@ -143,6 +161,10 @@ class ErrorModel:
     joint_compliance_rad_per_nm: float = 5e-5
     drill_thrust_n: float = 15.0
     crest_lateral_force_n: float = 3.0
+    bone_wall_stiffness_n_per_mm2: float = 56.0
+    bur_bending_stiffness_n_per_mm: float = 140.0
+    side_cutting_force_n_per_mm: float = 7.8
+    hole_clearance_mm: float = 0.02
     divot_position_error_mm: float = 0.05
     ct_localisation: str = "segmented"
     ct_voxel_mm: float = 0.3
@@ -169,6 +191,10 @@ class ErrorModel:
             "joint_compliance_rad_per_nm": (0.0, 1e-3),
             "drill_thrust_n": (0.0, 100.0),
             "crest_lateral_force_n": (0.0, 50.0),
+            "bone_wall_stiffness_n_per_mm2": (0.0, 1e5),
+            "bur_bending_stiffness_n_per_mm": (1.0, 1e5),
+            "side_cutting_force_n_per_mm": (0.0, 1e3),
+            "hole_clearance_mm": (0.0, 1.0),
             "divot_position_error_mm": (0.0, 1.0),
             "ct_voxel_mm": (0.1, 1.0),
             "ct_psf_mm": (0.0, 2.0),

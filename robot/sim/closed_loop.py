@@ -46,6 +46,7 @@ from planning.plan import Implant
 from planning.se3 import invert, rotation_distance
 from robot.clock_offset import estimate_clock_offset
 from robot.handeye import HandEyeResult
+from robot.lateral_admittance import AdmittanceParams
 from robot.loop import DrillLoop, TickLog
 from robot.model import RobotModel
 from robot.served_uncertainty import (
@@ -55,7 +56,7 @@ from robot.served_uncertainty import (
 )
 from robot.sim.budget import BUDGET_CHAINS, TruthRecorder, display_figures, error_budget
 from robot.sim.calibration import RobotRegistration
-from robot.sim.drilling_load import DrillingLoad
+from robot.sim.drilling_load import DrillingLoad, HoleWall
 from robot.sim.excursion import excursion_in_ct
 from robot.sim.scene import RobotScene, phantom_on_jaw
 from robot.sim.trial_config import DEFAULT_FEED, TrialConfig, TrialResult, trial_phantom
@@ -90,9 +91,12 @@ class ClosedLoopTrial:
         f = ErrorModel() if e is None else e
         self.load = DrillingLoad(
             0.0 if e is None else e.joint_compliance_rad_per_nm, f.drill_thrust_n,
-            f.crest_lateral_force_n, feed_rate=c.feed.feed_rate,
+            f.crest_lateral_force_n, feed_rate=c.feed.feed_rate, wall=hole_wall(f),
         )  # fmt: skip
         self.model = RobotModel()
+        #: the loop's lateral admittance on the flange sensor (``None`` before
+        #: :meth:`prepare`: none — the bur held where the QP puts it, the wall cut)
+        self.admittance_params: AdmittanceParams | None = AdmittanceParams()
         self.recorder = TruthRecorder(self.scene.T_jaw_ct, self.planned_depth)
         self.session: TrialSession | None = None
         self.served: ServedTipUncertainty | None = None
@@ -109,8 +113,9 @@ class ClosedLoopTrial:
     def prepare(self) -> TrialSession:
         """Steps 1–4; the arm is left at the start pose."""
         self.session = prepare_trial(
-            self.scene, self.model, self.phantom, self.config, self.rng, self.load
-        )
+            self.scene, self.model, self.phantom, self.config, self.rng, self.load,
+            self.admittance_params,
+        )  # fmt: skip
         self.served = served_uncertainty(self.session, self.scene, self.phantom, self.model)
         return self.session
 
@@ -246,6 +251,17 @@ class ClosedLoopTrial:
         self.scene.close()
 
 
+def hole_wall(e: ErrorModel) -> HoleWall:
+    """The hole's wall (:class:`~robot.sim.drilling_load.HoleWall`) from the error model's
+    figures (file units: N/mm², N/mm, mm)."""
+    return HoleWall(
+        stiffness=e.bone_wall_stiffness_n_per_mm2 * 1e6,
+        bur_stiffness=e.bur_bending_stiffness_n_per_mm * 1e3,
+        side_cutting=e.side_cutting_force_n_per_mm * 1e3,
+        clearance=e.hole_clearance_mm * 1e-3,
+    )
+
+
 def _measure(path: np.ndarray | None, implant: Implant, phantom: Any) -> HoleDeviation | None:
     """The drilled hole against the plan, or ``None`` (no hole: an aborted trial)."""
     if path is None:
@@ -375,6 +391,7 @@ __all__ = [
     "TrialResult",
     "error_budget",
     "handeye_figures",
+    "hole_wall",
     "registration_figures",
     "run_trial",
     "trial_phantom",

@@ -18,7 +18,9 @@ half built:
    camera (:func:`tracker_limits`: its frame rate, latency and jitter — 48 FPS under the error
    model), the depth stop leads by the patient's axial velocity over :func:`depth_lead_time`,
    and with a drilling load the flange's force/torque sensor (:mod:`robot.sim.ft_sensor`)
-   feeds the loop's :class:`~robot.force_monitor.ForceMonitor`.
+   feeds the loop's :class:`~robot.force_monitor.ForceMonitor` and its lateral admittance
+   (:class:`~robot.lateral_admittance.LateralAdmittance`: in bone the bur yields sideways to
+   the hole wall's force).
 
 :func:`prepare_trial` runs them in order and returns a :class:`TrialSession`.  Units: m, rad, s.
 """
@@ -41,6 +43,7 @@ from robot.controller import make_drill_qp
 from robot.feed import RuckigFeed, TaskSpaceApproach
 from robot.force_monitor import ForceLimits, ForceMonitor
 from robot.handeye import HandEyeResult, calibrate_hand_eye
+from robot.lateral_admittance import AdmittanceParams, LateralAdmittance
 from robot.loop import DrillLoop
 from robot.model import RobotModel
 from robot.reach import check_reachable, solve_ik
@@ -84,6 +87,7 @@ class TrialSession(NamedTuple):
     fused: FusedAxis | None = None
     force: ForceMonitor | None = None
     sensor: SimForceSensor | None = None
+    admittance: LateralAdmittance | None = None
 
 
 def calibrate(scene: RobotScene, model: RobotModel, config: TrialConfig) -> HandEye:
@@ -204,6 +208,8 @@ def start_pose(
     return solve_ik(model, "tip", T, scene.world.layout.q_ready, axis_only=True).q
 
 
+#: The loop's lateral admittance by default (:mod:`robot.lateral_admittance`).
+DEFAULT_ADMITTANCE = AdmittanceParams()
 #: The stale time's margin over the worst pose age with one missed frame [s].
 STALE_MARGIN = 5e-3
 #: What the depth lead adds to the tracked pose's age: the control tick and the arm's braking
@@ -258,10 +264,12 @@ def build_loop(
     config: TrialConfig,
     axis_source: FusedAxis | None = None,
     force: ForceMonitor | None = None,
+    admittance: LateralAdmittance | None = None,
 ) -> tuple[DrillLoop, Supervisor]:
     """Step 4's end: the drill QP, the supervisor (its stale time for the scene's camera:
     :func:`tracker_limits`) and the loop on the PyBullet backend (its axis source
-    ``axis_source``, default ``tracked``; ``force``: the force monitor)."""
+    ``axis_source``, default ``tracked``; ``force``: the force monitor; ``admittance``: the
+    lateral admittance on its readings)."""
     q_ready = scene.world.layout.q_ready
     qp = make_drill_qp(model, planned_depth, q_ready, depth_margin=config.depth_margin)
     supervisor = Supervisor(
@@ -281,6 +289,7 @@ def build_loop(
         approach=TaskSpaceApproach(config.standoff, scene.world.dt),
         force_monitor=force,
         depth_lead_time=depth_lead_time(scene),
+        admittance=admittance,
     )
     return loop, supervisor
 
@@ -303,10 +312,12 @@ def prepare_trial(
     config: TrialConfig,
     rng: np.random.Generator,
     load: DrillingLoad | None = None,
+    admittance: AdmittanceParams | None = DEFAULT_ADMITTANCE,
 ) -> TrialSession:
     """Steps 1–4 (module docstring); the arm is left at the start pose, the supervisor
     started.  ``load``: the drilling load the flange's force/torque sensor reads (``None``: no
-    sensor).  A plan out of reach raises :class:`~planning.errors.ReachabilityError` before
+    sensor); ``admittance``: the parameters of the loop's lateral admittance on that sensor
+    (:mod:`robot.lateral_admittance`; ``None``: none, the bur held where the QP puts it).  A plan out of reach raises :class:`~planning.errors.ReachabilityError` before
     any motion."""
     implant = phantom.plan.implant()
     planned_depth = float(implant.drill_depth)
@@ -330,16 +341,30 @@ def prepare_trial(
         q_ref=scene.world.layout.q_ready, max_ticks=2500,
         tol_lateral=5e-5, tol_angle=math.radians(0.05), tol_depth=5e-5,
     )  # fmt: skip
-    sensor = force = None
+    sensor = force = yielding = None
     if load is not None:
         sensor, force = force_sensing(scene, load, config.seed)
-    loop, supervisor = build_loop(scene, model, tracked, planned_depth, config, fused, force)
+        if admittance is not None:  # the bur yields to the wall's force in bone
+            yielding = LateralAdmittance(admittance)
+    loop, supervisor = build_loop(
+        scene, model, tracked, planned_depth, config, fused, force, yielding
+    )
     scene.feed.reset_clock()
     t_loop0 = scene.world.t
     schedule_faults(scene, config, t_loop0)
     supervisor.start(t_loop0)
     return TrialSession(
-        he.result, registration, tracked, supervisor, loop, t_loop0, tip, fused, force, sensor
+        he.result,
+        registration,
+        tracked,
+        supervisor,
+        loop,
+        t_loop0,
+        tip,
+        fused,
+        force,
+        sensor,
+        yielding,
     )
 
 

@@ -100,3 +100,17 @@ def test_the_robot_sources_have_defaults_sources_and_an_ablation():
     assert off.bur_length_error_mm == real.bur_length_error_mm
     with pytest.raises(InputError, match="bur_length_error_mm"):
         ErrorModel(bur_length_error_mm=-1.0)
+
+
+def test_the_hole_wall_figures_have_sources_and_bounds():
+    """The hole wall's physics (robot.sim.drilling_load.HoleWall): sourced, bounded, and kept
+    by the ideal model (physics, not errors)."""
+    names = ("bone_wall_stiffness_n_per_mm2", "bur_bending_stiffness_n_per_mm",
+             "side_cutting_force_n_per_mm", "hole_clearance_mm")  # fmt: skip
+    ideal, real = ErrorModel.ideal(), ErrorModel()
+    for name in names:
+        assert name in SOURCES and getattr(ideal, name) == getattr(real, name)
+    with pytest.raises(InputError, match=r"errors\.side_cutting_force_n_per_mm"):
+        ErrorModel(side_cutting_force_n_per_mm=-1.0)
+    with pytest.raises(InputError, match=r"errors\.bur_bending_stiffness_n_per_mm"):
+        ErrorModel(bur_bending_stiffness_n_per_mm=0.0)

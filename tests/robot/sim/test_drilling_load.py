@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planning.errors import InputError
-from robot.sim.drilling_load import DrillingLoad
+from robot.sim.drilling_load import DrillingLoad, HoleWall
 from robot.sim.world import World
 
 AXIS = np.array([0.0, 0.0, -1.0])
@@ -111,3 +111,80 @@ def test_on_a_compliant_arm_the_contact_is_a_stable_series_spring_and_damper():
     tau = load.contact_tau + 7500.0 * 5e-5
     assert f[376] == pytest.approx(30.0 * (1 - np.exp(-0.376 / tau)), rel=0.02)
     assert f[-1] == pytest.approx(30.0, rel=0.01)
+
+
+def _drilled(wall, depth=2e-3, steps=41):
+    """A hole drilled straight down the path's z to ``depth``."""
+    for d in np.linspace(0.0, depth, steps):
+        wall.evaluate(np.array([0.0, 0.0, d]), np.array([0.0, 0.0, 1.0]), np.eye(4))
+    return wall
+
+
+def test_the_hole_wall_pushes_the_bur_back_elastically_beyond_the_clearance():
+    """Known answer: 2 mm engaged at 56 N/mm² in series with the bur's 140 N/mm →
+    k = 112/(1 + 112/140) = 62.2 N/mm; a 0.1 mm shift beyond 0.02 mm of play → 4.98 N back."""
+    wall = _drilled(HoleWall())
+    z = np.array([0.0, 0.0, 1.0])
+    assert not np.any(wall.evaluate(np.array([0.0, 0.0, 2e-3]), z, np.eye(4)))  # in its hole
+    F = wall.evaluate(np.array([0.01e-3, 0.0, 2e-3]), z, np.eye(4))
+    assert not np.any(F) and not wall.contact  # within the clearance
+    F = wall.evaluate(np.array([0.0, 0.1e-3, 2e-3]), z, np.eye(4))
+    k = 5.6e7 * 2e-3 / (1.0 + 5.6e7 * 2e-3 / 1.4e5)
+    np.testing.assert_allclose(F, (0.0, -k * 0.08e-3, 0.0), rtol=1e-9)
+    assert wall.cut == 0.0
+    F2 = wall.evaluate(np.array([0.0, 0.1e-3, 2e-3]), z, np.eye(4), series_compliance=1e-5)
+    assert 0.0 < -F2[1] < -F[1]  # a compliant arm in series: softer
+
+
+def test_above_the_side_cutting_force_the_wall_is_cut_and_the_hole_widens():
+    wall = _drilled(HoleWall())
+    z = np.array([0.0, 0.0, 1.0])
+    F = wall.evaluate(np.array([0.5e-3, 0.0, 2e-3]), z, np.eye(4))
+    assert F[0] == pytest.approx(-7.8e3 * 2e-3)  # capped: 7.8 N/mm × 2 mm engaged
+    k = 5.6e7 * 2e-3 / (1.0 + 5.6e7 * 2e-3 / 1.4e5)
+    # the hole's centre moved so that the bur sits at the elastic limit
+    assert wall.cut == pytest.approx(0.5e-3 - 2e-5 - 7.8e3 * 2.5e-4 / (k / 8), rel=1e-6)
+    back = wall.evaluate(np.array([0.0, 0.0, 2e-3]), z, np.eye(4))  # where the hole was
+    assert back[0] > 0.0  # the widened hole's wall came with it (moving-centre model)
+    assert not np.any(wall.evaluate(np.array([0.5e-3, 0.0, -1e-4]), z, np.eye(4)))  # out
+    wall.reset()
+    assert wall.cut == 0.0 and np.isnan(wall.centres).all()
+
+
+def test_a_tilted_shank_touches_the_wall_near_the_surface():
+    """The drill tilted about its tip in a straight hole: the shank at the surface presses
+    the wall, the tip does not — the force points back toward the hole's axis."""
+    wall = _drilled(HoleWall())
+    z = np.array([np.sin(0.05), 0.0, np.cos(0.05)])  # 2.9°: the shank at 0 mm is 0.1 mm off
+    F = wall.evaluate(np.array([0.0, 0.0, 2e-3]), z, np.eye(4))
+    assert F[0] > 0.0 and F[1] == 0.0 and F[2] == 0.0
+
+
+@pytest.mark.parametrize(
+    "field,value", [("stiffness", -1.0), ("bur_stiffness", 0.0), ("bin", 0.0),
+                    ("clearance", float("nan")), ("side_cutting", "x")],
+)  # fmt: skip
+def test_bad_wall_parameters_are_refused(field, value):
+    with pytest.raises(InputError, match=rf"HoleWall\.{field}"):
+        HoleWall(**{field: value})
+
+
+class TipWorld(FakeWorld):
+    """FakeWorld with the tip link's pose (the drill along base z)."""
+
+    joint_indices = range(7)
+
+    def link_pose(self, name):
+        return np.eye(4)
+
+
+def test_the_wall_force_joins_the_load_the_sensor_reads_and_deflects_the_arm():
+    load = DrillingLoad(5e-5, thrust=0.0, lateral=0.0, contact_gain=0.0, wall=HoleWall())
+    w, T = TipWorld(), np.eye(4)
+    entry, axis = np.zeros(3), np.array([0.0, 0.0, 1.0])
+    for d in np.linspace(0.0, 2e-3, 41):
+        load.apply(w, T, entry, axis, True, p_tip=np.array([0.0, 0.0, d]))
+    assert not np.any(load.force)
+    F = load.apply(w, T, entry, axis, True, p_tip=np.array([0.1e-3, 0.0, 2e-3]))
+    assert F[0] < -1.0 and np.allclose(F, load.wall_force)
+    assert w.deflections and w.deflections[-1][0] == pytest.approx(5e-5 * F[0])

@@ -1,0 +1,173 @@
+"""Lateral admittance: while the bur is in bone, it yields sideways to the wall's force.
+
+A bur in its hole is held by the bone: if the jaw moves sideways (a patient's jerk), the wall
+pushes the bur with it, and what the arm does not follow the bur cuts — the hole widens.  The
+optical loop sees the jaw's motion a latency and up to a frame late (20 ms + 20.8 ms at
+48 FPS), a jerk of 5 mm at 80 mm/s is over in 100 ms: too late.  The flange's force/torque
+sensor feels the wall at once (1 ms).  :class:`LateralAdmittance` turns that force into motion:
+
+1. the tared, filtered force across the drill ``F`` [N, base]
+   (:attr:`robot.force_monitor.ForceMonitor.lateral_vector`, the direction bone pushes the
+   bur), less its **baseline** — ordinary drilling's lateral force (the crest's skid, the
+   sensor's drift), followed with the time constant ``baseline_time`` [s] while the admittance
+   is not engaged and frozen while it is — above a ``deadband`` commands a tip velocity along
+   it,
+
+       ΔF = F − F_base,   v_cmd = (|ΔF| − deadband) / damping · ΔF/|ΔF|,   |v_cmd| ≤ max_speed,
+
+   reached within ``max_accel`` (the admittance's own state ``v`` changes by at most
+   ``max_accel·dt`` per tick; the QP's joint acceleration limits then bound what the arm
+   does);
+2. ``v`` integrates to a lateral **offset** [m, base, across the drill] that the loop adds to
+   whatever the QP's target is — the drill's feed, a hold relative to the patient, a hold or
+   retract frozen in base — with ``v`` as its feed-forward: the bur goes where the wall pushes
+   it, the target's own motion (the tracked patient) on top;
+3. the offset is what the wall felt and the target has not shown yet: each tick the target's
+   own lateral motion under the tip (the tracked axis catching up with the jaw, in the
+   offset's direction) is taken off it (:meth:`LateralAdmittance.consume`), so a motion seen
+   by both the wall and the tracker is followed once;
+4. out of bone the offset is released toward zero at ``release_speed`` (the target's own
+   reference takes over) and ``v`` brakes within ``max_accel``.
+
+Defaults and their sources (:class:`AdmittanceParams`).  The baseline takes out the crest's
+skid (the error model's 3 N on the bur entering a sloped crest, built up over the bur's 50 ms
+engagement) and the sensor's drift (0.02 N/s); a jerk's wall force rises within a few
+milliseconds, far faster than its 0.2 s.  The deadband (4 N) is above what is left of
+ordinary drilling: the sensor's vibration noise (1 N rms per axis while cutting, 0.5 N after
+the monitor's 4-sample mean: 4 N is 8σ) and the crest's rise and fall against the baseline's
+lag (at most ~2.5 N): in ordinary drilling the bur does not move the entry.  The damping
+(40 N·s/m) makes the bur follow a jerk's 80 mm/s peak (issue 14) at ``deadband + 80 mm/s ×
+damping`` = 4 + 3.2 = 7.2 N above the baseline, below the wall's side-cutting force from 1 mm
+of engagement on (the error model's 7.8 N/mm: 7.8 N at 1 mm, 11.7 N at the fault campaign's
+1.5 mm onset depth): the wall holds, the bur yields.  ``max_speed`` 120 mm/s is 1.5× that
+peak; ``max_accel`` 10 m/s² is above the tip acceleration the arm can give (its 10 rad/s²
+joint limits at ~0.5 m reach), so the QP's limits, not this filter, bound the arm.
+
+Simplifications (named): the force is taken as the wall's alone (a lateral force of another
+origin — a collision above the bone — is yielded to as well while the tip is below the
+surface); one gain in every direction across the drill; the axial force is left to the force
+monitor (a retract).  Units: N, m, s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planning.errors import InputError
+from planning.se3 import Array
+
+
+@dataclass(frozen=True)
+class AdmittanceParams:
+    """The admittance's parameters (module docstring): ``deadband`` [N], ``damping``
+    [N·s/m], ``max_speed`` [m/s], ``max_accel`` [m/s²], ``release_speed`` [m/s] (the offset's
+    return out of bone), ``surface_margin`` [m]: the tip counts as in bone from this far above
+    the estimated surface (the served depth's error: never off while the bur may be in)."""
+
+    deadband: float = 4.0
+    damping: float = 40.0
+    max_speed: float = 0.12
+    max_accel: float = 10.0
+    release_speed: float = 0.01
+    surface_margin: float = 5e-4
+    baseline_time: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("deadband", "damping", "max_speed", "max_accel", "release_speed",
+                     "surface_margin", "baseline_time"):  # fmt: skip
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise InputError(field=f"AdmittanceParams.{name}", value=v, expected="a number")
+            if not (math.isfinite(v) and v > 0.0):
+                raise InputError(
+                    field=f"AdmittanceParams.{name}", value=v, expected="a finite value > 0"
+                )
+
+
+def _across(v: Array, z: Array) -> Array:
+    return v - (v @ z) * z
+
+
+class LateralAdmittance:
+    """The admittance's state (module docstring): :attr:`offset` [m] and :attr:`velocity`
+    [m/s], both in ``base`` across the drill."""
+
+    def __init__(self, params: AdmittanceParams | None = None) -> None:
+        self.params = params or AdmittanceParams()
+        self.offset = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self.engaged = False  # the force above the deadband at the last update
+        self.baseline = np.zeros(3)  # ordinary drilling's lateral force [N, base]
+        self.peak_offset = 0.0  # the largest offset so far [m]
+
+    @property
+    def active(self) -> bool:
+        """Any offset or velocity to apply."""
+        return bool(np.any(self.offset) or np.any(self.velocity))
+
+    def reset(self) -> None:
+        """Back to rest (a new attempt)."""
+        self.offset[:] = 0.0
+        self.velocity[:] = 0.0
+        self.baseline[:] = 0.0
+        self.engaged = False
+
+    def update(self, force: Array, z_drill: Array, in_bone: bool, dt: float) -> Array:
+        """One tick: ``force`` the tared lateral force on the bur [N, base] (the sensor's),
+        ``z_drill`` the drill's axis (unit, base), ``in_bone`` the tip below the surface;
+        returns the offset [m, base].
+
+        Raises:
+            InputError: ``dt`` not a finite value > 0.
+        """
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise InputError(field="dt", value=dt, expected="a finite period > 0 s")
+        p = self.params
+        z = np.asarray(z_drill, dtype=float)
+        z = z / np.linalg.norm(z)
+        v_cmd = np.zeros(3)
+        self.engaged = False
+        F = _across(np.asarray(force, dtype=float), z)
+        if in_bone:
+            dF = F - self.baseline
+            n = float(np.linalg.norm(dF))
+            if n > p.deadband:
+                self.engaged = True
+                v_cmd = dF / n * min((n - p.deadband) / p.damping, p.max_speed)
+        if not self.engaged:  # ordinary drilling's lateral force: the slow baseline
+            self.baseline = _across(
+                self.baseline + (F - self.baseline) * min(1.0, dt / p.baseline_time), z
+            )
+        dv = v_cmd - self.velocity
+        step = p.max_accel * dt
+        ndv = float(np.linalg.norm(dv))
+        self.velocity = self.velocity + (dv if ndv <= step else dv * (step / ndv))
+        self.velocity = _across(self.velocity, z)
+        self.offset = _across(self.offset + self.velocity * dt, z)
+        if not in_bone:  # release the offset: the target's own reference takes over
+            n = float(np.linalg.norm(self.offset))
+            r = p.release_speed * dt
+            self.offset = np.zeros(3) if n <= r else self.offset * (1.0 - r / n)
+        self.peak_offset = max(self.peak_offset, float(np.linalg.norm(self.offset)))
+        return self.offset
+
+    def consume(self, displacement: Array) -> float:
+        """Take the target's own lateral ``displacement`` [m, base] this tick off the offset,
+        in the offset's direction and never past zero (module docstring, 3); returns what
+        was taken [m]."""
+        n = float(np.linalg.norm(self.offset))
+        if n <= 0.0:
+            return 0.0
+        u = self.offset / n
+        s = float(np.asarray(displacement, dtype=float) @ u)
+        if s <= 0.0:
+            return 0.0
+        s = min(s, n)
+        self.offset = self.offset - s * u
+        return s
+
+
+__all__ = ["AdmittanceParams", "LateralAdmittance"]

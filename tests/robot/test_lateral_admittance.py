@@ -1,0 +1,81 @@
+"""robot.lateral_admittance: the bur yields sideways to the wall's force while in bone.
+
+The unit tests check the law (deadband, damping, speed and acceleration limits, the offset
+consumed by the target's own motion, released out of bone); the closed-loop test drives a
+sideways jaw jerk with the bur in bone in PyBullet, with and without the admittance."""
+
+import numpy as np
+import pytest
+
+from planning.errors import InputError
+from robot.lateral_admittance import AdmittanceParams, LateralAdmittance
+
+Z = np.array([0.0, 0.0, 1.0])
+DT = 1e-3
+
+
+def test_no_motion_within_the_deadband_for_a_slow_skid_or_out_of_bone():
+    adm = LateralAdmittance()
+    for _ in range(100):  # noise-level force: 3.9 N across the drill
+        adm.update(np.array([3.9, 0.0, 0.0]), Z, True, DT)
+    assert not adm.active and not adm.engaged
+    for k in range(1000):  # the crest's skid building up to 8 N over 1 s: the baseline's
+        adm.update(np.array([3.9 + 4.1 * k / 1000, 0.0, 0.0]), Z, True, DT)
+    # first-order lag of the ramp: 4.1 N/s × 0.2 s behind
+    assert not adm.active and adm.baseline[0] == pytest.approx(8.0 - 4.1 * 0.2, abs=0.02)
+    adm.update(np.array([8.0, 5.0, 0.0]), Z, True, DT)  # a wall force's step: engaged
+    assert adm.engaged and adm.velocity[1] > 0.0
+    adm.reset()
+    for _ in range(100):  # out of bone a large force moves nothing
+        adm.update(np.array([30.0, 0.0, 0.0]), Z, False, DT)
+    assert not adm.active
+
+
+def test_the_velocity_follows_the_force_above_the_deadband_within_the_acceleration():
+    p = AdmittanceParams(deadband=6.0, damping=70.0, max_speed=0.12, max_accel=10.0)
+    adm = LateralAdmittance(p)
+    F = np.array([0.0, 11.6, 40.0])  # the axial part is left out
+    adm.update(F, Z, True, DT)
+    # one tick: the acceleration limit (10 m/s² × 1 ms), not the 80 mm/s the force asks
+    np.testing.assert_allclose(adm.velocity, (0.0, 0.01, 0.0), atol=1e-12)
+    for _ in range(20):
+        adm.update(F, Z, True, DT)
+    np.testing.assert_allclose(adm.velocity, (0.0, 5.6 / 70.0, 0.0), atol=1e-12)
+    assert adm.offset[1] > 0.0 and adm.offset[2] == 0.0 and adm.engaged
+    for _ in range(30):  # a huge force: capped at max_speed
+        adm.update(np.array([0.0, 500.0, 0.0]), Z, True, DT)
+    assert np.linalg.norm(adm.velocity) == pytest.approx(0.12)
+    for _ in range(20):  # the force gone: it brakes within max_accel (12 ticks from 0.12 m/s)
+        adm.update(np.zeros(3), Z, True, DT)
+    assert not np.any(adm.velocity)
+
+
+def test_the_offset_is_consumed_by_the_target_motion_once_and_released_out_of_bone():
+    adm = LateralAdmittance()
+    adm.offset = np.array([1e-3, 0.0, 0.0])
+    assert adm.consume(np.array([-2e-4, 0.0, 0.0])) == 0.0  # against it: nothing taken
+    assert adm.consume(np.array([4e-4, 3e-4, 0.0])) == pytest.approx(4e-4)
+    np.testing.assert_allclose(adm.offset, (6e-4, 0.0, 0.0))
+    assert adm.consume(np.array([5e-3, 0.0, 0.0])) == pytest.approx(6e-4)  # never past zero
+    assert not adm.active
+    adm.offset = np.array([0.0, 1e-3, 0.0])
+    for _ in range(50):  # out of bone: back at release_speed (10 mm/s)
+        adm.update(np.zeros(3), Z, False, DT)
+    assert adm.offset[1] == pytest.approx(0.5e-3)
+    adm.reset()
+    assert not adm.active
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [("deadband", -1.0), ("damping", 0.0), ("max_speed", float("nan")), ("max_accel", True),
+     ("release_speed", float("inf")), ("surface_margin", "1"), ("baseline_time", -0.2)],
+)  # fmt: skip
+def test_bad_parameters_are_refused(field, value):
+    with pytest.raises(InputError, match=rf"AdmittanceParams\.{field}"):
+        AdmittanceParams(**{field: value})
+
+
+def test_a_bad_period_is_refused():
+    with pytest.raises(InputError, match="dt"):
+        LateralAdmittance().update(np.zeros(3), Z, True, 0.0)

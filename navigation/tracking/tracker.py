@@ -308,6 +308,13 @@ class Tracker:
                 del self._last[name]
         return out
 
+    def _expire(self, timestamp: float) -> None:
+        """Drop the priors a frame at ``timestamp`` [s] would not use (:meth:`priors`)."""
+        limit = self.config.prior_max_age_s
+        for name, (_, t) in list(self._last.items()):
+            if not (0.0 <= timestamp - t <= limit):
+                del self._last[name]
+
     def suspect_points(self, left: Blobs, right: Blobs, points: StereoPoints) -> np.ndarray:
         """(K,) bools: points whose two spots differ in shape (a merged stray reflection)."""
         cfg = self.config
@@ -332,7 +339,7 @@ class Tracker:
         t = frame.timestamp
         wt = self.windowed
         if wt is not None and self._last:
-            self.priors(t)  # drops the expired ones
+            self._expire(t)
             hj = wt.tracked(self._last, t)
             if hj and not wt.due_full():
                 out = wt.track(frame, hj, self._last, self._prev, self.suspect_points)

@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from navigation.markers.batch_fit import BatchFit, batch_rigid_fit
+from navigation.markers.batch_fit import BatchFit, det_stack, svd_stack
 from navigation.markers.identify.config import IdentifyConfig
 from planning.se3 import Array
 
@@ -28,9 +28,55 @@ class GateTables(NamedTuple):
     rig_center: Array  # (3,) [m]
 
 
-def fit(model: Array, meas: Array, used: np.ndarray) -> BatchFit:
-    """SVD fits (J) of ``model`` (J, n, 3) to ``meas`` (J, n, 3) on the ``used`` (J, n) LEDs."""
-    return batch_rigid_fit(model, meas, used.astype(np.float64))
+class FitCache:
+    """The model's side of :func:`fit` per set of LEDs used (``used`` (J, n) as bytes):
+    the weights, their sums, the model centroids and the centred, weighted model —
+    the same LEDs are used frame after frame, so these are computed once."""
+
+    def __init__(self) -> None:
+        self._hit: dict[bytes, tuple[Array, Array, Array, Array, Array]] = {}
+
+    def get(self, model: Array, used: np.ndarray) -> tuple[Array, Array, Array, Array, Array]:
+        """``(w (J, n), w (J, 1, n), Σw (J, 1), model centroid (J, 3), wqᵀ (J, 3, n))``."""
+        key = used.tobytes()
+        got = self._hit.get(key)
+        if got is None:
+            w = used.astype(np.float64)
+            wsum = np.maximum(w.sum(axis=1), 1e-300)[:, None]
+            wt = w[:, None, :]
+            cm = (wt @ model)[:, 0] / wsum
+            wq = (model - cm[:, None, :]) * w[:, :, None]
+            if len(self._hit) > 64:
+                self._hit.clear()
+            got = self._hit[key] = (w, wt, wsum, cm, wq.transpose(0, 2, 1).copy())
+        return got
+
+
+def fit(model: Array, meas: Array, used: np.ndarray, cache: FitCache | None = None) -> BatchFit:
+    """SVD fits (J) of ``model`` (J, n, 3) to ``meas`` (J, n, 3) on the ``used`` (J, n) LEDs:
+    the arithmetic of :func:`navigation.markers.batch_fit.batch_rigid_fit` (Arun /
+    Umeyama, the reflection guard), with the model's side from ``cache`` and the
+    cross-covariance as ``Σ wᵢ (mᵢ − m̄) pᵢᵀ`` (the points' centroid drops out of it:
+    ``Σ wᵢ (mᵢ − m̄) = 0``).  Residuals are zero on the LEDs not used."""
+    w, wt, wsum, cm, wqT = (cache or FitCache()).get(model, used)
+    cp = (wt @ meas)[:, 0]
+    cp /= wsum
+    U, sv, Vt = svd_stack(wqT @ meas)
+    V = Vt.transpose(0, 2, 1)
+    Ut = U.transpose(0, 2, 1)
+    R = V @ Ut
+    flip = det_stack(R) < 0
+    if flip.any():  # a reflection: flip the axis of the smallest singular value
+        V = V.copy()
+        V[:, :, 2] *= (1.0 - 2.0 * flip)[:, None]
+        R = V @ Ut
+    t = cp - (R @ cm[:, :, None])[:, :, 0]
+    res = meas - model @ R.transpose(0, 2, 1)
+    res -= t[:, None, :]
+    res *= w[:, :, None]
+    r2 = res * res
+    rms = np.sqrt(r2.sum(axis=(1, 2)) / wsum[:, 0])
+    return BatchFit(R, t, res, rms, sv, cp)
 
 
 def gates(
@@ -79,4 +125,4 @@ def gates(
     return ok, chi2
 
 
-__all__ = ["GateTables", "fit", "gates"]
+__all__ = ["FitCache", "GateTables", "fit", "gates"]

@@ -54,7 +54,7 @@ from navigation.markers.identify.config import IdentifyConfig
 from navigation.markers.identify.tables import MarkerTables
 from navigation.markers.pose import MarkerPose, MarkerStatus
 from navigation.tracking.pose_refine import RayNoise, gauss_newton
-from navigation.tracking.window_fit import GateTables, fit, gates
+from navigation.tracking.window_fit import FitCache, GateTables, fit, gates
 from navigation.tracking.window_match import StereoPairs, associate
 from navigation.tracking.window_predict import WindowConfig, extrapolate, predict_poses
 from navigation.vision.blob_config import BlobConfig, Blobs
@@ -88,6 +88,10 @@ class _Set(NamedTuple):
     gate: GateTables  # what the gates read
     jac: Array  # (J, n, 3, 6) Gauss–Newton Jacobian buffer
     markers: list[MarkerGeometry]
+    fits: FitCache  # the SVD fit's model side per set of LEDs used
+    slot: list[int]  # per known marker its row in the set, −1 when not tracked
+    n_leds: list[int]  # (J,) LEDs per marker
+    all_leds: list[tuple[int, ...]]  # (J,) every LED index of the marker
 
 
 class WindowedTracking:
@@ -181,6 +185,10 @@ class WindowedTracking:
                 gate,
                 jac,
                 [self.markers[j] for j in hj],
+                FitCache(),
+                [hj.index(j) if j in hj else -1 for j in range(len(self.markers))],
+                [self.markers[j].n_leds for j in hj],
+                [tuple(range(self.markers[j].n_leds)) for j in hj],
             )
         return got
 
@@ -292,7 +300,7 @@ class WindowedTracking:
         # --- the identification's fit and gates, then the full path's refit ---
         meas = P[corr]  # (J, n, 3); unused rows: any point, with zero weight
         for attempt in range(2):
-            f = fit(st.model, meas, used)
+            f = fit(st.model, meas, used, st.fits)
             ok, chi2 = gates(self.identify, st.gate, f, meas, used, count, T_last, age)
             ok &= alive
             if ok.all():
@@ -321,19 +329,33 @@ class WindowedTracking:
         sq *= used
         rms = np.sqrt(sq.sum(axis=1) / np.maximum(count, 1)).tolist()
         posed = ok.tolist()
-        poses = [MarkerPose.missing(name, t) for name in self.names]
-        index: list[tuple[int, ...]] = [() for _ in self.names]
+        count_l = count.tolist()
         used_l = used.tolist()
         corr_l = corr.tolist()
-        for k, (j, m) in enumerate(zip(hj, st.markers)):
-            if not posed[k]:  # there, but its spots failed: missing in this frame
+        names = self.names
+        poses: list[MarkerPose] = []
+        index: list[tuple[int, ...]] = []
+        for j, k in enumerate(st.slot):
+            if k < 0 or not posed[k]:  # not tracked, or there but its spots failed
+                poses.append(MarkerPose(names[j], _MISSING, None, _NAN, (), t))
+                index.append(())
                 continue
-            leds = tuple(i for i, u in enumerate(used_l[k]) if u)
-            status = MarkerStatus.OK if len(leds) == m.n_leds else MarkerStatus.PARTIAL
-            poses[j] = MarkerPose(m.name, status, Tf[k], rms[k], leds, t)
-            index[j] = tuple(corr_l[k][i] for i in leds)
+            if count_l[k] == st.n_leds[k]:
+                leds = st.all_leds[k]
+                status = MarkerStatus.OK
+            else:
+                uk = used_l[k]
+                leds = tuple([i for i in st.all_leds[k] if uk[i]])
+                status = MarkerStatus.PARTIAL
+            ck = corr_l[k]
+            poses.append(MarkerPose(names[j], status, Tf[k], rms[k], leds, t))
+            index.append(tuple([ck[i] for i in leds]))
         self.frames_since_full += 1
         return WindowedFrame(poses, index, points, (left, right), (wl, wr))
+
+
+_MISSING = MarkerStatus.MISSING
+_NAN = float("nan")
 
 
 __all__ = ["WindowConfig", "WindowedFrame", "WindowedTracking", "predict_poses"]

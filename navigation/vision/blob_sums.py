@@ -42,6 +42,8 @@ def component_sums(
     """Sums over the pixels of each label: ``lab`` (N,) labels in ``[0, n_lab)``, ``xf``,
     ``yf`` (N,) float coordinates [px], ``vals`` (N,) gray levels above ``cfg.threshold``."""
     bg = float(cfg.threshold if cfg.background is None else cfg.background)
+    # one cast for every bincount below (each would cast int32 labels to intp again)
+    lab = lab.astype(np.intp, copy=False)
     wgt = vals - bg  # > 0 on every above-threshold pixel
     area = np.bincount(lab, minlength=n_lab)
     sw = np.bincount(lab, wgt, minlength=n_lab)

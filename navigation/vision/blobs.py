@@ -109,7 +109,8 @@ def _detect(
     nz = cv2.findNonZero(buf)
     if nz is None:
         return out
-    xs, ys_st = nz.reshape(-1, 2).T.copy()  # (N, 1, 2) in OpenCV 4, (N, 2) in OpenCV 5
+    # (N, 1, 2) in OpenCV 4, (N, 2) in OpenCV 5; intp: takes and bincounts need no cast
+    xs, ys_st = nz.reshape(-1, 2).T.astype(np.intp)
     # pixels of image k: [ends[k], ends[k + 1])
     ends = [0, *ys_st.searchsorted(starts[1:]).tolist(), len(ys_st)]
     for k, img in enumerate(images):
@@ -138,7 +139,7 @@ def _detect(
     n_lab, labels = label_mask(small, cfg.morphology, cfg.kernel, cfg.connectivity)
     if n_lab <= 1:
         return out
-    lab = labels.ravel().take(flat)
+    lab = labels.ravel().take(flat).astype(np.intp)  # intp: no cast in each bincount
 
     # --- per-component sums over the above-threshold pixels ------------------------------
     # (rows in the stacked canvas: the second moments do not depend on the offset, the

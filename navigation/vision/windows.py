@@ -190,7 +190,7 @@ def detect_in_windows(
     nz = cv2.findNonZero(canvas)
     if nz is None:
         return _EMPTY, _EMPTY
-    xs, ys = nz.reshape(-1, 2).T.copy()
+    xs, ys = nz.reshape(-1, 2).T.astype(np.intp)  # intp: takes and bincounts need no cast
     vals = canvas.ravel().take(ys * Wc + xs)
     # the canvas is mostly dark too: compacted as the full frame's (exact, see there),
     # crowded canvases (many markers and strays) by packing clusters
@@ -205,7 +205,7 @@ def detect_in_windows(
     n_lab, labels = label_mask(mask, cfg.morphology, cfg.kernel, cfg.connectivity)
     if n_lab <= 1:
         return _EMPTY, _EMPTY
-    lab = labels.ravel().take(small)
+    lab = labels.ravel().take(small).astype(np.intp)  # intp: no cast in each bincount
     tab = np.array(table, dtype=np.int64)
     row = tab.take(np.searchsorted(tab[:, 0], xs, side="right") - 1, axis=0)  # (N, 7)
     s = component_sums(

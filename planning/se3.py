@@ -155,6 +155,13 @@ def orthonormalize(R: ArrayLike) -> Array:
     return U @ D @ Vt
 
 
+def mean_transform(Ts: ArrayLike) -> Array:
+    """The chordal mean of rigid transforms ``Ts`` (N, 4, 4): the rotations' sum projected on
+    the closest rotation (:func:`orthonormalize`), the translations averaged."""
+    T = np.asarray(Ts, dtype=np.float64)
+    return make_transform(orthonormalize(T[:, :3, :3].sum(axis=0)), T[:, :3, 3].mean(axis=0))
+
+
 def rotation_angle(R: ArrayLike) -> float:
     """Angle [rad] of a rotation matrix (or of the rotation block of a 4×4)."""
     R = np.asarray(R, dtype=np.float64)[:3, :3]

@@ -192,10 +192,7 @@ def _closed_form(T_base_flange: Array, T_cam_tool: Array, method: str) -> tuple[
         X = np.array(
             [se3.invert(Tb) @ T_base_cam @ Tc for Tb, Tc in zip(T_base_flange, T_cam_tool)]
         )
-        T_flange_tool = se3.make_transform(
-            se3.orthonormalize(X[:, :3, :3].sum(axis=0)), X[:, :3, 3].mean(axis=0)
-        )
-        return T_base_cam, T_flange_tool
+        return T_base_cam, se3.mean_transform(X)
     # robot-world form  A X = Z B  with  A = T_tool_cam,i,  X = T_cam_base ("base → world"),
     # Z = T_tool_flange ("gripper → cam"),  B = T_flange_base,i
     T_tool_cam = np.array([se3.invert(T) for T in T_cam_tool])

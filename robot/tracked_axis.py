@@ -52,7 +52,7 @@ import pinocchio as pin
 
 from navigation.tracking.pose_filter import PoseFilter
 from planning.errors import InputError
-from planning.se3 import Array, invert
+from planning.se3 import Array, invert, mean_transform
 from robot.axis_settle import SettleCounter
 from robot.loop import AxisEstimate, AxisSource
 from robot.model import RobotModel
@@ -340,11 +340,7 @@ class TrackedAxis(AxisSource):
                 )
         if not Ts:
             raise InputError(field="frames", value=0, expected="frames with a usable tool pose")
-        U, _, Vt = np.linalg.svd(np.sum([T[:3, :3] for T in Ts], axis=0))
-        T = np.eye(4)
-        T[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-        T[:3, 3] = np.mean([T_[:3, 3] for T_ in Ts], axis=0)
-        return T
+        return mean_transform(Ts)
 
 
 __all__ = [

@@ -34,11 +34,12 @@ import numpy as np
 
 from navigation.calibration.registration import Registration
 from planning.errors import CalibrationError
-from planning.se3 import Array, as_array, from_rotvec, invert, make_transform, orthonormalize
+from planning.se3 import Array, as_array, from_rotvec, invert, make_transform, mean_transform
 from robot.model import RobotModel
+from robot.pose_feed import USABLE, TrackedFrame, usable
 from robot.reach import solve_ik
 from robot.sim.scene import RobotScene
-from robot.tracked_axis import USABLE, TrackedAxis, TrackedFrame
+from robot.tracked_axis import TrackedAxis
 
 GOLDEN = math.pi * (3.0 - math.sqrt(5.0))
 
@@ -104,13 +105,12 @@ def collect_hand_eye(
             fr = feed.capture(world.t, js.q)
             captured.append(fr)
             tool = fr.poses["tool"]
-            if tool.status in USABLE and tool.T_cam_marker is not None:
+            if usable(tool):
                 Ts.append(tool.T_cam_marker)
                 qs.append(js.q)
         if len(Ts) < max(1, frames // 2 + 1):
             continue
-        Ts = np.array(Ts)
-        B.append(make_transform(orthonormalize(Ts[:, :3, :3].sum(axis=0)), Ts[:, :3, 3].mean(0)))
+        B.append(mean_transform(Ts))
         A.append(model.forward(np.mean(qs, axis=0), "flange"))
         used.append(np.asarray(q, float))
     return HandEyeData(np.array(A).reshape(-1, 4, 4), np.array(B).reshape(-1, 4, 4), used, captured)

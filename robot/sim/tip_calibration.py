@@ -39,10 +39,10 @@ import numpy as np
 from navigation.calibration.pivot import calibrate_pivot
 from navigation.calibration.pivot_quality import PivotResult
 from planning.errors import CalibrationError
-from planning.se3 import Array, from_rotvec, invert, make_transform, orthonormalize
+from planning.se3 import Array, from_rotvec, invert, make_transform, mean_transform
 from robot.model import RobotModel
+from robot.pose_feed import USABLE, usable
 from robot.sim.scene import RobotScene
-from robot.tracked_axis import USABLE
 
 #: Pivot: poses, camera frames averaged per pose, the tilt range [rad] about axes across the
 #: drill (a steady hand-guided pivot: each pose held for ``PIVOT_FRAMES`` frames).
@@ -97,12 +97,6 @@ def _track(scene: RobotScene, T_base: dict[str, Array], t: float) -> dict:
     return {r: markers[scene.roles[r]] for r in T_base}
 
 
-def _mean_pose(Ts: list[Array]) -> Array:
-    """The mean of nearby poses (translations averaged, rotations averaged and projected)."""
-    A = np.array(Ts)
-    return make_transform(orthonormalize(A[:, :3, :3].mean(axis=0)), A[:, :3, 3].mean(axis=0))
-
-
 def pivot_tip(scene: RobotScene, model: RobotModel, rng: np.random.Generator) -> PivotResult:
     """Step 1 (module docstring): the tip in the tool-marker frame by pivoting.
 
@@ -123,10 +117,10 @@ def pivot_tip(scene: RobotScene, model: RobotModel, rng: np.random.Generator) ->
         for _ in range(PIVOT_FRAMES):
             t += period
             tool = _track(scene, {"tool": T_tip0 @ R @ T_tip_tool}, t)["tool"]
-            if tool.status in USABLE and tool.T_cam_marker is not None:
+            if usable(tool):
                 seen.append(tool.T_cam_marker)
         if len(seen) > PIVOT_FRAMES // 2:
-            poses.append(_mean_pose(seen))
+            poses.append(mean_transform(seen))  # nearby poses
     scene.tracker.reset()
     if len(poses) < PIVOT_POSES // 2:
         raise CalibrationError(

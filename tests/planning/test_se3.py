@@ -101,3 +101,16 @@ def test_exp_log_so3_match_scipy_and_invert(seed):
     np.testing.assert_allclose(se3.exp_so3(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-12)
     np.testing.assert_allclose(se3.log_so3(se3.exp_so3(v)), v, atol=1e-9)
     np.testing.assert_allclose(se3.exp_so3(np.zeros(3)), np.eye(3))
+
+
+def test_mean_transform_of_nearby_poses():
+    """Rotations ±0.01 rad about one axis and translations ±1 mm average back to the middle."""
+    T0 = se3.make_transform(se3.from_rotvec([0.2, -0.1, 0.4])[:3, :3], (0.1, 0.2, 0.3))
+    Ts = []
+    for d in (-1.0, 0.0, 1.0):
+        T = T0 @ se3.from_rotvec([0.0, 0.0, 0.01 * d])
+        T[:3, 3] += (1e-3 * d, 0.0, 0.0)
+        Ts.append(T)
+    M = se3.mean_transform(Ts)
+    np.testing.assert_allclose(M, T0, atol=1e-12)
+    np.testing.assert_allclose(M[:3, :3].T @ M[:3, :3], np.eye(3), atol=1e-12)

@@ -21,8 +21,8 @@ real one would be: the arm PyBullet simulates is a perturbed copy of the URDF
 length and axis) while the controller keeps the nominal model; the camera runs at the model's
 ``camera_fps`` with its latency and jitter, its clock offset and centroid noise (overriding
 ``config``'s); the markers are rendered as manufactured
-(:func:`navigation.sim.world.manufactured`) while the tracker knows their design; the tracker's rig is the project's own stereo calibration of the
-true rig (:func:`navigation.sim.world.calibrated_rig`); the stent is scanned and seated
+(:func:`navigation.sim.as_built.manufactured`) while the tracker knows their design; the tracker's rig is the project's own stereo calibration of the
+true rig (:func:`navigation.sim.as_built.calibrated_rig`); the stent is scanned and seated
 (:func:`navigation.sim.stent_scan.scan_stent`): the registration is given the beads the CT
 segmentation localised (:meth:`RobotScene.fiducial_points`) while the tip seats on the TRUE
 beads as the stent sits at surgery.  Without, today's exact scene.
@@ -183,7 +183,7 @@ class RobotScene:
         fps, latency, jitter, noise = c.fps, c.latency, 0.0, c.centroid_noise_px
         self.arm: ArmPerturbation | None = None
         if errors is not None:
-            from navigation.sim.world import calibrated_rig, manufactured
+            from navigation.sim.as_built import calibrated_rig, manufactured
 
             fps, latency = errors.camera_fps, errors.latency_ms * 1e-3
             jitter, noise = errors.latency_jitter_ms * 1e-3, errors.centroid_noise_px

@@ -1,6 +1,7 @@
 """The tracking mode's fit, gates and refit (:mod:`navigation.tracking.windowed`, step 5):
 the identification's SVD fit (:func:`navigation.markers.batch_fit.batch_rigid_fit`, the
-same arithmetic), its gates with the prior's motion bound
+same arithmetic, with the model's side — weights, centroids, centred model — computed once
+per set of LEDs used, :class:`FitCache`: a frame pays only the measured side), its gates with the prior's motion bound
 (:func:`navigation.markers.identify.verify.gate`), then the full path's Gauss–Newton refit
 (:func:`navigation.tracking.pose_refine.gauss_newton`), for every tracked marker at once.
 """

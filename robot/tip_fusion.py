@@ -24,6 +24,12 @@ deflection under the drilling thrust, which springs back when the feed stops —
 drive the tip on by the deflection and overshoot the depth stop when the load is released (the
 campaign measured 5–7 of 10 trials over the stop, against none with the frozen correction).
 So the correction is the slowly varying model and hand-eye error measured up to the entry.
+For the same reason the tracked axis's online camera estimate is held in bone
+(``hold_camera_in_bone``, :attr:`robot.tracked_axis.TrackedAxis.camera_hold`): it is the mean of
+``T_base_flange(q) · T_flange_tool · T_cam_tool⁻¹`` over the tool frames, and a handpiece pushed
+back by the thrust moves that mean, and with it the planned axis, by the deflection times the
+loaded frames' share — an axis moved deeper than it is drives the bur on past the stop (the
+campaign measured served depths drifting 0.2 mm shallow over a hole before the hold).
 
 The kinematic tip is kept as an independent cross-check (:class:`TipCrossCheck`, the raw
 per-frame discrepancy, for a safety monitor).  A raw discrepancy above ``max_discrepancy`` is
@@ -53,7 +59,8 @@ class FusionConfig:
     drill axis's direction too (else the position only); ``max_discrepancy`` [m]: larger raw
     discrepancies are not folded in; ``enabled``: False serves the kinematic tip (the
     correction is still estimated and reported); ``freeze_in_bone`` / ``freeze_depth`` [m]:
-    hold the correction while the tip is past that depth along the axis (module docstring)."""
+    hold the correction while the tip is past that depth along the axis (module docstring);
+    ``hold_camera_in_bone``: hold the tracked axis's online camera estimate then too."""
 
     tau: float = 0.5
     fuse_rotation: bool = True
@@ -61,6 +68,7 @@ class FusionConfig:
     enabled: bool = True
     freeze_in_bone: bool = True
     freeze_depth: float = 0.0
+    hold_camera_in_bone: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau) and self.tau > 0.0):
@@ -163,6 +171,8 @@ class FusedAxis(AxisSource):
             T = est.T_base_path
             depth = float(T[:3, 2] @ (self.model.p_tip - T[:3, 3]))
             self.frozen = self.initialized and depth > cfg.freeze_depth
+            if cfg.hold_camera_in_bone:
+                self.tracked.camera_hold = self.frozen
         if self.tracked.frames != self._frames:
             self._frames = self.tracked.frames
             self._fold()

@@ -175,6 +175,11 @@ class TrackedAxis(AxisSource):
         self._settle = SettleCounter(c.settle_lateral, c.settle_along, c.settle_angle)
         self._missed = False  # the latest frame lacked a usable pose of a marker
         self._last_delivery = -math.inf  # when frames last arrived [s]
+        #: hold the online camera estimate (tool frames not folded into it): set while the
+        #: drill is loaded in bone (:class:`robot.tip_fusion.FusedAxis` sets it with its own
+        #: hold), where the tool marker is off the kinematics by the arm's deflection, not by
+        #: where the camera is; the camera monitor still checks every frame
+        self.camera_hold = False
 
     def set_registration(self, T_ct_patient: Array) -> None:
         """Replace the control chain's registration (after digitizing the fiducials)."""
@@ -204,9 +209,12 @@ class TrackedAxis(AxisSource):
             T_tool_tip = invert(T_bf @ T_ft) @ np.array(self._data.oMf[self._tip].homogeneous)
             tip_opt = (self.chain.T_base_cam @ T_ct @ T_tool_tip)[:3, 3]
             self.tip_monitor.update(t, tip_opt, tip_kin)
-            self.chain.on_tool(T_bf, T_ct, t, dt, accept=cam.ok and self.camera_monitor.ok)
+            held = self.camera_hold
+            self.chain.on_tool(
+                T_bf, T_ct, t, dt, accept=cam.ok and self.camera_monitor.ok and not held
+            )
             for ch in self.diagnostics.values():
-                ch.on_tool(T_bf, tool.T_cam_marker, t, dt)
+                ch.on_tool(T_bf, tool.T_cam_marker, t, dt, accept=not held)
             self.tool_time = max(self.tool_time, tool.timestamp)
             self.frames_with_tool += 1
         pat = frame.poses.get(self.patient_role)

@@ -25,6 +25,7 @@ class StubTracked:
         self.T_base_cam = make_transform(None, (0.0, 0.5, 0.5))
         self.frames, self.last_frame = 0, None
         self.T_path = make_transform(None, (0.4, 0.0, 0.3))
+        self.camera_hold = False
 
     def estimate(self, t: float, q: np.ndarray) -> AxisEstimate:
         T_opt = self.model.forward(q, "tip")
@@ -88,3 +89,29 @@ def test_the_correction_is_held_while_the_tip_is_in_bone():
     assert fused.frozen and not fused.cross_check.used
     np.testing.assert_allclose(fused.c, (1e-4, 0, 0), atol=1e-12)
     np.testing.assert_allclose(est.T_base_path[:3, 3], stub.T_path[:3, 3] - (1e-4, 0, 0), atol=1e-9)
+
+
+def test_the_camera_estimate_is_held_with_the_correction_in_bone():
+    """FusedAxis sets the tracked axis's camera hold while the tip is in bone, clears it
+    above the entry, and leaves it alone with ``hold_camera_in_bone`` off."""
+    model = RobotModel()
+    q = model.neutral()
+    model.update(q)
+    stub = StubTracked(model, np.array([1e-4, 0.0, 0.0]))
+    fused = FusedAxis(stub, model, np.eye(4), FusionConfig(tau=0.1))
+    stub.T_path = make_transform(None, model.p_tip + np.array([0.0, 0.0, 0.01]))  # above
+    fused.estimate(0.0, q)
+    fused.estimate(0.02, q)
+    assert not fused.frozen and not stub.camera_hold
+    stub.T_path = make_transform(None, model.p_tip - np.array([0.0, 0.0, 0.01]))  # in bone
+    fused.estimate(0.04, q)
+    assert fused.frozen and stub.camera_hold
+    stub.T_path = make_transform(None, model.p_tip + np.array([0.0, 0.0, 0.01]))  # out again
+    fused.estimate(0.06, q)
+    assert not stub.camera_hold
+    off = StubTracked(model, np.zeros(3))
+    off.T_path = make_transform(None, model.p_tip - np.array([0.0, 0.0, 0.01]))
+    f2 = FusedAxis(off, model, np.eye(4), FusionConfig(hold_camera_in_bone=False))
+    f2.estimate(0.0, q)
+    f2.estimate(0.02, q)
+    assert f2.frozen and not off.camera_hold

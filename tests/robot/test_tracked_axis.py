@@ -161,3 +161,26 @@ def test_the_camera_re_registers_from_frames_of_the_arm_at_rest():
         assert tr.camera_monitor.ok and np.allclose(tr.T_base_cam, T)
         with pytest.raises(InputError, match="frames"):
             tr.camera_from_frames([])
+
+
+def test_the_online_camera_estimate_holds_while_camera_hold_is_set():
+    """A hand-eye T_base_cam 0.5 mm off: tool frames pull the online estimate toward the
+    TRUE camera, except while ``camera_hold`` is set (the drill loaded in bone), when it stays
+    exactly where it was — and the camera monitor still checks those frames."""
+    model = RobotModel()
+    with RobotScene(seed=5) as scene:
+        c = calib(scene)
+        T_off = c.T_base_cam.copy()
+        T_off[:3, 3] += (5e-4, 0.0, 0.0)
+        tr = TrackedAxis(scene.feed, model, c._replace(T_base_cam=T_off),
+                         patient_point=scene.patient_centroid)  # fmt: skip
+        tr.camera_hold = True
+        run(scene, tr, model, 0.5)
+        checked = tr.camera_monitor
+        assert tr.frames_with_tool > 15
+        np.testing.assert_allclose(tr.T_base_cam, T_off, atol=1e-15)
+        tr.camera_hold = False
+        run(scene, tr, model, 0.5)
+        moved = tr.T_base_cam[:3, 3] - T_off[:3, 3]
+        assert moved[0] < -1e-4  # toward the TRUE camera
+        assert checked is tr.camera_monitor and checked.ok

@@ -32,14 +32,15 @@ sensor feels the wall at once (1 ms).  :class:`LateralAdmittance` turns that for
 Defaults and their sources (:class:`AdmittanceParams`).  The baseline takes out the crest's
 skid (the error model's 3 N on the bur entering a sloped crest, built up over the bur's 50 ms
 engagement) and the sensor's drift (0.02 N/s); a jerk's wall force rises within a few
-milliseconds, far faster than its 0.2 s.  The deadband (4 N) is above what is left of
+milliseconds, far faster than its 0.2 s.  The deadband (3 N) is above what is left of
 ordinary drilling: the sensor's vibration noise (1 N rms per axis while cutting, 0.5 N after
-the monitor's 4-sample mean: 4 N is 8σ) and the crest's rise and fall against the baseline's
-lag (at most ~2.5 N): in ordinary drilling the bur does not move the entry.  The damping
-(40 N·s/m) makes the bur follow a jerk's 80 mm/s peak (issue 14) at ``deadband + 80 mm/s ×
-damping`` = 4 + 3.2 = 7.2 N above the baseline, below the wall's side-cutting force from 1 mm
-of engagement on (the error model's 7.8 N/mm: 7.8 N at 1 mm, 11.7 N at the fault campaign's
-1.5 mm onset depth): the wall holds, the bur yields.  ``max_speed`` 120 mm/s is 1.5× that
+the monitor's 4-sample mean: 3 N is 6σ) and the crest's rise and fall against the baseline's
+lag: in ordinary drilling the bur does not move the entry (checked on the ordinary
+campaign's accuracy).  The damping (30 N·s/m) makes the bur follow a jerk's 80 mm/s peak
+(issue 14) at ``deadband + 80 mm/s × damping`` = 3 + 2.4 = 5.4 N above the baseline, below the
+wall's side-cutting force from 0.7 mm of engagement on (the error model's 7.8 N/mm: 11.7 N at
+the fault campaign's 1.5 mm onset depth): the wall holds, the bur yields; nearer the surface
+the wall is cut before it can drag the bur (what remains, README).  ``max_speed`` 120 mm/s is 1.5× that
 peak; ``max_accel`` 10 m/s² is above the tip acceleration the arm can give (its 10 rad/s²
 joint limits at ~0.5 m reach), so the QP's limits, not this filter, bound the arm.
 
@@ -67,8 +68,8 @@ class AdmittanceParams:
     return out of bone), ``surface_margin`` [m]: the tip counts as in bone from this far above
     the estimated surface (the served depth's error: never off while the bur may be in)."""
 
-    deadband: float = 4.0
-    damping: float = 40.0
+    deadband: float = 3.0
+    damping: float = 30.0
     max_speed: float = 0.12
     max_accel: float = 10.0
     release_speed: float = 0.01

@@ -69,6 +69,10 @@ class ClosedLoopTrial:
     """One trial (module docstring): the scene and the arm model (owned by the loop once
     prepared), then :meth:`prepare`, :meth:`tick` / :meth:`run_loop`, :meth:`result`."""
 
+    #: the lateral admittance every trial gets (:mod:`robot.lateral_admittance`; ``None``:
+    #: none — what a test compares against)
+    admittance_default: AdmittanceParams | None = AdmittanceParams()
+
     def __init__(self, config: TrialConfig | None = None) -> None:
         self.config = c = config or TrialConfig()
         phantom = trial_phantom(c.fiducials)
@@ -96,7 +100,7 @@ class ClosedLoopTrial:
         self.model = RobotModel()
         #: the loop's lateral admittance on the flange sensor (``None`` before
         #: :meth:`prepare`: none — the bur held where the QP puts it, the wall cut)
-        self.admittance_params: AdmittanceParams | None = AdmittanceParams()
+        self.admittance_params: AdmittanceParams | None = self.admittance_default
         self.recorder = TruthRecorder(self.scene.T_jaw_ct, self.planned_depth)
         self.session: TrialSession | None = None
         self.served: ServedTipUncertainty | None = None

@@ -16,13 +16,13 @@ DT = 1e-3
 
 def test_no_motion_within_the_deadband_for_a_slow_skid_or_out_of_bone():
     adm = LateralAdmittance()
-    for _ in range(100):  # noise-level force: 3.9 N across the drill
-        adm.update(np.array([3.9, 0.0, 0.0]), Z, True, DT)
+    for _ in range(100):  # noise-level force: 2.9 N across the drill (deadband 3 N)
+        adm.update(np.array([2.9, 0.0, 0.0]), Z, True, DT)
     assert not adm.active and not adm.engaged
     for k in range(1000):  # the crest's skid building up to 8 N over 1 s: the baseline's
-        adm.update(np.array([3.9 + 4.1 * k / 1000, 0.0, 0.0]), Z, True, DT)
-    # first-order lag of the ramp: 4.1 N/s × 0.2 s behind
-    assert not adm.active and adm.baseline[0] == pytest.approx(8.0 - 4.1 * 0.2, abs=0.02)
+        adm.update(np.array([2.9 + 5.1 * k / 1000, 0.0, 0.0]), Z, True, DT)
+    # first-order lag of the ramp: 5.1 N/s × 0.2 s behind
+    assert not adm.active and adm.baseline[0] == pytest.approx(8.0 - 5.1 * 0.2, abs=0.02)
     adm.update(np.array([8.0, 5.0, 0.0]), Z, True, DT)  # a wall force's step: engaged
     assert adm.engaged and adm.velocity[1] > 0.0
     adm.reset()

@@ -45,6 +45,7 @@ from planning.outcome import HoleDeviation, measure_hole
 from planning.plan import Implant
 from planning.se3 import invert, rotation_distance
 from robot.clock_offset import estimate_clock_offset
+from robot.depth_margin import DepthMarginConfig, UncertainDepthMargin
 from robot.handeye import HandEyeResult
 from robot.lateral_admittance import AdmittanceParams
 from robot.loop import DrillLoop, TickLog
@@ -104,6 +105,8 @@ class ClosedLoopTrial:
         self.recorder = TruthRecorder(self.scene.T_jaw_ct, self.planned_depth)
         self.session: TrialSession | None = None
         self.served: ServedTipUncertainty | None = None
+        #: the depth stop's margin from the served depth's σ while aligning (None: fixed)
+        self.depth_margin: UncertainDepthMargin | None = None
         self._guided_frames = 0
         self.retries_used = 0
         #: the bur slipped in the chuck [m]: the TRUE tip this far along the drill's axis
@@ -121,6 +124,11 @@ class ClosedLoopTrial:
             self.admittance_params,
         )  # fmt: skip
         self.served = served_uncertainty(self.session, self.scene, self.phantom, self.model)
+        c = self.config
+        if self.served is not None and c.depth_confidence is not None:
+            self.depth_margin = UncertainDepthMargin(
+                DepthMarginConfig(base_margin=c.depth_margin, confidence=c.depth_confidence)
+            )
         return self.session
 
     def _prepared(self) -> TrialSession:
@@ -170,6 +178,12 @@ class ClosedLoopTrial:
             fm = s.force
             load = 0.0 if fm is None else math.hypot(fm.axial, fm.lateral)
             unc = None if self.served is None else self.served.at(lg.t, p_kin, load)
+            dm = self.depth_margin
+            if dm is not None and lg.state is State.ALIGN:  # set before the feed starts
+                dm.update(unc)
+                s.loop.set_depth_margin(dm.margin)
+            elif dm is not None and lg.state is State.APPROACH:  # a new hole (a retry)
+                dm.reset()
             self.recorder.guidance(
                 lg.t, s.loop.axis.T_base_path, p_kin, T_base_jaw, p_tip,
                 self.implant.T_ct_path, unc,
@@ -214,7 +228,7 @@ class ClosedLoopTrial:
         budget = {}
         if self.config.budget and dev is not None:
             budget = error_budget(
-                rec.records, rec.tip_ct, rec.times, self.implant, dev, self.config.depth_margin
+                rec.records, rec.tip_ct, rec.times, self.implant, dev, s.loop.qp.depth_stop.margin
             )
         return TrialResult(
             deviation=dev,
@@ -237,6 +251,10 @@ class ClosedLoopTrial:
             guidance={
                 **display_figures(rec.guidance_records),
                 "clock_offset": clock_figures(s, rec, self.scene),
+                "depth_margin_mm": s.loop.qp.depth_stop.margin * 1e3,
+                "depth_sigma_mm": (
+                    math.nan if self.depth_margin is None else self.depth_margin.sigma_depth * 1e3
+                ),
             },
             arm=None if self.scene.arm is None else self.scene.arm.summary(),
         )

@@ -23,6 +23,7 @@ from planning.outcome import HoleDeviation
 from planning.phantom import Phantom, PhantomSpec, make_phantom
 from planning.plan import Implant
 from planning.trajectory import FeedLimits
+from robot.depth_margin import DepthMarginConfig
 from robot.sim.scene import SceneConfig
 from robot.supervisor import SupervisorLimits
 from robot.tip_fusion import FusionConfig
@@ -60,7 +61,11 @@ class TrialConfig:
     (:class:`~navigation.sim.error_model.ErrorModel`: the arm as built, the drill's bur, the
     camera, markers, rig, seating); with it the drill tip is calibrated and verified before the
     registration and the optical tip is served (:mod:`robot.tip_fusion`, ``fusion``).
-    ``None``: the exact scene of before.
+    ``None``: the exact scene of before.  depth_confidence: with a served-tip predictor (an
+    error model), the depth stop's margin is raised while aligning so that the hole passes
+    the plan by more than 0.2 mm with at most 1 − this probability
+    (:class:`robot.depth_margin.UncertainDepthMargin`, ``depth_margin`` its floor); ``None``:
+    the fixed ``depth_margin``.
     """
 
     seed: int = 0
@@ -86,10 +91,13 @@ class TrialConfig:
     supervisor: SupervisorLimits = field(default_factory=SupervisorLimits)
     errors: ErrorModel | None = None
     fusion: FusionConfig = field(default_factory=FusionConfig)
+    depth_confidence: float | None = 0.99
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.depth_margin) and 0.0 <= self.depth_margin <= 2e-3):
             raise InputError(field="depth_margin", value=self.depth_margin, expected="0–2 mm [m]")
+        if self.depth_confidence is not None:  # checked where it is used, named here
+            DepthMarginConfig(base_margin=self.depth_margin, confidence=self.depth_confidence)
         if not (math.isfinite(self.max_time) and self.max_time > 0):
             raise InputError(field="max_time", value=self.max_time, expected="> 0 s")
 

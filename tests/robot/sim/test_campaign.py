@@ -72,6 +72,13 @@ def test_the_served_tip_is_checked_against_the_truth_over_two_processes():
     assert 0.02 < res["predicted_rms_mm_mean"] < 1.0
     rows = [r for r in res["per_trial"] if r.get("guidance")]
     assert rows and all("errors_mm" not in r["guidance"] for r in rows)
+    from robot.depth_margin import DepthMarginConfig
+
+    for r in rows:  # the stop's margin from the served depth's σ while aligning
+        g = r["guidance"]
+        assert 0.05 < g["depth_sigma_mm"] < 0.5
+        rule = DepthMarginConfig(base_margin=1e-4).margin(g["depth_sigma_mm"] * 1e-3)
+        assert g["depth_margin_mm"] == pytest.approx(rule * 1e3, rel=1e-9)
 
 
 def test_a_budget_needs_an_error_model_and_workers_are_bounded():

@@ -238,3 +238,36 @@ def test_windows_off_and_config_errors():
         WindowConfig(match_px=0.0)
     with pytest.raises(InputError, match=r"TrackerConfig\.windows"):
         TrackerConfig(windows=True)
+
+
+@pytest.mark.parametrize("turn_deg", [25.0, 60.0, 180.0])
+def test_a_wrong_prediction_falls_back_to_the_full_search(turn_deg):
+    """The L's last two poses replaced by the same poses turned about its LED normal: the
+    windows' prediction puts its LEDs on each other's spots or off them, so its spots do
+    not pair as the L's (the association's shift and epipolar tests) — a loss: the same
+    frame is searched in full, which finds the L at its true pose.  It is never reported
+    at a wrong pose, it is tracked in windows again afterwards, and the other markers
+    stay tracked throughout."""
+    cam, poses = _cam(8), _moving(24)
+    trk = Tracker(RIG, MARKERS)
+    for k in range(6):
+        assert trk.process(_frame(cam, poses[k], k)).markers["L"].has_pose
+    turn = np.eye(4)
+    turn[:3, :3] = Rotation.from_rotvec(np.radians(turn_deg) * MARKERS[1].normal).as_matrix()
+    for memory in (trk._last, trk._prev):
+        T, t = memory["L"]
+        memory["L"] = (T @ turn, t)
+    kinds = []
+    for k in range(6, 6 + trk.config.windows.full_every):
+        res = trk.process(_frame(cam, poses[k], k))
+        L = res.markers["L"]
+        kinds.append(res.windows is None)
+        if L.has_pose:
+            T = poses[k][1]
+            err = L.T_cam_marker[:3, :3] @ MARKERS[1].leds.T - T[:3, :3] @ MARKERS[1].leds.T
+            err += (L.T_cam_marker[:3, 3] - T[:3, 3])[:, None]
+            assert np.abs(err).max() < 1e-3, k  # every LED where it is: the right pose
+        assert L.status is MarkerStatus.OK, k
+        assert res.markers["T"].has_pose and res.markers["Seven"].has_pose, k
+    assert kinds[0]  # the frame of the wrong prediction: searched in full
+    assert not any(kinds[2:])  # then (once the velocity is clean) tracked in windows

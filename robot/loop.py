@@ -32,7 +32,18 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
    QP holds the tip's pose at the hold's onset fixed in the path frame), in base otherwise;
    fault / idle / done and a hold in base → an acceleration-limited stop
    (:func:`robot.safe_motion.stop_velocity`, no velocity step);
-5. one QP solve — also while holding, so that a transient solver failure clears and the
+5. with a :class:`~robot.lateral_admittance.LateralAdmittance` (``admittance``): while the tip
+   is in bone, the flange sensor's tared lateral force above its deadband moves the bur
+   sideways with the wall (the bone's motion as the wall feels it, before the tracker shows
+   it): its offset and velocity are added to whatever target this tick's branch set — the
+   feed, a hold relative to the patient, the retract — and a hold in base with the tip in
+   bone is then the QP holding the tip's pose at the hold's onset (acceleration-limited)
+   instead of the plain stop, so that the admittance can still move it.  A hold or retract
+   is anchored at the tip less the offset (the offset is added back), so a retract in a
+   moving bone leaves along the hole and follows the bone's lateral motion as the wall
+   force shows it; the target's own lateral motion (the tracked axis catching up) is taken
+   off the offset, so a motion seen by both is followed once;
+6. one QP solve — also while holding, so that a transient solver failure clears and the
    supervisor resumes; its ``dq`` (or the stop's) to the backend; step.
 
 Every fault ends in hold or retract: a failed solve holds (the supervisor then faults if it

@@ -9,7 +9,11 @@
   through the tip, frozen in ``base`` at the onset.  Backing out along it is straight out of the
   hole the bur is in, whatever the estimated planned axis does meanwhile (a deviation that
   caused the retract, a camera bump, a jump of the tracked axis), so the tip never moves
-  sideways while it is below the bone surface.
+  sideways while it is below the bone surface.  In a bone that moves sideways (a jerk of the
+  jaw) "not sideways" means relative to the bone: the loop anchors the axis at the tip less
+  the lateral admittance's offset and adds the offset back every tick
+  (:mod:`robot.lateral_admittance`), so the retract follows the bone's lateral motion as the
+  hole wall's force shows it.
 - :class:`PatientHold` — a hold at zero velocity relative to the patient: the tip's pose at
   the hold's onset, fixed in the (tracked) path frame and moving with it, as the QP's target.
   Anchored afresh whenever it is (re)started, so a patient who moved while the arm was held in

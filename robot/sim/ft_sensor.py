@@ -1,8 +1,8 @@
 """The simulated force/torque sensor between the flange and the handpiece.
 
 Per control tick :meth:`SimForceSensor.sample` takes the TRUE force the bone exerts on the bur
-(:class:`robot.sim.drilling_load.DrillingLoad`: thrust, the crest's lateral force and the
-contact force of bone pushed onto the bur), the TRUE flange and tip poses (PyBullet's link
+(:class:`robot.sim.drilling_load.DrillingLoad`: thrust, the crest's lateral force, the
+contact force of bone pushed onto the bur and the hole wall's side force), the TRUE flange and tip poses (PyBullet's link
 frames) and the handpiece's weight, and makes the reading the sensor would give: the wrench
 the handpiece exerts on the sensor, in the sensor (flange) frame,
 

@@ -13,7 +13,6 @@ the first two.  The camera renders the truth; the tracker knows the design.
 
 from __future__ import annotations
 
-import pickle
 from collections.abc import Mapping
 from dataclasses import replace
 from typing import NamedTuple
@@ -38,6 +37,17 @@ def manufactured(marker: MarkerGeometry, sigma: float, rng: np.random.Generator)
 _CALIBRATED: dict[tuple[bytes, int, int, float], StereoRig] = {}
 
 
+def _rig_key(rig: StereoRig) -> bytes:
+    """The rig's defining numbers as bytes (its fields only: a pickle would also hold the
+    cached rectification once it was used, and never hit again)."""
+    parts = []
+    for cam in (rig.left, rig.right):
+        parts += [np.asarray(cam.K, float), np.asarray(cam.dist, float),
+                  np.asarray(cam.image_size, float)]  # fmt: skip
+    parts += [np.asarray(rig.R, float), np.asarray(rig.T, float)]
+    return b"".join(np.ascontiguousarray(a).tobytes() for a in parts)
+
+
 def calibrated_rig(rig: StereoRig, seed: int, pairs: int, board_scale_error: float) -> StereoRig:
     """The project's own stereo calibration of ``rig``: ``pairs`` simulated chessboard views
     (fresh sensor noise, seeded) of a 9×6 board whose printed squares are
@@ -45,7 +55,7 @@ def calibrated_rig(rig: StereoRig, seed: int, pairs: int, board_scale_error: flo
     per rig, seed and settings (a campaign calibrates each trial's rig once)."""
     from navigation.vision.stereo_calib import Chessboard, calibrate_stereo
 
-    key = (pickle.dumps(rig), int(seed), int(pairs), float(board_scale_error))
+    key = (_rig_key(rig), int(seed), int(pairs), float(board_scale_error))
     if key not in _CALIBRATED:
         cols, rows, nominal = 9, 6, 0.020
         printed = nominal * (1.0 + board_scale_error)

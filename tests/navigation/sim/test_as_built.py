@@ -45,3 +45,14 @@ def test_the_calibrated_rig_is_seeded_and_close():
     assert cal is not rig
     assert abs(cal.baseline - rig.baseline) < 0.5e-3
     assert world_module.calibrated_rig is calibrated_rig  # still importable from the world
+
+
+def test_the_calibration_is_memoised_per_rig_even_after_the_rig_was_used():
+    """The same rig, used in between (its rectification cached), hits the memo: one
+    calibration per rig and settings; other settings calibrate afresh."""
+    rig = bumblebee2()
+    cal = calibrated_rig(rig, 6, 10, 0.0)
+    rig.rectification  # noqa: B018 - the cached property a pickle key would have caught
+    assert calibrated_rig(rig, 6, 10, 0.0) is cal
+    assert calibrated_rig(bumblebee2(), 6, 10, 0.0) is cal
+    assert calibrated_rig(rig, 7, 10, 0.0) is not cal

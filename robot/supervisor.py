@@ -20,7 +20,8 @@ States (design card): ``idle → approach → align → drill → dwell → retr
   (:attr:`Cause.SINGULARITY`).  Resumes the interrupted state once everything is
   fresh/ok again for ``resume_time`` — tracking *settled* as well (``Observation.settled``:
   after it was untrusted, several consistent frames; unsettled counts as stale) — and, when
-  the hold interrupted drill / dwell with the bur below the bone surface, only if the tracked
+  the hold interrupted drill / dwell with the bur in bone (the estimated depth past
+  ``−surface_margin``: the served depth's error bound), only if the tracked
   axis agrees with the drill's current axis (the tip within ``resume_lateral`` of it, the
   drill within ``resume_angle``): otherwise → *retract* (:attr:`Cause.AXIS_MISMATCH`), along
   the drill's own axis, never steering sideways in bone; retracts if tracking stays lost (or
@@ -29,8 +30,12 @@ States (design card): ``idle → approach → align → drill → dwell → retr
 - **fault**: terminal stop (zero velocity) until :meth:`Supervisor.reset`.
 - an independent **monitor** fault (``Observation.monitor_ok`` False: a camera bump, the
   tracked tip off the kinematic tip) holds from approach/align/drill/dwell the tick it is
-  seen, and the hold neither resumes, retracts nor faults while it lasts: a latched monitor
-  (the camera moved) keeps the arm still until it is cleared (re-registration).
+  seen, and the hold neither resumes nor faults while it lasts: a latched monitor (the camera
+  moved) keeps the arm still until it is cleared (re-registration).  With the bur in bone (the
+  hold interrupted drill / dwell and the depth is past ``−surface_margin``) a monitor failing
+  for ``monitor_retract_after`` retracts (:attr:`Cause.MONITOR`), an operator hold or not:
+  the retract runs on the arm's own kinematics along the drill's axis frozen in ``base``, so
+  it needs no camera.  Out of bone the hold lasts until the monitor clears.
 - the **force/torque sensor** (``Observation.force_ok`` False: the axial force beyond its
   limit, its rate showing bone advancing onto the bur, a lateral force — a collision):
   from *drill* / *dwell*, or a hold that interrupted them, → *retract* the tick it is seen,
@@ -87,6 +92,7 @@ class Supervisor:
     _fault_since: float | None = None
     _ok_since: float | None = None
     _aligned_since: float | None = None
+    _monitor_since: float | None = None  # a monitor failing in a hold since
     #: An operator hold is latched (:meth:`hold`) until :meth:`release`.
     operator_hold: bool = False
 
@@ -126,7 +132,7 @@ class Supervisor:
     def hold(self, t: float) -> None:
         """The operator's hold: from a working state (or a hold), stop and stay — no resume,
         retract or fault on a timer — until :meth:`release`.  The force check still retracts
-        a bur in bone."""
+        a bur in bone, and so does a monitor failing for ``monitor_retract_after``."""
         if self.state not in ACTIVE and self.state is not State.HOLD:
             raise ProcedureOrderError(
                 field="supervisor.hold", value=self.state.value,
@@ -241,10 +247,25 @@ class Supervisor:
         self._stale_since = t if stale else None
         self._fault_since = None if stale else t
         self._ok_since = None
+        self._monitor_since = t if reason.cause is Cause.MONITOR else None
         self._go(t, State.HOLD, reason)
+
+    def _bur_in_bone(self, depth: float) -> bool:
+        """The hold interrupted drill / dwell and the bur may be in bone (NaN: in bone)."""
+        in_hole = self.resume_state in (State.DRILL, State.DWELL)
+        return in_hole and not depth <= -self.config.surface_margin
 
     def _in_hold(self, obs: Observation, stale: bool, faulty: Cause | None) -> None:
         c, t = self.config, obs.t
+        if obs.monitor_ok:
+            self._monitor_since = None
+        else:  # a monitor failing with the bur in bone: out after monitor_retract_after
+            if self._monitor_since is None:
+                self._monitor_since = t
+            lasted = t - self._monitor_since
+            if lasted >= c.monitor_retract_after and self._bur_in_bone(obs.depth):
+                self._retract(t, Reason(Cause.MONITOR, lasted, text=obs.monitor_text))
+                return
         if self.operator_hold or not (obs.monitor_ok and obs.force_ok):  # nothing until cleared
             self._ok_since = self._stale_since = self._fault_since = None
             return
@@ -270,7 +291,7 @@ class Supervisor:
             if self._ok_since is None:
                 self._ok_since = t
             if t - self._ok_since >= c.resume_time and self.resume_state is not None:
-                in_bone = self.resume_state in (State.DRILL, State.DWELL) and obs.depth > 0.0
+                in_bone = self._bur_in_bone(obs.depth)
                 if in_bone and (obs.lateral > c.resume_lateral or obs.angle > c.resume_angle):
                     # the tracked axis disagrees with the drill's own: no steering in bone
                     self._retract(t, Reason(Cause.AXIS_MISMATCH, obs.lateral, angle=obs.angle))
@@ -296,6 +317,7 @@ class Supervisor:
         self._since = t
         self._aligned_since = None
         if to is not State.HOLD:
+            self._monitor_since = None
             self._stale_since = None
             self._ok_since = None
             self._fault_since = None

@@ -156,6 +156,8 @@ class Reason:
     def message(self) -> str:
         """The human-readable cause, composed from the fields."""
         c, v = self.cause, self.value
+        if c is Cause.MONITOR and v is not None:
+            return f"{c.value} for {v:.3f} s" + ("" if self.text is None else f": {self.text}")
         if self.text is not None:
             return f"{c.value}: {self.text}" if c in (Cause.MONITOR, Cause.FORCE) else self.text
         if c is Cause.STALE_TRACKING and self.ages is not None:
@@ -218,10 +220,19 @@ class SupervisorLimits:
     16.7 ms frame periods (one missed frame tolerated) + a 5 ms margin = 58.3 ms;
     :meth:`for_tracker` derives it for another); retract_after: tracking lost this long
     retracts; resume_time: all fresh/ok this long resumes; fault_after: a solver/joint fault
-    this long faults.  resume_lateral / resume_angle: a hold that interrupted drill / dwell
-    with the bur below the bone surface resumes only if the tip is within ``resume_lateral``
+    this long faults.  monitor_retract_after: a monitor failing this long in a hold with the
+    bur in bone retracts (default 5 s: the time the operator has to re-register the camera
+    after a bump — the fault campaign's simulated operator needs ~0.6 s, a person pressing
+    hold and re-registering from frames of the arm at rest a few seconds; beyond it the bur
+    stays no longer in bone with the arm frozen in ``base`` while the jaw moves on).  Out of
+    bone the hold may last.  resume_lateral / resume_angle: a hold that interrupted drill /
+    dwell with the bur in bone resumes only if the tip is within ``resume_lateral``
     of the tracked axis and the drill within ``resume_angle`` of it (the QP's correction
-    sideways in bone is at most that); otherwise it retracts along the drill's own axis.  approach_* / align_*: tolerances to leave approach / align (align for
+    sideways in bone is at most that); otherwise it retracts along the drill's own axis.
+    surface_margin: the bur counts as in bone from this far above the estimated surface
+    (default 0.5 mm: the served depth's error bound, as
+    :attr:`robot.lateral_admittance.AdmittanceParams.surface_margin`; a NaN depth counts as
+    in bone).  approach_* / align_*: tolerances to leave approach / align (align for
     ``settle_time``).  depth_tol: dwell this close to the stop; dwell_time; retract_tol: done
     this close to the standoff.  max_lateral / max_angle / max_overshoot: deviations that
     retract while drilling.
@@ -229,10 +240,12 @@ class SupervisorLimits:
 
     stale_time: float = stale_threshold(TRACKER_LATENCY, TRACKER_PERIOD)
     retract_after: float = 0.5
+    monitor_retract_after: float = 5.0
     resume_time: float = 0.02
     fault_after: float = 0.2
     resume_lateral: float = 2.5e-4
     resume_angle: float = math.radians(1.0)
+    surface_margin: float = 5e-4
     approach_lateral: float = 1e-3
     approach_angle: float = math.radians(2.0)
     approach_depth: float = 1e-3
@@ -271,10 +284,12 @@ class SupervisorConfig:
     standoff: float = 5e-3
     stale_time: float = _L.stale_time
     retract_after: float = _L.retract_after
+    monitor_retract_after: float = _L.monitor_retract_after
     resume_time: float = _L.resume_time
     fault_after: float = _L.fault_after
     resume_lateral: float = _L.resume_lateral
     resume_angle: float = _L.resume_angle
+    surface_margin: float = _L.surface_margin
     approach_lateral: float = _L.approach_lateral
     approach_angle: float = _L.approach_angle
     approach_depth: float = _L.approach_depth

@@ -331,3 +331,78 @@ def test_the_singularity_guard_holding_is_a_typed_hold_that_faults_if_it_lasts()
     sup.step(obs(t + DT, depth=-1e-3))
     sup.step(obs(t + DT + CFG.resume_time, depth=-1e-3))
     assert sup.state is State.DRILL  # the guard released: resumes
+
+
+def _monitor_held(depth, state=State.DRILL):
+    """A supervisor in ``state`` at ``depth`` whose camera monitor failed: held."""
+    sup = Supervisor(CFG)
+    sup.start(0.0)
+    t = run_to(sup, state)
+    sup.step(obs(t, depth=depth, monitor_ok=False, monitor_text="camera_pose: latched"))
+    assert sup.state is State.HOLD and sup.hold_reason.cause is Cause.MONITOR
+    return sup, t
+
+
+def _hold_while_failing(sup, t, depth, seconds):
+    t_end = t + seconds
+    while sup.state is State.HOLD and t < t_end:
+        t += DT * 10
+        sup.step(obs(t, depth=depth, monitor_ok=False, monitor_text="camera_pose: latched"))
+    return t
+
+
+def test_a_latched_monitor_retracts_a_bur_in_bone_at_monitor_retract_after():
+    """A camera bump with the bur 1.5 mm in bone: held while the operator may re-register,
+    then out along the drill's axis (not retryable: the camera must be re-registered),
+    even under the operator's hold."""
+    lim = CFG.monitor_retract_after
+    assert lim == SupervisorLimits().monitor_retract_after == 5.0
+    sup, t0 = _monitor_held(1.5e-3)
+    t = _hold_while_failing(sup, t0, 1.5e-3, 10.0)
+    assert sup.state is State.RETRACT and sup.command().retract
+    assert t - t0 == pytest.approx(lim, abs=10 * DT + 1e-9)
+    reason = sup.abort_reason
+    assert reason.cause is Cause.MONITOR and not reason.cause.retryable
+    assert sup.abort_cause == f"monitor fault for {reason.value:.3f} s: camera_pose: latched"
+    # the operator's hold (re-registering) does not stop the clock
+    sup, t0 = _monitor_held(1.5e-3, State.DWELL)
+    sup.hold(t0 + 0.2)
+    t = _hold_while_failing(sup, t0, 1.5e-3, 10.0)
+    assert sup.state is State.RETRACT and t - t0 == pytest.approx(lim, abs=10 * DT + 1e-9)
+    # within the margin above the surface counts as in bone too
+    sup, t0 = _monitor_held(-0.3e-3)
+    _hold_while_failing(sup, t0, -0.3e-3, 10.0)
+    assert sup.state is State.RETRACT
+
+
+def test_a_latched_monitor_out_of_bone_keeps_holding_and_a_clear_resets_the_clock():
+    sup, t0 = _monitor_held(-2e-3)  # drilling, still 2 mm above the surface
+    _hold_while_failing(sup, t0, -2e-3, 8.0)
+    assert sup.state is State.HOLD
+    sup, t0 = _monitor_held(-5e-3, State.ALIGN)  # at the pre-entry pose
+    _hold_while_failing(sup, t0, -5e-3, 8.0)
+    assert sup.state is State.HOLD
+    # re-registered within the time: resumes; a cleared monitor restarts the clock
+    sup, t0 = _monitor_held(1.5e-3)
+    t = _hold_while_failing(sup, t0, 1.5e-3, 4.0)
+    sup.step(obs(t + DT, depth=1.5e-3, age=1.0))  # cleared, tracking not yet back: held
+    assert sup.state is State.HOLD
+    t = _hold_while_failing(sup, t + 2 * DT, 1.5e-3, 4.0)
+    assert sup.state is State.HOLD  # 4 s since the new failure: still within the limit
+    with pytest.raises(InputError, match=r"SupervisorLimits\.monitor_retract_after"):
+        SupervisorLimits(monitor_retract_after=math.nan)
+
+
+def test_resume_counts_the_surface_margin_as_in_bone():
+    """The served depth is wrong by up to ``surface_margin`` (0.5 mm): a resume at −0.3 mm
+    estimated is checked for an axis mismatch, at −0.7 mm it is not; a NaN depth is."""
+    assert CFG.surface_margin == SupervisorLimits().surface_margin == 5e-4
+    for depth, to in ((-0.3e-3, State.RETRACT), (-0.7e-3, State.DRILL), (math.nan, State.RETRACT)):
+        sup, t = _held_in_bone(depth=depth)
+        sup.step(obs(t, depth=depth, lateral=4e-4))
+        sup.step(obs(t + CFG.resume_time, depth=depth, lateral=4e-4))
+        assert sup.state is to, depth
+        if to is State.RETRACT:
+            assert sup.abort_reason.cause is Cause.AXIS_MISMATCH
+    with pytest.raises(InputError, match=r"SupervisorLimits\.surface_margin"):
+        SupervisorLimits(surface_margin=-1e-4)

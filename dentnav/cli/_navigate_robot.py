@@ -15,6 +15,10 @@ The page's commands go to the supervisor between two ticks (a lock per tick):
   still retracts a bur in bone).  Refused in other states (nothing to hold; use e-stop);
 * **estop**: :meth:`~robot.supervisor.Supervisor.fault` with ``operator e-stop``: the
   terminal stop, the arm braked within its acceleration limits;
+* **abort**: :meth:`~robot.supervisor.Supervisor.abort`: from approach / align / drill /
+  dwell or any hold (a latched monitor's, the operator's) a retract straight out along the
+  drill's axis to the standoff (frozen in ``base`` while tracking is untrusted: the arm's own
+  kinematics, no camera needed); refused in other states (nothing to abort);
 * **ack**: releases an operator hold (:meth:`~robot.supervisor.Supervisor.release`: the
   supervisor resumes once tracking has been fresh for its resume time), resets a fault to idle, or after an aborted run retries
   (:meth:`~robot.loop.DrillLoop.acknowledge_retry`, refused while tracking is stale);
@@ -44,6 +48,8 @@ from robot.sim.trial_config import TrialConfig
 from robot.supervisor import ACTIVE, State
 
 ESTOP_TEXT = "operator e-stop"
+#: The abort's cause as the supervisor reports it.
+ABORT_TEXT = "operator abort (station)"
 
 
 class RobotStationSource(RobotControl):
@@ -169,6 +175,11 @@ class RobotStationSource(RobotControl):
         if name == "estop":
             sup.fault(t, ESTOP_TEXT)
             return True, "e-stop: the supervisor is in fault (arm stopped)"
+        if name == "abort":
+            if sup.state not in ACTIVE and sup.state is not State.HOLD:
+                return False, f"nothing to abort in state {sup.state.value}"
+            sup.abort(t, ABORT_TEXT)
+            return True, "abort: retracting along the drill's axis to the standoff"
         if name == "hold":
             if sup.state not in ACTIVE and sup.state is not State.HOLD:
                 return False, f"nothing to hold in state {sup.state.value} (use e-stop)"
@@ -193,4 +204,4 @@ class RobotStationSource(RobotControl):
         return False, f"nothing to acknowledge in state {sup.state.value}"
 
 
-__all__ = ["ESTOP_TEXT", "RobotStationSource"]
+__all__ = ["ABORT_TEXT", "ESTOP_TEXT", "RobotStationSource"]

@@ -4,11 +4,14 @@ The station is navigation-layer code and never imports the robot; in robot mode 
 line gives it an object implementing :class:`RobotControl` (``dentnav navigate --mode robot``
 implements it with the robot's drilling loop and supervisor).  The page shows
 :meth:`RobotControl.status` in every frame (the supervisor's state and its cause) and has
-four buttons, sent as WebSocket ``command`` messages and each answered with the supervisor's
+five buttons, sent as WebSocket ``command`` messages and each answered with the supervisor's
 state *after* the command (:class:`CommandResult`):
 
 * ``hold`` — an operator hold: the arm stops and stays still until acknowledged;
 * ``estop`` — an emergency stop: the supervisor goes to its fault state (a terminal stop);
+* ``abort`` — the supervisor's abort: from a working state or a hold (whatever holds it, a
+  latched monitor included) the bur retracts straight out along the drill's axis to the
+  standoff (the way out of a hold that will not resume with the bur in bone);
 * ``ack`` — the operator's acknowledgement: it releases an operator hold, resets a fault,
   or retries after a retraction, whichever applies now;
 * ``start`` — begin the procedure from idle.
@@ -26,7 +29,7 @@ from typing import Any
 from planning.errors import InputError
 
 #: The commands a page may send.
-COMMANDS = ("hold", "estop", "ack", "start")
+COMMANDS = ("hold", "estop", "abort", "ack", "start")
 
 
 @dataclass(frozen=True)

@@ -206,8 +206,8 @@ function onCommandResult(msg) {
   updateRobot(msg.robot);
 }
 
-for (const [id, name] of [["btn-hold", "hold"], ["btn-estop", "estop"], ["btn-ack", "ack"],
-  ["btn-start", "start"]]) {
+for (const [id, name] of [["btn-hold", "hold"], ["btn-estop", "estop"], ["btn-abort", "abort"],
+  ["btn-ack", "ack"], ["btn-start", "start"]]) {
   const b = $(id);
   if (b) b.addEventListener("click", () => sendCommand(name));
 }

@@ -1,4 +1,4 @@
-"""Robot mode in a real browser: the station page's hold, e-stop and acknowledge buttons reach
+"""Robot mode in a real browser: the station page's hold, e-stop, abort and acknowledge buttons reach
 the simulated robot's supervisor (``dentnav navigate --mode robot``), and the page shows the
 supervisor's state and cause.  Clicks are real (selenium), the supervisor is read from the
 server side; nothing about speed.  Skips without Chromium as the other browser tests do."""
@@ -95,6 +95,49 @@ def test_hold_then_acknowledge(page, robot_station):
     assert "hold released" in srv.commands[-1]["message"]
     _wait(page, lambda s: s["state"] != "hold", "the supervisor to resume")
     assert sup.state.value in {"approach", "align", "drill", "dwell", "retract", "done"}
+
+
+def _to_working_state(page, srv) -> None:
+    """A working state (approach / align / drill / dwell): a finished run is reset and
+    started again from the page."""
+    sup = _sup(srv)
+    if sup.state.value == "done":
+        _click(page, "ack")
+        _wait(page, lambda s: s["result"].startswith("ack: ok"), "the reset / retry")
+    if sup.state.value == "idle":
+        _click(page, "start")
+        _wait(page, lambda s: s["result"].startswith("start: ok"), "the start")
+    _wait(page, lambda s: s["state"] in ("approach", "align", "drill", "dwell"), "an active state")
+
+
+def test_abort_ends_a_hold_with_a_retract_and_ack_retries(page, robot_station):
+    """The way out of a hold that will not resume (a latched monitor with the bur in bone):
+    ``abort`` retracts straight out along the drill's axis from the hold; after it, ``ack``
+    retries."""
+    srv = robot_station
+    sup = _sup(srv)
+    _to_working_state(page, srv)
+    _click(page, "hold")
+    _wait(page, lambda s: s["state"] == "hold", "HOLD shown")
+    _click(page, "abort")
+    _wait(page, lambda s: s["result"].startswith("abort: ok"), "the abort's acknowledgement")
+    reply = srv.commands[-1]
+    assert reply["command"] == "abort" and reply["ok"] and "drill's axis" in reply["message"]
+    assert reply["robot"]["state"] == "retract"  # answered with the resulting state
+    abort = [tr for tr in sup.transitions if tr.reason.cause.value == "operator abort"][-1]
+    assert (abort.from_state.value, abort.to_state.value) == ("hold", "retract")
+    assert sup.abort_reason.cause.value == "operator abort"
+    assert sup.abort_cause == "operator abort (station)" and not sup.operator_hold
+    s = _wait(page, lambda s: s["state"] in ("retract", "done"), "RETRACT shown")
+    assert "operator abort (station)" in s["cause"]
+    _wait(page, lambda s: s["state"] == "done", "the retract to the standoff", timeout=3 * WAIT)
+    _click(page, "abort")  # nothing to abort once done: refused, and said so
+    _wait(page, lambda s: s["result"].startswith("abort: refused"), "the refused abort")
+    assert "nothing to abort in state done" in srv.commands[-1]["message"]
+    _click(page, "ack")
+    _wait(page, lambda s: s["result"].startswith("ack: ok"), "the retry")
+    assert "retry acknowledged" in srv.commands[-1]["message"]
+    assert sup.state.value in {"approach", "align", "drill", "dwell", "hold"}
 
 
 def test_estop_reaches_the_supervisor_and_ack_resets_it(page, robot_station, artifacts):

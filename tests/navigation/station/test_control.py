@@ -145,3 +145,26 @@ def test_check_command(bad):
     with pytest.raises(InputError, match="command"):
         check_command(bad)
     assert check_command("estop") == "estop"
+
+
+def test_abort_is_a_command_of_the_page():
+    """``abort`` (the supervisor's retract along the drill's axis) is offered with the others
+    and reaches the robot; the page has its button."""
+    from pathlib import Path
+
+    import navigation.station as station
+
+    assert COMMANDS == ("hold", "estop", "abort", "ack", "start")
+    assert check_command("abort") == "abort"
+    assert RobotStatus("hold", None, False, 0.0).to_dict()["commands"] == list(COMMANDS)
+    static = Path(station.__file__).parent / "static"
+    assert '<button id="btn-abort"' in (static / "index.html").read_text()
+    assert '["btn-abort", "abort"]' in (static / "station.js").read_text()
+    robot = FakeRobot()
+    srv = StationServer(StationState(ROLES), Feed(), None, port=0, mode="robot", control=robot)
+    srv.start()
+    try:
+        _, results = _run(srv, [{"type": "command", "id": 9, "command": "abort"}])
+    finally:
+        srv.close()
+    assert robot.calls == ["abort"] and results[0]["command"] == "abort"

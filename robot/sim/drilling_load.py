@@ -36,7 +36,10 @@ from the TRUE tip (PyBullet's link frame) relative to the planned entry and axis
   cuts the wall — the hole's centre there moves toward the bur until the force is back at the
   cap (elastic-perfectly-plastic).  The bone moving sideways with the bur in it (a jerk of the
   jaw) thus pushes the bur sideways with up to the side-cutting force, and what the bur does
-  not follow it cuts;
+  not follow it cuts.  On a compliant arm the deflection under the wall's force follows it
+  with the time constant ``wall_tau`` [s] (10 ms: the arm's servo does not take a new
+  deflection within one 1 ms step; set at once, the stiff wall and the servo's lag grew a
+  lateral oscillation of the tip), the sensor reads it at once;
 * **joint compliance** — the load's joint torques ``τ = Jᵀ F`` (PyBullet's own Jacobian at the
   tip) deflect each joint by ``τ · compliance`` [rad/(N·m)]
   (:meth:`robot.sim.world.World.set_deflection`): the links move, the motor encoders the
@@ -187,16 +190,17 @@ class DrillingLoad:
     contact_gain: float | None = None
     contact_tau: float = 0.025
     wall: HoleWall | None = None
+    wall_tau: float = 0.01
 
     def __post_init__(self) -> None:
         if self.contact_gain is None:
             self.contact_gain = self.thrust / self.feed_rate if self.feed_rate > 0 else 0.0
         for name in ("compliance", "thrust", "lateral", "crest_depth", "ramp_depth", "tau",
-                     "feed_rate", "contact_gain", "contact_tau"):  # fmt: skip
+                     "feed_rate", "contact_gain", "contact_tau", "wall_tau"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise InputError(field=name, value=v, expected="a finite value ≥ 0")
-        for name in ("tau", "feed_rate", "contact_tau"):
+        for name in ("tau", "feed_rate", "contact_tau", "wall_tau"):
             if getattr(self, name) <= 0.0:
                 raise InputError(field=name, value=getattr(self, name), expected="> 0")
         self.force = np.zeros(3)  # the total force [N] on the bur in base
@@ -206,6 +210,7 @@ class DrillingLoad:
         self._offset = np.zeros(3)  # the tip's displacement by the deflection set [m, base]
         self.depth = 0.0  # the TRUE depth now [m]
         self.wall_force = np.zeros(3)  # the hole wall's part of the force [N, base]
+        self._wall_slow = np.zeros(3)  # that force as the arm's deflection follows it
 
     @property
     def active(self) -> bool:
@@ -265,9 +270,12 @@ class DrillingLoad:
         if self.wall is not None and self.wall.active:
             self.wall_force = self._wall(world, T_base_ct, entry_ct, axis_ct, p_tip, J)
             self.force = self.force + self.wall_force
+            a = 1.0 - math.exp(-world.dt / self.wall_tau)
+            self._wall_slow = self._wall_slow + a * (self.wall_force - self._wall_slow)
         if J is None:
             return self.force
-        dq = self.compliance * (J.T @ self.force)
+        # the arm deflects under the wall's force as its servo follows it (wall_tau)
+        dq = self.compliance * (J.T @ (self.force - self.wall_force + self._wall_slow))
         if float(np.abs(self.force).max()) <= 1e-6:
             dq = np.zeros(len(world.joint_indices))
         world.set_deflection(dq)

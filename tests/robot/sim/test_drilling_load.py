@@ -186,5 +186,9 @@ def test_the_wall_force_joins_the_load_the_sensor_reads_and_deflects_the_arm():
         load.apply(w, T, entry, axis, True, p_tip=np.array([0.0, 0.0, d]))
     assert not np.any(load.force)
     F = load.apply(w, T, entry, axis, True, p_tip=np.array([0.1e-3, 0.0, 2e-3]))
-    assert F[0] < -1.0 and np.allclose(F, load.wall_force)
-    assert w.deflections and w.deflections[-1][0] == pytest.approx(5e-5 * F[0])
+    assert F[0] < -1.0 and np.allclose(F, load.wall_force)  # the sensor reads it at once
+    # the deflection follows within wall_tau (10 ms): 1 − e^(−0.1) of it after one tick
+    assert w.deflections[-1][0] == pytest.approx(5e-5 * F[0] * (1.0 - np.exp(-0.1)))
+    for _ in range(200):
+        F = load.apply(w, T, entry, axis, True, p_tip=np.array([0.1e-3, 0.0, 2e-3]))
+    assert w.deflections[-1][0] == pytest.approx(5e-5 * F[0], rel=1e-6)

@@ -33,7 +33,9 @@ campaign measured served depths drifting 0.2 mm shallow over a hole before the h
 
 The kinematic tip is kept as an independent cross-check (:class:`TipCrossCheck`, the raw
 per-frame discrepancy, for a safety monitor).  A raw discrepancy above ``max_discrepancy`` is
-not folded in (an outlier or a lost marker pose).  Units: m, rad, s.
+not folded in (an outlier or a lost marker pose).  The filter's step is the time since the
+last folded frame, clamped to one frame period of the feed: after a freeze or a gap it goes on
+as from the frame before, never restarting on one raw frame.  Units: m, rad, s.
 """
 
 from __future__ import annotations
@@ -51,6 +53,10 @@ from robot.loop import AxisEstimate, AxisSource
 from robot.model import RobotModel
 from robot.pose_feed import usable
 from robot.tracked_axis import TrackedAxis
+
+#: ``FusionConfig.freeze_depth`` is a depth along the axis [m]: within a dental implant's
+#: length (≤ 18 mm) of the entry.
+MAX_FREEZE_DEPTH = 0.02
 
 
 @dataclass(frozen=True)
@@ -72,9 +78,18 @@ class FusionConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau) and self.tau > 0.0):
-            raise InputError(field="tau", value=self.tau, expected="> 0 s")
+            raise InputError(field="FusionConfig.tau", value=self.tau, expected="> 0 s")
         if not (math.isfinite(self.max_discrepancy) and self.max_discrepancy > 0.0):
-            raise InputError(field="max_discrepancy", value=self.max_discrepancy, expected="> 0 m")
+            raise InputError(
+                field="FusionConfig.max_discrepancy", value=self.max_discrepancy,
+                expected="> 0 m",
+            )  # fmt: skip
+        # a NaN depth never compares past it: the correction would never freeze in bone
+        if not (math.isfinite(self.freeze_depth) and abs(self.freeze_depth) <= MAX_FREEZE_DEPTH):
+            raise InputError(
+                field="FusionConfig.freeze_depth", value=self.freeze_depth,
+                expected=f"finite, within ±{MAX_FREEZE_DEPTH * 1e3:g} mm [m]",
+            )  # fmt: skip
 
 
 class TipCrossCheck(NamedTuple):
@@ -144,7 +159,11 @@ class FusedAxis(AxisSource):
             if not self.initialized:
                 self.c, self.r, self.initialized = c, r, True
             else:
-                a = 1.0 - math.exp(-max(fr.timestamp - self._t_last, 0.0) / self.config.tau)
+                # the time since the last folded frame, at most one frame period: after a
+                # freeze in bone or a gap the filter goes on from where it was, it does not
+                # restart on one raw (noisy) frame
+                dt = min(max(fr.timestamp - self._t_last, 0.0), self.tracked.feed.period)
+                a = 1.0 - math.exp(-dt / self.config.tau)
                 self.c = self.c + a * (c - self.c)
                 self.r = self.r + a * (r - self.r)
             self.p_ref = T_kin[:3, 3]
@@ -197,4 +216,4 @@ class FusedAxis(AxisSource):
         }
 
 
-__all__ = ["FusedAxis", "FusionConfig", "TipCrossCheck"]
+__all__ = ["MAX_FREEZE_DEPTH", "FusedAxis", "FusionConfig", "TipCrossCheck"]

@@ -26,6 +26,7 @@ class StubTracked:
         self.frames, self.last_frame = 0, None
         self.T_path = make_transform(None, (0.4, 0.0, 0.3))
         self.camera_hold = False
+        self.feed = SimpleNamespace(period=1.0 / 48.0)
 
     def estimate(self, t: float, q: np.ndarray) -> AxisEstimate:
         T_opt = self.model.forward(q, "tip")
@@ -73,6 +74,43 @@ def test_config_is_checked():
         FusionConfig(tau=0.0)
     with pytest.raises(InputError, match="max_discrepancy"):
         FusionConfig(max_discrepancy=-1.0)
+    with pytest.raises(InputError, match=r"FusionConfig\.freeze_depth"):
+        FusionConfig(freeze_depth=math.nan)
+    with pytest.raises(InputError, match=r"FusionConfig\.freeze_depth"):
+        FusionConfig(freeze_depth=math.inf)
+    with pytest.raises(InputError, match=r"FusionConfig\.freeze_depth"):
+        FusionConfig(freeze_depth=0.5)
+    assert FusionConfig(freeze_depth=-1e-3).freeze_depth == -1e-3
+
+
+def test_the_filter_goes_on_after_a_freeze_or_a_gap():
+    """The first frame folded after 2 s frozen in bone (or a 2 s gap) moves the correction by
+    one frame period's gain, not onto that one raw frame."""
+    model = RobotModel()
+    q = model.neutral()
+    model.update(q)
+    above = make_transform(None, model.p_tip + np.array([0.0, 0.0, 0.01]))
+    below = make_transform(None, model.p_tip - np.array([0.0, 0.0, 0.01]))
+    tau, period = 0.5, 1.0 / 48.0
+    a = 1.0 - math.exp(-period / tau)
+    for freeze in (True, False):
+        stub = StubTracked(model, np.array([1e-4, 0.0, 0.0]))
+        stub.T_path = above
+        fused = FusedAxis(stub, model, np.eye(4), FusionConfig(tau=tau))
+        fused.estimate(0.0, q)
+        np.testing.assert_allclose(fused.c, (1e-4, 0, 0), atol=1e-12)
+        if freeze:  # 2 s in bone: frames not folded
+            stub.T_path = below
+            for k in range(1, 96):
+                fused.estimate(k * period, q)
+            assert fused.frozen and not fused.cross_check.used
+            stub.T_path = above
+        t = 96 * period  # (without the freeze: the next frame 2 s after the first)
+        stub.offset = np.array([5e-4, 0.0, 0.0])  # one noisy frame
+        fused.estimate(t, q)
+        assert fused.cross_check.used
+        np.testing.assert_allclose(fused.c, (1e-4 + a * 4e-4, 0, 0), atol=1e-12)
+        assert fused.c[0] < 1.2e-4  # not 0.5 mm: the filter went on
 
 
 def test_the_correction_is_held_while_the_tip_is_in_bone():

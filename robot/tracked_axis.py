@@ -24,9 +24,13 @@ the plan (``T_ct_path``), never the simulation's truth:
 
    with the path frame's velocity (feed-forward of the QP tasks).
 
-Marker ages (``now − MarkerPose.timestamp`` of the latest usable pose of each marker) go to the
-supervisor, which holds when either exceeds its stale time.  A frame that arrives without a usable pose
-of either marker, or a frame later than a period (+ twice the latency jitter + a margin) after
+Marker ages (``now − (MarkerPose.timestamp − clock_offset)`` of the latest usable pose of each
+marker: the stamps are on the camera's clock, ``now`` on the robot's, and
+:meth:`TrackedAxis.set_clock_offset` — e.g. the estimate of :mod:`robot.clock_offset` — brings
+every stamp onto the robot's clock at ingestion, for the ages, the patient filter and the
+monitors alike) go to the supervisor, which holds when either exceeds its stale time.  A frame
+that arrives without a usable pose of either marker, or a frame later than a period (+ twice
+the tracker's *stated* latency jitter + a margin, :class:`TrackingConfig`) after
 the last delivery, makes the estimate *overdue* at once (the loop pauses the feed a frame
 before the stale hold); :attr:`TrackedAxis.settled_frames` counts the consecutive frames over
 which the axis stayed consistent (:mod:`robot.axis_settle`), what the loop waits for before it
@@ -60,6 +64,10 @@ from robot.monitors import CameraPoseMonitor, PatientJerkMonitor, ToolTipMonitor
 from robot.pose_feed import USABLE, PoseFeed, TrackedFrame, usable
 from robot.tracking_chain import ChainCalibration, TrackingChain
 
+#: :meth:`TrackedAxis.set_clock_offset` accepts offsets within this [s] (the simulated
+#: camera's range).
+MAX_CLOCK_OFFSET = 0.1
+
 
 @dataclass(frozen=True)
 class TrackingConfig:
@@ -76,8 +84,14 @@ class TrackingConfig:
     settle_lateral / settle_along [m], settle_angle [rad]: a frame's axis is consistent with
     the previous frame's within these (:class:`robot.axis_settle.SettleCounter`,
     :attr:`TrackedAxis.settled_frames`).
-    overdue_margin [s]: the next frame is *late* ``period + 2·jitter + overdue_margin`` after
-    the last delivery (``AxisEstimate.overdue``).
+    overdue_margin [s]: the next frame is *late* ``period + 2·stated_jitter +
+    overdue_margin`` after the last delivery (``AxisEstimate.overdue``).
+    stated_jitter [s]: the tracker's stated latency jitter (default 5 ms: the error model's
+    ``latency_jitter_ms``, taken as the camera's specification) — a stated figure, never the
+    feed's true (simulated) jitter.
+
+    Every field is checked finite (``camera_tau`` may be ``inf``) and in range:
+    :class:`~planning.errors.InputError` names it (``TrackingConfig.<name>``).
     """
 
     alpha_translation: float = 0.2
@@ -94,12 +108,41 @@ class TrackingConfig:
     settle_along: float = 3e-4
     settle_angle: float = math.radians(0.2)
     overdue_margin: float = 5e-3
+    stated_jitter: float = 5e-3
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.depth_noise) and 0.0 <= self.depth_noise <= 5e-3):
-            raise InputError(field="depth_noise", value=self.depth_noise, expected="0–5 mm [m]")
-        if not self.camera_prior >= 0:
-            raise InputError(field="camera_prior", value=self.camera_prior, expected="≥ 0 s")
+        gain = (lambda v: 0.0 < v <= 1.0, "a gain in (0, 1]")
+        positive = (lambda v: v > 0.0, "finite, > 0")
+        checks: dict[str, tuple[Callable[[float], bool], str]] = {
+            "alpha_translation": gain,
+            "alpha_ray": gain,
+            "alpha_rotation": gain,
+            "maneuver_threshold": (lambda v: v >= 0.0, "finite, ≥ 0 [σ]"),
+            "maneuver_alpha": gain,
+            "camera_prior": (lambda v: v >= 0.0, "finite, ≥ 0 s"),
+            "max_gap": positive,
+            "depth_noise": (lambda v: 0.0 <= v <= 5e-3, "0–5 mm [m]"),
+            "settle_lateral": positive,
+            "settle_along": positive,
+            "settle_angle": (lambda v: 0.0 < v < math.pi, "in (0, π) rad"),
+            "overdue_margin": (lambda v: 0.0 <= v <= 1.0, "0–1 s"),
+            "stated_jitter": (lambda v: 0.0 <= v <= 1.0, "0–1 s"),
+        }
+        for name, (ok, expected) in checks.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise InputError(field=f"TrackingConfig.{name}", value=v, expected="a number")
+            if not (math.isfinite(v) and ok(float(v))):
+                raise InputError(field=f"TrackingConfig.{name}", value=v, expected=expected)
+        tau = self.camera_tau
+        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not tau > 0.0:
+            raise InputError(
+                field="TrackingConfig.camera_tau", value=tau, expected="> 0 s (inf: running mean)"
+            )
+        if not isinstance(self.online_camera, bool):
+            raise InputError(
+                field="TrackingConfig.online_camera", value=self.online_camera, expected="a bool"
+            )
 
 
 def _chain(calib: ChainCalibration, config: TrackingConfig) -> TrackingChain:
@@ -159,7 +202,10 @@ class TrackedAxis(AxisSource):
             PatientJerkMonitor(),
         )
         self._rng = np.random.default_rng(seed)
-        self.tool_time = -math.inf  # timestamp of the latest usable pose of each marker
+        #: the camera's clock against the robot's [s] (camera − robot,
+        #: :meth:`set_clock_offset`): subtracted from every stamp at ingestion
+        self.clock_offset = 0.0
+        self.tool_time = -math.inf  # robot time of the latest usable pose of each marker
         self.patient_time = -math.inf
         self.frames = 0
         self.frames_with_tool = 0
@@ -181,6 +227,41 @@ class TrackedAxis(AxisSource):
         #: where the camera is; the camera monitor still checks every frame
         self.camera_hold = False
 
+    def set_clock_offset(self, offset: float) -> None:
+        """The camera's clock against the robot's, ``offset`` [s] (a frame exposed at robot
+        time ``t`` is stamped ``t + offset``; e.g. :func:`robot.clock_offset.
+        estimate_clock_offset`): from now on every stamp is taken at ``stamp − offset`` — the
+        markers' ages, the patient filter (its prediction to the robot's tick) and the
+        monitors.  What was folded in on the previous offset is moved onto the new one (the
+        filter and the jerk monitor go on, their steps unchanged).
+
+        Raises:
+            InputError: a non-finite offset or one beyond ±0.1 s.
+        """
+        if isinstance(offset, bool) or not isinstance(offset, (int, float)):
+            raise InputError(field="clock_offset", value=offset, expected="a number [s]")
+        if not (math.isfinite(offset) and abs(offset) <= MAX_CLOCK_OFFSET):
+            raise InputError(
+                field="clock_offset", value=offset,
+                expected=f"finite, within ±{MAX_CLOCK_OFFSET:g} s",
+            )  # fmt: skip
+        d = float(offset) - self.clock_offset  # robot times already held move by −d
+        self.clock_offset = float(offset)
+        if d == 0.0:
+            return
+        self.tool_time -= d
+        self.patient_time -= d
+        if self.patient.n:
+            self.patient.t -= d
+        for ch in (self.chain, *self.diagnostics.values()):
+            if math.isfinite(ch.camera.t):
+                ch.camera.t -= d
+        hist = getattr(self.jerk_monitor, "_hist", None)  # its fit's (t, point) window
+        if hist is not None:
+            shifted = [(t - d, p) for t, p in hist]
+            hist.clear()
+            hist.extend(shifted)
+
     def set_registration(self, T_ct_patient: Array) -> None:
         """Replace the control chain's registration (after digitizing the fiducials)."""
         self.chain.set_registration(T_ct_patient)
@@ -196,7 +277,8 @@ class TrackedAxis(AxisSource):
         """Fold one tracked frame into the estimates."""
         self.frames += 1
         self.last_frame = frame
-        t, dt = frame.timestamp, self.feed.period
+        off = self.clock_offset  # stamps on the camera's clock → the robot's
+        t, dt = frame.timestamp - off, self.feed.period
         tool = frame.poses.get(self.tool_role)
         if usable(tool):
             T_bf = self.T_base_flange_at(frame.q)
@@ -215,7 +297,7 @@ class TrackedAxis(AxisSource):
             )
             for ch in self.diagnostics.values():
                 ch.on_tool(T_bf, tool.T_cam_marker, t, dt, accept=not held)
-            self.tool_time = max(self.tool_time, tool.timestamp)
+            self.tool_time = max(self.tool_time, tool.timestamp - off)
             self.frames_with_tool += 1
         pat = frame.poses.get(self.patient_role)
         if usable(pat):
@@ -223,14 +305,15 @@ class TrackedAxis(AxisSource):
             if self.noise is not None:
                 T = pat.T_cam_marker
                 ray, sigma = self.noise(T[:3, :3] @ self.patient.point + T[:3, 3])
-            self.patient.update(pat.T_cam_marker, pat.timestamp, ray, sigma)
+            t_pat = pat.timestamp - off
+            self.patient.update(pat.T_cam_marker, t_pat, ray, sigma)
             T = pat.T_cam_marker
-            self.jerk_monitor.update(pat.timestamp, T[:3, :3] @ self.patient.point + T[:3, 3])
-            self.patient_time = max(self.patient_time, pat.timestamp)
+            self.jerk_monitor.update(t_pat, T[:3, :3] @ self.patient.point + T[:3, 3])
+            self.patient_time = max(self.patient_time, t_pat)
             self.frames_with_patient += 1
         seen = usable(tool) and usable(pat)
         self._missed = not seen
-        T_axis = self.chain.T_base_path(self.patient.predict(pat.timestamp)) if seen else None
+        T_axis = self.chain.T_base_path(self.patient.predict(t_pat)) if seen else None
         self.settled_frames = self._settle.update(T_axis, self.patient.n <= 1)
         if self.config.depth_noise > 0:
             self._noise = float(self._rng.normal(0.0, self.config.depth_noise))
@@ -245,9 +328,11 @@ class TrackedAxis(AxisSource):
         return bool(frames)
 
     def overdue(self, t: float) -> bool:
-        """The latest frame lacked a marker, or the next one is late at ``t`` [s]."""
-        jitter = float(getattr(self.feed, "latency_jitter", 0.0))
-        late = self.feed.period + 2.0 * jitter + self.config.overdue_margin
+        """The latest frame lacked a marker, or the next one is late at ``t`` [s]: later than
+        ``period + 2·stated_jitter + overdue_margin`` after the last delivery (the stated
+        jitter of :class:`TrackingConfig`, never the feed's own)."""
+        c = self.config
+        late = self.feed.period + 2.0 * c.stated_jitter + c.overdue_margin
         return self._missed or t - self._last_delivery > late
 
     # --- estimates ---------------------------------------------------------------------
@@ -352,6 +437,7 @@ class TrackedAxis(AxisSource):
 
 
 __all__ = [
+    "MAX_CLOCK_OFFSET",
     "USABLE",
     "ChainCalibration",
     "PoseFeed",

@@ -127,7 +127,11 @@ def test_a_missed_frame_is_overdue_at_once_and_the_axis_settles_afresh_after_a_g
     after = [(t, e.settled_frames) for t, e in ests if t > 1.62]
     n = [s for _, s in after]
     assert n[-1] >= 6 and all(b - a in (0, 1) or b == 0 for a, b in itertools.pairwise(n))
-    assert not tr.overdue(ests[-1][0]) and tr.overdue(ests[-1][0] + 1 / 60 + 6e-3)
+    # late: a period + twice the stated jitter (5 ms) + the margin (5 ms) after the delivery
+    late = 1 / 60 + 2 * tr.config.stated_jitter + tr.config.overdue_margin
+    t_del = tr._last_delivery
+    assert not tr.overdue(ests[-1][0]) and t_del <= ests[-1][0]
+    assert not tr.overdue(t_del + late - 1e-4) and tr.overdue(t_del + late + 1e-4)
 
 
 def test_the_camera_re_registers_from_frames_of_the_arm_at_rest():
@@ -184,3 +188,132 @@ def test_the_online_camera_estimate_holds_while_camera_hold_is_set():
         moved = tr.T_base_cam[:3, 3] - T_off[:3, 3]
         assert moved[0] < -1e-4  # toward the TRUE camera
         assert checked is tr.camera_monitor and checked.ok
+
+
+class _Tee:
+    """A feed that hands every frame it delivers to a second tracked axis too."""
+
+    def __init__(self, feed) -> None:
+        self.feed, self.copy = feed, []
+        self.period = feed.period
+
+    def poll(self, t, q):
+        frames = self.feed.poll(t, q)
+        self.copy.extend(frames)
+        return frames
+
+
+class _Relay:
+    def __init__(self, tee: _Tee) -> None:
+        self.tee, self.period = tee, tee.period
+
+    def poll(self, t, q):
+        frames, self.tee.copy = self.tee.copy, []
+        return frames
+
+
+@pytest.mark.parametrize("offset", [0.05, -0.05])
+def test_the_clock_offset_is_applied_at_ingestion(offset):
+    """A camera stamping ±50 ms off the robot's clock: uncorrected, the ages are off by the
+    offset (at +50 ms negative: a stale pose would look fresh); with
+    :meth:`TrackedAxis.set_clock_offset`, set mid-run, they are right again (the camera's
+    latency and less than a period) and the patient filter and the monitors run on the robot's
+    clock — the filter goes on (not restarted, no jerk from the shift)."""
+    model = RobotModel()
+    with RobotScene(seed=2) as scene:
+        scene.feed.clock_offset = offset
+        tee = _Tee(scene.feed)
+        fixed = TrackedAxis(tee, model, calib(scene), patient_point=scene.patient_centroid)
+        raw = TrackedAxis(_Relay(tee), model, calib(scene), patient_point=scene.patient_centroid)
+        w, rows = scene.world, []
+        for k in range(900):
+            if k == 400:
+                n0 = fixed.patient.n
+                fixed.set_clock_offset(offset)
+                assert fixed.clock_offset == offset
+            js = w.joint_state()
+            model.update(js.q)
+            a, b = fixed.estimate(js.t, js.q), raw.estimate(js.t, js.q)
+            rows.append((k, a.tool_age, a.patient_age, b.tool_age, b.patient_age, a.moving))
+            w.step()
+    ok_ages = (0.02 - 1e-9, 0.02 + 1 / 60 + 1.5e-3)  # latency .. latency + a period
+    before = np.array([r[1:5] for r in rows if 200 <= r[0] < 400])
+    after = np.array([r[1:5] for r in rows if r[0] >= 420])
+    for ages in (before, after[:, 2:]):  # uncorrected: off by the offset
+        assert ages.min() >= ok_ages[0] - offset and ages.max() <= ok_ages[1] - offset
+    assert after[:, :2].min() >= ok_ages[0] and after[:, :2].max() <= ok_ages[1]
+    np.testing.assert_allclose(after[:, :2] - after[:, 2:], offset, atol=1e-12)
+    assert fixed.patient.n > n0 + 20  # the filter went on
+    assert not any(r[5] for r in rows if r[0] >= 400)  # no jerk from the shift
+    # the filter and the monitors on the robot's clock: the last exposure's robot time
+    t_exp = fixed.last_frame.timestamp - offset
+    assert fixed.patient.t == pytest.approx(t_exp, abs=1e-12)
+    assert raw.patient.t == pytest.approx(t_exp + offset, abs=1e-12)
+    assert fixed.tip_monitor.last.t == pytest.approx(t_exp, abs=1e-12)
+    assert fixed.jerk_monitor.last.t == pytest.approx(t_exp, abs=1e-12)
+    with pytest.raises(InputError, match="clock_offset"):
+        fixed.set_clock_offset(math.nan)
+    with pytest.raises(InputError, match="clock_offset"):
+        fixed.set_clock_offset(0.5)
+
+
+def test_overdue_uses_the_stated_jitter_not_the_feeds():
+    """The feed's true jitter (a simulator's figure) changes nothing; the stated one does."""
+    from types import SimpleNamespace
+
+    model = RobotModel()
+    with RobotScene(seed=2) as scene:
+        c = calib(scene)
+    for true_jitter in (0.0, 0.02):
+        feed = SimpleNamespace(period=1 / 60, latency_jitter=true_jitter, poll=lambda t, q: [])
+        tr = TrackedAxis(feed, model, c)
+        tr._last_delivery = 0.0
+        assert not tr.overdue(1 / 60 + 0.015 - 1e-4) and tr.overdue(1 / 60 + 0.015 + 1e-4)
+    tr = TrackedAxis(feed, model, c, TrackingConfig(stated_jitter=0.02))
+    tr._last_delivery = 0.0
+    assert not tr.overdue(1 / 60 + 0.045 - 1e-4) and tr.overdue(1 / 60 + 0.045 + 1e-4)
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("alpha_translation", 0.0),
+        ("alpha_translation", math.nan),
+        ("alpha_ray", 1.5),
+        ("alpha_rotation", -0.1),
+        ("maneuver_threshold", math.nan),
+        ("maneuver_threshold", -1.0),
+        ("maneuver_alpha", 2.0),
+        ("camera_tau", math.nan),
+        ("camera_tau", 0.0),
+        ("camera_prior", math.nan),
+        ("camera_prior", math.inf),
+        ("camera_prior", -1.0),
+        ("online_camera", 1),
+        ("max_gap", math.nan),
+        ("max_gap", 0.0),
+        ("depth_noise", math.nan),
+        ("depth_noise", -1.0),
+        ("settle_lateral", math.nan),
+        ("settle_lateral", -1e-4),
+        ("settle_along", -1.0),
+        ("settle_along", math.inf),
+        ("settle_angle", 0.0),
+        ("settle_angle", math.nan),
+        ("overdue_margin", math.nan),
+        ("overdue_margin", -1e-3),
+        ("stated_jitter", math.nan),
+        ("stated_jitter", -1e-3),
+        ("stated_jitter", "5 ms"),
+    ],
+)
+def test_tracking_config_checks_every_field(name, value):
+    with pytest.raises(InputError, match=rf"TrackingConfig\.{name}: got"):
+        TrackingConfig(**{name: value})
+
+
+def test_tracking_config_accepts_its_defaults_and_edges():
+    c = TrackingConfig()
+    assert c.stated_jitter == 5e-3 and c.overdue_margin == 5e-3
+    TrackingConfig(camera_tau=math.inf, camera_prior=0.0, alpha_rotation=1.0, overdue_margin=0.0,
+                   stated_jitter=0.0, maneuver_threshold=0.0)  # fmt: skip

@@ -172,6 +172,13 @@ class ClosedLoopTrial:
         lg = s.loop.tick()
         self._loop_wall += time.perf_counter() - w0
         self.recorder.tick(lg, T_base_jaw, p_tip, s.tracked, self.model.p_tip)
+        if lg.state is State.ALIGN and not getattr(self, "clock_applied", False):
+            # the approach's start and stop made the camera's clock offset observable: from
+            # now on the tracked stamps are taken on the robot's clock (ages, patient filter)
+            self.clock_applied = True
+            fig = clock_figures(s, self.recorder, self.scene)
+            if fig.get("observable"):
+                s.tracked.set_clock_offset(fig["offset_ms"] * 1e-3)
         if s.tracked.frames != self._guided_frames and lg.state in ACTIVE and s.loop.fresh:
             self._guided_frames = s.tracked.frames  # a guidance frame: served vs TRUE tip
             p_kin = self.model.p_tip  # this tick's (the model updated at its joints)

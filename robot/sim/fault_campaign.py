@@ -13,8 +13,12 @@ camera from :data:`REREGISTER_FRAMES` frames of the arm at rest
 with each frame's flange, no motion with the bur in bone) and acknowledges
 (:meth:`~robot.supervisor.Supervisor.release`); the supervisor then resumes only once the
 tracked axis has settled and agrees with the drill's own axis, or retracts along the drill's
-axis.  A run still not done at the trial's end is aborted by the simulated operator (a
-retract along the drill's axis, :data:`ABORT_TIME` to complete it).
+axis.  The operator has the supervisor's ``monitor_retract_after`` (5 s) for it while the bur
+is in bone (then the supervisor retracts on its own); the simulated one needs
+:data:`OPERATOR_DELAY` + :data:`REREGISTER_FRAMES` frames (~0.7 s at 60 Hz), reported per
+scenario as ``reregister_s`` (the monitor's hold → the release).  A run still not done at the
+trial's end is aborted by the simulated operator (a retract along the drill's axis,
+:data:`ABORT_TIME` to complete it).
 
 Per scenario, from the truth: ``detected`` and ``reaction_ms`` (onset → the first hold, fault
 retract or feed pause — the feed stops at the first missed or late frame, the arm holds at the
@@ -100,6 +104,7 @@ class _Operator:
         self.phase = "watching"  # → "registering" → "done"
         self._seen = 0
         self.reregistered_at: float | None = None
+        self.held_at: float | None = None  # the latched monitor's hold began
 
     def tick(self, trial: ClosedLoopTrial, t: float) -> None:
         sup, tracked = trial.supervisor, trial.tracked
@@ -109,6 +114,7 @@ class _Operator:
             if latched and reason is not None and reason.cause is Cause.MONITOR:
                 since = sup.transitions[-1].t
                 if t - since >= OPERATOR_DELAY:
+                    self.held_at = since
                     sup.hold(t)  # the operator's hold while re-registering
                     self.phase, self._seen = "registering", tracked.frames
         elif self.phase == "registering":
@@ -225,6 +231,10 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
             "peak_accel_ratio": round(peak, 3), "final_state": sup.state.value,
             "final_depth_mm": round(float(tip[2]) * 1e3, 4),
             "reregistered": operator.reregistered_at is not None,
+            "reregister_s": (
+                None if operator.reregistered_at is None or operator.held_at is None
+                else round(operator.reregistered_at - operator.held_at, 3)
+            ),
             "operator_abort": aborted,
             "outcome": "unsafe" if unsafe else outcome,
             "causes": [tr.cause for tr in sup.transitions[n_tr:]],

@@ -44,3 +44,37 @@ def test_bad_inputs_are_refused():
         estimate_clock_offset([0.5, 0.6], _path(np.array([0.5, 0.6])), tj, _path(tj))
     with pytest.raises(InputError, match="max_offset"):
         estimate_clock_offset([0.5], _path(np.array([0.5])), tj, _path(tj), max_offset=-1.0)
+
+
+def test_a_trial_applies_the_estimated_offset_once_the_approach_made_it_observable():
+    """A camera 8 ms behind the robot's clock: the closed-loop trial estimates the offset over
+    the approach and, at align, puts the tracked axis's stamps on the robot's clock (the ages
+    right from then on); the hole still completes."""
+    import dataclasses
+
+    pytest.importorskip("pybullet")
+    from navigation.sim.error_model import ErrorModel
+    from robot.sim import fault_campaign
+    from robot.sim.closed_loop import ClosedLoopTrial
+    from robot.supervisor import State
+
+    cfg = dataclasses.replace(
+        fault_campaign._config(0), errors=ErrorModel(camera_clock_offset_ms=-8.0), max_time=4.0
+    )
+    trial = ClosedLoopTrial(cfg)
+    try:
+        trial.prepare()
+        applied = []
+        while trial.supervisor.state not in (State.DONE, State.FAULT) and len(applied) < 4000:
+            trial.tick()
+            applied.append((trial.supervisor.state, trial.tracked.clock_offset))
+        result = trial.result()
+    finally:
+        trial.close()
+    assert all(off == 0.0 for st, off in applied if st is State.APPROACH)  # not yet observable
+    offset = applied[-1][1]
+    assert offset == pytest.approx(-8e-3, abs=1.5e-3)
+    fig = result.guidance["clock_offset"]
+    # the report's estimate: the same approach, with the frames delivered after it too
+    assert fig["observable"] and fig["offset_ms"] == pytest.approx(offset * 1e3, abs=0.1)
+    assert result.completed

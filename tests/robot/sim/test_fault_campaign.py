@@ -11,6 +11,7 @@ from robot.sim.fault_campaign import (
     run_scenario,
     summarize_faults,
 )
+from robot.supervisor import SupervisorLimits
 
 #: Trial seeds whose set-up reaches the plan (the start pose is drawn from the seed).
 SEED_A, SEED_B = 661058652, 616130500
@@ -62,6 +63,9 @@ def test_a_camera_bump_holds_in_one_frame_until_the_camera_is_re_registered():
     _safe(r)
     assert r["detected"] and "camera_pose" in r["causes"][0] and r["reregistered"]
     assert r["outcome"] == "completed" and not r["operator_abort"]
+    # re-registered well within the time the supervisor gives it with the bur in bone
+    assert 0.3 < r["reregister_s"] < SupervisorLimits().monitor_retract_after
+    assert not any(c.startswith("monitor fault for") for c in r["causes"])
 
 
 def test_a_retract_after_a_deviation_leaves_straight_and_is_deterministic():

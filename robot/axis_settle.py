@@ -8,7 +8,7 @@ stayed consistent — its origin moved by at most ``lateral`` across and ``along
 previous frame's axis and its direction turned by at most ``angle`` — and starts afresh on a
 frame without both markers, a restarted filter or an inconsistent frame.  The drilling loop
 trusts tracking again only once the count reaches its ``settle_frames``
-(:class:`robot.loop.DrillLoop`).  Units: m, rad.
+(:class:`robot.loop.DrillLoop`, through :class:`TrustGate`).  Units: m, rad.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from planning.errors import InputError
 from planning.se3 import Array
 
 
@@ -54,4 +55,33 @@ class SettleCounter:
         return self.count
 
 
-__all__ = ["SettleCounter"]
+class TrustGate:
+    """Whether the loop trusts the tracked axis this tick: both markers no older than the
+    stale limit and the monitors ok (*trusted*), and, once it was not, again only after the
+    source reports ``settle_frames`` consistent frames (*settled*); *fresh* = both.
+
+    Raises:
+        InputError: ``settle_frames`` not an integer 1–100.
+    """
+
+    def __init__(self, settle_frames: int = 6) -> None:
+        if isinstance(settle_frames, bool) or not (
+            isinstance(settle_frames, int) and 1 <= settle_frames <= 100
+        ):
+            raise InputError(
+                field="settle_frames", value=settle_frames, expected="an integer 1–100"
+            )
+        self.settle_frames = settle_frames
+        self._need_settle = False  # tracking was untrusted: wait for settle_frames
+
+    def update(self, trusted: bool, settled_frames: int) -> tuple[bool, bool]:
+        """One tick: returns ``(fresh, settled)``."""
+        if not trusted:
+            self._need_settle = True
+        elif self._need_settle and settled_frames >= self.settle_frames:
+            self._need_settle = False
+        settled = not self._need_settle
+        return trusted and settled, settled
+
+
+__all__ = ["SettleCounter", "TrustGate"]

@@ -44,6 +44,17 @@ the wall is cut before it can drag the bur (what remains, README).  ``max_speed`
 peak; ``max_accel`` 10 m/s² is above the tip acceleration the arm can give (its 10 rad/s²
 joint limits at ~0.5 m reach), so the QP's limits, not this filter, bound the arm.
 
+**Bounded, and confirmed by the tracker** (an independent signal): the force alone cannot tell a
+moving jaw from a lateral force of another origin (a sensor's bias step, a cable tug), and a
+soft admittance would carry the bur through bone at ``max_speed`` for as long as it lasts.  So
+the offset never exceeds ``max_offset`` (3 mm: the offset a jerk at the 80 mm/s peak builds
+over the tracker's 40 ms lag, with margin), and an offset above ``confirm_offset`` (0.5 mm,
+issue 14's excursion limit) that the tracker has not shown — not consumed back below it —
+for ``confirm_time`` (0.25 s: the longest jerk, 0.1 s, plus the tracker's lag, with margin)
+**latches** the admittance (:attr:`LateralAdmittance.fault`): it brakes within ``max_accel``,
+holds its offset and the loop reports a force fault, which retracts the bur along the drill's
+axis.  :meth:`LateralAdmittance.reset` clears it (a new attempt).
+
 Simplifications (named): the force is taken as the wall's alone (a lateral force of another
 origin — a collision above the bone — is yielded to as well while the tip is below the
 surface); one gain in every direction across the drill; the axial force is left to the force
@@ -66,7 +77,9 @@ class AdmittanceParams:
     """The admittance's parameters (module docstring): ``deadband`` [N], ``damping``
     [N·s/m], ``max_speed`` [m/s], ``max_accel`` [m/s²], ``release_speed`` [m/s] (the offset's
     return out of bone), ``surface_margin`` [m]: the tip counts as in bone from this far above
-    the estimated surface (the served depth's error: never off while the bur may be in)."""
+    the estimated surface (the served depth's error: never off while the bur may be in);
+    ``baseline_time`` [s]; ``max_offset`` [m], ``confirm_offset`` [m] and ``confirm_time``
+    [s]: the bound and the tracker's confirmation (module docstring)."""
 
     deadband: float = 3.0
     damping: float = 30.0
@@ -75,10 +88,14 @@ class AdmittanceParams:
     release_speed: float = 0.01
     surface_margin: float = 5e-4
     baseline_time: float = 0.2
+    max_offset: float = 3e-3
+    confirm_offset: float = 5e-4
+    confirm_time: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("deadband", "damping", "max_speed", "max_accel", "release_speed",
-                     "surface_margin", "baseline_time"):  # fmt: skip
+                     "surface_margin", "baseline_time", "max_offset", "confirm_offset",
+                     "confirm_time"):  # fmt: skip
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise InputError(field=f"AdmittanceParams.{name}", value=v, expected="a number")
@@ -86,6 +103,12 @@ class AdmittanceParams:
                 raise InputError(
                     field=f"AdmittanceParams.{name}", value=v, expected="a finite value > 0"
                 )
+        if self.confirm_offset >= self.max_offset:
+            raise InputError(
+                field="AdmittanceParams.confirm_offset",
+                value=self.confirm_offset,
+                expected=f"< max_offset ({self.max_offset:g} m)",
+            )
 
 
 def _across(v: Array, z: Array) -> Array:
@@ -103,6 +126,9 @@ class LateralAdmittance:
         self.engaged = False  # the force above the deadband at the last update
         self.baseline = np.zeros(3)  # ordinary drilling's lateral force [N, base]
         self.peak_offset = 0.0  # the largest offset so far [m]
+        #: latched: an offset the tracker did not confirm (module docstring); cleared by reset
+        self.fault: str | None = None
+        self._unconfirmed = 0.0  # time the offset has stayed above confirm_offset [s]
 
     @property
     def active(self) -> bool:
@@ -115,6 +141,8 @@ class LateralAdmittance:
         self.velocity[:] = 0.0
         self.baseline[:] = 0.0
         self.engaged = False
+        self.fault = None
+        self._unconfirmed = 0.0
 
     def update(self, force: Array, z_drill: Array, in_bone: bool, dt: float) -> Array:
         """One tick: ``force`` the tared lateral force on the bur [N, base] (the sensor's),
@@ -132,13 +160,13 @@ class LateralAdmittance:
         v_cmd = np.zeros(3)
         self.engaged = False
         F = _across(np.asarray(force, dtype=float), z)
-        if in_bone:
+        if in_bone and self.fault is None:
             dF = F - self.baseline
             n = float(np.linalg.norm(dF))
             if n > p.deadband:
                 self.engaged = True
                 v_cmd = dF / n * min((n - p.deadband) / p.damping, p.max_speed)
-        if not self.engaged:  # ordinary drilling's lateral force: the slow baseline
+        if not self.engaged and self.fault is None:  # ordinary drilling's: the slow baseline
             self.baseline = _across(
                 self.baseline + (F - self.baseline) * min(1.0, dt / p.baseline_time), z
             )
@@ -148,6 +176,19 @@ class LateralAdmittance:
         self.velocity = self.velocity + (dv if ndv <= step else dv * (step / ndv))
         self.velocity = _across(self.velocity, z)
         self.offset = _across(self.offset + self.velocity * dt, z)
+        n = float(np.linalg.norm(self.offset))
+        if n > p.max_offset:  # the bound: no farther, and no faster outward
+            self.offset *= p.max_offset / n
+            out = float(self.velocity @ self.offset) / p.max_offset
+            if out > 0.0:
+                self.velocity = self.velocity - out * self.offset / p.max_offset
+        self._unconfirmed = self._unconfirmed + dt if n > p.confirm_offset else 0.0
+        if self.fault is None and self._unconfirmed > p.confirm_time:
+            self.fault = (
+                f"lateral admittance: {n * 1e3:.2f} mm sideways for {self._unconfirmed:.2f} s "
+                f"that the tracker did not show (limit {p.confirm_offset * 1e3:.2f} mm, "
+                f"{p.confirm_time:.2f} s)"
+            )
         if not in_bone:  # release the offset: the target's own reference takes over
             n = float(np.linalg.norm(self.offset))
             r = p.release_speed * dt

@@ -23,26 +23,19 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
    default) from the current depth to the depth stop, paused (depth held, the tip following
    the patient: a hold relative to the patient) while the axis source reports an abrupt
    patient motion or an overdue frame (a frame missed or late: the feed stops at the first
-   missed frame, a frame before the stale hold; each pause's start in :attr:`pause_log`); dwell → hold the depth; retract → straight out along the drill's axis as
-   it was at the onset (:func:`robot.safe_motion.retract_axis`), fixed to the patient's
-   estimated motion while tracking is fresh, frozen in ``base`` otherwise (and after an axis
-   mismatch at resume: that estimate is what is in doubt), by the onset depth
-   plus ``standoff`` — after a force fault at the fast :data:`ESCAPE` profile (bone pushed
-   onto the bur); hold → zero velocity relative to the patient where tracking allows (the
-   QP holds the tip's pose at the hold's onset fixed in the path frame), in base otherwise;
-   fault / idle / done and a hold in base → an acceleration-limited stop
-   (:func:`robot.safe_motion.stop_velocity`, no velocity step);
-5. with a :class:`~robot.lateral_admittance.LateralAdmittance` (``admittance``): while the tip
-   is in bone, the flange sensor's tared lateral force above its deadband moves the bur
-   sideways with the wall (the bone's motion as the wall feels it, before the tracker shows
-   it): its offset and velocity are added to whatever target this tick's branch set — the
-   feed, a hold relative to the patient, the retract — and a hold in base with the tip in
-   bone is then the QP holding the tip's pose at the hold's onset (acceleration-limited)
-   instead of the plain stop, so that the admittance can still move it.  A hold or retract
-   is anchored at the tip less the offset (the offset is added back), so a retract in a
-   moving bone leaves along the hole and follows the bone's lateral motion as the wall
-   force shows it; the target's own lateral motion (the tracked axis catching up) is taken
-   off the offset, so a motion seen by both is followed once;
+   missed frame, a frame before the stale hold; each pause's start in :attr:`pause_log`);
+   dwell → hold the depth; retract → straight out along the drill's axis as it was at the
+   onset (:class:`robot.safe_motion.RetractAxis`: fixed to the patient while tracking is
+   fresh, frozen in ``base`` otherwise and after an axis mismatch at resume) by the onset
+   depth plus ``standoff``, after a force fault at the fast :data:`ESCAPE` profile; hold →
+   zero velocity relative to the patient where tracking allows, in base otherwise
+   (:mod:`robot.hold_targets`); fault / idle / done and a plain hold in base → an
+   acceleration-limited stop (:func:`robot.safe_motion.stop_velocity`);
+5. with a :class:`~robot.lateral_admittance.LateralAdmittance` (``admittance``), in bone: the
+   flange's lateral force above its deadband moves the bur sideways with the wall; its
+   offset is added to every target and holds and retracts are anchored at the tip less it
+   (:class:`robot.hold_targets.HoldTargets`); an offset the tracker never confirms latches
+   the admittance, which the supervisor sees as a force fault (a retract);
 6. one QP solve — also while holding, so that a transient solver failure clears and the
    supervisor resumes; its ``dq`` (or the stop's) to the backend; step.
 
@@ -50,7 +43,8 @@ Every fault ends in hold or retract: a failed solve holds (the supervisor then f
 lasts), and any exception raised inside a tick (axis source, references, supervisor) is caught,
 the arm is stopped within its acceleration limits and the supervisor goes to ``fault``.
 A retry after a retraction is never automatic: :meth:`DrillLoop.acknowledge_retry` (the
-operator's acknowledgement) restarts, and refuses while tracking is stale.
+operator's acknowledgement) restarts, and refuses while tracking is stale; a restart with the
+bur in bone raises (the approach would move it freely there).
 
 Seams: :class:`AxisSource` (ground truth, tracker), :class:`FeedProfile` (ruckig, linear),
 :class:`~robot.backend.RobotBackend` (PyBullet, a real arm).  Units: m, rad, s.
@@ -65,17 +59,19 @@ from typing import NamedTuple
 
 import numpy as np
 
-from planning.errors import InputError
-from planning.se3 import Array, invert
+from planning.errors import InputError, ProcedureOrderError
+from planning.se3 import Array
 from planning.trajectory import FeedLimits
+from robot.axis_settle import TrustGate
 from robot.axis_source import AxisEstimate, AxisSource, GroundTruthAxis
 from robot.backend import JointState, RobotBackend
 from robot.controller import DrillQP
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
 from robot.force_monitor import ForceMonitor
+from robot.hold_targets import HoldTargets
 from robot.lateral_admittance import LateralAdmittance
 from robot.model import RobotModel
-from robot.safe_motion import PatientHold, retract_axis, stop_velocity
+from robot.safe_motion import RetractAxis, stop_velocity
 from robot.supervisor import Cause, Observation, State, Supervisor
 from robot.target import PathTarget
 from robot.tasks.lateral import LateralTask
@@ -85,10 +81,6 @@ log = logging.getLogger(__name__)
 #: The retract after a force fault (bone pushed onto the bur): out along the axis at up to
 #: 100 mm/s, 2 m/s², 200 m/s³ — faster than a jaw's jerk of 80 mm/s peak.
 ESCAPE = FeedLimits(retract_rate=0.1, retract_acceleration=2.0, retract_jerk=200.0)
-#: A change of the QP's target under the tip larger than this in one tick [m] is a
-#: re-anchoring (a new hold, a state's new reference), not a motion the admittance's offset
-#: is consumed by.
-CONSUME_JUMP = 5e-4
 
 __all__ = [
     "AxisEstimate",
@@ -149,12 +141,8 @@ class DrillLoop:
     ) -> None:
         if not (math.isfinite(depth_lead_time) and 0.0 <= depth_lead_time <= 1.0):
             raise InputError(field="depth_lead_time", value=depth_lead_time, expected="0–1 s")
-        if not (isinstance(settle_frames, int) and 1 <= settle_frames <= 100):
-            raise InputError(
-                field="settle_frames", value=settle_frames, expected="an integer 1–100"
-            )
+        self.trust = TrustGate(settle_frames)  # trusted, and settled after it was not
         self.settle_frames = settle_frames
-        self._need_settle = False  # tracking was untrusted: wait for settle_frames
         self.backend, self.model, self.qp = backend, model, qp
         self.supervisor, self.axis_source = supervisor, axis_source
         self.feed = feed or RuckigFeed()
@@ -168,12 +156,10 @@ class DrillLoop:
         self.escape = escape or RuckigFeed(ESCAPE, "retract")
         self.depth_lead_time = float(depth_lead_time)
         self.depth_lead = 0.0  # the last tick's depth lead [m]
-        self.patient_hold = PatientHold()  # a hold relative to the patient
-        self.follow_ticks = 0  # hold ticks spent following the patient
         self.standoff = supervisor.config.standoff
         self.planned_depth = qp.depth_stop.planned_depth
         self.axis = PathTarget()  # the (estimated) planned axis the supervisor judges against
-        self.retract_target = PathTarget()  # the drill's axis at the retract's onset, in base
+        self.retracting = RetractAxis()  # the axis a retract leaves along
         self._a_max = np.asarray(model.a_max, dtype=float)
         self._dq_cmd = np.zeros(model.nv)  # the last command [rad/s]
         self.fresh = False  # tracking was fresh at the last tick
@@ -181,14 +167,9 @@ class DrillLoop:
         self._v0 = (0.0, 0.0, 0.0)
         self.faults: list[str] = []
         self.admittance = admittance
-        self.base_hold = PatientHold()  # a hold in base that the admittance may move
-        self._base = PathTarget()  # base itself (at rest): the frame of that hold
-        self._lateral = next(
-            (tk for tk in qp.controller.tasks if isinstance(tk, LateralTask)), None
-        )
-        self._lateral_rate = None if self._lateral is None else self._lateral.max_rate
-        self._T_ref_prev: Array | None = None  # the last tick's target before the offset
-        self._adm_state: State | None = None
+        lateral = next((tk for tk in qp.controller.tasks if isinstance(tk, LateralTask)), None)
+        #: the hold targets and the admittance's offset on every target
+        self.holds = HoldTargets(qp.target, model, admittance, lateral)
         self.in_bone = False  # the tip below the estimated surface (the admittance's gate)
         self.pauses = 0  # feed pauses (patient motion, a missed or late frame)
         self.pause_log: list[float] = []  # the time [s] each pause started
@@ -202,16 +183,15 @@ class DrillLoop:
         self._have_axis = False
         self._paused = False
         self._vw: tuple = (self._v0, self._v0)
-        self._retract_d0: float | None = None  # estimated depth at the retract's onset [m]
-        self._T_path_retract = np.eye(4)  # the retract axis in the path frame
-        self._retract_frozen = False  # the retract axis frozen in base (tracking was lost)
+        self.retracting.reset()
         self._profile: FeedProfile = self.retract  # the retract's profile (escape on a force)
         self._rate = 0.0  # the last depth reference rate [m/s]
-        self.patient_hold.release()
-        self.base_hold.release()
-        self._T_ref_prev = None
-        if self.admittance is not None:
-            self.admittance.reset()
+        self.holds.reset()
+
+    @property
+    def follow_ticks(self) -> int:
+        """Hold ticks spent following the patient (:class:`~robot.hold_targets.HoldTargets`)."""
+        return self.holds.follow_ticks
 
     def set_depth_margin(self, margin: float) -> None:
         """Stop ``margin`` [m] short of the planned depth, in the QP's depth stop and the
@@ -232,14 +212,21 @@ class DrillLoop:
         sup = self.supervisor
         sup.config = dataclasses.replace(sup.config, depth_margin=m)
 
+    def bur_in_bone(self) -> bool:
+        """The tip below ``−surface_margin`` of the (last) planned axis's surface, as the
+        model's tip and that axis give it (a NaN depth counts as in bone)."""
+        depth = self.axis.deviations(self.model.p_tip, self.model.R_tip[:, 2])[2]
+        return not depth <= -self.supervisor.config.surface_margin
+
     def acknowledge_retry(self, t: float) -> bool:
         """The operator's acknowledgement of a retry after a retraction: restart (see
-        :meth:`restart`) if the procedure ended (done) and tracking is fresh now; else refuse.
+        :meth:`restart`) if the procedure ended (done), tracking is fresh now and the bur is
+        out of bone; else refuse.
 
         Returns:
             True when the procedure restarted.
         """
-        if self.supervisor.state is not State.DONE or not self.fresh:
+        if self.supervisor.state is not State.DONE or not self.fresh or self.bur_in_bone():
             return False
         self.restart(t)
         return True
@@ -247,7 +234,20 @@ class DrillLoop:
     def restart(self, t: float) -> None:
         """Start the procedure again after it ended (done / fault acknowledged): approach,
         align and drill on — the feed resumes from wherever the tip is (a retry after an
-        abort)."""
+        abort).  Never from inside bone: the approach moves the tip freely (sideways, tilted)
+        onto the pre-entry pose.
+
+        Raises:
+            ProcedureOrderError: the bur is in bone (abort first: the retract leaves along
+                the drill's axis).
+        """
+        if self._have_axis and self.bur_in_bone():
+            depth = self.axis.deviations(self.model.p_tip, self.model.R_tip[:, 2])[2]
+            raise ProcedureOrderError(
+                field="restart",
+                value=f"the tip {depth * 1e3:.2f} mm below the surface",
+                expected="the bur out of bone (abort first: it retracts along the drill's axis)",
+            )
         self.supervisor.reset(t)
         self._reset_phase()
         self.supervisor.start(t)
@@ -280,12 +280,8 @@ class DrillLoop:
         stale_limit = sup.config.stale_time
         trusted = est.tool_age <= stale_limit and est.patient_age <= stale_limit
         trusted = trusted and est.monitors_ok  # a failing monitor: the axis is not trusted
-        if not trusted:  # once untrusted, trusted again only on settle_frames consistent frames
-            self._need_settle = True
-        elif self._need_settle and est.settled_frames >= self.settle_frames:
-            self._need_settle = False
-        settled = not self._need_settle
-        fresh = self.fresh = trusted and settled
+        fresh, settled = self.trust.update(trusted, est.settled_frames)
+        self.fresh = fresh
         if fresh or not self._have_axis:
             v = self._v0 if est.velocity is None else tuple(est.velocity.tolist())
             w = self._v0 if est.angular_velocity is None else tuple(est.angular_velocity.tolist())
@@ -319,11 +315,10 @@ class DrillLoop:
             z_sensor = R_base_flange.T @ model.R_tip[:, 2]
             fm.update(t, z_sensor)
             force_ok, force_text = fm.cause is None, fm.verdict
-        if sup.state is State.RETRACT and self._retract_d0 is not None:
+        if sup.state is State.RETRACT and self.retracting.depth0 is not None:
             # judged along the retract's own axis: onset depth + travel along it
-            lateral, angle, d = self.retract_target.deviations(model.p_tip, model.R_tip[:, 2])
-            depth, depth_est = self._retract_d0 + d, None
-            depth_now = depth
+            lateral, angle, depth = self.retracting.deviations(model.p_tip, model.R_tip[:, 2])
+            depth_est, depth_now = None, depth
         adm = self.admittance
         if adm is not None:  # the bur yields sideways to the wall's force (in bone)
             self.in_bone = depth_now > -adm.params.surface_margin
@@ -331,6 +326,8 @@ class DrillLoop:
             if fm is not None and fm.tared:
                 F = R_base_flange @ fm.lateral_vector
             adm.update(F, model.R_tip[:, 2], self.in_bone, self.backend.dt)
+            if adm.fault is not None and force_ok:  # a sideways force the tracker never showed
+                force_ok, force_text = False, adm.fault
         cmd = sup.step(
             Observation(
                 t,
@@ -355,28 +352,15 @@ class DrillLoop:
             fm.tare()  # aligned above the entry, at rest, the bur in air: zero it again
         v, w = self._vw
         if state is State.RETRACT and self._phase is not State.RETRACT:
-            # the hole's axis at the tip: the tip less the admittance's offset (re-added)
-            T_onset = retract_axis(self._anchor()[:3, 3], model.R_tip[:, 2])
-            self._T_path_retract = invert(axis.T_base_path) @ T_onset  # fixed to the patient
-            self._retract_d0 = depth
             reason = sup.abort_reason
             # an axis that disagrees with the drill's at resume is not trusted to move it
             mismatch = reason is not None and reason.cause is Cause.AXIS_MISMATCH
-            self._retract_frozen = not fresh or mismatch
-            self.retract_target.set(T_onset, validate=False)
+            # the hole's axis at the tip: the tip less the admittance's offset (re-added)
+            self.retracting.start(self.holds.anchor(), axis, depth, not fresh or mismatch)
             force = reason is not None and reason.cause is Cause.FORCE
             self._profile = self.escape if force else self.retract
-        if state is State.RETRACT:
-            # the onset's drill axis, moving with the (estimated) patient while tracking is
-            # fresh; once tracking was lost, frozen in base for the rest of the retract (an
-            # estimate that comes back after a gap may jump: it must not pull the bur sideways)
-            rt = self.retract_target
-            self._retract_frozen = self._retract_frozen or not fresh
-            if not self._retract_frozen:
-                rt.set(axis.T_base_path @ self._T_path_retract, validate=False)
-                rt.set(velocity=axis.point_velocity(rt.origin), angular_velocity=axis.w_f)
-            else:
-                rt.set(velocity=self._v0, angular_velocity=self._v0)
+        if state is State.RETRACT:  # the onset's drill axis (safe_motion.RetractAxis)
+            rt = self.retracting.update(axis, fresh)
             target.set(rt.T_base_path, velocity=rt.v_f, angular_velocity=rt.w_f, validate=False)
             depth_est = None  # the depth stop on the retract axis: forward kinematics
         elif state is State.APPROACH and self.approach is not None:
@@ -389,9 +373,10 @@ class DrillLoop:
                 self.approach.active = False
             target.set(axis.T_base_path, velocity=v, angular_velocity=w, validate=False)
         self._references(t, state, depth, depth_est, est.moving or est.overdue)
-        follow = self._hold_follow(state, fresh)
-        in_base = self._hold_base(state, follow)
-        self._apply_offset(state)
+        holds, reason = self.holds, sup.hold_reason
+        follow = holds.follow(state, fresh, self._solver_ok, reason, axis)
+        in_base = holds.hold_base(state, follow, self.in_bone, reason)
+        holds.apply_offset(state)
         if cmd.hold:
             dq, tick_time = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt), 0.0
             if state is State.HOLD:  # keep solving: the solver flag must be able to clear
@@ -399,7 +384,7 @@ class DrillLoop:
                 self._solver_ok, tick_time = res.ok, res.tick_time
                 if follow and res.ok:  # zero velocity relative to the patient
                     dq = res.dq
-                    self.follow_ticks += 1
+                    holds.follow_ticks += 1
                 elif in_base and res.ok:  # held in base, yielding to the wall
                     dq = res.dq
         else:
@@ -410,93 +395,6 @@ class DrillLoop:
             if not res.ok:  # a failed solve: stop within the acceleration limits
                 dq = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt)
         return dq, TickLog(t, state, lateral, angle, depth, dq, tick_time)
-
-    def _hold_follow(self, state: State, fresh: bool) -> bool:
-        """A hold relative to the patient (tracking fresh, the monitors and the solver ok, not a
-        joint-limit hold): the QP's target is the tip's pose at the hold's onset, fixed in the
-        path frame and moving with the patient's estimated motion, at rest on it.  Otherwise
-        (and until the conditions return, when it is anchored afresh at the tip) the hold is
-        in base: :func:`~robot.safe_motion.stop_velocity`."""
-        reason = self.supervisor.hold_reason
-        ok = (
-            state is State.HOLD
-            and fresh
-            and self._solver_ok
-            and (reason is None or reason.cause not in (Cause.JOINT_LIMIT, Cause.SINGULARITY))
-        )
-        if not ok:
-            self.patient_hold.release()
-            return False
-        ht = self.patient_hold.follow(self.axis, self._anchor())
-        self.qp.target.set(
-            ht.T_base_path, velocity=ht.v_f, angular_velocity=ht.w_f, validate=False,
-            depth_ref=0.0, depth_rate=0.0, depth_estimate=None,
-        )  # fmt: skip
-        return True
-
-    def _anchor(self) -> Array:
-        """The tip's pose less the admittance's offset: where a hold or a retract is anchored
-        (the offset is added to every target, :meth:`_apply_offset`)."""
-        T = self.model.T_base_tip
-        if self.admittance is None or not self.admittance.active:
-            return T
-        T = np.array(T, dtype=float)
-        T[:3, 3] -= self.admittance.offset
-        return T
-
-    def _hold_base(self, state: State, follow: bool) -> bool:
-        """A hold in base with the bur in bone and an admittance: the QP holds the tip's pose
-        at the hold's onset in base (acceleration-limited as any QP motion), so the
-        admittance's offset can still move the bur with the wall; otherwise (not in bone, a
-        joint-limit or singularity hold, following the patient) ``False`` and the hold is the
-        stop of :func:`~robot.safe_motion.stop_velocity`."""
-        reason = self.supervisor.hold_reason
-        ok = (
-            self.admittance is not None
-            and state is State.HOLD
-            and not follow
-            and self.in_bone
-            and (reason is None or reason.cause not in (Cause.JOINT_LIMIT, Cause.SINGULARITY))
-        )
-        if not ok:
-            self.base_hold.release()
-            return False
-        ht = self.base_hold.follow(self._base, self._anchor())
-        self.qp.target.set(
-            ht.T_base_path, velocity=self._v0, angular_velocity=self._v0, validate=False,
-            depth_ref=0.0, depth_rate=0.0, depth_estimate=None,
-        )  # fmt: skip
-        return True
-
-    def _apply_offset(self, state: State) -> None:
-        """Add the admittance's offset (and its velocity as feed-forward) to the QP's target
-        as this tick's branch set it; first take the target's own lateral motion under the
-        tip since the last tick off the offset (:meth:`LateralAdmittance.consume`: a motion
-        the tracker shows as well is followed once)."""
-        adm = self.admittance
-        if adm is None:
-            return
-        tg = self.qp.target
-        T = np.array(tg.T_base_path, dtype=float)
-        prev = self._T_ref_prev
-        z = T[:3, 2]
-        if prev is not None and state is self._adm_state and adm.active:
-            p = self.model.p_tip - adm.offset
-            d = T[:3, :3] @ (prev[:3, :3].T @ (p - prev[:3, 3])) + T[:3, 3] - p
-            d = d - (d @ z) * z
-            if float(np.linalg.norm(d)) < CONSUME_JUMP:  # a motion, not a re-anchoring
-                adm.consume(d)
-        self._T_ref_prev, self._adm_state = T, state
-        lat = self._lateral
-        if lat is not None and self._lateral_rate is not None:
-            lat.max_rate = self._lateral_rate + float(np.linalg.norm(adm.velocity))
-        if not adm.active:
-            return
-        off = adm.offset - (adm.offset @ z) * z
-        T_off = T.copy()
-        T_off[:3, 3] += off
-        v = np.asarray(tg.v_f, dtype=float) + adm.velocity
-        tg.set(T_off, velocity=v, depth_estimate=tg.depth_estimate, validate=False)
 
     def run(self, seconds: float, until_done: bool = True) -> list[TickLog]:
         """Tick for ``seconds`` [s] of backend time (or until done / fault)."""
@@ -524,7 +422,7 @@ class DrillLoop:
                 self._feed_done = False
                 self._paused = False
             elif state is State.RETRACT:  # along the retract axis: from 0 to onset + standoff
-                d0 = 0.0 if self._retract_d0 is None else self._retract_d0
+                d0 = self.retracting.depth0 or 0.0
                 v0 = max(self._rate, 0.0) if self._profile is self.escape else 0.0
                 self._profile.start(t, 0.0, min(0.0, -(d0 + self.standoff)), v0)
             self._phase = state

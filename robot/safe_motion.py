@@ -14,6 +14,12 @@
   the lateral admittance's offset and adds the offset back every tick
   (:mod:`robot.lateral_admittance`), so the retract follows the bone's lateral motion as the
   hole wall's force shows it.
+- :class:`RetractAxis` — that axis through a retract: fixed to the patient (moving with the
+  tracked path frame) while tracking is fresh, frozen in ``base`` for the rest of the retract
+  once it was not (an estimate that comes back after a gap may jump: it must not pull the bur
+  sideways), and frozen from the onset when the tracked axis itself is in doubt (an axis
+  mismatch at resume); the onset's estimated depth, so the retract is judged along its own
+  axis (onset depth + travel along it).
 - :class:`PatientHold` — a hold at zero velocity relative to the patient: the tip's pose at
   the hold's onset, fixed in the (tracked) path frame and moving with it, as the QP's target.
   Anchored afresh whenever it is (re)started, so a patient who moved while the arm was held in
@@ -28,6 +34,8 @@ import numpy as np
 
 from planning.se3 import Array, frame_from_z, invert
 from robot.target import PathTarget
+
+_V0 = (0.0, 0.0, 0.0)
 
 
 def stop_velocity(dq: Array, a_max: Array, dt: float) -> Array:
@@ -63,6 +71,45 @@ def retract_axis(p_base_tip: Array, z_base_tip: Array) -> Array:
     return frame_from_z(z / np.linalg.norm(z), np.asarray(p_base_tip, dtype=float))
 
 
+class RetractAxis:
+    """The axis a retract leaves along, through the retract (module docstring)."""
+
+    def __init__(self) -> None:
+        self.target = PathTarget()  # the drill's axis at the onset, in base
+        self.depth0: float | None = None  # the estimated depth at the onset [m]
+        self.frozen = False  # frozen in base
+        self._T_path_retract = np.eye(4)  # the axis in the path frame
+
+    def reset(self) -> None:
+        self.depth0, self.frozen = None, False
+
+    def start(self, T_base_anchor: Array, axis: PathTarget, depth: float, frozen: bool) -> None:
+        """The onset: the drill's axis through the anchor (4×4, its z the drill's), the
+        tracked ``axis`` it is fixed to, the estimated ``depth`` [m]; ``frozen``: in base
+        from the start."""
+        T_onset = retract_axis(T_base_anchor[:3, 3], T_base_anchor[:3, 2])
+        self._T_path_retract = invert(axis.T_base_path) @ T_onset  # fixed to the patient
+        self.depth0, self.frozen = float(depth), bool(frozen)
+        self.target.set(T_onset, validate=False)
+
+    def update(self, axis: PathTarget, fresh: bool) -> PathTarget:
+        """This tick's retract axis (pose and velocity) on the tracked ``axis``."""
+        rt = self.target
+        self.frozen = self.frozen or not fresh
+        if not self.frozen:
+            rt.set(axis.T_base_path @ self._T_path_retract, validate=False)
+            rt.set(velocity=axis.point_velocity(rt.origin), angular_velocity=axis.w_f)
+        else:
+            rt.set(velocity=_V0, angular_velocity=_V0)
+        return rt
+
+    def deviations(self, p_tip: Array, z_tip: Array) -> tuple[float, float, float]:
+        """Lateral [m], angle [rad] and depth [m] of the tip against the retract's axis,
+        the depth as the onset's plus the travel along it."""
+        lateral, angle, d = self.target.deviations(p_tip, z_tip)
+        return lateral, angle, (0.0 if self.depth0 is None else self.depth0) + d
+
+
 class PatientHold:
     """The target of a hold relative to the patient (module docstring)."""
 
@@ -87,4 +134,4 @@ class PatientHold:
         return ht
 
 
-__all__ = ["PatientHold", "retract_axis", "stop_velocity"]
+__all__ = ["PatientHold", "RetractAxis", "retract_axis", "stop_velocity"]

@@ -41,6 +41,7 @@ from navigation.guidance.guide import Guide
 from navigation.markers.pose import MarkerPose
 from navigation.station.control import CommandResult, RobotControl, RobotStatus, check_command
 from navigation.tracking.pose_source import PoseFrame
+from planning.errors import ProcedureOrderError
 from planning.se3 import invert
 from robot.sim.closed_loop import ClosedLoopTrial
 from robot.sim.scene import SceneConfig
@@ -188,7 +189,10 @@ class RobotStationSource(RobotControl):
         if name == "start":
             if sup.state is not State.IDLE:
                 return False, f"start needs state idle, not {sup.state.value}"
-            loop.restart(t)
+            try:
+                loop.restart(t)
+            except ProcedureOrderError as exc:  # the bur in bone: abort first
+                return False, f"start refused: {exc}"
             return True, "procedure started"
         action = self._ack_action()  # ack
         if action == "release hold":
@@ -200,7 +204,7 @@ class RobotStationSource(RobotControl):
         if action == "retry":
             if loop.acknowledge_retry(t):
                 return True, "retry acknowledged: the procedure restarts"
-            return False, "retry refused: tracking is stale"
+            return False, "retry refused: tracking is stale or the bur is in bone"
         return False, f"nothing to acknowledge in state {sup.state.value}"
 
 

@@ -32,7 +32,9 @@ def test_no_motion_within_the_deadband_for_a_slow_skid_or_out_of_bone():
 
 
 def test_the_velocity_follows_the_force_above_the_deadband_within_the_acceleration():
-    p = AdmittanceParams(deadband=6.0, damping=70.0, max_speed=0.12, max_accel=10.0)
+    p = AdmittanceParams(
+        deadband=6.0, damping=70.0, max_speed=0.12, max_accel=10.0, max_offset=0.02
+    )  # fmt: skip  (the bound is tested below)
     adm = LateralAdmittance(p)
     F = np.array([0.0, 11.6, 40.0])  # the axial part is left out
     adm.update(F, Z, True, DT)
@@ -79,3 +81,42 @@ def test_bad_parameters_are_refused(field, value):
 def test_a_bad_period_is_refused():
     with pytest.raises(InputError, match="dt"):
         LateralAdmittance().update(np.zeros(3), Z, True, 0.0)
+
+
+def test_a_force_the_tracker_never_confirms_is_bounded_then_latches():
+    """A steady 6 N across the drill in bone (a sensor's bias step, a cable tug — no jaw
+    motion for the tracker to show): the offset stops at max_offset, and once it has stayed
+    above confirm_offset for confirm_time the admittance latches, brakes and holds."""
+    p = AdmittanceParams()
+    adm = LateralAdmittance(p)
+    F = np.array([6.0, 0.0, 0.0])
+    t, latched_at = 0.0, None
+    for _ in range(600):
+        adm.update(F, Z, True, DT)
+        t += DT
+        assert np.linalg.norm(adm.offset) <= p.max_offset + 1e-15
+        if adm.fault is not None and latched_at is None:
+            latched_at, held = t, adm.offset.copy()
+    assert adm.peak_offset == pytest.approx(p.max_offset)
+    # above 0.5 mm from ~(0.5 mm / 0.1 m/s) = 5 ms on (+ the 10 ms acceleration ramp)
+    assert latched_at == pytest.approx(p.confirm_time + 0.0105, abs=0.003)
+    assert "did not show" in adm.fault and not adm.engaged and not np.any(adm.velocity)
+    np.testing.assert_allclose(adm.offset, held, atol=1e-6)  # held (braked within 12 ticks)
+    adm.reset()
+    assert adm.fault is None and not adm.active
+
+
+def test_an_offset_the_tracker_shows_is_consumed_and_never_latches():
+    """The same force while the target moves with it (the tracked jaw catching up): the
+    offset stays small and the admittance keeps following."""
+    adm = LateralAdmittance()
+    for _ in range(600):
+        adm.update(np.array([6.0, 0.0, 0.0]), Z, True, DT)
+        adm.consume(adm.velocity * DT)
+    assert adm.fault is None and adm.engaged
+    assert np.linalg.norm(adm.offset) < 1e-4
+
+
+def test_confirm_offset_must_be_below_the_bound():
+    with pytest.raises(InputError, match="confirm_offset"):
+        AdmittanceParams(max_offset=1e-3, confirm_offset=1e-3)

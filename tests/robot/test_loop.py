@@ -336,3 +336,31 @@ def test_a_wider_depth_margin_stops_the_hole_that_much_shorter():
     for bad in (-1e-4, math.nan, PLANNED):
         with pytest.raises(InputError, match="depth_margin"):
             loop.set_depth_margin(bad)
+
+
+def test_a_restart_is_refused_with_the_bur_in_bone():
+    """After a fault 1 mm deep, the approach would move the bur freely in bone: restart
+    raises (abort first) and a retry is refused; out of bone both work."""
+    from planning.errors import ProcedureOrderError
+
+    with World() as world:
+        loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
+        sup.start(0.0)
+        for _ in range(12000):
+            log = loop.tick()
+            if sup.state is State.DRILL and log.depth > 1e-3:
+                break
+        sup.fault(world.t, "test: a fault in bone")
+        loop.tick()
+        assert loop.bur_in_bone()
+        with pytest.raises(ProcedureOrderError, match=r"restart.*below the surface"):
+            loop.restart(world.t)
+        sup.reset(world.t)
+        assert not loop.acknowledge_retry(world.t)
+        # lifted out of bone (the retract's job), the same restart goes ahead
+        T = loop.axis.T_base_path.copy()
+        T[:3, 3] += T[:3, 2] * 3e-3  # the surface 2 mm below the tip
+        loop.axis.set(T, validate=False)
+        assert not loop.bur_in_bone()
+        loop.restart(world.t)
+        assert sup.state is State.APPROACH

@@ -25,8 +25,9 @@ The page's commands go to the supervisor between two ticks (a lock per tick):
 * **start**: from idle, the procedure again (:meth:`~robot.loop.DrillLoop.restart`).
 
 The procedure starts on its own once prepared, as the closed-loop trial does.  No truth is
-recorded (a station runs for hours); the drilling load of an error model is applied as in
-:meth:`robot.sim.closed_loop.ClosedLoopTrial.tick`.
+recorded (a station runs for hours): each tick is the trial's
+:meth:`robot.sim.closed_loop.ClosedLoopTrial.control_tick` (the drilling load of an error
+model, the loop, the depth stop's margin from the served depth's σ).
 """
 
 from __future__ import annotations
@@ -98,15 +99,7 @@ class RobotStationSource(RobotControl):
     # --- the frame feed ---------------------------------------------------------------------
 
     def _tick(self) -> None:
-        s, trial = self.session, self.trial
-        if trial.load is not None:
-            p_tip = self.world.link_pose("tip")[:3, 3]
-            imp = trial.implant
-            cutting = s.supervisor.state is State.DRILL
-            trial.load.apply(
-                self.world, trial.scene.T_base_ct(), imp.entry, imp.axis, cutting, p_tip
-            )
-        s.loop.tick()
+        self.trial.control_tick()  # the load, the loop, the depth margin (no truth records)
 
     def read(self) -> PoseFrame | None:
         """One camera period of the robot, and the tracker's latest poses at its clock."""

@@ -108,6 +108,7 @@ class ClosedLoopTrial:
         #: the depth stop's margin from the served depth's σ while aligning (None: fixed)
         self.depth_margin: UncertainDepthMargin | None = None
         self._guided_frames = 0
+        self.clock_applied = False  # the camera clock's estimate applied (once, at align)
         self.retries_used = 0
         #: the bur slipped in the chuck [m]: the TRUE tip this far along the drill's axis
         #: (into bone > 0) from PyBullet's tip link, which stays where the controller thinks
@@ -158,41 +159,53 @@ class ClosedLoopTrial:
 
     # --- step 5 ----------------------------------------------------------------------------
 
-    def tick(self) -> TickLog:
-        """One control tick, and the truth / budget records."""
+    def control_tick(self, p_tip: np.ndarray | None = None) -> tuple[TickLog, bool, Any]:
+        """One control tick without the truth records (what the live station runs): the
+        drilling load on the arm (at the TRUE tip ``p_tip``, default :meth:`true_tip`), the
+        loop's tick and, on a new guidance frame, the served tip's predicted uncertainty and
+        the depth stop's margin from it while aligning.  Returns the tick's log, whether it
+        was a guidance frame and that frame's uncertainty (or ``None``)."""
         s, world = self._prepared(), self.scene.world
-        T_base_jaw = world.T_base_jaw  # the jaw at this tick's time (before the step)
-        # TRUE tip: PyBullet's link frame now (the arm as built), never the controller's model
-        p_tip = self.true_tip()
         if self.load is not None:  # the drilling load deflects the compliant joints
+            p_tip = self.true_tip() if p_tip is None else p_tip
             cutting = s.supervisor.state is State.DRILL
             imp = self.implant
             self.load.apply(world, self.scene.T_base_ct(), imp.entry, imp.axis, cutting, p_tip)
         w0 = time.perf_counter()
         lg = s.loop.tick()
         self._loop_wall += time.perf_counter() - w0
+        if not (s.tracked.frames != self._guided_frames and lg.state in ACTIVE and s.loop.fresh):
+            return lg, False, None
+        self._guided_frames = s.tracked.frames  # a guidance frame
+        fm = s.force
+        load = 0.0 if fm is None else math.hypot(fm.axial, fm.lateral)
+        unc = None if self.served is None else self.served.at(lg.t, self.model.p_tip, load)
+        dm = self.depth_margin
+        if dm is not None and lg.state is State.ALIGN:  # set before the feed starts
+            dm.update(unc)
+            s.loop.set_depth_margin(dm.margin)
+        elif dm is not None and lg.state is State.APPROACH:  # a new hole (a retry)
+            dm.reset()
+        return lg, True, unc
+
+    def tick(self) -> TickLog:
+        """One control tick (:meth:`control_tick`), and the truth / budget records."""
+        s, world = self._prepared(), self.scene.world
+        T_base_jaw = world.T_base_jaw  # the jaw at this tick's time (before the step)
+        # TRUE tip: PyBullet's link frame now (the arm as built), never the controller's model
+        p_tip = self.true_tip()
+        lg, guided, unc = self.control_tick(p_tip)
         self.recorder.tick(lg, T_base_jaw, p_tip, s.tracked, self.model.p_tip)
-        if lg.state is State.ALIGN and not getattr(self, "clock_applied", False):
+        if lg.state is State.ALIGN and not self.clock_applied:
             # the approach's start and stop made the camera's clock offset observable: from
             # now on the tracked stamps are taken on the robot's clock (ages, patient filter)
             self.clock_applied = True
             fig = clock_figures(s, self.recorder, self.scene)
             if fig.get("observable"):
                 s.tracked.set_clock_offset(fig["offset_ms"] * 1e-3)
-        if s.tracked.frames != self._guided_frames and lg.state in ACTIVE and s.loop.fresh:
-            self._guided_frames = s.tracked.frames  # a guidance frame: served vs TRUE tip
-            p_kin = self.model.p_tip  # this tick's (the model updated at its joints)
-            fm = s.force
-            load = 0.0 if fm is None else math.hypot(fm.axial, fm.lateral)
-            unc = None if self.served is None else self.served.at(lg.t, p_kin, load)
-            dm = self.depth_margin
-            if dm is not None and lg.state is State.ALIGN:  # set before the feed starts
-                dm.update(unc)
-                s.loop.set_depth_margin(dm.margin)
-            elif dm is not None and lg.state is State.APPROACH:  # a new hole (a retry)
-                dm.reset()
+        if guided:  # served vs TRUE tip
             self.recorder.guidance(
-                lg.t, s.loop.axis.T_base_path, p_kin, T_base_jaw, p_tip,
+                lg.t, s.loop.axis.T_base_path, self.model.p_tip, T_base_jaw, p_tip,
                 self.implant.T_ct_path, unc,
             )  # fmt: skip
         return lg

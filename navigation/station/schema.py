@@ -20,7 +20,7 @@ Two message types, JSON objects with ``"type"`` and ``"v"`` (:data:`SCHEMA_VERSI
 
 The client answers every ``frame`` with ``{"type": "ack", "seq": n}`` once it has shown it
 (the server's flow control, :mod:`navigation.station.server`).  In robot mode it may send
-``{"type": "command", "id": n, "command": "hold" | "estop" | "ack" | "start"}``; the server
+``{"type": "command", "id": n, "command": "hold" | "estop" | "abort" | "ack" | "start"}``; the server
 answers that client with ``{"type": "command_result", "id": n, "command", "ok", "message",
 "robot"}``: the supervisor's state *after* the command (:mod:`navigation.station.control`).
 

@@ -27,9 +27,9 @@ import time
 import numpy as np
 
 from navigation.sim.patient_motion import PatientMotion
-from robot.loop import GroundTruthAxis
 from robot.sim.campaign import MOTION_CENTER
 from robot.sim.closed_loop import ClosedLoopTrial, TrialConfig
+from robot.sim.ground_truth_axis import GroundTruthAxis
 from robot.sim.scene import SceneConfig
 
 

@@ -34,8 +34,9 @@ import numpy as np
 from navigation.sim.patient_motion import Breathing, CompositeMotion, Drift, StaticJaw
 from planning.se3 import angle_between, frame_from_z, from_rotvec
 from robot.controller import make_drill_qp
-from robot.loop import DrillLoop, GroundTruthAxis, LinearFeed
+from robot.loop import DrillLoop, LinearFeed
 from robot.model import RobotModel
+from robot.sim.ground_truth_axis import GroundTruthAxis
 from robot.sim.world import PyBulletBackend, World
 from robot.supervisor import State, Supervisor, SupervisorConfig
 

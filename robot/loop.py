@@ -4,7 +4,7 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
 
 1. read the joints from the :class:`~robot.backend.RobotBackend`; one Pinocchio pass;
 2. ask the :class:`AxisSource` for the planned axis in ``base`` and the tracking ages — the
-   ground truth (:class:`GroundTruthAxis`, for controller tests) or the tracker in the loop
+   ground truth (:class:`robot.sim.ground_truth_axis.GroundTruthAxis`, for controller tests) or the tracker in the loop
    (:class:`robot.tracked_axis.TrackedAxis`: the tracked chain, paper eq. 1, mapped into
    ``base`` through the hand-eye calibration, with the markers' ages and the patient's
    velocity).  While tracking is stale the last good axis is kept (frozen in ``base``); once
@@ -63,7 +63,7 @@ from planning.errors import InputError, ProcedureOrderError
 from planning.se3 import Array
 from planning.trajectory import FeedLimits
 from robot.axis_settle import TrustGate
-from robot.axis_source import AxisEstimate, AxisSource, GroundTruthAxis
+from robot.axis_source import AxisEstimate, AxisSource
 from robot.backend import JointState, RobotBackend
 from robot.controller import DrillQP
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
@@ -87,7 +87,6 @@ __all__ = [
     "AxisSource",
     "DrillLoop",
     "FeedProfile",
-    "GroundTruthAxis",
     "LinearFeed",
     "RuckigFeed",
     "TickLog",

@@ -11,8 +11,9 @@ from navigation.sim.patient_motion import Breathing, CompositeMotion, Drift
 from planning.errors import InputError
 from planning.se3 import frame_from_z, from_rotvec, invert
 from robot.controller import make_drill_qp
-from robot.loop import AxisEstimate, AxisSource, DrillLoop, GroundTruthAxis, LinearFeed
+from robot.loop import AxisEstimate, AxisSource, DrillLoop, LinearFeed
 from robot.model import RobotModel
+from robot.sim.ground_truth_axis import GroundTruthAxis
 from robot.sim.world import PyBulletBackend, World
 from robot.supervisor import State, Supervisor, SupervisorConfig
 

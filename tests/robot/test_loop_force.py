@@ -9,10 +9,11 @@ from navigation.sim.patient_motion import Drift
 from planning.se3 import invert
 from robot.controller import make_drill_qp
 from robot.force_monitor import ForceMonitor, ForceSource, WrenchReading
-from robot.loop import AxisSource, DrillLoop, GroundTruthAxis, LinearFeed
+from robot.loop import AxisSource, DrillLoop, LinearFeed
 from robot.model import RobotModel
 from robot.sim.drilling_load import DrillingLoad
 from robot.sim.ft_sensor import ForceSensorSpec, SimForceSensor
+from robot.sim.ground_truth_axis import GroundTruthAxis
 from robot.sim.world import PyBulletBackend, World
 from robot.supervisor import Cause, State, Supervisor, SupervisorConfig
 from tests.robot.test_loop import PLANNED, T_jaw_path

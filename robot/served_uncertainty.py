@@ -159,20 +159,23 @@ class FusionFilterState:
     def update(self, fused: FusedAxis) -> FusionFilterState:
         """Fold the frames of ``fused.history`` not seen yet; returns ``self``."""
         hist = fused.history
-        for h in hist[self._seen :]:
+        off = getattr(fused, "history_offset", 0)  # frames the fusion no longer keeps
+        period = fused.tracked.feed.period
+        for h in hist[max(self._seen - off, 0) :]:
             if not h.used:
                 continue
             if self._t is None:
                 self.ratio = 1.0
             else:
-                dt = max(h.t - self._t, 0.0)
+                gap = max(h.t - self._t, 0.0)
+                dt = min(gap, period)  # the fusion's own step (FusedAxis._fold)
                 a = 1.0 - math.exp(-dt / fused.config.tau)
                 self.ratio = (1.0 - a) ** 2 * self.ratio + a * a
-                if dt > 0:
-                    v = (np.asarray(h.p_kinematic) - self._p) / dt
+                if gap > 0:
+                    v = (np.asarray(h.p_kinematic) - self._p) / gap
                     self.velocity = self.velocity + a * (v - self.velocity)
             self._t, self._p = h.t, np.asarray(h.p_kinematic, dtype=float)
-        self._seen = len(hist)
+        self._seen = off + len(hist)
         return self
 
 

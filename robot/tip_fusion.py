@@ -59,6 +59,10 @@ from robot.tracked_axis import TrackedAxis
 MAX_FREEZE_DEPTH = 0.02
 
 
+#: Cross-checks kept in :attr:`FusedAxis.history` (at least; 7 min at 48 FPS).
+HISTORY = 20000
+
+
 @dataclass(frozen=True)
 class FusionConfig:
     """``tau`` [s]: time constant of the correction's filter; ``fuse_rotation``: correct the
@@ -136,7 +140,9 @@ class FusedAxis(AxisSource):
         self.initialized = False
         self.cross_check: TipCrossCheck | None = None
         self.frozen = False  # the tip in bone: the correction held
+        #: the frames' cross-checks, the last :data:`HISTORY` to ``2·HISTORY`` of them
         self.history: list[TipCrossCheck] = []
+        self.history_offset = 0  # cross-checks dropped from the front of ``history``
 
     def _kinematic(self, q: Array) -> Array:
         pin.framesForwardKinematics(self.model.model, self._data, q)
@@ -173,6 +179,10 @@ class FusedAxis(AxisSource):
             float(np.linalg.norm(self.r)), used,
         )  # fmt: skip
         self.history.append(self.cross_check)
+        if len(self.history) > 2 * HISTORY:  # a station runs for hours: keep the last ones
+            drop = len(self.history) - HISTORY
+            del self.history[:drop]
+            self.history_offset += drop
 
     def correction(self) -> Array:
         """``Δ`` (4×4): the kinematic tip → the optical tip, filtered (identity before any
@@ -204,7 +214,7 @@ class FusedAxis(AxisSource):
         return est._replace(T_base_path=T_served)
 
     def summary(self) -> dict[str, float]:
-        """The cross-check over all frames: mean / max raw discrepancy [mm], the final
+        """The cross-check over the frames kept: mean / max raw discrepancy [mm], the final
         correction [mm, deg], frames compared."""
         d = [h.discrepancy for h in self.history]
         return {

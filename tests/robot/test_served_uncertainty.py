@@ -40,6 +40,7 @@ def _fused(frames: int, period: float = 1 / 48, frozen: bool = False) -> SimpleN
         initialized=frames > 0,
         frozen=frozen,
         T_tool_tip=make_transform(None, (0.0, 0.0, 0.09)),
+        tracked=SimpleNamespace(feed=SimpleNamespace(period=period)),
     )
 
 
@@ -86,8 +87,8 @@ def test_the_fusion_filter_ratio_is_one_at_the_first_frame_and_a_over_2_minus_a_
     assert _ema_ratio(_fused(2000)) == pytest.approx(a / (2.0 - a), rel=1e-9)
     skipped = _fused(3)
     skipped.history[1] = skipped.history[1]._replace(used=False)  # an outlier not folded in
-    b = 1.0 - math.exp(-(2 / 48) / 0.5)
-    assert _ema_ratio(skipped) == pytest.approx((1 - b) ** 2 + b * b, rel=1e-12)
+    # the fusion's step after a gap is one frame period (FusedAxis._fold), the replay's too
+    assert _ema_ratio(skipped) == pytest.approx((1 - a) ** 2 + a * a, rel=1e-12)
 
 
 def test_the_fle_adds_the_seating_spec_the_jitter_of_the_means_and_the_ct():

@@ -153,3 +153,30 @@ def test_the_camera_estimate_is_held_with_the_correction_in_bone():
     f2.estimate(0.0, q)
     f2.estimate(0.02, q)
     assert f2.frozen and not off.camera_hold
+
+
+def test_the_history_is_bounded_and_the_predictors_replay_carries_on(monkeypatch):
+    """A station runs for hours: the cross-checks kept stay within 2·HISTORY, and the served
+    predictor's replay of the filter (FusionFilterState) continues across the trimming with
+    the numbers it would have had on the whole history."""
+    import robot.tip_fusion as tf
+    from robot.served_uncertainty import FusionFilterState
+
+    monkeypatch.setattr(tf, "HISTORY", 10)
+    model = RobotModel()
+    q = model.neutral()
+    model.update(q)
+    stub = StubTracked(model, np.array([1e-4, 0.0, 0.0]))
+    stub.feed = SimpleNamespace(period=1 / 48)
+    stub.T_path = make_transform(None, model.p_tip + np.array([0.0, 0.0, 0.01]))  # above
+    fused = FusedAxis(stub, model, np.eye(4), FusionConfig(tau=0.1))
+    state, whole = FusionFilterState(), []
+    for k in range(95):
+        fused.estimate(k / 48.0, q)
+        whole.append(fused.cross_check)
+        state.update(fused)  # incrementally, as the predictor does per frame
+        assert len(fused.history) <= 20
+    assert fused.history_offset + len(fused.history) == 95 and fused.history_offset > 0
+    assert fused.history == whole[fused.history_offset :]
+    ref = SimpleNamespace(history=whole, config=fused.config, tracked=stub)
+    assert state.ratio == pytest.approx(FusionFilterState().update(ref).ratio, rel=1e-12)

@@ -90,33 +90,49 @@ class HoldTargets:
         T[:3, 3] -= adm.offset
         return T
 
-    def _hold(self, hold: PatientHold, frame: PathTarget, velocity: bool) -> None:
+    def _hold(
+        self, hold: PatientHold, frame: PathTarget, velocity: bool, depth: float | None
+    ) -> None:
         ht = hold.follow(frame, self.anchor())
         v, w = (ht.v_f, ht.w_f) if velocity else (_V0, _V0)
         self.target.set(
             ht.T_base_path, velocity=v, angular_velocity=w, validate=False,
-            depth_ref=0.0, depth_rate=0.0, depth_estimate=None,
+            depth_ref=0.0, depth_rate=0.0, depth_estimate=depth,
         )  # fmt: skip
 
     def follow(
-        self, state: State, fresh: bool, solver_ok: bool, reason: Reason | None, axis: PathTarget
+        self,
+        state: State,
+        fresh: bool,
+        solver_ok: bool,
+        reason: Reason | None,
+        axis: PathTarget,
+        depth: float | None = None,
     ) -> bool:
         """A hold relative to the patient on ``axis`` (module docstring); ``False``: not
-        now (the hold is in base)."""
+        now (the hold is in base).  ``depth`` [m]: the tip's depth on the planned axis, for
+        the hard depth stop (held on the plan, not on the hold's own frame)."""
         if not (state is State.HOLD and fresh and solver_ok and _may_move(reason)):
             self.patient_hold.release()
             return False
-        self._hold(self.patient_hold, axis, velocity=True)
+        self._hold(self.patient_hold, axis, True, depth)
         return True
 
-    def hold_base(self, state: State, follow: bool, in_bone: bool, reason: Reason | None) -> bool:
+    def hold_base(
+        self,
+        state: State,
+        follow: bool,
+        in_bone: bool,
+        reason: Reason | None,
+        depth: float | None = None,
+    ) -> bool:
         """A hold in base that the admittance may move (module docstring); ``False``: the
-        plain stop."""
+        plain stop.  ``depth`` as for :meth:`follow`."""
         ok = self.admittance is not None and state is State.HOLD and not follow and in_bone
         if not (ok and _may_move(reason)):
             self.base_hold.release()
             return False
-        self._hold(self.base_hold, self._base, velocity=False)
+        self._hold(self.base_hold, self._base, False, depth)
         return True
 
     def apply_offset(self, state: State) -> None:

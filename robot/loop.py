@@ -373,8 +373,8 @@ class DrillLoop:
             target.set(axis.T_base_path, velocity=v, angular_velocity=w, validate=False)
         self._references(t, state, depth, depth_est, est.moving or est.overdue)
         holds, reason = self.holds, sup.hold_reason
-        follow = holds.follow(state, fresh, self._solver_ok, reason, axis)
-        in_base = holds.hold_base(state, follow, self.in_bone, reason)
+        follow = holds.follow(state, fresh, self._solver_ok, reason, axis, depth)
+        in_base = holds.hold_base(state, follow, self.in_bone, reason, depth)
         holds.apply_offset(state)
         if cmd.hold:
             dq, tick_time = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt), 0.0

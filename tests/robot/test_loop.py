@@ -365,3 +365,23 @@ def test_a_restart_is_refused_with_the_bur_in_bone():
         assert not loop.bur_in_bone()
         loop.restart(world.t)
         assert sup.state is State.APPROACH
+
+
+def test_a_hold_in_bone_keeps_the_hard_depth_stop_on_the_plan():
+    """Held 2 mm deep (relative to the patient), the QP's hard depth stop measures the tip on
+    the planned axis (2 mm), not along the hold's own frame through the tip (0 mm, which
+    would let the tip go a whole planned depth deeper)."""
+    with World() as world:
+        loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
+        sup.start(0.0)
+        for _ in range(12000):
+            log = loop.tick()
+            if sup.state is State.DRILL and log.depth > 2e-3:
+                break
+        sup.hold(world.t)
+        for _ in range(20):
+            log = loop.tick()
+        assert sup.state is State.HOLD and loop.follow_ticks > 0
+        stop = loop.qp.depth_stop
+        assert stop.estimated_depth(loop.model) == pytest.approx(log.depth, abs=1e-9)
+        assert stop.estimated_depth(loop.model) > 1.9e-3

@@ -129,7 +129,8 @@ class ForceMonitor(Monitor):
         self.source = source
         self.limits = limits or ForceLimits()
         L = self.limits
-        self._raw: deque[Array] = deque(maxlen=max(L.tare_window, L.window))
+        # the raw readings as float triples (per-sample work in floats: 1 kHz, 3-vectors)
+        self._raw: deque[tuple[float, float, float]] = deque(maxlen=max(L.tare_window, L.window))
         self._axial: deque[tuple[float, float]] = deque(maxlen=L.rate_window)
         self._last_t = -math.inf
         self._t0: float | None = None  # the first update's time
@@ -155,7 +156,7 @@ class ForceMonitor(Monitor):
         n = self.limits.tare_window
         if len(self._raw) < n:
             return False
-        self.bias = np.mean(list(self._raw)[-n:], axis=0)
+        self.bias = np.mean(np.array(list(self._raw)[-n:]), axis=0)
         self.tared = True
         self._axial.clear()
         return True
@@ -175,13 +176,23 @@ class ForceMonitor(Monitor):
             return self._result(t, True, 0.0, L.axial_limit)
         if r.t > self._last_t:  # a new sample
             self._last_t = r.t
-            self._raw.append(np.asarray(r.force, dtype=float))
-            F = np.mean(list(self._raw)[-L.window :], axis=0) - self.bias
-            z = np.asarray(z_sensor, dtype=float)
-            self.axial = float(-(F @ z))
-            self.lateral_vector = F + self.axial * z
-            self.lateral = float(np.linalg.norm(self.lateral_vector))
-            self._axial.append((r.t, self.axial))
+            fx, fy, fz = np.asarray(r.force, dtype=float).tolist()
+            raw = self._raw
+            raw.append((fx, fy, fz))
+            n = min(L.window, len(raw))
+            sx = sy = sz = 0.0
+            for k in range(len(raw) - n, len(raw)):
+                x, y, w = raw[k]
+                sx, sy, sz = sx + x, sy + y, sz + w
+            bx, by, bz = self.bias
+            fx, fy, fz = sx / n - bx, sy / n - by, sz / n - bz
+            zx, zy, zz = np.asarray(z_sensor, dtype=float).tolist()
+            a = -(fx * zx + fy * zy + fz * zz)
+            lx, ly, lz = fx + a * zx, fy + a * zy, fz + a * zz
+            self.axial = a
+            self.lateral_vector = np.array((lx, ly, lz))
+            self.lateral = math.sqrt(lx * lx + ly * ly + lz * lz)
+            self._axial.append((r.t, a))
             self.rate = _slope(self._axial) if len(self._axial) == L.rate_window else 0.0
             self.peak_axial = max(self.peak_axial, self.axial)
         if not self.tared:  # not zeroed yet: nothing to judge
@@ -219,11 +230,19 @@ class ForceMonitor(Monitor):
 
 
 def _slope(samples: deque[tuple[float, float]]) -> float:
-    ts = np.array([s[0] for s in samples])
-    fs = np.array([s[1] for s in samples])
-    ts = ts - ts.mean()
-    den = float(ts @ ts)
-    return 0.0 if den <= 0 else float(ts @ (fs - fs.mean()) / den)
+    """The least-squares slope of ``(t, f)`` samples (in floats: a dozen samples per tick;
+    the times taken from the first one's, for the sums' precision)."""
+    n = len(samples)
+    t0 = samples[0][0]
+    st = sf = stt = stf = 0.0
+    for t, f in samples:
+        t -= t0
+        st += t
+        sf += f
+        stt += t * t
+        stf += t * f
+    den = stt - st * st / n
+    return 0.0 if den <= 1e-300 else (stf - st * sf / n) / den
 
 
 __all__ = ["FORCE_CAUSES", "ForceLimits", "ForceMonitor", "ForceSource", "WrenchReading"]

@@ -106,3 +106,19 @@ def test_a_lateral_collision_and_a_stale_sensor():
 def test_bad_limits_raise(kw, match):
     with pytest.raises(InputError, match=match):
         ForceLimits(**kw)
+
+
+def test_the_rate_fit_is_least_squares_at_any_time_on_the_clock():
+    """The axial force's rate (a float loop at 1 kHz) is numpy's least-squares slope, also
+    hours into a session (times ~1e4 s, 1 ms apart), and 0 for coincident times."""
+    from collections import deque
+
+    from robot.force_monitor import _slope
+
+    rng = np.random.default_rng(3)
+    for t0 in (0.0, 3.6e4):
+        t = t0 + 1e-3 * np.arange(12)
+        f = 250.0 * (t - t0) + rng.normal(0.0, 0.5, 12)
+        want = np.polyfit(t - t0, f, 1)[0]
+        assert _slope(deque(zip(t.tolist(), f.tolist()))) == pytest.approx(want, rel=1e-9)
+    assert _slope(deque([(1.0, 2.0)] * 5)) == 0.0

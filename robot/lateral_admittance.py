@@ -154,34 +154,46 @@ class LateralAdmittance:
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise InputError(field="dt", value=dt, expected="a finite period > 0 s")
-        p = self.params
-        z = np.asarray(z_drill, dtype=float)
-        z = z / np.linalg.norm(z)
-        v_cmd = np.zeros(3)
+        p = self.params  # per tick in floats (1 kHz, 3-vectors); the state kept as arrays
+        zx, zy, zz = np.asarray(z_drill, dtype=float).tolist()
+        zn = math.sqrt(zx * zx + zy * zy + zz * zz)
+        zx, zy, zz = zx / zn, zy / zn, zz / zn
+
+        def across(x: float, y: float, w: float) -> tuple[float, float, float]:
+            d = x * zx + y * zy + w * zz
+            return x - d * zx, y - d * zy, w - d * zz
+
+        fx, fy, fz = across(*np.asarray(force, dtype=float).tolist())
+        bx, by, bz = self.baseline.tolist()
+        cx = cy = cz = 0.0  # the commanded velocity
         self.engaged = False
-        F = _across(np.asarray(force, dtype=float), z)
         if in_bone and self.fault is None:
-            dF = F - self.baseline
-            n = float(np.linalg.norm(dF))
+            dx, dy, dz = fx - bx, fy - by, fz - bz
+            n = math.sqrt(dx * dx + dy * dy + dz * dz)
             if n > p.deadband:
                 self.engaged = True
-                v_cmd = dF / n * min((n - p.deadband) / p.damping, p.max_speed)
+                k = min((n - p.deadband) / p.damping, p.max_speed) / n
+                cx, cy, cz = dx * k, dy * k, dz * k
         if not self.engaged and self.fault is None:  # ordinary drilling's: the slow baseline
-            self.baseline = _across(
-                self.baseline + (F - self.baseline) * min(1.0, dt / p.baseline_time), z
-            )
-        dv = v_cmd - self.velocity
+            g = min(1.0, dt / p.baseline_time)
+            bx, by, bz = across(bx + (fx - bx) * g, by + (fy - by) * g, bz + (fz - bz) * g)
+            self.baseline = np.array((bx, by, bz))
+        vx, vy, vz = self.velocity.tolist()
+        dx, dy, dz = cx - vx, cy - vy, cz - vz
         step = p.max_accel * dt
-        ndv = float(np.linalg.norm(dv))
-        self.velocity = self.velocity + (dv if ndv <= step else dv * (step / ndv))
-        self.velocity = _across(self.velocity, z)
-        self.offset = _across(self.offset + self.velocity * dt, z)
-        n = float(np.linalg.norm(self.offset))
+        ndv = math.sqrt(dx * dx + dy * dy + dz * dz)
+        k = 1.0 if ndv <= step else step / ndv
+        vx, vy, vz = across(vx + dx * k, vy + dy * k, vz + dz * k)
+        ox, oy, oz = self.offset.tolist()
+        ox, oy, oz = across(ox + vx * dt, oy + vy * dt, oz + vz * dt)
+        n = math.sqrt(ox * ox + oy * oy + oz * oz)
         if n > p.max_offset:  # the bound: no farther, and no faster outward
-            self.offset *= p.max_offset / n
-            out = float(self.velocity @ self.offset) / p.max_offset
+            k = p.max_offset / n
+            ox, oy, oz = ox * k, oy * k, oz * k
+            out = (vx * ox + vy * oy + vz * oz) / p.max_offset
             if out > 0.0:
-                self.velocity = self.velocity - out * self.offset / p.max_offset
+                k = out / p.max_offset
+                vx, vy, vz = vx - k * ox, vy - k * oy, vz - k * oz
         self._unconfirmed = self._unconfirmed + dt if n > p.confirm_offset else 0.0
         if self.fault is None and self._unconfirmed > p.confirm_time:
             self.fault = (
@@ -190,10 +202,13 @@ class LateralAdmittance:
                 f"{p.confirm_time:.2f} s)"
             )
         if not in_bone:  # release the offset: the target's own reference takes over
-            n = float(np.linalg.norm(self.offset))
+            n = math.sqrt(ox * ox + oy * oy + oz * oz)
             r = p.release_speed * dt
-            self.offset = np.zeros(3) if n <= r else self.offset * (1.0 - r / n)
-        self.peak_offset = max(self.peak_offset, float(np.linalg.norm(self.offset)))
+            k = 0.0 if n <= r else 1.0 - r / n
+            ox, oy, oz = ox * k, oy * k, oz * k
+        self.velocity = np.array((vx, vy, vz))
+        self.offset = np.array((ox, oy, oz))
+        self.peak_offset = max(self.peak_offset, math.sqrt(ox * ox + oy * oy + oz * oz))
         return self.offset
 
     def consume(self, displacement: Array) -> float:

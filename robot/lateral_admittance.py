@@ -111,10 +111,6 @@ class AdmittanceParams:
             )
 
 
-def _across(v: Array, z: Array) -> Array:
-    return v - (v @ z) * z
-
-
 class LateralAdmittance:
     """The admittance's state (module docstring): :attr:`offset` [m] and :attr:`velocity`
     [m/s], both in ``base`` across the drill."""

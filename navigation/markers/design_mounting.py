@@ -101,13 +101,16 @@ def choose_mounting(
     """The tilt about ``axis`` (default :func:`column_axis`) within ±``max_tilt`` [rad], in
     steps of ``step`` [rad], of the face-on mounting ``T_cam_face_on`` with the smallest
     :func:`mounting_tip_error` at ``site_cam``.  Raises :class:`InputError` for a tilt range
-    outside 0–80° or a non-positive step."""
+    outside 0–80°, a non-positive step or a zero axis."""
     if not (math.isfinite(max_tilt) and 0.0 <= max_tilt <= math.radians(80.0)):
         raise InputError(field="max_tilt", value=max_tilt, expected="0–80° in rad")
     if not (math.isfinite(step) and step > 0.0):
         raise InputError(field="step", value=step, expected="> 0 rad")
     a = column_axis(marker) if axis is None else se3.as_array(axis, (3,), "axis")
-    a = a / np.linalg.norm(a)
+    n = float(np.linalg.norm(a))
+    if not (math.isfinite(n) and n > 1e-12):
+        raise InputError(field="axis", value=a.tolist(), expected="a non-zero direction")
+    a = a / n
     k = math.floor(max_tilt / step + 1e-9)
     best: tuple[float, float, Array] | None = None
     face_on = math.inf

@@ -61,3 +61,5 @@ def test_bad_ranges_are_refused() -> None:
         choose_mounting(L, T0, ENTRY_CAM, RIG, 0.1, step=0.0)
     with pytest.raises(InputError, match="led_tolerance"):
         mounting_tip_error(L, T0, ENTRY_CAM, RIG, 0.1, led_tolerance=-1.0)
+    with pytest.raises(InputError, match="axis"):
+        choose_mounting(L, T0, ENTRY_CAM, RIG, 0.1, axis=(0.0, 0.0, 0.0))

@@ -62,7 +62,7 @@ from robot.sim.trial_config import TrialConfig
 from robot.sim.world import PyBulletBackend
 from robot.supervisor import Supervisor, SupervisorConfig, SupervisorLimits
 from robot.tip_fusion import FusedAxis
-from robot.tracked_axis import ChainCalibration, TrackedAxis, TrackedFrame
+from robot.tracked_axis import ChainCalibration, TrackedAxis, TrackedFrame, TrackingConfig
 
 
 class HandEye(NamedTuple):
@@ -217,9 +217,13 @@ STALE_MARGIN = 5e-3
 REACTION_MARGIN = 10e-3
 
 
-def tracker_limits(scene: RobotScene, limits: SupervisorLimits) -> SupervisorLimits:
+def tracker_limits(
+    scene: RobotScene, limits: SupervisorLimits, jitter: float | None = None
+) -> SupervisorLimits:
     """``limits`` with the stale time derived for the scene's camera
-    (:meth:`SupervisorLimits.for_tracker`: latency + jitter, the frame period, one missed frame
+    (:meth:`SupervisorLimits.for_tracker`: latency + the tracker's stated ``jitter`` [s]
+    (default :attr:`robot.tracked_axis.TrackingConfig.stated_jitter`; never the feed's true
+    jitter), the frame period, one missed frame
     tolerated, :data:`STALE_MARGIN`) — unless ``limits`` set a stale time of their own (one
     other than the design's 60 Hz default).  At 48 FPS, 20 ms ± 5 ms: 20 + 5 + 2 × 20.8 + 5 =
     71.7 ms (a pose reaches 66.7 ms with one frame lost, +1 ms of tick: 4 ms to spare); the
@@ -227,18 +231,21 @@ def tracker_limits(scene: RobotScene, limits: SupervisorLimits) -> SupervisorLim
     if limits.stale_time != SupervisorLimits().stale_time:
         return limits
     f = scene.feed
+    j = TrackingConfig().stated_jitter if jitter is None else jitter
     kw = {k: v for k, v in dataclasses.asdict(limits).items() if k != "stale_time"}
     return SupervisorLimits.for_tracker(
-        f.latency + f.latency_jitter, f.period, missed_frames=1, margin=STALE_MARGIN, **kw
+        f.latency + j, f.period, missed_frames=1, margin=STALE_MARGIN, **kw
     )
 
 
-def depth_lead_time(scene: RobotScene) -> float:
+def depth_lead_time(scene: RobotScene, jitter: float | None = None) -> float:
     """The reaction time [s] the depth stop leads by (× the patient's axial velocity): the
-    tracked pose's worst age between frames (latency + jitter + one period) and
-    :data:`REACTION_MARGIN` — 20 + 5 + 20.8 + 10 = 55.8 ms at 48 FPS."""
+    tracked pose's worst age between frames (latency + the stated ``jitter``, as for
+    :func:`tracker_limits`, + one period) and :data:`REACTION_MARGIN` — 20 + 5 + 20.8 + 10 =
+    55.8 ms at 48 FPS."""
     f = scene.feed
-    return f.latency + f.latency_jitter + f.period + REACTION_MARGIN
+    j = TrackingConfig().stated_jitter if jitter is None else jitter
+    return f.latency + j + f.period + REACTION_MARGIN
 
 
 def force_sensing(
@@ -275,7 +282,7 @@ def build_loop(
     supervisor = Supervisor(
         SupervisorConfig.for_plan(
             planned_depth, config.depth_margin, config.standoff,
-            tracker_limits(scene, config.supervisor),
+            tracker_limits(scene, config.supervisor, config.tracking.stated_jitter),
         )
     )  # fmt: skip
     loop = DrillLoop(
@@ -288,7 +295,7 @@ def build_loop(
         retract=RuckigFeed(config.feed, "retract"),
         approach=TaskSpaceApproach(config.standoff, scene.world.dt),
         force_monitor=force,
-        depth_lead_time=depth_lead_time(scene),
+        depth_lead_time=depth_lead_time(scene, config.tracking.stated_jitter),
         admittance=admittance,
     )
     return loop, supervisor

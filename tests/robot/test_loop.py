@@ -339,18 +339,24 @@ def test_a_wider_depth_margin_stops_the_hole_that_much_shorter():
             loop.set_depth_margin(bad)
 
 
+def drilled_to(world, depth):
+    """A loop on the TRUE axis, started and ticked until it drills ``depth`` [m] deep."""
+    loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
+    sup.start(0.0)
+    for _ in range(12000):
+        log = loop.tick()
+        if sup.state is State.DRILL and log.depth > depth:
+            return loop, sup
+    raise AssertionError(f"never drilled {depth} m deep: {sup.transitions}")
+
+
 def test_a_restart_is_refused_with_the_bur_in_bone():
     """After a fault 1 mm deep, the approach would move the bur freely in bone: restart
     raises (abort first) and a retry is refused; out of bone both work."""
     from planning.errors import ProcedureOrderError
 
     with World() as world:
-        loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
-        sup.start(0.0)
-        for _ in range(12000):
-            log = loop.tick()
-            if sup.state is State.DRILL and log.depth > 1e-3:
-                break
+        loop, sup = drilled_to(world, 1e-3)
         sup.fault(world.t, "test: a fault in bone")
         loop.tick()
         assert loop.bur_in_bone()
@@ -372,12 +378,7 @@ def test_a_hold_in_bone_keeps_the_hard_depth_stop_on_the_plan():
     the planned axis (2 mm), not along the hold's own frame through the tip (0 mm, which
     would let the tip go a whole planned depth deeper)."""
     with World() as world:
-        loop, sup = make_loop(world, GroundTruthAxis(world, T_jaw_path()))
-        sup.start(0.0)
-        for _ in range(12000):
-            log = loop.tick()
-            if sup.state is State.DRILL and log.depth > 2e-3:
-                break
+        loop, sup = drilled_to(world, 2e-3)
         sup.hold(world.t)
         for _ in range(20):
             log = loop.tick()

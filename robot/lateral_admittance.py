@@ -140,9 +140,14 @@ class LateralAdmittance:
         self.fault = None
         self._unconfirmed = 0.0
 
-    def update(self, force: Array, z_drill: Array, in_bone: bool, dt: float) -> Array:
+    def update(
+        self, force: Array, z_drill: Array, in_bone: bool, dt: float, following: bool = True
+    ) -> Array:
         """One tick: ``force`` the tared lateral force on the bur [N, base] (the sensor's),
-        ``z_drill`` the drill's axis (unit, base), ``in_bone`` the tip below the surface;
+        ``z_drill`` the drill's axis (unit, base), ``in_bone`` the tip below the surface,
+        ``following``: the arm follows the offset (its last command was the QP's; a plain stop
+        or a failed solve does not: then the velocity is zero and the offset does not grow —
+        anti-windup, or a resume would jump by what the stopped arm never followed);
         returns the offset [m, base].
 
         Raises:
@@ -175,6 +180,8 @@ class LateralAdmittance:
             bx, by, bz = across(bx + (fx - bx) * g, by + (fy - by) * g, bz + (fz - bz) * g)
             self.baseline = np.array((bx, by, bz))
         vx, vy, vz = self.velocity.tolist()
+        if not following:  # the arm is stopped: nothing to integrate (anti-windup)
+            cx = cy = cz = vx = vy = vz = 0.0
         dx, dy, dz = cx - vx, cy - vy, cz - vz
         step = p.max_accel * dt
         ndv = math.sqrt(dx * dx + dy * dy + dz * dz)

@@ -178,6 +178,7 @@ class DrillLoop:
         self._phase: State | None = None
         self._d_ref = -self.standoff
         self._solver_ok = True
+        self._steered = True  # the last tick's command was the QP's
         self._feed_done = False
         self._have_axis = False
         self._paused = False
@@ -324,7 +325,9 @@ class DrillLoop:
             F = np.zeros(3)
             if fm is not None and fm.tared:
                 F = R_base_flange @ fm.lateral_vector
-            adm.update(F, model.R_tip[:, 2], self.in_bone, self.backend.dt)
+            # anti-windup: while the arm is stopped (a plain stop, a failed solve) the bur
+            # does not follow the offset, so it must not grow (a resume would jump by it)
+            adm.update(F, model.R_tip[:, 2], self.in_bone, self.backend.dt, self._steered)
             if adm.fault is not None and force_ok:  # a sideways force the tracker never showed
                 force_ok, force_text = False, adm.fault
         cmd = sup.step(
@@ -376,23 +379,25 @@ class DrillLoop:
         follow = holds.follow(state, fresh, self._solver_ok, reason, axis, depth)
         in_base = holds.hold_base(state, follow, self.in_bone, reason, depth)
         holds.apply_offset(state)
+        steered = False  # this tick's command is the QP's (its target carries the offset)
         if cmd.hold:
             dq, tick_time = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt), 0.0
             if state is State.HOLD:  # keep solving: the solver flag must be able to clear
                 res = self.qp.controller.solve(model, self._dq_cmd)
                 self._solver_ok, tick_time = res.ok, res.tick_time
                 if follow and res.ok:  # zero velocity relative to the patient
-                    dq = res.dq
+                    dq, steered = res.dq, True
                     holds.follow_ticks += 1
                 elif in_base and res.ok:  # held in base, yielding to the wall
-                    dq = res.dq
+                    dq, steered = res.dq, True
         else:
             # the acceleration limits act on the command sequence (the drive's setpoint)
             res = self.qp.controller.solve(model, self._dq_cmd)
             self._solver_ok = res.ok
-            dq, tick_time = res.dq, res.tick_time
+            dq, tick_time, steered = res.dq, res.tick_time, res.ok
             if not res.ok:  # a failed solve: stop within the acceleration limits
                 dq = stop_velocity(self._dq_cmd, self._a_max, self.backend.dt)
+        self._steered = steered
         return dq, TickLog(t, state, lateral, angle, depth, dq, tick_time)
 
     def run(self, seconds: float, until_done: bool = True) -> list[TickLog]:

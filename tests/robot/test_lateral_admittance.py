@@ -120,3 +120,20 @@ def test_an_offset_the_tracker_shows_is_consumed_and_never_latches():
 def test_confirm_offset_must_be_below_the_bound():
     with pytest.raises(InputError, match="confirm_offset"):
         AdmittanceParams(max_offset=1e-3, confirm_offset=1e-3)
+
+
+def test_no_windup_while_the_arm_is_stopped():
+    """While the arm is stopped (a failed solve, a plain stop) the offset does not grow under
+    the wall's force — a resume would jump by what the arm never followed — and the
+    admittance picks the force up again when the arm follows."""
+    adm = LateralAdmittance()
+    F = np.array([9.0, 0.0, 0.0])
+    for _ in range(5):
+        adm.update(F, Z, True, DT)
+    held = adm.offset.copy()
+    for _ in range(30):  # 30 ms of a failed solve
+        adm.update(F, Z, True, DT, following=False)
+        assert not np.any(adm.velocity)
+    np.testing.assert_array_equal(adm.offset, held)
+    adm.update(F, Z, True, DT)
+    assert adm.velocity[0] > 0.0 and adm.offset[0] > held[0]

@@ -74,6 +74,17 @@ from planning.se3 import Array, frame_from_z
 from robot.sim.world import World
 
 
+def _check(obj: object, prefix: str, nonneg: tuple[str, ...], positive: tuple[str, ...]) -> None:
+    """Each of ``nonneg`` a finite number ≥ 0 and each of ``positive`` one > 0, else
+    :class:`InputError` naming ``prefix + field``."""
+    for name in (*nonneg, *positive):
+        v = getattr(obj, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise InputError(field=prefix + name, value=v, expected="a finite value ≥ 0")
+        if name in positive and v <= 0.0:
+            raise InputError(field=prefix + name, value=v, expected="> 0")
+
+
 @dataclass
 class HoleWall:
     """The hole's wall (module docstring): ``stiffness`` [N/m per m engaged], ``bur_stiffness``
@@ -89,15 +100,8 @@ class HoleWall:
     max_depth: float = 0.03
 
     def __post_init__(self) -> None:
-        for name in ("stiffness", "bur_stiffness", "side_cutting", "clearance", "bin",
-                     "max_depth"):  # fmt: skip
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
-                raise InputError(field=f"HoleWall.{name}", value=v, expected="a finite value ≥ 0")
-        for name in ("bur_stiffness", "bin", "max_depth"):
-            if getattr(self, name) <= 0.0:
-                raise InputError(field=f"HoleWall.{name}", value=getattr(self, name),
-                                 expected="> 0")  # fmt: skip
+        _check(self, "HoleWall.", ("stiffness", "side_cutting", "clearance"),
+               ("bur_stiffness", "bin", "max_depth"))  # fmt: skip
         n = math.ceil(self.max_depth / self.bin)
         self.centres = np.full((n, 2), np.nan)  # [m] in the path frame's x/y, per bin
         self._drilled = np.full((n, 2), np.nan)  # each bin's centre as first drilled [m]
@@ -195,14 +199,8 @@ class DrillingLoad:
     def __post_init__(self) -> None:
         if self.contact_gain is None:
             self.contact_gain = self.thrust / self.feed_rate if self.feed_rate > 0 else 0.0
-        for name in ("compliance", "thrust", "lateral", "crest_depth", "ramp_depth", "tau",
-                     "feed_rate", "contact_gain", "contact_tau", "wall_tau"):  # fmt: skip
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise InputError(field=name, value=v, expected="a finite value ≥ 0")
-        for name in ("tau", "feed_rate", "contact_tau", "wall_tau"):
-            if getattr(self, name) <= 0.0:
-                raise InputError(field=name, value=getattr(self, name), expected="> 0")
+        _check(self, "", ("compliance", "thrust", "lateral", "crest_depth", "ramp_depth",
+                          "contact_gain"), ("tau", "feed_rate", "contact_tau", "wall_tau"))  # fmt: skip
         self.force = np.zeros(3)  # the total force [N] on the bur in base
         self._cut = np.zeros(3)  # its cutting part (thrust, crest), filtered by tau
         self.contact = 0.0  # the contact force's magnitude [N] (along −axis)

@@ -44,7 +44,7 @@ from planning.errors import DentnavError, ProcedureOrderError
 from planning.outcome import HoleDeviation, measure_hole
 from planning.plan import Implant
 from planning.se3 import invert, rotation_distance
-from robot.clock_offset import estimate_clock_offset
+from robot.clock_sync import ClockSync
 from robot.depth_margin import DepthMarginConfig, UncertainDepthMargin
 from robot.handeye import HandEyeResult
 from robot.lateral_admittance import AdmittanceParams
@@ -108,7 +108,8 @@ class ClosedLoopTrial:
         #: the depth stop's margin from the served depth's σ while aligning (None: fixed)
         self.depth_margin: UncertainDepthMargin | None = None
         self._guided_frames = 0
-        self.clock_applied = False  # the camera clock's estimate applied (once, at align)
+        #: the camera clock's offset, estimated from the approach and applied (once)
+        self.clock: ClockSync | None = None
         self.retries_used = 0
         #: the bur slipped in the chuck [m]: the TRUE tip this far along the drill's axis
         #: (into bone > 0) from PyBullet's tip link, which stays where the controller thinks
@@ -125,6 +126,7 @@ class ClosedLoopTrial:
             self.admittance_params,
         )  # fmt: skip
         self.served = served_uncertainty(self.session, self.scene, self.phantom, self.model)
+        self.clock = ClockSync(self.session.tracked, self.session.fused)
         c = self.config
         if self.served is not None and c.depth_confidence is not None:
             self.depth_margin = UncertainDepthMargin(
@@ -174,6 +176,8 @@ class ClosedLoopTrial:
         w0 = time.perf_counter()
         lg = s.loop.tick()
         self._loop_wall += time.perf_counter() - w0
+        if self.clock is not None:  # the kinematic tip on the robot's clock, after the tick
+            self.clock.tick(lg.t, lg.state, self.model.p_tip)
         if not (s.tracked.frames != self._guided_frames and lg.state in ACTIVE and s.loop.fresh):
             return lg, False, None
         self._guided_frames = s.tracked.frames  # a guidance frame
@@ -196,13 +200,6 @@ class ClosedLoopTrial:
         p_tip = self.true_tip()
         lg, guided, unc = self.control_tick(p_tip)
         self.recorder.tick(lg, T_base_jaw, p_tip, s.tracked, self.model.p_tip)
-        if lg.state is State.ALIGN and not self.clock_applied:
-            # the approach's start and stop made the camera's clock offset observable: from
-            # now on the tracked stamps are taken on the robot's clock (ages, patient filter)
-            self.clock_applied = True
-            fig = clock_figures(s, self.recorder, self.scene)
-            if fig.get("observable"):
-                s.tracked.set_clock_offset(fig["offset_ms"] * 1e-3)
         if guided:  # served vs TRUE tip
             self.recorder.guidance(
                 lg.t, s.loop.axis.T_base_path, self.model.p_tip, T_base_jaw, p_tip,
@@ -270,7 +267,7 @@ class ClosedLoopTrial:
             max_excursion_mm=excursion_in_ct(rec.tip_ct, self.implant.T_ct_path) * 1e3,
             guidance={
                 **display_figures(rec.guidance_records),
-                "clock_offset": clock_figures(s, rec, self.scene),
+                "clock_offset": clock_figures(self.clock, self.scene),
                 "depth_margin_mm": s.loop.qp.depth_stop.margin * 1e3,
                 "depth_sigma_mm": (
                     math.nan if self.depth_margin is None else self.depth_margin.sigma_depth * 1e3
@@ -314,26 +311,13 @@ def _measure(path: np.ndarray | None, implant: Implant, phantom: Any) -> HoleDev
         return None
 
 
-def clock_figures(s: TrialSession, rec: TruthRecorder, scene: RobotScene) -> dict[str, Any]:
-    """The camera–robot clock offset estimated from the approach (:mod:`robot.clock_offset`:
-    the fused axis's optical tips against the model's kinematic tip per tick) and the
+def clock_figures(clock: ClockSync | None, scene: RobotScene) -> dict[str, Any]:
+    """The camera–robot clock offset the loop estimated (:mod:`robot.clock_sync`) and the
     scene's true one (ms); empty without a fused axis or an approach."""
-    if s.fused is None or len(rec.kinematic) != len(rec.logs):
+    fig = {} if clock is None else clock.figures()
+    if not fig:
         return {}
-    times = rec.times
-    moving = [lg.t for lg in rec.logs if lg.state is State.APPROACH]
-    if not moving:
-        return {}
-    t0, t1 = min(moving), max(moving)
-    frames = [h for h in s.fused.history if t0 <= h.t <= t1]
-    true = 0.0 if scene.errors is None else scene.errors.camera_clock_offset_ms
-    try:
-        est = estimate_clock_offset(
-            [h.t for h in frames], [h.p_optical for h in frames], times, np.array(rec.kinematic)
-        )
-    except DentnavError as exc:
-        return {"true_ms": true, "error": str(exc)}
-    return {**est.to_dict(), "true_ms": true}
+    return {**fig, "true_ms": 0.0 if scene.errors is None else scene.errors.camera_clock_offset_ms}
 
 
 def tip_compliance(model: RobotModel, joint_compliance: float) -> float:

@@ -8,7 +8,9 @@ and the stent's beads localised in the CT and the stent reseated
 (:func:`~navigation.sim.stent_scan.scan_stent`).  :func:`as_built` draws them all for one
 world (seeded); :func:`navigation.sim.world.apply_errors` gives them to a
 :class:`~navigation.sim.world.SimWorld`, and the robot's scene (:mod:`robot.sim.scene`) uses
-the first two.  The camera renders the truth; the tracker knows the design.
+the first two.  The camera renders the truth; the tracker knows the design — until the
+freehand calibration characterises the markers from its own points
+(:mod:`navigation.sim.characterisation`).
 """
 
 from __future__ import annotations

@@ -4,6 +4,12 @@ The values of eq. 1 that are not tracked every frame — the drill tip in the ha
 marker (``T_tool_tip``) and the registration (``T_ct_patient``) — are *estimated* the way
 the procedure does, from tracked rendered frames (no ground truth in them):
 
+* **marker characterisation** (``characterise_markers``, on by default,
+  :mod:`navigation.sim.characterisation`): each marker shown to the camera in several
+  orientations, its as-built LED geometry estimated from the tracker's own points
+  (:func:`navigation.markers.characterise.characterise`); the tracker uses the
+  characterised geometries from then on, and its refit and the display's uncertainty the
+  characterisation's remaining LED error instead of the maker's tolerance;
 * **pivot calibrations** (eq. 3, :func:`navigation.calibration.pivot.calibrate_pivot`): the handpiece,
   then the digitizer, pivoted in a divot beside the jaw (random tilts and roll up to
   ``pivot_tilt``); the drill *axis* comes from the handpiece's design, off the true axis
@@ -34,7 +40,10 @@ from navigation.calibration.digitize import Digitizer, tip_in_patient
 from navigation.calibration.pivot import PivotResult, calibrate_pivot
 from navigation.calibration.registration import Registration
 from navigation.guidance.uncertainty import pivot_covariance
+from navigation.markers.characterise import Characterisation
+from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.pose import MarkerPose
+from navigation.sim.characterisation import ROLES, CharacterisationMotion, characterise_markers
 from navigation.sim.world import SimWorld
 from planning import se3
 from planning.errors import CalibrationError, InputError
@@ -51,7 +60,11 @@ class CalibrationConfig:
     tool_axis_error: angle [rad] between the design and the true drill axis.
     seating_spec: the per-axis σ [m] of seating the digitizer on a fiducial that the
     *estimator* assumes (the digitizer's stated repeatability; the simulated error is
-    ``digitization_error``, kept apart so that the uncertainty model never reads the truth)."""
+    ``digitization_error``, kept apart so that the uncertainty model never reads the truth).
+    characterise_markers: characterise every marker before the pivots (module docstring);
+    characterise_frames / characterise_tilt [rad]: frames per marker and the largest tilt
+    of the motion (:class:`~navigation.sim.characterisation.CharacterisationMotion`, whose
+    defaults and their sources these are)."""
 
     camera_fps: float = 48.0
     stray: int = 0
@@ -63,8 +76,17 @@ class CalibrationConfig:
     max_motion: float = 20e-3
     tool_axis_error: float = math.radians(0.25)
     seating_spec: float = 0.10e-3
+    characterise_markers: bool = True
+    characterise_frames: int = CharacterisationMotion.frames
+    characterise_tilt: float = CharacterisationMotion.tilt
 
     def __post_init__(self) -> None:
+        if not isinstance(self.characterise_markers, bool):
+            raise InputError(
+                field="characterise_markers", value=self.characterise_markers,
+                expected="True or False",
+            )  # fmt: skip
+        self.motion()  # checks characterise_frames / characterise_tilt
         if not (isinstance(self.pivot_frames, int) and 10 <= self.pivot_frames <= 10000):
             raise InputError(field="pivot_frames", value=self.pivot_frames, expected="10–10000")
         if not (isinstance(self.digitize_frames, int) and 1 <= self.digitize_frames <= 1000):
@@ -77,6 +99,12 @@ class CalibrationConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(field=name, value=v, expected="a finite value ≥ 0")
+
+    def motion(self) -> CharacterisationMotion:
+        """The characterisation motion of these settings."""
+        return CharacterisationMotion(
+            self.characterise_frames, self.characterise_tilt, self.camera_fps
+        )
 
 
 class Calibration(NamedTuple):
@@ -97,6 +125,11 @@ class Calibration(NamedTuple):
     reseating at the planned entry).
     ct_fle: the CT segmentation's estimated FLE, 3-D RMS over the beads [m] (0: exact).
     stent: the world's stent figures (:meth:`StentScan.to_dict`; truth, for budgets).
+    markers: role → the geometry the tracker was given from the characterisation on
+    (``None``: the design; :mod:`navigation.sim.characterisation`).
+    characterisation: role → the marker's characterisation (``None``: not characterised).
+    led_tolerance: the characterised LEDs' remaining per-axis σ [m], the worst marker's
+    (``None``: not characterised — the maker's tolerance applies).
     """
 
     T_tool_tip: Array
@@ -113,6 +146,9 @@ class Calibration(NamedTuple):
     fiducial_common_ct: Array | None = None
     ct_fle: float = 0.0
     stent: dict[str, Any] | None = None
+    markers: dict[str, MarkerGeometry] | None = None
+    characterisation: dict[str, Characterisation] | None = None
+    led_tolerance: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Figures in file units (mm, degrees)."""
@@ -131,6 +167,20 @@ class Calibration(NamedTuple):
             "axis_error_deg": math.degrees(self.axis_error),
             "target_registration_error_mm": self.target_error * 1e3,
             "frames": self.frames,
+            **(
+                {}
+                if self.characterisation is None
+                else {
+                    "characterisation": {
+                        role: {
+                            k: v
+                            for k, v in c.to_dict().items()
+                            if k not in ("change_mm", "residual_rms_mm")
+                        }
+                        for role, c in self.characterisation.items()
+                    }
+                }
+            ),
         }
 
 
@@ -190,9 +240,21 @@ def calibrate(
     :mod:`navigation.calibration.pivot` / :mod:`navigation.calibration.registration` on degenerate data."""
     cfg = config or CalibrationConfig()
     tracker = world.tracker()
+    chars = markers = led_tolerance = None
+    frames = 0
+    if cfg.characterise_markers:
+        # its own stream: the pivots' and the digitizing's draws stay as they were
+        motion_rng = np.random.default_rng([int(world.seed), 0xC4A7])
+        motion = cfg.motion()
+        start = t0 - len(ROLES) * motion.frames / motion.camera_fps  # just before the pivots
+        chars, _ = characterise_markers(world, tracker, motion, motion_rng, start, cfg.stray)
+        frames = len(chars) * motion.frames
+        markers = {role: c.geometry for role, c in chars.items()}
+        led_tolerance = max(c.tolerance for c in chars.values())
+        tracker = world.tracker(markers=markers, led_tolerance=led_tolerance)
     tool_pivot, tool_cov, t = _pivot(world, tracker, "tool", rng, cfg, t0)
     dig_pivot, dig_cov, t = _pivot(world, tracker, "digitizer", rng, cfg, t)
-    frames = 2 * cfg.pivot_frames
+    frames += 2 * cfg.pivot_frames
     # the drill axis from the design: the true axis off by the mounting error
     z_true = world.T_tool_tip[:3, 2]
     perp = np.cross(z_true, rng.normal(size=3))
@@ -262,6 +324,9 @@ def calibrate(
         fiducial_common_ct=common,
         ct_fle=ct_fle,
         stent=None if world.stent is None else world.stent.to_dict(),
+        markers=markers,
+        characterisation=chars,
+        led_tolerance=led_tolerance,
     )
 
 

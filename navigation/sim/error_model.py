@@ -12,7 +12,12 @@ How each source enters (all seeded from the world's seed):
 * ``centroid_noise_px`` — each LED's spot centre moves by this σ in each image (the
   simulated camera, :mod:`navigation.sim.camera`);
 * ``led_position_error_mm`` — each marker as manufactured: every LED off its design
-  position by this per-axis σ, drawn once per world; the tracker knows only the design;
+  position by this per-axis σ, drawn once per world; the tracker knows only the design.
+  The countermeasure, on by default (``CalibrationConfig.characterise_markers``,
+  :mod:`navigation.sim.characterisation`): before the pivots each marker is shown to the
+  camera in several orientations and its as-built geometry characterised from the
+  tracker's own points (:func:`navigation.markers.characterise.characterise`), which the
+  tracker uses from then on;
 * ``stereo_calibration`` — ``"calibrated"``: the tracker's rig is the project's own stereo
   calibration (:func:`navigation.vision.stereo_calib.calibrate_stereo`) of
   ``calibration_pairs`` simulated chessboard pairs of the true rig, the board printed

@@ -83,7 +83,10 @@ class FreehandConfig:
     to the site was the display's largest error, 1.8 → 0.8 mm mean over 10 trials); the
     drill's is not (it moves fast).
     led_tolerance_spec: the markers' stated LED tolerance [m] (per-axis σ) that the display's
-    uncertainty assumes — a maker's figure, kept apart from the world's true error.
+    uncertainty assumes — a maker's figure, kept apart from the world's true error.  Once the
+    markers are characterised (``calibration.characterise_markers``) the tracker uses the
+    characterised geometries and the display the characterisation's remaining LED error
+    (:attr:`~navigation.sim.calibration.Calibration.led_tolerance`) instead.
     """
 
     camera_fps: float = 48.0
@@ -247,9 +250,11 @@ def _navigator(
         inputs = UncertaintyInputs(
             cal.registration.points_ct, cal.fiducial_fle, cal.tool_tip_cov,
             cal.fiducial_common_ct, sigma_px=tracker.config.centroid_noise_px,
-            led_tolerance=cfg.led_tolerance_spec,
+            led_tolerance=cfg.led_tolerance_spec if cal.led_tolerance is None
+            else cal.led_tolerance,
         )  # fmt: skip
-    markers = {"patient": world.markers["patient"], "tool": world.markers["tool"]}
+    known = {**world.markers, **(cal.markers or {})}  # characterised, if they were
+    markers = {"patient": known["patient"], "tool": known["tool"]}
     return Navigator(
         chain, float(world.implant.drill_depth), markers, tracker.rig,
         filters=filters, uncertainty=inputs, max_age=cfg.max_age,
@@ -277,7 +282,7 @@ def run_session(
     cal = calibration or calibrate(world, rng, cfg.calibration)
     implant = world.implant
     chain = TransformChain(implant.T_ct_path, cal.T_ct_patient, cal.T_tool_tip)
-    tracker = world.tracker()
+    tracker = world.tracker(markers=cal.markers, led_tolerance=cal.led_tolerance)
     nav = _navigator(world, cfg, cal, chain, tracker)
     T_cam_tip0 = start_pose(world, rng, cfg)
     # tremor and drift for at least a minute, whatever max_time: a shorter session is then

@@ -32,6 +32,7 @@ scanned.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -355,14 +356,30 @@ class SimWorld:
         leds, normals, hidden = self.leds(poses, occluded)
         return self.camera.render(leds, normals, hidden, stray, t)
 
-    def tracker(self, config: TrackerConfig | None = None) -> Tracker:
-        """A tracker for this world's rig and markers (noise model from the centroid noise)."""
+    def tracker(
+        self,
+        config: TrackerConfig | None = None,
+        markers: Mapping[str, MarkerGeometry] | None = None,
+        led_tolerance: float | None = None,
+    ) -> Tracker:
+        """A tracker for this world's rig and markers (noise model from the centroid noise).
+        ``markers``: role → the geometry the tracker is given instead of the design (a
+        characterised marker, :mod:`navigation.sim.characterisation`); ``led_tolerance``
+        [m]: the LEDs' per-axis σ its refit assumes (default the stated
+        :attr:`led_tolerance_spec`)."""
         cfg = config or TrackerConfig(
             centroid_noise_px=max(self.centroid_noise_px, 0.05),
-            led_tolerance=self.led_tolerance_spec,
+            led_tolerance=self.led_tolerance_spec if led_tolerance is None else led_tolerance,
         )
         rig = self.rig if self.tracker_rig is None else self.tracker_rig
-        return Tracker(rig, list(self.markers.values()), cfg)
+        known = {**self.markers, **(markers or {})}
+        for role, geom in known.items():
+            if role not in self.markers or geom.name != self.markers[role].name:
+                raise InputError(
+                    field=f"markers[{role!r}]", value=getattr(geom, "name", geom),
+                    expected=f"a role of {sorted(self.markers)} with its marker's name",
+                )  # fmt: skip
+        return Tracker(rig, [known[role] for role in self.markers], cfg)
 
 
 def apply_errors(world: SimWorld, errors: ErrorModel) -> SimWorld:

@@ -66,7 +66,11 @@ def test_session_drills_with_realistic_freehand_deviations(session):
     phases = [p for _, p in session.phases]
     assert phases == ["rest", "approach", "entry", "align", "drill", "dwell", "retract", "done"]
     assert 10.0 < session.duration < 35.0
-    assert session.frames_lost == 0 and session.frames_tracked == session.frames
+    # a single frame may miss the patient marker on centroid noise alone (seed 11 since the
+    # markers are characterised: one frame of 851, the same with the design geometry)
+    assert (
+        session.frames_lost <= 2 and session.frames_tracked == session.frames - session.frames_lost
+    )
     assert np.all(np.isfinite(session.tip_path_ct))
 
 
@@ -74,11 +78,12 @@ def test_the_tracker_was_in_the_loop(phantom, session):
     """The display's tip is the tracked one: it differs from the truth by tracking noise
     (jittering frame to frame) plus the calibration bias — never the truth itself."""
     err = session.tracking_error()
-    assert len(err) == session.frames
+    assert len(err) == session.frames_tracked
     assert np.all(err > 1e-6)
     assert 0.3 * MM < float(np.mean(err)) < 5.0 * MM
-    tracked = np.array([f.T_ct_tip_tracked[:3, 3] for f in session.trace])
-    true = np.array([f.T_ct_tip_true[:3, 3] for f in session.trace])
+    shown = [f for f in session.trace if f.T_ct_tip_tracked is not None]
+    tracked = np.array([f.T_ct_tip_tracked[:3, 3] for f in shown])
+    true = np.array([f.T_ct_tip_true[:3, 3] for f in shown])
     jitter = np.linalg.norm(np.diff(tracked, axis=0), axis=1)
     motion = np.linalg.norm(np.diff(true, axis=0), axis=1)
     assert np.median(jitter) > 3 * np.median(motion)

@@ -45,6 +45,7 @@ from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.pose import MarkerPose
 from navigation.sim.characterisation import ROLES, CharacterisationMotion, characterise_markers
 from navigation.sim.world import SimWorld
+from navigation.tracking.pose_covariance import point_covariance, pose_covariance
 from planning import se3
 from planning.errors import CalibrationError, InputError
 from planning.se3 import Array
@@ -190,8 +191,29 @@ def _track_role(world: SimWorld, tracker: Any, t: float, poses: dict[str, Array]
     return res.markers[world.marker_name("patient")], res.markers[world.marker_name(role)]
 
 
+def _characterised_floor(seen: list[MarkerPose], char: Characterisation, tracker: Any,
+                         tip: Array) -> Array:  # fmt: skip
+    """Covariance (3×3, marker frame) [m²] of the tip ``tip`` [m, marker] from the
+    characterised LEDs' remaining error (``char.covariance``): in each pose the tracker's
+    refit (its weights) turns that error into a pose error carried to the tip
+    (:func:`~navigation.tracking.pose_covariance.pose_covariance`'s sandwich), averaged
+    over the poses.  It changes with the view, as the design's offsets did, but is a few
+    hundredths of a millimetre."""
+    fit = tracker.refiner.noise
+    leds = char.geometry.leds
+    out = np.zeros((3, 3))
+    for mp in seen:
+        R, t = mp.T_cam_marker[:3, :3], mp.T_cam_marker[:3, 3]
+        p = leds @ R.T + t
+        C = np.einsum("ij,njk,lk->nil", R, char.covariance, R)
+        cov_cam = point_covariance(pose_covariance(p, fit.weights(p), C), R @ tip + t)
+        out += R.T @ cov_cam @ R
+    return out / len(seen)
+
+
 def _pivot(world: SimWorld, tracker: Any, role: str, rng: np.random.Generator,
-           cfg: CalibrationConfig, t0: float) -> tuple[PivotResult, Array, float]:  # fmt: skip
+           cfg: CalibrationConfig, t0: float,
+           char: Characterisation | None = None) -> tuple[PivotResult, Array, float]:  # fmt: skip
     poses = world.pivot_poses(role, cfg.pivot_frames, rng, cfg.pivot_tilt)
     seen = []
     for k, T in enumerate(poses):
@@ -207,8 +229,14 @@ def _pivot(world: SimWorld, tracker: Any, role: str, rng: np.random.Generator,
     R = np.stack([mp.T_cam_marker[:3, :3] for mp in seen])
     # white residuals average over the poses (pivot_covariance); residuals from a bias that
     # changes smoothly with the view (markers as manufactured) do not: their per-axis
-    # variance is a floor on the tip's
-    cov = pivot_covariance(R, result.rms) + (result.rms**2 / 3.0) * np.eye(3)
+    # variance is a floor on the tip's.  A characterised marker leaves no such bias in the
+    # residuals (their RMS is the noise model's in 4 seeded campaign worlds): its floor is the
+    # characterisation's own remaining error
+    if char is None:
+        floor = (result.rms**2 / 3.0) * np.eye(3)
+    else:
+        floor = _characterised_floor(seen, char, tracker, result.tip_offset)
+    cov = pivot_covariance(R, result.rms) + floor
     return result, cov, t0 + len(poses) / cfg.camera_fps
 
 
@@ -252,8 +280,11 @@ def calibrate(
         markers = {role: c.geometry for role, c in chars.items()}
         led_tolerance = max(c.tolerance for c in chars.values())
         tracker = world.tracker(markers=markers, led_tolerance=led_tolerance)
-    tool_pivot, tool_cov, t = _pivot(world, tracker, "tool", rng, cfg, t0)
-    dig_pivot, dig_cov, t = _pivot(world, tracker, "digitizer", rng, cfg, t)
+    chars_ = chars or {}
+    tool_pivot, tool_cov, t = _pivot(world, tracker, "tool", rng, cfg, t0, chars_.get("tool"))
+    dig_pivot, dig_cov, t = _pivot(
+        world, tracker, "digitizer", rng, cfg, t, chars_.get("digitizer")
+    )
     frames += 2 * cfg.pivot_frames
     # the drill axis from the design: the true axis off by the mounting error
     z_true = world.T_tool_tip[:3, 2]

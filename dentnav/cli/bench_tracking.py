@@ -14,7 +14,9 @@ windows), ``stages_ms`` (blobs, stereo, identify of the full search),
 ``scaling`` (``markers_12`` and ``stray_50``: ``time_ratio``, ``ms_per_pair``,
 ``identified_fraction``, ``wrong_poses``; ``markers_12_stray_50`` and
 ``markers_3_stray_0``, the rows of ``scaling_ratio``), ``scaling_ratio`` (12 markers with
-50 strays ÷ 3 markers with none), ``numpy_call_us`` (cost of one small numpy call in this
+50 strays ÷ 3 markers with none), ``kernels`` (``"numba"``: the compiled kernels of
+:mod:`navigation.vision.kernels` ran, warmed up before the timing; ``"numpy"``: the numpy
+path — without numba, or with ``DENTNAV_KERNELS=numpy``), ``numpy_call_us`` (cost of one small numpy call in this
 run: how loaded the machine was), ``cpu`` (``pairs_per_s``, ``ms_per_pair``, ``floor_ms``,
 ``floor_ratio``, ``scaling_time_ratio``, ``scaling_ratio``, ``acquisition_ms_per_pair``
 from the thread's CPU time, which a shared machine's other processes do not inflate, and
@@ -53,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
             f"{out['rotation_error_deg_rms']:.3f}° RMS; 12 markers "
             f"{s['markers_12']['time_ratio']:.2f}×, 50 strays {s['stray_50']['time_ratio']:.2f}×, "
             f"12 markers with 50 strays {out['scaling_ratio']:.2f}× 3 with none; "
-            f"{100 * out['windowed_fraction']:.0f} % of the frames tracked in windows"
+            f"{100 * out['windowed_fraction']:.0f} % of the frames tracked in windows; "
+            f"{out['kernels']} kernels"
         )
     return 0

@@ -34,6 +34,9 @@ Figures:
   9 generated 4-LED designs) and for 50 stray spots per image, and the rows of
   ``scaling_ratio``: 12 markers with 50 strays per image against 3 markers with none
   (live sequences, each row with its identified and windowed fractions).
+* ``kernels``: ``"numba"`` when the compiled kernels ran (:mod:`navigation.vision.kernels`,
+  the ``speed`` extra; ``DENTNAV_KERNELS=numpy`` forces the numpy path), else ``"numpy"``;
+  they are compiled (or loaded from their cache) before any timing.
 * ``numpy_call_us``: cost of one small numpy call in this run — the tracker is a few
   hundred such calls per pair, so this says how loaded the machine was.
 * ``cpu``: the same throughput, floor ratio, scaling figures and ``scaling_ratio`` from
@@ -64,6 +67,7 @@ from navigation.sim.bench_scenes import (
 from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.tracking.windowed import WindowConfig
+from navigation.vision import kernels
 from navigation.vision.blobs import detect_blobs_pair
 from navigation.vision.camera import bumblebee2
 from navigation.vision.frames import StereoFrame
@@ -200,6 +204,7 @@ def run_benchmark(
     [px] per image, as the simulated worlds render it; the tracker is told the same)."""
     if n_frames < 1 or repeats < 1:
         raise InputError(field="n_frames", value=n_frames, expected="≥ 1 frames and ≥ 1 repeats")
+    backend = kernels.warm_up()  # the JIT (or its cache) before any timing
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
@@ -306,6 +311,7 @@ def run_benchmark(
         },
         "scaling_ratio": big["ms_per_pair"] / small["ms_per_pair"],
         "numpy_call_us": _numpy_call_us(),
+        "kernels": backend,
         "cpu": {
             "pairs_per_s": 1.0 / c_pair,
             "ms_per_pair": c_pair * 1e3,

@@ -14,6 +14,8 @@ import numpy as np
 
 from navigation.markers.batch_fit import BatchFit, det_stack, svd_stack
 from navigation.markers.identify.config import IdentifyConfig
+from navigation.tracking.window_kernels import fit_kernel, gates_kernel
+from navigation.vision import kernels
 from planning.se3 import Array
 
 
@@ -59,6 +61,8 @@ def fit(model: Array, meas: Array, used: np.ndarray, cache: FitCache | None = No
     Umeyama, the reflection guard), with the model's side from ``cache`` and the
     cross-covariance as ``Σ wᵢ (mᵢ − m̄) pᵢᵀ`` (the points' centroid drops out of it:
     ``Σ wᵢ (mᵢ − m̄) = 0``).  Residuals are zero on the LEDs not used."""
+    if kernels.enabled():
+        return BatchFit(*fit_kernel(model, meas, used))
     w, wt, wsum, cm, wqT = (cache or FitCache()).get(model, used)
     cp = (wt @ meas)[:, 0]
     cp /= wsum
@@ -95,6 +99,17 @@ def gates(
     :mod:`navigation.markers.identify.prior` from the last pose ``T_last`` (J, 4, 4),
     ``age`` (J,) [s]: the fewest LEDs ``prior_min_leds``), and (J, n) each LED's χ²
     (its residual over its point's total variance; 0 for the LEDs not used)."""
+    if kernels.enabled():
+        lims = (
+            icfg.prior_translation_m, icfg.prior_speed_m_s, icfg.prior_rotation_rad,
+            icfg.prior_angular_speed_rad_s, icfg.max_nrms, icfg.max_chi_3, icfg.max_chi,
+            icfg.rms_abs_max_m, icfg.collinear_ratio, icfg.min_facing_cos,
+        )  # fmt: skip
+        return gates_kernel(
+            tuple(float(v) for v in lims), bool(icfg.reject_fragile), tab.fragile, tab.bits,
+            tab.normals, tab.has_normal, tab.any_normal, tab.s2_coef, tab.rig_center,
+            f.R, f.t, f.residuals, f.rms, f.sv, f.centroid, meas, used, count, T_last, age,
+        )  # fmt: skip
     dtn = f.t - T_last[:, :3, 3]
     dtn *= dtn
     cos = (T_last[:, :3, :3] * f.R).sum(axis=(1, 2))

@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from navigation.tracking.window_kernels import associate_kernel
+from navigation.vision import kernels
 from navigation.vision.camera import StereoRig
 from planning.se3 import Array
 
@@ -34,6 +36,8 @@ def associate(
     of those offsets per image; an LED keeps its spot when that lies within ``blob_px`` of
     its shifted prediction and the next spot is ``match_px`` farther than it; a spot
     claimed by two LEDs goes to none."""
+    if kernels.enabled():
+        return associate_kernel(pred, ok_led, margin2, left, right, blob_px, match_px)
     _, J, n = pred.shape[:3]
     L = J * n
     nl, nr = len(left), len(right)

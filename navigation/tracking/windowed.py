@@ -39,6 +39,11 @@ not tracked are not looked for here: a **periodic full search** every ``full_eve
 acquires new markers (and sees every stray), so a marker entering the view is found within
 ``full_every`` frames (0.25 s at 48 Hz with the default 12).  Results stay those of the
 full-frame path: the same centroids, the same gates, the same refit (the tracker's).
+
+With numba (the ``speed`` extra) steps 1–5 run as a few compiled calls
+(:mod:`navigation.tracking.window_kernels`, :func:`navigation.vision.kernels.window_blobs`)
+with the same results; ``DENTNAV_KERNELS=numpy`` or
+:func:`navigation.vision.kernels.set_backend` selects the numpy path.
 """
 
 from __future__ import annotations
@@ -53,10 +58,12 @@ from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.identify.config import IdentifyConfig
 from navigation.markers.identify.tables import MarkerTables
 from navigation.markers.pose import MarkerPose, MarkerStatus
+from navigation.tracking import window_kernels
 from navigation.tracking.pose_refine import RayNoise, gauss_newton
 from navigation.tracking.window_fit import FitCache, GateTables, fit, gates
 from navigation.tracking.window_match import StereoPairs, associate
 from navigation.tracking.window_predict import WindowConfig, extrapolate, predict_poses
+from navigation.vision import kernels
 from navigation.vision.blob_config import BlobConfig, Blobs
 from navigation.vision.camera import StereoRig
 from navigation.vision.frames import StereoFrame
@@ -143,6 +150,7 @@ class WindowedTracking:
         self._zero3 = np.zeros(3)
         self._need = min(identify.min_leds, identify.prior_min_leds)
         self._sets: dict[tuple[int, ...], _Set] = {}
+        self._compiled = _compiled_constants(rig, self.pairs)
 
     def _set(self, hj: tuple[int, ...]) -> _Set:
         got = self._sets.get(hj)
@@ -192,6 +200,90 @@ class WindowedTracking:
             )
         return got
 
+    def _steps_numpy(
+        self, frame: StereoFrame, st: _Set, T_last: Array, T_prev: Array, scale: Array, age: Array
+    ) -> tuple | None:
+        """Steps 1–4 (prediction, windows, detection, association, pairs and points) on the
+        numpy path: ``(windows, blobs, rows, a, b, points, errors)``, ``None`` on a loss."""
+        cfg = self.config
+        J, n = st.valid.shape
+        R, tr = extrapolate(T_last, T_prev, scale)
+        # --- predicted LED images and the windows around them ---
+        X = st.box_model @ R.transpose(0, 2, 1)
+        X += tr[:, None, :]
+        z = X[..., 2].min(axis=1)
+        if z.min() <= 0.05:
+            return None
+        pts = X.reshape(-1, 1, 3)
+        pl = cv2.projectPoints(pts, self._zero3, self._zero3, *self._left)[0]
+        pr = cv2.projectPoints(pts, *self._right)[0]
+        pred = np.concatenate((pl, pr)).reshape(2, J, n, 2)
+        margin = st.motion * np.maximum(age, 0.0) / z
+        margin += cfg.blob_px
+        m3 = margin[:, None]
+        box = np.concatenate((pred.min(axis=2) - m3, pred.max(axis=2) + m3), axis=2).tolist()
+        wl = clip_windows(box[0], self.image_size, self.pad)
+        wr = clip_windows(box[1], self.image_size, self.pad)
+        left, right = detect_in_windows(frame.left, frame.right, wl, wr, self.blob)
+        if left.count == 0 or right.count == 0:
+            return None
+        # --- association, pairs, triangulation ---
+        m2 = margin * margin
+        lr = associate(
+            pred, st.valid_flat, np.repeat(m2, n), left.centroids, right.centroids,
+            cfg.blob_px, cfg.match_px,
+        ).reshape(2, -1)  # fmt: skip
+        rows = ((lr[0] >= 0) & (lr[1] >= 0)).nonzero()[0]
+        if len(rows) < self._need:
+            return None
+        a = lr[0].take(rows)
+        b = lr[1].take(rows)
+        rl = self.pairs.rectify(left.centroids.take(a, axis=0), 0)
+        rr = self.pairs.rectify(right.centroids.take(b, axis=0), 1)
+        good = self.pairs.good(rl, rr)
+        if not good.all():
+            a, b, rows, rl, rr = a[good], b[good], rows[good], rl[good], rr[good]
+        P, err = points_from_rectified(self.rig, rl, rr)
+        return (wl, wr), (left, right), rows, a, b, P, err
+
+    def _steps_compiled(
+        self, frame: StereoFrame, st: _Set, T_last: Array, T_prev: Array, scale: Array, age: Array
+    ) -> tuple | None:
+        """:meth:`_steps_numpy` in three compiled calls
+        (:mod:`navigation.tracking.window_kernels`, :func:`navigation.vision.kernels.window_blobs`);
+        the windows as (n, 4) arrays."""
+        cfg = self.config
+        J, n = st.valid.shape
+        W, H = self.image_size
+        ok, pred, margin, wins, cnt = window_kernels.predict_windows_kernel(
+            T_last, T_prev, scale, age, st.box_model, st.motion, float(cfg.blob_px),
+            *self._compiled[0], W, H, self.pad,
+        )  # fmt: skip
+        if not ok:
+            return None
+        n_l, n_r = cnt.tolist()
+        wl, wr = wins[:n_l], wins[J : J + n_r]
+        if n_l + n_r == 0:
+            return None
+        cen, area, peak, flux, elong, k = kernels.window_blobs(
+            frame.left, frame.right, np.concatenate((wl, wr)), n_l, self.blob
+        )
+        if k == 0 or k == len(area):
+            return None
+        left = Blobs(cen[:k], area[:k], peak[:k], flux[:k], elong[:k])
+        right = Blobs(cen[k:], area[k:], peak[k:], flux[k:], elong[k:])
+        m2 = margin * margin
+        lr = window_kernels.associate_kernel(
+            pred, st.valid_flat, np.repeat(m2, n), left.centroids, right.centroids,
+            float(cfg.blob_px), float(cfg.match_px),
+        ).reshape(2, -1)  # fmt: skip
+        rows, a, b, P, err, n_both = window_kernels.pair_points_kernel(
+            lr, left.centroids, right.centroids, *self._compiled[1]
+        )
+        if n_both < self._need:
+            return None
+        return (wl, wr), (left, right), rows, a, b, P, err
+
     def due_full(self) -> bool:
         """Whether the periodic full search is due for the next frame."""
         return self.frames_since_full + 1 >= self.config.full_every
@@ -223,7 +315,6 @@ class WindowedTracking:
         (pose, time) of the last two poses; ``suspect(left, right, points)`` → (K,) bools
         (the tracker's merged-spot test).  The poses returned are refitted already (the
         refit's Gauss–Newton from the prediction) and gated as the identification's."""
-        cfg = self.config
         t = frame.timestamp
         st = self._set(tuple(hj))
         J, n = st.valid.shape
@@ -242,45 +333,15 @@ class WindowedTracking:
                 scale.append(0.0)
             dt.append(t - t1)
         T_last = np.array(T_l)
-        R, tr = extrapolate(T_last, np.array(T_p), np.array(scale))
-        # --- predicted LED images and the windows around them ---
-        X = st.box_model @ R.transpose(0, 2, 1)
-        X += tr[:, None, :]
-        z = X[..., 2].min(axis=1)
-        if z.min() <= 0.05:
-            return None
-        pts = X.reshape(-1, 1, 3)
-        pl = cv2.projectPoints(pts, self._zero3, self._zero3, *self._left)[0]
-        pr = cv2.projectPoints(pts, *self._right)[0]
-        pred = np.concatenate((pl, pr)).reshape(2, J, n, 2)
         age = np.array(dt)
-        margin = st.motion * np.maximum(age, 0.0) / z
-        margin += cfg.blob_px
-        m3 = margin[:, None]
-        box = np.concatenate((pred.min(axis=2) - m3, pred.max(axis=2) + m3), axis=2).tolist()
-        wl = clip_windows(box[0], self.image_size, self.pad)
-        wr = clip_windows(box[1], self.image_size, self.pad)
-        left, right = detect_in_windows(frame.left, frame.right, wl, wr, self.blob)
-        if left.count == 0 or right.count == 0:
-            return None
-        # --- association, pairs, triangulation ---
-        m2 = margin * margin
-        lr = associate(
-            pred, st.valid_flat, np.repeat(m2, n), left.centroids, right.centroids,
-            cfg.blob_px, cfg.match_px,
-        ).reshape(2, -1)  # fmt: skip
-        rows = ((lr[0] >= 0) & (lr[1] >= 0)).nonzero()[0]
         need = self._need
-        if len(rows) < need:
+        if self._compiled is not None and kernels.enabled():
+            got = self._steps_compiled(frame, st, T_last, np.array(T_p), np.array(scale), age)
+        else:
+            got = self._steps_numpy(frame, st, T_last, np.array(T_p), np.array(scale), age)
+        if got is None:
             return None
-        a = lr[0].take(rows)
-        b = lr[1].take(rows)
-        rl = self.pairs.rectify(left.centroids.take(a, axis=0), 0)
-        rr = self.pairs.rectify(right.centroids.take(b, axis=0), 1)
-        good = self.pairs.good(rl, rr)
-        if not good.all():
-            a, b, rows, rl, rr = a[good], b[good], rows[good], rl[good], rr[good]
-        P, err = points_from_rectified(self.rig, rl, rr)
+        (wl, wr), (left, right), rows, a, b, P, err = got
         points = StereoPoints(P, err, a, b)
         used = np.zeros(J * n, dtype=bool)
         used[rows] = True
@@ -323,7 +384,10 @@ class WindowedTracking:
         T0[:, 3] = (0.0, 0.0, 0.0, 1.0)
         W = self.noise.weights(meas)
         W *= used[..., None, None]
-        Tf, res = gauss_newton(T0, st.model, meas, W, self.iterations, st.jac)
+        if kernels.enabled():
+            Tf, res = window_kernels.gauss_newton(T0, st.model, meas, W, self.iterations)
+        else:
+            Tf, res = gauss_newton(T0, st.model, meas, W, self.iterations, st.jac)
         res *= res
         sq = res.sum(axis=2)
         sq *= used
@@ -352,6 +416,31 @@ class WindowedTracking:
             index.append(tuple([ck[i] for i in leds]))
         self.frames_since_full += 1
         return WindowedFrame(poses, index, points, (left, right), (wl, wr))
+
+
+def _compiled_constants(rig: StereoRig, pairs: StereoPairs) -> tuple | None:
+    """The rig's constants for the compiled steps: ``(projection, pairing)`` arguments, or
+    ``None`` when the kernels cannot reproduce the rig's ``cv2`` calls (another distortion
+    model than 5 coefficients, undistortion criteria other than a fixed count)."""
+    if not kernels.HAVE_NUMBA:
+        return None
+    cams = (rig.left, rig.right)
+    for cam in cams:
+        if cam.dist.size > 5 or cam.undistort_criteria[0] != cv2.TERM_CRITERIA_COUNT:
+            return None
+    dist = [np.pad(np.asarray(c.dist, float).reshape(-1), (0, 5 - c.dist.size)) for c in cams]
+    R = cv2.Rodrigues(cv2.Rodrigues(np.asarray(rig.R, dtype=np.float64))[0])[0]  # as cv2 has it
+    t = np.asarray(rig.T, dtype=np.float64).reshape(3).copy()
+    project = (rig.left.K.copy(), dist[0], R, t, rig.right.K.copy(), dist[1])
+    rect = rig.rectification
+    pair = []
+    for side, cam, d in (("left", rig.left, dist[0]), ("right", rig.right, dist[1])):
+        K, _, Rr, Pr = rig._rectify_args[side]
+        RR = np.asarray(Pr, dtype=np.float64)[:3, :3] @ np.asarray(Rr, dtype=np.float64)
+        pair += [K.copy(), d, RR, int(cam.undistort_criteria[1])]
+    pair += [int(rect.axis), pairs.tol, float(pairs.d_lo), float(pairs.d_hi), float(rect.fb)]
+    pair.append(np.asarray(rect.G, dtype=np.float64).copy())
+    return project, tuple(pair)
 
 
 _MISSING = MarkerStatus.MISSING

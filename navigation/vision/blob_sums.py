@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from navigation.vision import kernels
 from navigation.vision.blob_config import BlobConfig
 from planning.se3 import Array
 
@@ -42,6 +43,11 @@ def component_sums(
     """Sums over the pixels of each label: ``lab`` (N,) labels in ``[0, n_lab)``, ``xf``,
     ``yf`` (N,) float coordinates [px], ``vals`` (N,) gray levels above ``cfg.threshold``."""
     bg = float(cfg.threshold if cfg.background is None else cfg.background)
+    if kernels.enabled():  # one compiled pass, the same sums in the same order
+        return ComponentSums(*kernels.component_sums_kernel(
+            lab, n_lab, xf, yf, vals, bg, cfg.min_area, cfg.max_area,
+            float(cfg.max_elongation), cfg.min_peak,
+        ))  # fmt: skip
     # one cast for every bincount below (each would cast int32 labels to intp again)
     lab = lab.astype(np.intp, copy=False)
     wgt = vals - bg  # > 0 on every above-threshold pixel

@@ -35,6 +35,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from navigation.vision import kernels
 from navigation.vision.blob_canvas import (
     CROWDED,
     compact_bands,
@@ -160,6 +161,14 @@ def detect_in_windows(
     rects = rl + rr
     if not rects:
         return _EMPTY, _EMPTY
+    if kernels.enabled():  # the compiled kernel: the same spots (kernels module docstring)
+        cen, area, peak, flux, elong, k = kernels.window_blobs(
+            left, right, np.array(rects, dtype=np.int64), len(rl), cfg
+        )
+        return (
+            Blobs(cen[:k], area[:k], peak[:k], flux[:k], elong[:k]),
+            Blobs(cen[k:], area[k:], peak[k:], flux[k:], elong[k:]),
+        )
     thr = int(cfg.threshold)
     pad = cfg.reach + 1
     trim = 1 if cfg.reject_border else 0

@@ -14,6 +14,7 @@ def test_bench_tracking_keys(capsys):
                 "rotation_error_deg_rms", "wrong_poses", "stages_ms", "numpy_call_us"):  # fmt: skip
         assert key in data, key
     assert data["pairs_per_s"] > 0 and data["floor_ratio"] > 1
+    assert data["kernels"] in ("numba", "numpy")
     assert 0.0 <= data["identified_fraction"] <= 1.0 and data["wrong_poses"] == 0
     for row in ("markers_12", "stray_50"):
         assert data["scaling"][row]["time_ratio"] > 0

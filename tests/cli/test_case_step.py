@@ -159,7 +159,9 @@ def test_walk_by_replay_with_known_answers(case_dir, tmp_path, capsys) -> None:
     assert np.allclose(case.T_ct_patient(), T_ct_patient, atol=1e-9)
 
 
-def test_bad_inputs_are_one_line_errors(case_dir, tmp_path, capsys) -> None:
+def test_bad_inputs_are_one_line_errors(case_dir, tmp_path, capsys, monkeypatch) -> None:
+    # a relative name: errors cut a value at 80 characters, and xdist's tmp paths are long
+    monkeypatch.chdir(tmp_path)
     T = se3.make_transform(None, [0.0, 0.0, 0.5])
     short = _record(tmp_path / "short.dnrec", [{"L": T}] * 3)
     narrow = _record(tmp_path / "n.dnrec", [{"Seven": T} for T in _pivot(math.radians(4))])
@@ -194,7 +196,7 @@ def test_bad_inputs_are_one_line_errors(case_dir, tmp_path, capsys) -> None:
             r"--source: got camera x, expected sim",
         ),
         (
-            ["--event", "recognise", "--source", "replay", str(tmp_path / "none.dnrec")],
+            ["--event", "recognise", "--source", "replay", "none.dnrec"],
             r"--source replay: got .*none\.dnrec, expected an existing \.dnrec",
         ),
         (

@@ -49,8 +49,13 @@ def test_short_sim_run(capsys):
     out = capsys.readouterr()
     assert rc == 0, out.err
     summary = json.loads(out.out)
-    assert summary["frames"] > 10 and summary["host"] == "127.0.0.1"
-    assert "station on http://127.0.0.1:" in out.err
+    # behaviour, not the machine's speed: the loop went on past its first frame, paced by the
+    # 48 Hz camera (never ahead of it), and the summary agrees with itself
+    frames, seconds = summary["frames"], summary["duration_s"]
+    assert 2 <= frames <= 48.0 * seconds + 1 and seconds >= 1.5
+    assert summary["rate_hz"] == pytest.approx(frames / seconds)
+    assert summary["host"] == "127.0.0.1" and summary["port"] > 0 and summary["mode"] == "freehand"
+    assert f"station on http://127.0.0.1:{summary['port']}/" in out.err
 
 
 def test_replay_of_a_serve_recording(tmp_path, capsys):

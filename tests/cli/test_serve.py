@@ -244,13 +244,19 @@ def test_sigterm_prints_the_summary_as_ctrl_c_does(sig):
         stderr=subprocess.PIPE,
         text=True,
     )
+    client = None
     try:
         banner = proc.stderr.readline()  # written once the server listens
         assert "OpenIGTLink on 127.0.0.1:" in banner, banner
-        time.sleep(0.5)
+        port = int(banner.split("127.0.0.1:", 1)[1].split()[0])
+        # signal once a frame has been streamed, however slow a loaded machine is to get there
+        client = pyigtl.OpenIGTLinkClient("127.0.0.1", port)
+        assert client.wait_for_message("ToolStatus", timeout=60.0) is not None, "no frame"
         proc.send_signal(sig)
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=60)
     finally:
+        if client is not None:
+            client.stop()
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
@@ -258,6 +264,7 @@ def test_sigterm_prints_the_summary_as_ctrl_c_does(sig):
     assert "dentnav serve: interrupted" in err and "Traceback" not in err
     summary = json.loads(out)
     assert summary["frames"] >= 1 and summary["status_counts"]["T"]
+    assert summary["clients_accepted"] == 1 and summary["batches_sent"] >= 1
 
 
 def test_sigterm_as_interrupt_raises_keyboard_interrupt_and_restores_the_handler():

@@ -101,14 +101,15 @@ def test_order_enforced_and_bad_results(tmp_path):
     assert len(case.entries) == 1 and len(list((tmp_path / "c" / "journal").iterdir())) == 1
 
 
-def test_create_refuses_existing(tmp_path):
+def test_create_refuses_existing(tmp_path, monkeypatch):
     Case.create(tmp_path / "c")
     with pytest.raises(CaseError, match=r"already holds a case"):
         Case.create(tmp_path / "c")
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "x.txt").write_text("x")
-    with pytest.raises(FileAccessError, match=r"holds 'x\.txt'"):
-        Case.create(tmp_path / "other")
+    monkeypatch.chdir(tmp_path)  # a relative name: errors cut a value at 80 characters
+    with pytest.raises(FileAccessError, match=r"other holds 'x\.txt'"):
+        Case.create("other")
     with pytest.raises(InputError, match=r"n_fiducials: got 4, expected 3, the plan's"):
         Case.create(tmp_path / "n", plan=default_plan(), n_fiducials=4)
     with pytest.raises(CaseError, match=r"no case\.json found"):

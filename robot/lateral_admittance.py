@@ -55,6 +55,23 @@ for ``confirm_time`` (0.25 s: the longest jerk, 0.1 s, plus the tracker's lag, w
 holds its offset and the loop reports a force fault, which retracts the bur along the drill's
 axis.  :meth:`LateralAdmittance.reset` clears it (a new attempt).
 
+**The jerk felt is an alarm**: an offset in bone above ``escape_offset`` (0.15 mm: the bone
+has moved the bur that far, which ordinary drilling's lateral force, taken out by the
+baseline, never does; a jerk's wall force builds it within ~5 ms of engaging, 5–15 ms before
+the tracker shows the jaw's motion) sets :attr:`LateralAdmittance.alarm` (not latched) — the
+loop reports it as a force fault, so the supervisor retracts at once, at the escape profile
+(:mod:`robot.escape`), while the admittance follows on: every millisecond in bone is sideways
+travel (issue 14).  **Alerted** from the alarm until the bur is out of bone, the deadband
+scales with the engaged depth the loop estimates (its served depth, on a retract the depth
+along the retract's axis): ``max(alert_deadband, deadband · min(1, d / full_engagement))`` —
+the wall's side-cutting force (7.8 N/mm engaged in the error model) drops below the 3 N
+deadband under ~0.4 mm, so a bur being lifted out of a moving jaw would stop following for its
+last 0.4 mm and the bone would slide by (the remaining sideways travel of issue 14's jerks).
+``full_engagement`` 0.8 mm (side-cutting there ~6 N, twice the deadband); ``alert_deadband``
+1 N (2σ of the monitor's filtered noise per axis: noise may move the alerted bur by a few
+µm, and only while it is already escaping).  Ordinary drilling is never alerted: its deadband
+stays 3 N.
+
 Simplifications (named): the force is taken as the wall's alone (a lateral force of another
 origin — a collision above the bone — is yielded to as well while the tip is below the
 surface); one gain in every direction across the drill; the axial force is left to the force
@@ -79,7 +96,9 @@ class AdmittanceParams:
     return out of bone), ``surface_margin`` [m]: the tip counts as in bone from this far above
     the estimated surface (the served depth's error: never off while the bur may be in);
     ``baseline_time`` [s]; ``max_offset`` [m], ``confirm_offset`` [m] and ``confirm_time``
-    [s]: the bound and the tracker's confirmation (module docstring)."""
+    [s]: the bound and the tracker's confirmation; ``escape_offset`` [m]: the offset in bone
+    that raises :attr:`LateralAdmittance.alarm`; ``alert_deadband`` [N] and
+    ``full_engagement`` [m]: the deadband of the alerted admittance (module docstring)."""
 
     deadband: float = 3.0
     damping: float = 30.0
@@ -91,11 +110,15 @@ class AdmittanceParams:
     max_offset: float = 3e-3
     confirm_offset: float = 5e-4
     confirm_time: float = 0.25
+    escape_offset: float = 1.5e-4
+    alert_deadband: float = 1.0
+    full_engagement: float = 8e-4
 
     def __post_init__(self) -> None:
         for name in ("deadband", "damping", "max_speed", "max_accel", "release_speed",
                      "surface_margin", "baseline_time", "max_offset", "confirm_offset",
-                     "confirm_time"):  # fmt: skip
+                     "confirm_time", "escape_offset", "alert_deadband",
+                     "full_engagement"):  # fmt: skip
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise InputError(field=f"AdmittanceParams.{name}", value=v, expected="a number")
@@ -103,12 +126,13 @@ class AdmittanceParams:
                 raise InputError(
                     field=f"AdmittanceParams.{name}", value=v, expected="a finite value > 0"
                 )
-        if self.confirm_offset >= self.max_offset:
-            raise InputError(
-                field="AdmittanceParams.confirm_offset",
-                value=self.confirm_offset,
-                expected=f"< max_offset ({self.max_offset:g} m)",
-            )
+        for name in ("confirm_offset", "escape_offset"):
+            if getattr(self, name) >= self.max_offset:
+                raise InputError(
+                    field=f"AdmittanceParams.{name}",
+                    value=getattr(self, name),
+                    expected=f"< max_offset ({self.max_offset:g} m)",
+                )
 
 
 class LateralAdmittance:
@@ -125,6 +149,11 @@ class LateralAdmittance:
         #: latched: an offset the tracker did not confirm (module docstring); cleared by reset
         self.fault: str | None = None
         self._unconfirmed = 0.0  # time the offset has stayed above confirm_offset [s]
+        #: the bone felt moving sideways under the bur: the offset above ``escape_offset`` in
+        #: bone (not latched: the loop escapes, the admittance follows on meanwhile)
+        self.alarm: str | None = None
+        #: alerted by an alarm until out of bone: the deadband scales with the engaged depth
+        self.alerted = False
 
     @property
     def active(self) -> bool:
@@ -137,17 +166,34 @@ class LateralAdmittance:
         self.velocity[:] = 0.0
         self.baseline[:] = 0.0
         self.engaged = False
-        self.fault = None
+        self.fault = self.alarm = None
+        self.alerted = False
         self._unconfirmed = 0.0
 
+    def deadband(self, depth: float | None) -> float:
+        """The deadband [N] now: ``deadband``, or alerted (module docstring) that scaled by the
+        engaged ``depth`` [m] over ``full_engagement``, never below ``alert_deadband``."""
+        p = self.params
+        if not self.alerted or depth is None or not math.isfinite(depth):
+            return p.deadband
+        share = min(max(depth, 0.0) / p.full_engagement, 1.0)
+        return max(p.alert_deadband, min(p.deadband, p.deadband * share))
+
     def update(
-        self, force: Array, z_drill: Array, in_bone: bool, dt: float, following: bool = True
+        self,
+        force: Array,
+        z_drill: Array,
+        in_bone: bool,
+        dt: float,
+        following: bool = True,
+        depth: float | None = None,
     ) -> Array:
         """One tick: ``force`` the tared lateral force on the bur [N, base] (the sensor's),
         ``z_drill`` the drill's axis (unit, base), ``in_bone`` the tip below the surface,
         ``following``: the arm follows the offset (its last command was the QP's; a plain stop
         or a failed solve does not: then the velocity is zero and the offset does not grow —
-        anti-windup, or a resume would jump by what the stopped arm never followed);
+        anti-windup, or a resume would jump by what the stopped arm never followed),
+        ``depth`` the bur's engaged depth [m] as the loop estimates it (the alerted deadband);
         returns the offset [m, base].
 
         Raises:
@@ -171,9 +217,10 @@ class LateralAdmittance:
         if in_bone and self.fault is None:
             dx, dy, dz = fx - bx, fy - by, fz - bz
             n = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if n > p.deadband:
+            db = self.deadband(depth)
+            if n > db:
                 self.engaged = True
-                k = min((n - p.deadband) / p.damping, p.max_speed) / n
+                k = min((n - db) / p.damping, p.max_speed) / n
                 cx, cy, cz = dx * k, dy * k, dz * k
         if not self.engaged and self.fault is None:  # ordinary drilling's: the slow baseline
             g = min(1.0, dt / p.baseline_time)
@@ -203,6 +250,14 @@ class LateralAdmittance:
                 f"lateral admittance: {n * 1e3:.2f} mm sideways for {self._unconfirmed:.2f} s "
                 f"that the tracker did not show (limit {p.confirm_offset * 1e3:.2f} mm, "
                 f"{p.confirm_time:.2f} s)"
+            )
+        self.alarm = None
+        self.alerted = self.alerted and in_bone
+        if in_bone and n > p.escape_offset:
+            self.alerted = True
+            self.alarm = (
+                f"lateral admittance: the bone moving sideways under the bur ({n * 1e3:.2f} mm "
+                f"> {p.escape_offset * 1e3:.2f} mm followed)"
             )
         if not in_bone:  # release the offset: the target's own reference takes over
             n = math.sqrt(ox * ox + oy * oy + oz * oz)

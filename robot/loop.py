@@ -27,7 +27,8 @@ One :meth:`DrillLoop.tick` (every ``dt``, 1 kHz):
    dwell → hold the depth; retract → straight out along the drill's axis as it was at the
    onset (:class:`robot.safe_motion.RetractAxis`: fixed to the patient while tracking is
    fresh, frozen in ``base`` otherwise and after an axis mismatch at resume) by the onset
-   depth plus ``standoff``, after a force fault at the fast :data:`ESCAPE` profile; hold →
+   depth plus ``standoff``, after a force fault or during a jerk at the fast escape profile
+   (:func:`robot.escape.escapes`); hold →
    zero velocity relative to the patient where tracking allows, in base otherwise
    (:mod:`robot.hold_targets`); fault / idle / done and a plain hold in base → an
    acceleration-limited stop (:func:`robot.safe_motion.stop_velocity`);
@@ -66,6 +67,7 @@ from robot.axis_settle import TrustGate
 from robot.axis_source import AxisEstimate, AxisSource
 from robot.backend import JointState, RobotBackend
 from robot.controller import DrillQP
+from robot.escape import ESCAPE, escapes
 from robot.feed import FeedProfile, LinearFeed, RuckigFeed, TaskSpaceApproach
 from robot.force_monitor import ForceMonitor
 from robot.hold_targets import HoldTargets
@@ -77,10 +79,6 @@ from robot.target import PathTarget
 from robot.tasks.lateral import LateralTask
 
 log = logging.getLogger(__name__)
-
-#: The retract after a force fault (bone pushed onto the bur): out along the axis at up to
-#: 100 mm/s, 2 m/s², 200 m/s³ — faster than a jaw's jerk of 80 mm/s peak.
-ESCAPE = FeedLimits(retract_rate=0.1, retract_acceleration=2.0, retract_jerk=200.0)
 
 __all__ = [
     "AxisEstimate",
@@ -327,9 +325,11 @@ class DrillLoop:
                 F = R_base_flange @ fm.lateral_vector
             # anti-windup: while the arm is stopped (a plain stop, a failed solve) the bur
             # does not follow the offset, so it must not grow (a resume would jump by it)
-            adm.update(F, model.R_tip[:, 2], self.in_bone, self.backend.dt, self._steered)
-            if adm.fault is not None and force_ok:  # a sideways force the tracker never showed
-                force_ok, force_text = False, adm.fault
+            z_tip, dt = model.R_tip[:, 2], self.backend.dt
+            adm.update(F, z_tip, self.in_bone, dt, self._steered, max(depth_now, 0.0))
+            text = adm.fault or adm.alarm  # unconfirmed sideways, or the bone felt moving
+            if text is not None and force_ok:
+                force_ok, force_text = False, text
         cmd = sup.step(
             Observation(
                 t,
@@ -359,8 +359,8 @@ class DrillLoop:
             mismatch = reason is not None and reason.cause is Cause.AXIS_MISMATCH
             # the hole's axis at the tip: the tip less the admittance's offset (re-added)
             self.retracting.start(self.holds.anchor(), axis, depth, not fresh or mismatch)
-            force = reason is not None and reason.cause is Cause.FORCE
-            self._profile = self.escape if force else self.retract
+            jerking = est.moving or (adm is not None and adm.active)  # the bone moving
+            self._profile = self.escape if escapes(reason, jerking) else self.retract
         if state is State.RETRACT:  # the onset's drill axis (safe_motion.RetractAxis)
             rt = self.retracting.update(axis, fresh)
             target.set(rt.T_base_path, velocity=rt.v_f, angular_velocity=rt.w_f, validate=False)

@@ -36,6 +36,18 @@ the TRUE tip out of bone, the arm still) or ``unsafe`` (sideways or excursion > 
 overshoot > 0.2 mm, a velocity step beyond the acceleration limit, or the bur left in bone).
 The scenes are rigid (no error model) but drilled under the drilling model's forces, which the
 flange's force/torque sensor reads (:mod:`robot.sim.ft_sensor`).
+
+Per jerk (``jerk``, ``axial_jerk``) also the **physics lower bound** of what any reaction
+allows (:mod:`robot.sim.excursion_bound`, its formula and parameters there): computed at the
+onset from the scenario (the jerk's displacement and ramp, the bur's depth), the sensors'
+documented limits (the force/torque sensor's noise, rate and latency, the camera's latency),
+the wall's model and the arm's joint limits through its Jacobian there — never from the
+trial's outcome: ``min_excursion_bound_mm`` (the excursion's), ``min_sideways_bound_mm``
+(``sideways_mm``'s), ``lift_only_bound_mm`` and ``lift_only_sideways_bound_mm`` (the same
+when the bur only lifts out, no following), ``bound_detect_ms`` and ``bound_detected_by`` (the fastest detection: ``force`` or
+``camera``); zero / ``None`` for a fault that does not move the jaw.  The totals count
+``unsafe_beyond_reach``: the unsafe trials whose bound already breaks a limit (excursion or
+sideways > 0.5 mm) — beyond any reaction's reach — beside ``unsafe_trials``.
 Scenarios run in parallel over processes; each is seeded by its index, so the results do not
 depend on the worker count.  ``python -m robot.sim.fault_campaign --trials N --workers W``.
 """
@@ -57,6 +69,7 @@ from planning.trajectory import FeedLimits
 from robot.pose_feed import usable
 from robot.sim.closed_loop import ClosedLoopTrial
 from robot.sim.excursion import EXCURSION_LIMIT, ExcursionMeter
+from robot.sim.excursion_bound import bound_keys, scenario_bound
 from robot.sim.fault_inject import FAULTS, Scenario, draw_scenarios, inject
 from robot.sim.trial_config import TrialConfig, trial_phantom
 from robot.supervisor import Cause, State, SupervisorLimits
@@ -142,7 +155,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
         goal = feed.period + feed.latency + REACTION_MARGIN
         T_jaw_path = trial.scene.T_jaw_ct @ trial.implant.T_ct_path
         a_dt = model.a_max * world.dt
-        onset = line = undo = effect = None
+        onset = line = undo = effect = bound = None
         aborted = False
         seen = 0
         n_tr = n_pause = 0
@@ -165,6 +178,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
                 z = model.R_tip[:, 2]
                 line = (invert(T_base_path)[:3, :3] @ z, tip.copy())  # the drill axis, path frame
                 undo = inject(trial, sc, T_base_path, rng)
+                bound = scenario_bound(trial, sc, T_base_path, float(tip[2]))
             if undo is not None and world.t >= undo[0]:
                 undo[1]()
                 undo = None
@@ -238,9 +252,18 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
             "operator_abort": aborted,
             "outcome": "unsafe" if unsafe else outcome,
             "causes": [tr.cause for tr in sup.transitions[n_tr:]],
+            **bound_keys(bound),
         }  # fmt: skip
     finally:
         trial.close()
+
+
+def beyond_reach(r: dict[str, Any]) -> bool:
+    """An unsafe trial whose physics bound already breaks a limit (excursion or sideways)."""
+    return r["outcome"] == "unsafe" and (
+        r.get("min_excursion_bound_mm", 0.0) > EXCURSION_LIMIT * 1e3
+        or r.get("min_sideways_bound_mm", 0.0) > SIDEWAYS_LIMIT * 1e3
+    )
 
 
 def _lost_marker(frame: Any) -> bool:
@@ -291,6 +314,7 @@ def summarize_faults(results: list[dict[str, Any]]) -> dict[str, Any]:
         "trials": len(results),
         "setup_refused": refused,
         "unsafe_trials": int(sum(r["outcome"] == "unsafe" for r in results)),
+        "unsafe_beyond_reach": int(sum(beyond_reach(r) for r in results)),
         "sideways_violations": int(sum(r["sideways_mm"] > SIDEWAYS_LIMIT * 1e3 for r in results)),
         "depth_stop_violations": int(
             sum(r["overshoot_mm"] > OVERSHOOT_LIMIT * 1e3 for r in results)
@@ -329,6 +353,7 @@ if __name__ == "__main__":
 __all__ = [
     "FAULTS",
     "Scenario",
+    "beyond_reach",
     "draw_scenarios",
     "run_fault_campaign",
     "run_scenario",

@@ -150,6 +150,17 @@ class _Superposed:
 Undo = tuple[float, Callable[[], None]]
 
 
+def jerk_direction(sc: Scenario) -> np.ndarray | None:
+    """A jerk's direction (unit) in the planned path frame (z into bone), ``None`` for a fault
+    that does not move the jaw."""
+    if sc.fault == "axial_jerk":  # onto the drill
+        return np.array([0.0, 0.0, -1.0])
+    if sc.fault != "jerk":
+        return None
+    th, ph = math.radians(sc.params["polar_deg"]), math.radians(sc.params["azimuth_deg"])
+    return np.array([math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)])
+
+
 def _jerk(trial: ClosedLoopTrial, T_base_path: np.ndarray, d_path: np.ndarray, p: dict) -> None:
     world = trial.scene.world
     R_world_base = invert(world.layout.T_base_jaw)[:3, :3]  # base → the jaw's world
@@ -177,11 +188,9 @@ def inject(
         chain.T_patient_path = chain.T_patient_path.copy()
         chain.T_patient_path[:3, 3] += chain.T_patient_path[:3, 0] * p["shift_mm"] * 1e-3
     elif sc.fault == "axial_jerk":  # the jaw jerks along the axis, onto the drill
-        _jerk(trial, T_base_path, np.array([0.0, 0.0, -1.0]), p)
+        _jerk(trial, T_base_path, jerk_direction(sc), p)
     elif sc.fault == "jerk":
-        th, ph = math.radians(p["polar_deg"]), math.radians(p["azimuth_deg"])
-        d = np.array([math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)])
-        _jerk(trial, T_base_path, d, p)
+        _jerk(trial, T_base_path, jerk_direction(sc), p)
     elif sc.fault == "solver":
         ctrl = trial.loop.qp.controller
         flaky = _FailingSolve(ctrl)
@@ -216,4 +225,4 @@ def inject(
     return None
 
 
-__all__ = ["FAULTS", "JERK_PEAK", "SLIP", "Scenario", "draw_scenarios", "inject"]
+__all__ = ["FAULTS", "JERK_PEAK", "SLIP", "Scenario", "draw_scenarios", "inject", "jerk_direction"]

@@ -137,3 +137,35 @@ def test_no_windup_while_the_arm_is_stopped():
     np.testing.assert_array_equal(adm.offset, held)
     adm.update(F, Z, True, DT)
     assert adm.velocity[0] > 0.0 and adm.offset[0] > held[0]
+
+
+def test_the_bone_felt_moving_the_bur_raises_the_alarm_in_bone_only():
+    """6 N across the drill: the velocity ramps at 10 m/s² toward (6 − 3) / 30 = 0.1 m/s, so
+    the offset passes escape_offset (0.15 mm) after √(2 × 0.15 mm / 10 m/s²) = 5.5 ms; the
+    alarm is not latched (the loop escapes, the admittance follows on) and off out of bone."""
+    p = AdmittanceParams()
+    adm = LateralAdmittance(p)
+    F = np.array([0.0, 6.0, 0.0])
+    ticks = 0
+    while adm.alarm is None and ticks < 100:
+        adm.update(F, Z, True, DT)
+        ticks += 1
+    assert ticks * DT == pytest.approx((2 * p.escape_offset / p.max_accel) ** 0.5, abs=1.5e-3)
+    assert "moving sideways" in adm.alarm and adm.fault is None and adm.engaged
+    adm.update(F, Z, False, DT)
+    assert adm.alarm is None
+    adm.reset()
+    assert adm.alarm is None and not adm.active
+
+
+def test_a_small_offset_the_tracker_shows_raises_no_alarm():
+    adm = LateralAdmittance()
+    for _ in range(300):
+        adm.update(np.array([6.0, 0.0, 0.0]), Z, True, DT)
+        adm.consume(adm.velocity * DT)
+        assert adm.alarm is None
+
+
+def test_escape_offset_must_be_below_the_bound():
+    with pytest.raises(InputError, match=r"AdmittanceParams\.escape_offset"):
+        AdmittanceParams(max_offset=1e-3, escape_offset=2e-3)

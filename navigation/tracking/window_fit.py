@@ -14,7 +14,7 @@ import numpy as np
 
 from navigation.markers.batch_fit import BatchFit, det_stack, svd_stack
 from navigation.markers.identify.config import IdentifyConfig
-from navigation.tracking.window_kernels import fit_kernel, gates_kernel
+from navigation.tracking.fit_kernels import fit_kernel, gates_kernel
 from navigation.vision import kernels
 from planning.se3 import Array
 

@@ -58,12 +58,12 @@ from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.identify.config import IdentifyConfig
 from navigation.markers.identify.tables import MarkerTables
 from navigation.markers.pose import MarkerPose, MarkerStatus
-from navigation.tracking import window_kernels
+from navigation.tracking import fit_kernels, window_kernels
 from navigation.tracking.pose_refine import RayNoise, gauss_newton
 from navigation.tracking.window_fit import FitCache, GateTables, fit, gates
 from navigation.tracking.window_match import StereoPairs, associate
 from navigation.tracking.window_predict import WindowConfig, extrapolate, predict_poses
-from navigation.vision import kernels
+from navigation.vision import blob_kernels, kernels
 from navigation.vision.blob_config import BlobConfig, Blobs
 from navigation.vision.camera import StereoRig
 from navigation.vision.frames import StereoFrame
@@ -265,7 +265,7 @@ class WindowedTracking:
         wl, wr = wins[:n_l], wins[J : J + n_r]
         if n_l + n_r == 0:
             return None
-        cen, area, peak, flux, elong, k = kernels.window_blobs(
+        cen, area, peak, flux, elong, k = blob_kernels.window_blobs(
             frame.left, frame.right, np.concatenate((wl, wr)), n_l, self.blob
         )
         if k == 0 or k == len(area):
@@ -385,7 +385,7 @@ class WindowedTracking:
         W = self.noise.weights(meas)
         W *= used[..., None, None]
         if kernels.enabled():
-            Tf, res = window_kernels.gauss_newton(T0, st.model, meas, W, self.iterations)
+            Tf, res = fit_kernels.gauss_newton(T0, st.model, meas, W, self.iterations)
         else:
             Tf, res = gauss_newton(T0, st.model, meas, W, self.iterations, st.jac)
         res *= res

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from navigation.vision import kernels
+from navigation.vision import blob_kernels, kernels
 from navigation.vision.blob_config import BlobConfig
 from planning.se3 import Array
 
@@ -44,7 +44,7 @@ def component_sums(
     ``yf`` (N,) float coordinates [px], ``vals`` (N,) gray levels above ``cfg.threshold``."""
     bg = float(cfg.threshold if cfg.background is None else cfg.background)
     if kernels.enabled():  # one compiled pass, the same sums in the same order
-        return ComponentSums(*kernels.component_sums_kernel(
+        return ComponentSums(*blob_kernels.component_sums_kernel(
             lab, n_lab, xf, yf, vals, bg, cfg.min_area, cfg.max_area,
             float(cfg.max_elongation), cfg.min_peak,
         ))  # fmt: skip

@@ -35,7 +35,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from navigation.vision import kernels
+from navigation.vision import blob_kernels, kernels
 from navigation.vision.blob_canvas import (
     CROWDED,
     compact_bands,
@@ -162,7 +162,7 @@ def detect_in_windows(
     if not rects:
         return _EMPTY, _EMPTY
     if kernels.enabled():  # the compiled kernel: the same spots (kernels module docstring)
-        cen, area, peak, flux, elong, k = kernels.window_blobs(
+        cen, area, peak, flux, elong, k = blob_kernels.window_blobs(
             left, right, np.array(rects, dtype=np.int64), len(rl), cfg
         )
         return (

@@ -11,7 +11,7 @@ from navigation.markers.geometry import default_markers
 from navigation.markers.identify.config import IdentifyConfig
 from navigation.sim.bench_tracking import benchmark_designs, make_sequences, render
 from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
-from navigation.tracking import window_kernels
+from navigation.tracking import fit_kernels
 from navigation.tracking.pose_refine import gauss_newton
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.tracking.window_fit import GateTables, fit, gates
@@ -114,7 +114,7 @@ def test_gauss_newton_kernel():
     W[1] = 0.0  # singular: NaN step, the start pose
     meas[2] += np.array([0.5, 0.0, 0.0])  # a step beyond MAX_STEP: the start pose
     a = gauss_newton(T, model, meas, W, 3)
-    b = window_kernels.gauss_newton(T, model, meas, W, 3)
+    b = fit_kernels.gauss_newton(T, model, meas, W, 3)
     np.testing.assert_allclose(b[0], a[0], rtol=0, atol=1e-12)
     np.testing.assert_allclose(b[1], a[1], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(b[0][1], T[1])

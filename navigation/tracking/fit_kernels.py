@@ -249,6 +249,43 @@ def gauss_newton_kernel(T0, model, meas, W, iterations, max_step):
     return out, res
 
 
+@jit
+def ray_weights_kernel(meas, used, mid, ka, kb, tol2):
+    """:meth:`navigation.tracking.pose_refine.RayNoise.weights` of the points ``meas``
+    (J, n, 3) times ``used`` (J, n) (its arithmetic; ``mid``, ``ka``, ``kb``, ``tol2`` its
+    constants): the information matrices (J, n, 3, 3) [1/m²], zero on the LEDs not used."""
+    J, n = used.shape
+    W = np.zeros((J, n, 3, 3))
+    d = np.empty(3)
+    for j in range(J):
+        for i in range(n):
+            if not used[j, i]:
+                continue
+            z = max(meas[j, i, 2], 1e-3)
+            Z2 = z * z
+            a = ka / Z2
+            b = kb / (Z2 * Z2)
+            if tol2 > 0.0:
+                a = 1.0 / (1.0 / a + tol2)
+                b = 1.0 / (1.0 / b + tol2)
+            dd = 0.0
+            for k in range(3):
+                d[k] = meas[j, i, k] - mid[k]
+                dd += d[k] * d[k]
+            c = (b - a) / dd
+            for k in range(3):
+                for m in range(3):
+                    W[j, i, k, m] = (c * d[k]) * d[m]
+                W[j, i, k, k] += a
+    return W
+
+
+def ray_weights(noise: Any, meas: Any, used: Any) -> Any:
+    """:func:`ray_weights_kernel` with the constants of ``noise`` (a
+    :class:`~navigation.tracking.pose_refine.RayNoise`; the tests hold the two equal)."""
+    return ray_weights_kernel(meas, used, noise.mid, noise._ka, noise._kb, float(noise.tolerance2))
+
+
 def gauss_newton(T0: Any, model: Any, meas: Any, W: Any, iterations: int) -> tuple[Any, Any]:
     """:func:`gauss_newton_kernel` with :data:`~navigation.tracking.pose_refine.MAX_STEP`."""
     return gauss_newton_kernel(T0, model, meas, W, iterations, MAX_STEP)
@@ -268,8 +305,15 @@ def _warm() -> None:
         np.zeros(2, bool), False, (1.0, 1.0, 1.0), np.zeros(3), R, t, res, rms, sv, cp,
         meas, used, used.sum(axis=1), T, np.zeros(2),
     )  # fmt: skip
-    W = np.tile(np.eye(3), (2, 4, 1, 1))
+    W = ray_weights_kernel(meas, used, np.zeros(3), 1.0, 1.0, 0.0)
     gauss_newton(T, model, meas, W, 2)
 
 
-__all__ = ["fit_kernel", "gates_kernel", "gauss_newton", "gauss_newton_kernel"]
+__all__ = [
+    "fit_kernel",
+    "gates_kernel",
+    "gauss_newton",
+    "gauss_newton_kernel",
+    "ray_weights",
+    "ray_weights_kernel",
+]

@@ -382,11 +382,12 @@ class WindowedTracking:
         T0[:, :3, :3] = f.R
         T0[:, :3, 3] = f.t
         T0[:, 3] = (0.0, 0.0, 0.0, 1.0)
-        W = self.noise.weights(meas)
-        W *= used[..., None, None]
         if kernels.enabled():
+            W = fit_kernels.ray_weights(self.noise, meas, used)
             Tf, res = fit_kernels.gauss_newton(T0, st.model, meas, W, self.iterations)
         else:
+            W = self.noise.weights(meas)
+            W *= used[..., None, None]
             Tf, res = gauss_newton(T0, st.model, meas, W, self.iterations, st.jac)
         res *= res
         sq = res.sum(axis=2)

@@ -12,7 +12,7 @@ from navigation.markers.identify.config import IdentifyConfig
 from navigation.sim.bench_tracking import benchmark_designs, make_sequences, render
 from navigation.sim.camera import SimCameraConfig, SimulatedStereoCamera
 from navigation.tracking import fit_kernels
-from navigation.tracking.pose_refine import gauss_newton
+from navigation.tracking.pose_refine import RayNoise, gauss_newton
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.tracking.window_fit import GateTables, fit, gates
 from navigation.tracking.window_match import associate
@@ -120,6 +120,17 @@ def test_gauss_newton_kernel():
     np.testing.assert_array_equal(b[0][1], T[1])
     np.testing.assert_array_equal(b[0][2], T[2])
     assert not np.allclose(b[0][0], T[0])
+
+
+@pytest.mark.parametrize("tolerance", [0.0, 5e-5])
+def test_ray_weights_kernel(tolerance):
+    """The refit's information matrices: RayNoise.weights times the LEDs used."""
+    rng = np.random.default_rng(7)
+    _, meas, used, _ = _fit_case(rng, J=3, n=5)
+    noise = RayNoise(RIG, 0.1, tolerance=tolerance)
+    want = noise.weights(meas) * used[..., None, None]
+    got = fit_kernels.ray_weights(noise, meas, used)
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
 
 
 @pytest.mark.parametrize("crowded", [False, True], ids=["3_markers", "12_markers_50_strays"])

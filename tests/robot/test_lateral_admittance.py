@@ -169,3 +169,20 @@ def test_a_small_offset_the_tracker_shows_raises_no_alarm():
 def test_escape_offset_must_be_below_the_bound():
     with pytest.raises(InputError, match=r"AdmittanceParams\.escape_offset"):
         AdmittanceParams(max_offset=1e-3, escape_offset=2e-3)
+
+
+def test_the_alerted_deadband_scales_with_the_engaged_depth_until_out_of_bone():
+    """Alerted (an alarm in bone), the deadband is 3 N × d / 0.8 mm, at least 1 N and at most
+    3 N; never alerted (ordinary drilling) or with no depth it stays 3 N."""
+    adm = LateralAdmittance()
+    assert adm.deadband(0.2e-3) == 3.0
+    for _ in range(20):  # 6 N in bone: the alarm, then alerted
+        adm.update(np.array([6.0, 0.0, 0.0]), Z, True, DT, depth=1e-3)
+    assert adm.alerted and adm.alarm is not None
+    assert adm.deadband(0.4e-3) == pytest.approx(1.5)
+    assert adm.deadband(0.1e-3) == pytest.approx(1.0)  # the floor: alert_deadband
+    assert adm.deadband(2e-3) == pytest.approx(3.0) and adm.deadband(None) == 3.0
+    adm.update(np.array([1.2, 0.0, 0.0]), Z, True, DT, depth=0.1e-3)  # 1.2 N > 1 N: follows
+    assert adm.engaged
+    adm.update(np.zeros(3), Z, False, DT)  # out of bone: no longer alerted
+    assert not adm.alerted and adm.deadband(0.1e-3) == 3.0

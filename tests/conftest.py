@@ -10,6 +10,11 @@ import os
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # one xdist worker per core already: BLAS / OpenMP / torch threads on top only oversubscribe
+    # the cores (and spin); set before numpy or torch is imported, inherited by subprocesses
+    for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
 
 _SHARED_SCOPES = ("module", "class", "package")
 

@@ -17,12 +17,15 @@ def make_recording(path: Path, frames: int, rate: float, seed: int) -> tuple[Any
 
     from dentnav.cli.navigate import FreehandLiveSource
     from navigation.guidance.chain import TransformChain
-    from navigation.sim.calibration import calibrate
+    from navigation.sim.calibration import CalibrationConfig, calibrate
     from navigation.sim.world import SimWorld
     from navigation.tracking.recording import Recorder
 
     world = SimWorld.default(seed=seed)
-    cal = calibrate(world, np.random.default_rng([seed, 0xCA1]))
+    # no marker characterisation: this world has no error model, its markers are their design
+    # (the replay's tracker knows it exactly) — 432 rendered frames at start-up for nothing
+    no_char = CalibrationConfig(characterise_markers=False)
+    cal = calibrate(world, np.random.default_rng([seed, 0xCA1]), no_char)
     imp = world.implant
     chain = TransformChain(imp.T_ct_path, cal.T_ct_patient, cal.T_tool_tip)
     src = FreehandLiveSource(world, fps=rate, seed=seed, chain=chain)

@@ -146,7 +146,7 @@ def _sim(
 
     from navigation.guidance.chain import TransformChain
     from navigation.guidance.navigator import Navigator, UncertaintyInputs
-    from navigation.sim.calibration import calibrate
+    from navigation.sim.calibration import CalibrationConfig, calibrate
     from navigation.sim.world import SimWorld
     from navigation.station.scene import StationScene
     from planning.phantom import Phantom, make_phantom
@@ -157,7 +157,10 @@ def _sim(
         plan, volume, step = _case(args.case)
         phantom = Phantom(phantom.volume if volume is None else volume, plan, phantom.spec)
     world = SimWorld.default(seed=args.seed, phantom=phantom)
-    cal = calibrate(world, np.random.default_rng([args.seed, 0xCA1]))
+    # no marker characterisation: this world has no error model, its markers are their design
+    # (the tracker below knows it exactly) — 432 rendered frames at start-up for nothing
+    no_char = CalibrationConfig(characterise_markers=False)
+    cal = calibrate(world, np.random.default_rng([args.seed, 0xCA1]), no_char)
     imp = world.implant
     chain = TransformChain(imp.T_ct_path, cal.T_ct_patient, cal.T_tool_tip)
     source = FreehandLiveSource(

@@ -88,8 +88,9 @@ class ClosedLoopTrial:
         self.planned_depth = float(self.implant.drill_depth)
         self.rng = np.random.default_rng([c.seed, 0xD811])
         self.scene = RobotScene(
-            c.motion, phantom, c.scene, seed=c.seed, T_jaw_ct=T_jaw_ct, errors=c.errors
-        )
+            c.motion, phantom, c.scene, seed=c.seed, T_jaw_ct=T_jaw_ct, errors=c.errors,
+            characterise_markers=c.characterise_markers,
+        )  # fmt: skip
         e = c.errors
         # the drilling forces (the flange's force/torque sensor reads them); the arm complies
         # under them with an error model, is rigid without (forces at the model's defaults)
@@ -334,9 +335,11 @@ def served_uncertainty(
     s: TrialSession, scene: RobotScene, phantom: Any, model: RobotModel
 ) -> ServedTipUncertainty | None:
     """The served tip's predictor (:mod:`robot.served_uncertainty`) from what the system
-    knows: the tracker's rig and markers' design, the registration's fiducials and jitter, the
-    tool's orientation while digitizing (the last registration frame the tracker processed;
-    ``None`` without a calibrated tip: the kinematic tip is served)."""
+    knows: the tracker's rig and markers (the characterised geometry and its remaining LED
+    error once characterised, :class:`~robot.sim.scene.RobotScene`; else the design and the
+    maker's tolerance), the registration's fiducials and jitter, the tool's orientation while
+    digitizing (the last registration frame the tracker processed; ``None`` without a
+    calibrated tip: the kinematic tip is served)."""
     if s.fused is None:
         return None
     fr = s.tracked.last_frame
@@ -354,10 +357,17 @@ def served_uncertainty(
     inputs = RegistrationInputs(fiducials_ct, reg.jitter_rms, reg.frames, R_reg, T_reg, common)
     e = scene.errors
     c = 0.0 if e is None else e.joint_compliance_rad_per_nm
+    # the characterisation's remaining LED error once characterised, else the maker's figure
+    tol = (
+        ServedUncertaintyConfig.led_tolerance
+        if scene.led_tolerance is None
+        else scene.led_tolerance
+    )
     cfg = ServedUncertaintyConfig(
         sigma_px=max(0.1 if e is None else e.centroid_noise_px, 0.02),
         ct_fle=0.0 if st is None else st.fle_rms,
         held_compliance=tip_compliance(model, c),
+        led_tolerance=tol,
     )
     return ServedTipUncertainty(s.tracked, s.fused, scene.markers, scene.tracker_rig, inputs,
                                 config=cfg)  # fmt: skip

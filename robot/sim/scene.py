@@ -21,11 +21,28 @@ real one would be: the arm PyBullet simulates is a perturbed copy of the URDF
 length and axis) while the controller keeps the nominal model; the camera runs at the model's
 ``camera_fps`` with its latency and jitter, its clock offset and centroid noise (overriding
 ``config``'s); the markers are rendered as manufactured
-(:func:`navigation.sim.as_built.manufactured`) while the tracker knows their design; the tracker's rig is the project's own stereo calibration of the
-true rig (:func:`navigation.sim.as_built.calibrated_rig`); the stent is scanned and seated
+(:func:`navigation.sim.as_built.manufactured`) while the tracker starts from their design; the
+tracker's rig is the project's own stereo calibration of the true rig
+(:func:`navigation.sim.as_built.calibrated_rig`); the stent is scanned and seated
 (:func:`navigation.sim.stent_scan.scan_stent`): the registration is given the beads the CT
 segmentation localised (:meth:`RobotScene.fiducial_points`) while the tip seats on the TRUE
 beads as the stent sits at surgery.  Without, today's exact scene.
+
+**Marker characterisation** (``characterise_markers``, on by default; the freehand
+calibration's step, :mod:`navigation.sim.characterisation`, with its defaults): before the
+tracker and the camera worker are built, the tool marker (held where the arm starts, above
+the entry) and the patient marker (at its mounting) are each turned by hand in front of the
+camera (:class:`~navigation.sim.characterisation.CharacterisationMotion`: 144 frames, up to
+30°, at the camera's rate), tracked by a tracker that knows the design, and their as-built
+geometry characterised from the tracker's own triangulated points
+(:func:`navigation.markers.characterise.characterise`, never the truth).  The scene's tracker
+(in-process or in the worker), ``markers`` (the served uncertainty's, the hand-eye's) and the
+patient filter's centroid then use the characterised geometry, and ``led_tolerance`` is the
+characterisation's remaining LED error (the worst marker's per-axis σ), which the served
+uncertainty uses instead of the maker's figure.  The motion is rendered by a camera of its
+own (its own seeded stream), so the loop's frames are drawn as before.  Skipped without an
+error model or when its ``led_position_error_mm`` is 0 (``--errors ideal``): the markers are
+then their design and the scene stays exactly as it was.
 
 The truth (``T_base_cam``, ``T_flange_tool``, ``T_ct_patient``, the jaw's pose, the tip — all
 from PyBullet's link frames) is for the simulation and the error budget only; the controller
@@ -40,17 +57,21 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from navigation.markers.geometry import default_markers
+from navigation.markers.characterise import Characterisation, characterise
+from navigation.markers.geometry import MarkerGeometry, default_markers
+from navigation.sim.characterisation import CharacterisationMotion, led_points
 from navigation.sim.error_model import ErrorModel
 from navigation.sim.patient_motion import JawMotion, PatientMotion
 from navigation.sim.scene import DEFAULT_ROLES
 from navigation.sim.stent_scan import StentScan, scan_stent
+from navigation.tracking.pose_refine import RayNoise
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.vision.camera import bumblebee2
-from planning.errors import InputError
+from planning.errors import CalibrationError, GeometryError, InputError
 from planning.phantom import Phantom, make_phantom
-from planning.se3 import Array, invert, make_transform
+from planning.se3 import Array, apply, invert, make_transform
 from robot.sim.arm_errors import ArmPerturbation, perturbed_arm
 from robot.sim.camera import LoopCamera, MarkerScene, Occlusion, SimulatedPoseFeed
 from robot.sim.world import World
@@ -125,6 +146,98 @@ def phantom_on_jaw(phantom: Phantom) -> Array:
     return make_transform(R_JAW_CT, -R_JAW_CT @ entry)
 
 
+#: The roles the scene characterises, in the order they are shown.
+CHARACTERISED_ROLES = ("tool", "patient")
+
+
+def characterisation_poses(
+    camera: LoopCamera,
+    marker: MarkerGeometry,
+    T_cam_marker0: Array,
+    n: int,
+    rng: np.random.Generator,
+    tilt: float,
+) -> Array:
+    """``n`` TRUE poses (n, 4, 4) [m, cam] of ``marker`` (as manufactured) turned by hand about
+    its LED centroid by up to ``tilt`` [rad] from ``T_cam_marker0``, every LED drawn in both
+    images (inside them by 20 px and inside its emission cone: the operator keeps the marker
+    shown to the camera).  Raises :class:`GeometryError` when no such pose is found."""
+    c = marker.leds.mean(axis=0)
+    c_cam = apply(T_cam_marker0, c)
+    n0 = np.array([0.0, 0.0, 1.0]) if marker.normal is None else np.asarray(marker.normal)
+    rig = camera.rig
+    out = np.empty((int(n), 4, 4))
+    for k in range(int(n)):
+        for _ in range(100):
+            axis = rng.normal(size=3)
+            axis /= np.linalg.norm(axis)
+            dR = Rotation.from_rotvec(axis * tilt * math.sqrt(rng.uniform())).as_matrix()
+            R = dR @ T_cam_marker0[:3, :3]
+            T = make_transform(R, c_cam - R @ c)
+            leds = marker.leds @ R.T + T[:3, 3]
+            sp = camera.render_points(leds, np.broadcast_to(R @ n0, leds.shape))
+            if (
+                sp.visible_left.all() and sp.visible_right.all()
+                and rig.left.in_image(sp.left_px, 20).all()
+                and rig.right.in_image(sp.right_px, 20).all()
+            ):  # fmt: skip
+                out[k] = T
+                break
+        else:
+            raise GeometryError(
+                field="characterise_tilt", value=f"{math.degrees(tilt):.1f}°",
+                expected=f"poses that keep the {marker.name} marker in view",
+            )  # fmt: skip
+    return out
+
+
+def characterise_scene_markers(
+    scene: MarkerScene,
+    tracker: Tracker,
+    designs: dict[str, MarkerGeometry],
+    working: dict[str, Array],
+    motion: CharacterisationMotion,
+    rng: np.random.Generator,
+    t0: float,
+    stray: int = 0,
+) -> dict[str, Characterisation]:
+    """Show each role of ``working`` (role → its TRUE working pose ``T_cam_<role>``) to
+    ``scene``'s camera (the markers as manufactured) through ``tracker`` (which knows the
+    ``designs``), from ``t0`` [s]: role → its characterisation from the tracker's
+    triangulated points (module docstring).
+
+    Raises :class:`CalibrationError` when too few frames are tracked, and the errors of
+    :func:`~navigation.markers.characterise.characterise`."""
+    noise = RayNoise(tracker.rig, tracker.config.centroid_noise_px)
+    cam = scene.camera
+    if not isinstance(cam, LoopCamera):
+        raise InputError(field="scene.camera", value=type(cam).__name__, expected="a LoopCamera")
+    t = t0
+    out: dict[str, Characterisation] = {}
+    for role, T0 in working.items():
+        design = designs[role]
+        poses = characterisation_poses(
+            cam, scene.markers[role], T0, motion.frames, rng, motion.tilt
+        )
+        tracker.reset()
+        seen = []
+        for T in poses:
+            res = tracker.process(scene.render({role: T}, t, None, stray))
+            t += 1.0 / motion.camera_fps
+            p = led_points(res, design.name, design.n_leds)
+            if p is not None:
+                seen.append(p)
+        if len(seen) < motion.fit.min_frames:
+            raise CalibrationError(
+                field=f"{role} characterisation frames tracked", value=len(seen),
+                expected=f"≥ {motion.fit.min_frames}",
+            )  # fmt: skip
+        P = np.stack(seen)
+        out[role] = characterise(design, P, noise.weights(P), motion.fit)
+    tracker.reset()
+    return out
+
+
 @dataclass(frozen=True)
 class SceneConfig:
     """Camera and tracking of the scene: ``fps`` [Hz], ``latency`` [s], ``centroid_noise_px``,
@@ -163,6 +276,15 @@ class RobotScene:
     q0: the arm's initial configuration (default the layout's ready pose).
     T_jaw_ct: where the ct frame sits on the jaw (default :func:`phantom_on_jaw`).
     errors: the error model applied (module docstring; default none: the exact scene).
+    characterise_markers: characterise the tool and patient markers before tracking
+        (module docstring; only with an error model whose ``led_position_error_mm`` > 0).
+
+    After construction: ``design_markers`` (role → the design), ``true_markers`` (as
+    manufactured: what the camera renders), ``markers`` (what the tracker knows: the
+    characterised geometry, else the design), ``characterisation`` (role →
+    :class:`~navigation.markers.characterise.Characterisation`, or ``None``) and
+    ``led_tolerance`` (the characterisation's remaining per-axis LED σ [m], the worst
+    marker's, or ``None``: not characterised — the maker's tolerance applies).
     """
 
     def __init__(
@@ -176,7 +298,13 @@ class RobotScene:
         q0: Array | None = None,
         T_jaw_ct: Array | None = None,
         errors: ErrorModel | None = None,
+        characterise_markers: bool = True,
     ) -> None:
+        if not isinstance(characterise_markers, bool):
+            raise InputError(
+                field="characterise_markers", value=characterise_markers,
+                expected="True or False",
+            )  # fmt: skip
         self.config = config or SceneConfig()
         c = self.config
         self.errors = errors
@@ -215,7 +343,9 @@ class RobotScene:
             if role not in self.roles:
                 raise InputError(field="roles", value=sorted(self.roles), expected=f"a {role!r}")
         self.markers = {role: geoms[name] for role, name in self.roles.items()}
-        #: the markers as manufactured (what the camera sees); the tracker knows the design
+        #: the markers' design (what the tracker starts from)
+        self.design_markers = dict(self.markers)
+        #: the markers as manufactured (what the camera sees)
         self.true_markers = dict(self.markers)
         #: the rig the tracker is given (the renderer's, or the project's calibration of it)
         self.tracker_rig = self.rig
@@ -229,6 +359,10 @@ class RobotScene:
                 )
         self.scene = MarkerScene(self.camera, self.true_markers)
         tcfg = TrackerConfig(centroid_noise_px=max(noise, 0.05))
+        self.characterisation: dict[str, Characterisation] | None = None
+        self.led_tolerance: float | None = None
+        if characterise_markers and errors is not None and errors.led_position_error_mm > 0:
+            self._characterise(seed, fps, tcfg)
         self.tracker = Tracker(self.tracker_rig, list(self.markers.values()), tcfg)
         self.worker = None
         if c.worker:
@@ -261,6 +395,32 @@ class RobotScene:
         self.T_flange_tool = invert(w.link_pose("flange")) @ w.link_pose("tool")
         #: the patient marker's LED centroid in its frame (the tracking filter's point)
         self.patient_centroid = self.markers["patient"].leds.mean(axis=0)
+
+    def _characterise(self, seed: int, fps: float, tcfg: TrackerConfig) -> None:
+        """The markers characterised (module docstring): ``markers``, ``characterisation``
+        and ``led_tolerance`` set."""
+        w = self.world
+        T_cam_base = invert(w.layout.T_base_cam)
+        working = {  # where each marker works: the tool where the arm starts, above the entry
+            "tool": T_cam_base @ w.link_pose("tool"),
+            "patient": T_cam_base @ w.jaw_pose("patient"),
+        }
+        motion = CharacterisationMotion(camera_fps=fps)
+        # a camera of its own: the loop's (and the worker's) frames are drawn as before
+        cam_seed = int(np.random.default_rng([seed, 0xC4A8]).integers(2**63))
+        camera = LoopCamera(
+            self.rig, seed=cam_seed, centroid_noise_px=self.camera.centroid_noise_px
+        )
+        shown = MarkerScene(camera, {r: self.true_markers[r] for r in CHARACTERISED_ROLES})
+        tracker = Tracker(self.tracker_rig, list(self.design_markers.values()), tcfg)
+        t0 = -len(CHARACTERISED_ROLES) * motion.frames / motion.camera_fps - 1.0  # before all
+        chars = characterise_scene_markers(
+            shown, tracker, self.design_markers, working, motion,
+            np.random.default_rng([seed, 0xC4A7]), t0, self.config.stray,
+        )  # fmt: skip
+        self.characterisation = chars
+        self.markers = {**self.markers, **{r: c.geometry for r, c in chars.items()}}
+        self.led_tolerance = max(c.tolerance for c in chars.values())
 
     # --- truth ---------------------------------------------------------------------------
 
@@ -314,4 +474,13 @@ class RobotScene:
         self.close()
 
 
-__all__ = ["R_JAW_CT", "RobotScene", "SampledMotion", "SceneConfig", "phantom_on_jaw"]
+__all__ = [
+    "CHARACTERISED_ROLES",
+    "R_JAW_CT",
+    "RobotScene",
+    "SampledMotion",
+    "SceneConfig",
+    "characterisation_poses",
+    "characterise_scene_markers",
+    "phantom_on_jaw",
+]

@@ -65,7 +65,14 @@ class TrialConfig:
     error model), the depth stop's margin is raised while aligning so that the hole passes
     the plan by more than 0.2 mm with at most 1 − this probability
     (:class:`robot.depth_margin.UncertainDepthMargin`, ``depth_margin`` its floor); ``None``:
-    the fixed ``depth_margin``.
+    the fixed ``depth_margin``.  characterise_markers: before tracking, characterise the tool
+    and patient markers' as-built LED geometry from the tracker's own points (the markers
+    turned by hand in front of the camera; :class:`~robot.sim.scene.RobotScene`, whose module
+    docstring has the details): the tracker, the hand-eye and the served uncertainty then use
+    the characterised geometry and the served uncertainty the characterisation's remaining
+    LED error instead of the maker's 0.05 mm.  Only with an error model whose
+    ``led_position_error_mm`` > 0 (``--errors ideal``: nothing to characterise, the trial as
+    before); ``False``: the design, as before the step existed.
     """
 
     seed: int = 0
@@ -92,8 +99,14 @@ class TrialConfig:
     errors: ErrorModel | None = None
     fusion: FusionConfig = field(default_factory=FusionConfig)
     depth_confidence: float | None = 0.99
+    characterise_markers: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.characterise_markers, bool):
+            raise InputError(
+                field="characterise_markers", value=self.characterise_markers,
+                expected="True or False",
+            )  # fmt: skip
         if not (math.isfinite(self.depth_margin) and 0.0 <= self.depth_margin <= 2e-3):
             raise InputError(field="depth_margin", value=self.depth_margin, expected="0–2 mm [m]")
         if self.depth_confidence is not None:  # checked where it is used, named here

@@ -23,6 +23,12 @@ def scene(request):
     return sc
 
 
+def test_markers_built_to_their_design_are_not_characterised(scene):
+    # the ideal model's LEDs are the design: the scene skips the characterisation (unchanged)
+    assert scene.characterisation is None and scene.led_tolerance is None
+    assert scene.markers == scene.design_markers == scene.true_markers
+
+
 def test_the_calibrated_tip_is_the_drill_in_the_chuck(scene, monkeypatch):
     monkeypatch.setattr(tc, "PIVOT_POSES", 12)
     monkeypatch.setattr(tc, "PIVOT_FRAMES", 2)

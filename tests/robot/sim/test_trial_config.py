@@ -21,10 +21,16 @@ def test_defaults_are_typed():
     )
     assert cfg.jerk.t0 == 0.5 and cfg.occlusions[0].role == "patient"
     assert cfg.supervisor.dwell_time == 0.05
+    assert TrialConfig().characterise_markers is True  # on by default
 
 
 @pytest.mark.parametrize(
-    "kw, field", [({"depth_margin": 3e-3}, "depth_margin"), ({"max_time": math.nan}, "max_time")]
+    "kw, field",
+    [
+        ({"depth_margin": 3e-3}, "depth_margin"),
+        ({"max_time": math.nan}, "max_time"),
+        ({"characterise_markers": 1}, "characterise_markers"),
+    ],
 )
 def test_bad_settings_are_refused(kw, field):
     with pytest.raises(InputError, match=field):

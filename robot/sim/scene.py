@@ -29,7 +29,8 @@ segmentation localised (:meth:`RobotScene.fiducial_points`) while the tip seats 
 beads as the stent sits at surgery.  Without, today's exact scene.
 
 **Marker characterisation** (``characterise_markers``, on by default; the freehand
-calibration's step, :mod:`navigation.sim.characterisation`, with its defaults): before the
+calibration's step, :mod:`navigation.sim.characterisation`, with its defaults but for the
+fit's iteration limit, :data:`CHARACTERISE_FIT`): before the
 tracker and the camera worker are built, the tool marker (held where the arm starts, above
 the entry) and the patient marker (at its mounting) are each turned by hand in front of the
 camera (:class:`~navigation.sim.characterisation.CharacterisationMotion`: 144 frames, up to
@@ -59,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from navigation.markers.characterise import Characterisation, characterise
+from navigation.markers.characterise import Characterisation, CharacteriseConfig, characterise
 from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.sim.characterisation import CharacterisationMotion, led_points
 from navigation.sim.error_model import ErrorModel
@@ -148,6 +149,10 @@ def phantom_on_jaw(phantom: Phantom) -> Array:
 
 #: The roles the scene characterises, in the order they are shown.
 CHARACTERISED_ROLES = ("tool", "patient")
+#: The characterisation's fit: its defaults but up to 200 alternations (the default 50 left
+#: one campaign trial's patient marker still moving by 2 nm, against the 1 nm convergence
+#: test, and refused the trial; it converges within 100, and most within 40).
+CHARACTERISE_FIT = CharacteriseConfig(max_iterations=200)
 
 
 def characterisation_poses(
@@ -405,7 +410,7 @@ class RobotScene:
             "tool": T_cam_base @ w.link_pose("tool"),
             "patient": T_cam_base @ w.jaw_pose("patient"),
         }
-        motion = CharacterisationMotion(camera_fps=fps)
+        motion = CharacterisationMotion(camera_fps=fps, fit=CHARACTERISE_FIT)
         # a camera of its own: the loop's (and the worker's) frames are drawn as before
         cam_seed = int(np.random.default_rng([seed, 0xC4A8]).integers(2**63))
         camera = LoopCamera(
@@ -476,6 +481,7 @@ class RobotScene:
 
 __all__ = [
     "CHARACTERISED_ROLES",
+    "CHARACTERISE_FIT",
     "R_JAW_CT",
     "RobotScene",
     "SampledMotion",

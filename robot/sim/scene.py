@@ -30,12 +30,12 @@ beads as the stent sits at surgery.  Without, today's exact scene.
 
 **Marker characterisation** (``characterise_markers``, on by default; the freehand
 calibration's step, :mod:`navigation.sim.characterisation`, with its defaults but for the
-fit's iteration limit, :data:`CHARACTERISE_FIT`): before the
-tracker and the camera worker are built, the tool marker (held where the arm starts, above
-the entry) and the patient marker (at its mounting) are each turned by hand in front of the
-camera (:class:`~navigation.sim.characterisation.CharacterisationMotion`: 144 frames, up to
-30°, at the camera's rate), tracked by a tracker that knows the design, and their as-built
-geometry characterised from the tracker's own triangulated points
+fit's iteration limit, :data:`CHARACTERISE_FIT`): before the tracker and the camera worker
+are built, the tool marker (held where the arm starts, above the entry) and the patient
+marker (at its mounting) are each turned by hand in front of the camera
+(:class:`~navigation.sim.characterisation.CharacterisationMotion`: 144 frames, up to 30°, at
+the camera's rate), tracked by a tracker that knows the design, and their as-built geometry
+characterised from the tracker's own triangulated points
 (:func:`navigation.markers.characterise.characterise`, never the truth).  The scene's tracker
 (in-process or in the worker), ``markers`` (the served uncertainty's, the hand-eye's) and the
 patient filter's centroid then use the characterised geometry, and ``led_tolerance`` is the

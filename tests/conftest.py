@@ -10,6 +10,11 @@ import os
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the tracker's numpy path everywhere (the spawned workers inherit it), so that no process
+# pays numba's compilation; the kernel tests (tests/navigation/vision/test_kernels.py,
+# tests/navigation/tracking/test_window_kernels.py) switch to the compiled kernels
+# themselves, on one worker (their ``xdist_group``), and compare both paths
+os.environ.setdefault("DENTNAV_KERNELS", "numpy")
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # one xdist worker per core already: BLAS / OpenMP / torch threads on top only oversubscribe
     # the cores (and spin); set before numpy or torch is imported, inherited by subprocesses

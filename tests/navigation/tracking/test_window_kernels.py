@@ -21,6 +21,9 @@ from navigation.vision.camera import bumblebee2
 
 pytest.importorskip("numba")
 
+#: compiled once, on one xdist worker (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("numba_kernels")
+
 RIG = bumblebee2()
 
 

@@ -15,6 +15,9 @@ from navigation.vision.windows import clip_windows, detect_blobs_windows
 
 pytest.importorskip("numba")
 
+#: compiled once, on one xdist worker (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("numba_kernels")
+
 RIG = bumblebee2()
 SIZE = RIG.left.image_size
 PAD = BlobConfig().reach + 1

@@ -33,6 +33,8 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+from planning.errors import InputError
+
 try:
     import numba
 
@@ -48,7 +50,7 @@ _WARMERS: list[Callable[[], None]] = []
 def _initial() -> str:
     want = os.environ.get("DENTNAV_KERNELS", "").strip().lower()
     if want not in ("", *_BACKENDS):
-        raise ValueError(f"DENTNAV_KERNELS={want!r}: expected 'numpy' or 'numba'")
+        raise InputError(field="DENTNAV_KERNELS", value=want, expected="'numpy' or 'numba'")
     if want == "numba" and not HAVE_NUMBA:
         raise ImportError(
             "DENTNAV_KERNELS=numba but numba is not installed (pip install dentnav[speed])"
@@ -75,7 +77,7 @@ def set_backend(name: str) -> str:
     """Use the ``"numba"`` kernels or the ``"numpy"`` path from now on; returns the previous
     backend.  Raises :class:`ImportError` for ``"numba"`` without numba."""
     if name not in _BACKENDS:
-        raise ValueError(f"backend {name!r}: expected 'numpy' or 'numba'")
+        raise InputError(field="backend", value=name, expected="'numpy' or 'numba'")
     if name == "numba" and not HAVE_NUMBA:
         raise ImportError("numba is not installed (pip install dentnav[speed])")
     before = backend()

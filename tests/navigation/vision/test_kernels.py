@@ -12,6 +12,7 @@ from navigation.vision.blob_sums import component_sums
 from navigation.vision.blobs import BlobConfig, Blobs, detect_blobs_pair
 from navigation.vision.camera import bumblebee2
 from navigation.vision.windows import clip_windows, detect_blobs_windows
+from planning.errors import InputError
 
 pytest.importorskip("numba")
 
@@ -134,18 +135,18 @@ def test_backend_switch(backend, monkeypatch):
     assert kernels.warm_up() == "numba"
     assert backend("numpy") == "numba" and not kernels.enabled()
     assert kernels.warm_up() == "numpy"
-    with pytest.raises(ValueError):
+    with pytest.raises(InputError, match=r"backend.*fortran"):
         kernels.set_backend("fortran")
     monkeypatch.setenv("DENTNAV_KERNELS", "numpy")
     assert kernels._initial() == "numpy"
     monkeypatch.setenv("DENTNAV_KERNELS", "")
     assert kernels._initial() == "numba"
     monkeypatch.setenv("DENTNAV_KERNELS", "cuda")
-    with pytest.raises(ValueError):
+    with pytest.raises(InputError, match=r"DENTNAV_KERNELS.*cuda"):
         kernels._initial()
     monkeypatch.setattr(kernels, "HAVE_NUMBA", False)
     monkeypatch.setenv("DENTNAV_KERNELS", "numba")
-    with pytest.raises(ImportError):
+    with pytest.raises(ImportError, match="pip install"):
         kernels._initial()
     with pytest.raises(ImportError):
         kernels.set_backend("numba")

@@ -23,7 +23,8 @@ _UNSET: Any = object()
 
 
 def _short(value: Any, limit: int = 80) -> str:
-    """A compact, single-line representation of ``value`` for messages."""
+    """A compact, single-line representation of ``value`` for messages: a long one keeps its
+    head and its tail (a path's file name, a list's last items) around ``...``."""
     if isinstance(value, np.ndarray):
         if value.size > 12:
             text = f"array(shape={value.shape}, dtype={value.dtype})"
@@ -36,7 +37,10 @@ def _short(value: Any, limit: int = 80) -> str:
     else:
         text = repr(value)
     text = " ".join(text.split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    if len(text) <= limit:
+        return text
+    head = limit // 3
+    return text[:head] + "..." + text[len(text) - (limit - head - 3) :]
 
 
 class DentnavError(Exception):

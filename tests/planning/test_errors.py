@@ -28,3 +28,13 @@ def test_every_error_derives_from_base():
         assert issubclass(cls, errors.DentnavError)
     with pytest.raises(errors.DentnavError, match="plain"):
         raise errors.CalibrationError("plain")
+
+
+def test_a_long_value_keeps_its_head_and_tail():
+    from planning.errors import InputError
+
+    path = "/tmp/pytest-of-someone/popen-gw1/" + "x" * 120 + "/case.json"
+    err = InputError(field="--out", value=path, expected="a new path")
+    assert "/tmp/pytest-of-" in str(err) and "/case.json" in str(err) and "..." in str(err)
+    shown = str(err).split("got ", 1)[-1].split(",", 1)[0]
+    assert len(shown) <= 80

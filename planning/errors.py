@@ -39,7 +39,7 @@ def _short(value: Any, limit: int = 80) -> str:
     text = " ".join(text.split())
     if len(text) <= limit:
         return text
-    head = limit // 3
+    head = 2 * limit // 3
     return text[:head] + "..." + text[len(text) - (limit - head - 3) :]
 
 

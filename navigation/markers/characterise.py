@@ -57,14 +57,16 @@ class CharacteriseConfig:
         and below ~20 the χ² scaling of the predicted error is itself unreliable).
     min_spread: smallest accepted rotation spread of the frames [rad] (largest angle from
         their chordal mean; 10°: below it the depth noise stays on one marker axis).
-    max_iterations: alternations of alignment and averaging before giving up.
+    max_iterations: alternations of alignment and averaging before giving up (200: a
+        characterisation of 144 frames converges to 1 nm within ~100 in the campaigns' worlds;
+        50 once left a patient marker 2 nm short and refused the world).
     tolerance: convergence — the largest LED move of an iteration [m] (1 nm).
     refine_iterations: Gauss–Newton steps of each weighted alignment.
     """
 
     min_frames: int = 20
     min_spread: float = math.radians(10.0)
-    max_iterations: int = 50
+    max_iterations: int = 200
     tolerance: float = 1e-9
     refine_iterations: int = 3
 

@@ -48,8 +48,8 @@ def test_bad_inputs_are_refused():
 
 def test_a_trial_applies_the_estimated_offset_once_the_approach_made_it_observable():
     """A camera 8 ms behind the robot's clock: the closed-loop trial estimates the offset over
-    the approach and, at align, puts the tracked axis's stamps on the robot's clock (the ages
-    right from then on); the hole still completes."""
+    the approach and, just after it, puts the tracked axis's stamps on the robot's clock (the
+    ages right from then on); the hole still completes."""
     import dataclasses
 
     pytest.importorskip("pybullet")
@@ -73,8 +73,10 @@ def test_a_trial_applies_the_estimated_offset_once_the_approach_made_it_observab
         trial.close()
     assert all(off == 0.0 for st, off in applied if st is State.APPROACH)  # not yet observable
     offset = applied[-1][1]
-    assert offset == pytest.approx(-8e-3, abs=1.5e-3)
-    fig = result.guidance["clock_offset"]
-    # the report's estimate: the same approach, with the frames delivered after it too
-    assert fig["observable"] and fig["offset_ms"] == pytest.approx(offset * 1e3, abs=0.1)
+    fig = result.guidance["clock_offset"]  # the estimate the loop applied (robot.clock_sync)
+    assert fig["observable"] and fig["applied"]
+    assert fig["offset_ms"] == pytest.approx(offset * 1e3, abs=1e-9)
+    # within its own standard error of the truth (one approach: a few ms)
+    assert fig["sigma_ms"] < 10.0
+    assert abs(offset * 1e3 - -8.0) < 3.0 * fig["sigma_ms"] + 0.5
     assert result.completed

@@ -29,6 +29,53 @@ sensor feels the wall at once (1 ms).  :class:`LateralAdmittance` turns that for
 4. out of bone the offset is released toward zero at ``release_speed`` (the target's own
    reference takes over) and ``v`` brakes within ``max_accel``.
 
+**The law: a jaw-velocity observer with a delay-compensated correction** (``observer``, on;
+off: the plain law above).  The plain law against the wall is the loop
+``x' = −(k/b)·x(t − τ)`` with the wall's stiffness k ≈ 52.5 kN/m (below), b = 30 N·s/m and
+τ ≈ 3–4 ms of sensing and servo delay (the sensor's 1 ms latency, the monitor's 4-sample
+mean ~1.5 ms, the QP's and the arm's ~1 ms): a delayed first-order loop is stable only for
+(k/b)·τ < π/2, and (k/b)·τ = 1750 s⁻¹ × 3 ms = 5.25 — it rings between the walls (~20 ms
+period, the force alternating ~2 ↔ 19 N in the fault campaign).  Instead, with the force
+above the deadband ``E = ΔF·(1 − deadband/|ΔF|)`` and the bur's own commanded lateral travel
+``s(t) = ∫ v dt``:
+
+1. the wall (the jaw) was, ``τ`` ago (the force felt now is that old), where the bur was then
+   plus the wall's compression: ``x̂_jaw(t − τ) = s(t − τ) + E/k̂``;
+2. its velocity ``v̂_jaw`` is that position's derivative through a first-order filter of
+   ``observer_time`` (3 ms: the derivative of the monitor's 0.5 N noise per axis over
+   k̂ · 3 ms is ~3 mm/s, against a jerk's 80 mm/s);
+3. the force now is predicted (a Smith predictor on the known delay): what was felt, less the
+   bur's own travel since, plus the jaw's over τ,
+   ``Ê = E − k̂·(s(t) − s(t − τ)) + k̂·τ·v̂_jaw``;
+4. the command follows the jaw's velocity (the feed-forward) plus a low-gain correction on the
+   predicted force: ``v_cmd = v̂_jaw + Ê / b_c``, ``b_c = k̂·τ / correction_ratio``, capped at
+   ``max_speed``, reached within ``max_accel`` as before.
+
+The gain bound: were the prediction worthless (the wall cutting, the delay misjudged), the
+correction alone is the delayed loop above with (k/b_c)·τ = ``correction_ratio`` = 1.0 at the
+stated τ = 3 ms, below π/2 (phase margin ≈ 33°); b_c = 52.5 kN/m × 3 ms / 1.0 = 157.5 N·s/m at
+1.5 mm engaged — it scales with k̂, so the ratio holds at every depth. (A ratio of 0.5 at a
+stated 4 ms — b_c = 420 N·s/m — was measured too soft: the bur lagged into the wall's cutting
+force on most of the fault campaign's jerks.) With the prediction right (k̂ = k, τ the loop's)
+the bur's own motion cancels from ``v̂_jaw`` and ``Ê`` and the loop is ``Ê' = −(k/b_c)·Ê``
+without delay (k/b_c = 333 s⁻¹, one tick's step 0.33 < 1); misjudged, a delayed residue is left
+— in the 1-D loop (a wall moving 2 mm at 50 mm/s then stopping, the force half the delay late,
+the bur the other half) it settles without ringing for a true stiffness 0.5–1.9 × k̂ and a
+delay of 2–6 ms, and rings at 8 ms; in steady following at 50 mm/s a true delay of 4 ms already
+rings (a limit cycle at the deadband) — the stated delay matters (the plain law rings at every
+one of these). In steady following the feed-forward carries the jaw's speed and the force
+settles at the deadband (the correction integrates through ``v̂_jaw``, which holds the bur's
+own past velocity while the force is steady); where the wall cuts (the force capped, 11.7 N at
+1.5 mm) the observer holds the bur's speed and the correction keeps adding to it — it does not
+stall. **Stated, not the truth**: k̂ (``stated_stiffness``) is the error model's figures from
+configuration — ``wall_stiffness`` 56 N/mm² × the engaged depth (the loop's, never below
+``full_engagement``; ``stated_depth`` 1.5 mm without one) in series with ``bur_stiffness`` 140
+N/mm — and τ = ``loop_delay`` 3 ms a stated figure of the sensor's and servo's delays (chosen
+on the fault campaign: 2, 3, 4, 5 ms tried); the true wall is elastic-plastic, its stiffness
+varies with the bone. The history of the bur's travel is counted in ticks of the loop's 1 ms.
+Below the deadband nothing changes (no command, the observer restarts on the next
+engagement): ordinary drilling does not move sideways.
+
 Defaults and their sources (:class:`AdmittanceParams`).  The baseline takes out the crest's
 skid (the error model's 3 N on the bur entering a sloped crest, built up over the bur's 50 ms
 engagement) and the sensor's drift (0.02 N/s); a jerk's wall force rises within a few
@@ -81,6 +128,8 @@ monitor (a retract).  Units: N, m, s.
 from __future__ import annotations
 
 import math
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,7 +147,11 @@ class AdmittanceParams:
     ``baseline_time`` [s]; ``max_offset`` [m], ``confirm_offset`` [m] and ``confirm_time``
     [s]: the bound and the tracker's confirmation; ``escape_offset`` [m]: the offset in bone
     that raises :attr:`LateralAdmittance.alarm`; ``alert_deadband`` [N] and
-    ``full_engagement`` [m]: the deadband of the alerted admittance (module docstring)."""
+    ``full_engagement`` [m]: the deadband of the alerted admittance; ``observer`` the
+    observer's law (off: the plain ``damping`` law), ``wall_stiffness`` [N/m per m engaged],
+    ``bur_stiffness`` [N/m], ``stated_depth`` [m], ``loop_delay`` [s], ``observer_time`` [s]
+    and ``correction_ratio`` (the correction's (k/b_c)·τ, < π/2): the law (module
+    docstring)."""
 
     deadband: float = 3.0
     damping: float = 30.0
@@ -113,12 +166,20 @@ class AdmittanceParams:
     escape_offset: float = 1.5e-4
     alert_deadband: float = 1.0
     full_engagement: float = 8e-4
+    observer: bool = True
+    wall_stiffness: float = 5.6e7
+    bur_stiffness: float = 1.4e5
+    stated_depth: float = 1.5e-3
+    loop_delay: float = 3e-3
+    observer_time: float = 3e-3
+    correction_ratio: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("deadband", "damping", "max_speed", "max_accel", "release_speed",
                      "surface_margin", "baseline_time", "max_offset", "confirm_offset",
                      "confirm_time", "escape_offset", "alert_deadband",
-                     "full_engagement"):  # fmt: skip
+                     "full_engagement", "wall_stiffness", "bur_stiffness", "stated_depth",
+                     "loop_delay", "observer_time", "correction_ratio"):  # fmt: skip
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise InputError(field=f"AdmittanceParams.{name}", value=v, expected="a number")
@@ -133,6 +194,24 @@ class AdmittanceParams:
                     value=getattr(self, name),
                     expected=f"< max_offset ({self.max_offset:g} m)",
                 )
+        if not isinstance(self.observer, bool):
+            raise InputError(
+                field="AdmittanceParams.observer", value=self.observer, expected="a bool"
+            )
+        if self.correction_ratio >= math.pi / 2.0:
+            raise InputError(
+                field="AdmittanceParams.correction_ratio",
+                value=self.correction_ratio,
+                expected="< π/2 (the delayed loop's stability bound, module docstring)",
+            )
+
+    def stated_stiffness(self, depth: float | None) -> float:
+        """The wall's stated lateral stiffness [N/m] at the engaged ``depth`` [m] (None: the
+        ``stated_depth``; never below ``full_engagement``): ``wall_stiffness × d`` in series
+        with ``bur_stiffness`` — a stated figure from configuration, not the truth."""
+        d = self.stated_depth if depth is None or not math.isfinite(depth) else depth
+        k_wall = self.wall_stiffness * max(d, self.full_engagement)
+        return k_wall * self.bur_stiffness / (k_wall + self.bur_stiffness)
 
 
 class LateralAdmittance:
@@ -154,6 +233,12 @@ class LateralAdmittance:
         self.alarm: str | None = None
         #: alerted by an alarm until out of bone: the deadband scales with the engaged depth
         self.alerted = False
+        #: the observer (module docstring): the jaw's lateral velocity estimate [m/s, base]
+        self.jaw_velocity = np.zeros(3)
+        self._travel = np.zeros(3)  # ∫ velocity dt: the bur's commanded lateral travel [m]
+        n = max(1, round(self.params.loop_delay / 1e-3))
+        self._history: deque[tuple[float, float, float]] = deque(maxlen=n + 1)
+        self._jaw_prev: tuple[float, float, float] | None = None
 
     @property
     def active(self) -> bool:
@@ -169,6 +254,10 @@ class LateralAdmittance:
         self.fault = self.alarm = None
         self.alerted = False
         self._unconfirmed = 0.0
+        self.jaw_velocity[:] = 0.0
+        self._travel[:] = 0.0
+        self._history.clear()
+        self._jaw_prev = None
 
     def deadband(self, depth: float | None) -> float:
         """The deadband [N] now: ``deadband``, or alerted (module docstring) that scaled by the
@@ -220,8 +309,14 @@ class LateralAdmittance:
             db = self.deadband(depth)
             if n > db:
                 self.engaged = True
-                k = min((n - db) / p.damping, p.max_speed) / n
-                cx, cy, cz = dx * k, dy * k, dz * k
+                if p.observer:
+                    cx, cy, cz = self._observed(dx, dy, dz, n - db, depth, dt, across)
+                else:
+                    k = min((n - db) / p.damping, p.max_speed) / n
+                    cx, cy, cz = dx * k, dy * k, dz * k
+        if not self.engaged:  # the wall's position unknown: the observer starts afresh
+            self.jaw_velocity[:] = 0.0
+            self._jaw_prev = None
         if not self.engaged and self.fault is None:  # ordinary drilling's: the slow baseline
             g = min(1.0, dt / p.baseline_time)
             bx, by, bz = across(bx + (fx - bx) * g, by + (fy - by) * g, bz + (fz - bz) * g)
@@ -266,8 +361,55 @@ class LateralAdmittance:
             ox, oy, oz = ox * k, oy * k, oz * k
         self.velocity = np.array((vx, vy, vz))
         self.offset = np.array((ox, oy, oz))
+        tx, ty, tz = self._travel.tolist()
+        self._travel = np.array((tx + vx * dt, ty + vy * dt, tz + vz * dt))
+        self._history.append((tx + vx * dt, ty + vy * dt, tz + vz * dt))
         self.peak_offset = max(self.peak_offset, math.sqrt(ox * ox + oy * oy + oz * oz))
         return self.offset
+
+    def _observed(
+        self,
+        dx: float,
+        dy: float,
+        dz: float,
+        excess: float,
+        depth: float | None,
+        dt: float,
+        across: Callable[[float, float, float], tuple[float, float, float]],
+    ) -> tuple[float, float, float]:
+        """The observer's command (module docstring, the law): ``d*`` the force above the
+        baseline [N], ``excess`` its magnitude above the deadband [N]; returns the commanded
+        velocity [m/s, base], at most ``max_speed``."""
+        p = self.params
+        k = p.stated_stiffness(depth)
+        tau = p.loop_delay
+        s = excess / math.sqrt(dx * dx + dy * dy + dz * dz)
+        ex, ey, ez = dx * s, dy * s, dz * s  # the force above the deadband [N]
+        tx, ty, tz = self._travel.tolist()  # the bur's commanded travel now
+        hx, hy, hz = self._history[0] if self._history else (tx, ty, tz)  # ~τ ago
+        # the wall (the jaw) where the force felt now says it was τ ago
+        jx, jy, jz = hx + ex / k, hy + ey / k, hz + ez / k
+        wx, wy, wz = self.jaw_velocity.tolist()
+        if self._jaw_prev is not None:
+            g = dt / (p.observer_time + dt)
+            px, py, pz = self._jaw_prev
+            wx += g * ((jx - px) / dt - wx)
+            wy += g * ((jy - py) / dt - wy)
+            wz += g * ((jz - pz) / dt - wz)
+            wx, wy, wz = across(wx, wy, wz)
+        self._jaw_prev = (jx, jy, jz)
+        self.jaw_velocity = np.array((wx, wy, wz))
+        # the force predicted now: less the bur's own travel since, plus the jaw's over τ
+        fx = ex + k * (hx - tx + tau * wx)
+        fy = ey + k * (hy - ty + tau * wy)
+        fz = ez + k * (hz - tz + tau * wz)
+        b = k * tau / p.correction_ratio  # the correction's damping [N·s/m]
+        cx, cy, cz = wx + fx / b, wy + fy / b, wz + fz / b
+        n = math.sqrt(cx * cx + cy * cy + cz * cz)
+        if n > p.max_speed:
+            s = p.max_speed / n
+            cx, cy, cz = cx * s, cy * s, cz * s
+        return cx, cy, cz
 
     def consume(self, displacement: Array) -> float:
         """Take the target's own lateral ``displacement`` [m, base] this tick off the offset,

@@ -33,8 +33,13 @@ def test_no_motion_within_the_deadband_for_a_slow_skid_or_out_of_bone():
 
 def test_the_velocity_follows_the_force_above_the_deadband_within_the_acceleration():
     p = AdmittanceParams(
-        deadband=6.0, damping=70.0, max_speed=0.12, max_accel=10.0, max_offset=0.02
-    )  # fmt: skip  (the bound is tested below)
+        deadband=6.0,
+        damping=70.0,
+        max_speed=0.12,
+        max_accel=10.0,
+        max_offset=0.02,
+        observer=False,
+    )  # fmt: skip  (the plain law; the bound is tested below)
     adm = LateralAdmittance(p)
     F = np.array([0.0, 11.6, 40.0])  # the axial part is left out
     adm.update(F, Z, True, DT)
@@ -90,16 +95,18 @@ def test_a_force_the_tracker_never_confirms_is_bounded_then_latches():
     p = AdmittanceParams()
     adm = LateralAdmittance(p)
     F = np.array([6.0, 0.0, 0.0])
-    t, latched_at = 0.0, None
+    t, latched_at, above_at = 0.0, None, None
     for _ in range(600):
         adm.update(F, Z, True, DT)
         t += DT
         assert np.linalg.norm(adm.offset) <= p.max_offset + 1e-15
+        if above_at is None and np.linalg.norm(adm.offset) > p.confirm_offset:
+            above_at = t
         if adm.fault is not None and latched_at is None:
             latched_at, held = t, adm.offset.copy()
     assert adm.peak_offset == pytest.approx(p.max_offset)
-    # above 0.5 mm from ~(0.5 mm / 0.1 m/s) = 5 ms on (+ the 10 ms acceleration ramp)
-    assert latched_at == pytest.approx(p.confirm_time + 0.0105, abs=0.003)
+    # latched confirm_time after the offset first passed confirm_offset (one tick's rounding)
+    assert latched_at == pytest.approx(above_at + p.confirm_time, abs=1.5e-3)
     assert "did not show" in adm.fault and not adm.engaged and not np.any(adm.velocity)
     np.testing.assert_allclose(adm.offset, held, atol=1e-6)  # held (braked within 12 ticks)
     adm.reset()
@@ -143,7 +150,7 @@ def test_the_bone_felt_moving_the_bur_raises_the_alarm_in_bone_only():
     """6 N across the drill: the velocity ramps at 10 m/s² toward (6 − 3) / 30 = 0.1 m/s, so
     the offset passes escape_offset (0.15 mm) after √(2 × 0.15 mm / 10 m/s²) = 5.5 ms; the
     alarm is not latched (the loop escapes, the admittance follows on) and off out of bone."""
-    p = AdmittanceParams()
+    p = AdmittanceParams(observer=False)  # the plain law's known ramp
     adm = LateralAdmittance(p)
     F = np.array([0.0, 6.0, 0.0])
     ticks = 0
@@ -186,3 +193,79 @@ def test_the_alerted_deadband_scales_with_the_engaged_depth_until_out_of_bone():
     assert adm.engaged
     adm.update(np.zeros(3), Z, False, DT)  # out of bone: no longer alerted
     assert not adm.alerted and adm.deadband(0.1e-3) == 3.0
+
+
+def _wall_loop(
+    params: AdmittanceParams,
+    delay_ticks: int = 3,
+    k: float = 52.5e3,
+    v_jaw: float = 0.05,
+    t_move: float = 0.04,
+    ticks: int = 300,
+) -> np.ndarray:
+    """The 1-D loop: a wall (the jaw) of stiffness ``k`` [N/m] with a 20 µm clearance moves
+    at ``v_jaw`` [m/s] for ``t_move`` [s] then stops; the force reaches the admittance half
+    the ``delay_ticks`` late (the sensor) and the bur follows the offset the other half late
+    (the servo).  Rows: jaw [m], bur [m], true force [N], admittance velocity [m/s]."""
+    adm = LateralAdmittance(params)
+    forces, offsets = [0.0] * (delay_ticks + 1), [0.0] * (delay_ticks + 1)
+    sense = delay_ticks // 2
+    x_bur, rows = 0.0, []
+    for i in range(ticks):
+        x_jaw = v_jaw * min(i * DT, t_move)
+        gap = x_jaw - x_bur
+        f = k * (abs(gap) - 2e-5) * np.sign(gap) if abs(gap) > 2e-5 else 0.0
+        forces.append(f)
+        adm.update(np.array([forces[-1 - sense], 0.0, 0.0]), Z, True, DT, depth=1.5e-3)
+        offsets.append(float(adm.offset[0]))
+        x_bur = offsets[-1 - (delay_ticks - sense)]
+        rows.append((x_jaw, x_bur, f, float(adm.velocity[0])))
+    return np.array(rows)
+
+
+def test_a_moving_wall_with_a_delayed_force_the_old_law_oscillates_the_observer_settles():
+    """3 ms of loop delay (the stated ``loop_delay``) against 52.5 kN/m (the wall at 1.5 mm
+    engaged in series with the bur): the plain law's (k/b)·τ = 1750 s⁻¹ × 3 ms = 5.25 > π/2 —
+    it rings between the two walls with the force beyond ±40 N; the observer's loop follows
+    the wall within 0.35 mm and, the wall stopped, rests at the deadband (3 N) without
+    ringing."""
+    old = _wall_loop(AdmittanceParams(observer=False, max_offset=0.02, confirm_time=1.0))
+    new = _wall_loop(AdmittanceParams(max_offset=0.02, confirm_time=1.0))
+    tail_old, tail_new = old[150:], new[150:]
+    assert tail_old[:, 2].max() > 40.0 and tail_old[:, 2].min() < -40.0  # ringing
+    assert np.ptp(tail_new[:, 2]) < 0.5 and abs(tail_new[-1, 2]) <= 3.0 + 0.05
+    assert np.abs(new[:, 0] - new[:, 1]).max() < 0.35e-3
+    assert np.abs(tail_new[:, 3]).max() < 1e-6  # at rest (a creep of < 1 µm/s)
+    flips = np.count_nonzero(np.diff(np.sign(np.round(new[80:, 3], 6))) != 0)
+    assert flips <= 1  # the velocity crosses zero at most once (its brake)
+
+
+def test_the_observer_follows_a_steady_wall_at_its_speed_with_the_force_at_the_deadband():
+    """The wall moving on at 50 mm/s (the delay as stated): the bur's velocity converges to
+    50 mm/s and the force to the deadband (the feed-forward carries the speed; the correction
+    only the residue) — the plain law would need 3 + 0.05 × 30 = 4.5 N and rings instead."""
+    p = AdmittanceParams(max_offset=0.02, confirm_time=1.0)  # the loop has no tracker
+    rows = _wall_loop(p, v_jaw=0.05, t_move=1.0, ticks=250)
+    assert rows[-1, 3] == pytest.approx(0.05, rel=0.02)
+    assert rows[-1, 2] == pytest.approx(p.deadband, abs=0.3)
+
+
+def test_the_stated_wall_stiffness_in_series_with_the_bur():
+    """56 N/mm² × 1.5 mm = 84 N/mm in series with 140 N/mm: 52.5 N/mm; with no depth the
+    stated 1.5 mm; never below full_engagement (0.8 mm: 44.8 ∥ 140 = 33.94 N/mm)."""
+    p = AdmittanceParams()
+    assert p.stated_stiffness(1.5e-3) == pytest.approx(52.5e3)
+    assert p.stated_stiffness(None) == pytest.approx(52.5e3)
+    assert p.stated_stiffness(0.2e-3) == pytest.approx(44.8e3 * 140e3 / 184.8e3)
+
+
+@pytest.mark.parametrize(
+    "field,value,match",
+    [("correction_ratio", 1.6, r"AdmittanceParams\.correction_ratio"),
+     ("loop_delay", 0.0, r"AdmittanceParams\.loop_delay"),
+     ("wall_stiffness", float("nan"), r"AdmittanceParams\.wall_stiffness"),
+     ("observer", 1, r"AdmittanceParams\.observer")],
+)  # fmt: skip
+def test_bad_observer_parameters_are_refused(field, value, match):
+    with pytest.raises(InputError, match=match):
+        AdmittanceParams(**{field: value})

@@ -20,16 +20,19 @@ calibrated rig sees it.  Units: m, rad.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from navigation.markers.characterise import Characterisation, CharacteriseConfig, characterise
+from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.pose import MarkerStatus
 from navigation.sim.world import SimWorld
 from navigation.tracking.pose_refine import RayNoise
 from navigation.tracking.tracker import Tracker, TrackingResult
+from navigation.vision.frames import StereoFrame
 from planning import se3
 from planning.errors import CalibrationError, GeometryError, InputError
 from planning.se3 import Array
@@ -124,6 +127,41 @@ def led_points(result: TrackingResult, name: str, n_leds: int) -> Array | None:
     return out
 
 
+def characterise_seen(
+    tracker: Tracker,
+    design: MarkerGeometry,
+    role: str,
+    renders: Iterable[Callable[[float], StereoFrame]],
+    t0: float,
+    camera_fps: float,
+    fit: CharacteriseConfig,
+) -> tuple[Characterisation, float]:
+    """Track the frames of one marker turned by hand — each ``render(t)`` of ``renders`` at
+    ``t0``, ``t0 + 1/camera_fps``, … — with ``tracker`` (which knows ``design``; reset before
+    and after) and characterise ``design`` from the tracker's own points, weighted by its
+    stereo noise: the characterisation of ``role``, and the time after the motion.
+
+    Raises :class:`CalibrationError` when fewer than ``fit.min_frames`` frames are tracked,
+    and the errors of :func:`~navigation.markers.characterise.characterise`."""
+    noise = RayNoise(tracker.rig, tracker.config.centroid_noise_px)
+    t = t0
+    tracker.reset()
+    seen = []
+    for render in renders:
+        p = led_points(tracker.process(render(t)), design.name, design.n_leds)
+        t += 1.0 / camera_fps
+        if p is not None:
+            seen.append(p)
+    tracker.reset()
+    if len(seen) < fit.min_frames:
+        raise CalibrationError(
+            field=f"{role} characterisation frames tracked", value=len(seen),
+            expected=f"≥ {fit.min_frames}",
+        )  # fmt: skip
+    P = np.stack(seen)
+    return characterise(design, P, noise.weights(P), fit), t
+
+
 def characterise_markers(
     world: SimWorld,
     tracker: Tracker,
@@ -138,29 +176,25 @@ def characterise_markers(
 
     Raises :class:`CalibrationError` when too few frames are tracked, and the errors of
     :func:`~navigation.markers.characterise.characterise`."""
-    noise = RayNoise(tracker.rig, tracker.config.centroid_noise_px)
     t = t0
     out: dict[str, Characterisation] = {}
     for role in ROLES:
-        design = world.markers[role]
         poses = motion_poses(world, role, motion.frames, rng, motion.tilt)
-        tracker.reset()
-        seen = []
-        for T in poses:
-            res = tracker.process(world.render(t, {role: T}, stray, with_patient=False))
-            t += 1.0 / motion.camera_fps
-            p = led_points(res, design.name, design.n_leds)
-            if p is not None:
-                seen.append(p)
-        if len(seen) < motion.fit.min_frames:
-            raise CalibrationError(
-                field=f"{role} characterisation frames tracked", value=len(seen),
-                expected=f"≥ {motion.fit.min_frames}",
-            )  # fmt: skip
-        P = np.stack(seen)
-        out[role] = characterise(design, P, noise.weights(P), motion.fit)
-    tracker.reset()
+        renders = [
+            lambda ti, T=T, role=role: world.render(ti, {role: T}, stray, with_patient=False)
+            for T in poses
+        ]
+        out[role], t = characterise_seen(
+            tracker, world.markers[role], role, renders, t, motion.camera_fps, motion.fit
+        )
     return out, t
 
 
-__all__ = ["ROLES", "CharacterisationMotion", "characterise_markers", "led_points", "motion_poses"]
+__all__ = [
+    "ROLES",
+    "CharacterisationMotion",
+    "characterise_markers",
+    "characterise_seen",
+    "led_points",
+    "motion_poses",
+]

@@ -60,17 +60,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from navigation.markers.characterise import Characterisation, CharacteriseConfig, characterise
+from navigation.markers.characterise import Characterisation, CharacteriseConfig
 from navigation.markers.geometry import MarkerGeometry, default_markers
-from navigation.sim.characterisation import CharacterisationMotion, led_points
+from navigation.sim.characterisation import CharacterisationMotion, characterise_seen
 from navigation.sim.error_model import ErrorModel
 from navigation.sim.patient_motion import JawMotion, PatientMotion
 from navigation.sim.scene import DEFAULT_ROLES
 from navigation.sim.stent_scan import StentScan, scan_stent
-from navigation.tracking.pose_refine import RayNoise
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.vision.camera import bumblebee2
-from planning.errors import CalibrationError, GeometryError, InputError
+from planning.errors import GeometryError, InputError
 from planning.phantom import Phantom, make_phantom
 from planning.se3 import Array, apply, invert, make_transform
 from robot.sim.arm_errors import ArmPerturbation, perturbed_arm
@@ -213,33 +212,21 @@ def characterise_scene_markers(
 
     Raises :class:`CalibrationError` when too few frames are tracked, and the errors of
     :func:`~navigation.markers.characterise.characterise`."""
-    noise = RayNoise(tracker.rig, tracker.config.centroid_noise_px)
     cam = scene.camera
     if not isinstance(cam, LoopCamera):
         raise InputError(field="scene.camera", value=type(cam).__name__, expected="a LoopCamera")
     t = t0
     out: dict[str, Characterisation] = {}
     for role, T0 in working.items():
-        design = designs[role]
         poses = characterisation_poses(
             cam, scene.markers[role], T0, motion.frames, rng, motion.tilt
         )
-        tracker.reset()
-        seen = []
-        for T in poses:
-            res = tracker.process(scene.render({role: T}, t, None, stray))
-            t += 1.0 / motion.camera_fps
-            p = led_points(res, design.name, design.n_leds)
-            if p is not None:
-                seen.append(p)
-        if len(seen) < motion.fit.min_frames:
-            raise CalibrationError(
-                field=f"{role} characterisation frames tracked", value=len(seen),
-                expected=f"≥ {motion.fit.min_frames}",
-            )  # fmt: skip
-        P = np.stack(seen)
-        out[role] = characterise(design, P, noise.weights(P), motion.fit)
-    tracker.reset()
+        renders = [
+            lambda ti, T=T, role=role: scene.render({role: T}, ti, None, stray) for T in poses
+        ]
+        out[role], t = characterise_seen(
+            tracker, designs[role], role, renders, t, motion.camera_fps, motion.fit
+        )
     return out
 
 

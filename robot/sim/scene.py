@@ -58,22 +58,22 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from navigation.markers.characterise import Characterisation, CharacteriseConfig
-from navigation.markers.geometry import MarkerGeometry, default_markers
-from navigation.sim.characterisation import CharacterisationMotion, characterise_seen
+from navigation.markers.characterise import Characterisation
+from navigation.markers.geometry import default_markers
+from navigation.sim.characterisation import CharacterisationMotion
 from navigation.sim.error_model import ErrorModel
 from navigation.sim.patient_motion import JawMotion, PatientMotion
 from navigation.sim.scene import DEFAULT_ROLES
 from navigation.sim.stent_scan import StentScan, scan_stent
 from navigation.tracking.tracker import Tracker, TrackerConfig
 from navigation.vision.camera import bumblebee2
-from planning.errors import GeometryError, InputError
+from planning.errors import InputError
 from planning.phantom import Phantom, make_phantom
-from planning.se3 import Array, apply, invert, make_transform
+from planning.se3 import Array, invert, make_transform
 from robot.sim.arm_errors import ArmPerturbation, perturbed_arm
 from robot.sim.camera import LoopCamera, MarkerScene, Occlusion, SimulatedPoseFeed
+from robot.sim.scene_characterisation import CHARACTERISED_ROLES, characterise_scene_markers
 from robot.sim.world import World
 
 #: ct axes in the jaw frame: ct x (buccal) → −y, ct y (along the arch) → x, ct z (up) → z.
@@ -144,90 +144,6 @@ def phantom_on_jaw(phantom: Phantom) -> Array:
     """``T_jaw_ct``: the phantom's ct frame on the jaw body (module docstring)."""
     entry = phantom.plan.implant().entry
     return make_transform(R_JAW_CT, -R_JAW_CT @ entry)
-
-
-#: The roles the scene characterises, in the order they are shown.
-CHARACTERISED_ROLES = ("tool", "patient")
-#: The characterisation's fit: its defaults but up to 200 alternations (the default 50 left
-#: one campaign trial's patient marker still moving by 2 nm, against the 1 nm convergence
-#: test, and refused the trial; it converges within 100, and most within 40).
-CHARACTERISE_FIT = CharacteriseConfig(max_iterations=200)
-
-
-def characterisation_poses(
-    camera: LoopCamera,
-    marker: MarkerGeometry,
-    T_cam_marker0: Array,
-    n: int,
-    rng: np.random.Generator,
-    tilt: float,
-) -> Array:
-    """``n`` TRUE poses (n, 4, 4) [m, cam] of ``marker`` (as manufactured) turned by hand about
-    its LED centroid by up to ``tilt`` [rad] from ``T_cam_marker0``, every LED drawn in both
-    images (inside them by 20 px and inside its emission cone: the operator keeps the marker
-    shown to the camera).  Raises :class:`GeometryError` when no such pose is found."""
-    c = marker.leds.mean(axis=0)
-    c_cam = apply(T_cam_marker0, c)
-    n0 = np.array([0.0, 0.0, 1.0]) if marker.normal is None else np.asarray(marker.normal)
-    rig = camera.rig
-    out = np.empty((int(n), 4, 4))
-    for k in range(int(n)):
-        for _ in range(100):
-            axis = rng.normal(size=3)
-            axis /= np.linalg.norm(axis)
-            dR = Rotation.from_rotvec(axis * tilt * math.sqrt(rng.uniform())).as_matrix()
-            R = dR @ T_cam_marker0[:3, :3]
-            T = make_transform(R, c_cam - R @ c)
-            leds = marker.leds @ R.T + T[:3, 3]
-            sp = camera.render_points(leds, np.broadcast_to(R @ n0, leds.shape))
-            if (
-                sp.visible_left.all() and sp.visible_right.all()
-                and rig.left.in_image(sp.left_px, 20).all()
-                and rig.right.in_image(sp.right_px, 20).all()
-            ):  # fmt: skip
-                out[k] = T
-                break
-        else:
-            raise GeometryError(
-                field="characterise_tilt", value=f"{math.degrees(tilt):.1f}°",
-                expected=f"poses that keep the {marker.name} marker in view",
-            )  # fmt: skip
-    return out
-
-
-def characterise_scene_markers(
-    scene: MarkerScene,
-    tracker: Tracker,
-    designs: dict[str, MarkerGeometry],
-    working: dict[str, Array],
-    motion: CharacterisationMotion,
-    rng: np.random.Generator,
-    t0: float,
-    stray: int = 0,
-) -> dict[str, Characterisation]:
-    """Show each role of ``working`` (role → its TRUE working pose ``T_cam_<role>``) to
-    ``scene``'s camera (the markers as manufactured) through ``tracker`` (which knows the
-    ``designs``), from ``t0`` [s]: role → its characterisation from the tracker's
-    triangulated points (module docstring).
-
-    Raises :class:`CalibrationError` when too few frames are tracked, and the errors of
-    :func:`~navigation.markers.characterise.characterise`."""
-    cam = scene.camera
-    if not isinstance(cam, LoopCamera):
-        raise InputError(field="scene.camera", value=type(cam).__name__, expected="a LoopCamera")
-    t = t0
-    out: dict[str, Characterisation] = {}
-    for role, T0 in working.items():
-        poses = characterisation_poses(
-            cam, scene.markers[role], T0, motion.frames, rng, motion.tilt
-        )
-        renders = [
-            lambda ti, T=T, role=role: scene.render({role: T}, ti, None, stray) for T in poses
-        ]
-        out[role], t = characterise_seen(
-            tracker, designs[role], role, renders, t, motion.camera_fps, motion.fit
-        )
-    return out
 
 
 @dataclass(frozen=True)
@@ -397,7 +313,7 @@ class RobotScene:
             "tool": T_cam_base @ w.link_pose("tool"),
             "patient": T_cam_base @ w.jaw_pose("patient"),
         }
-        motion = CharacterisationMotion(camera_fps=fps, fit=CHARACTERISE_FIT)
+        motion = CharacterisationMotion(camera_fps=fps)
         # a camera of its own: the loop's (and the worker's) frames are drawn as before
         cam_seed = int(np.random.default_rng([seed, 0xC4A8]).integers(2**63))
         camera = LoopCamera(
@@ -467,13 +383,9 @@ class RobotScene:
 
 
 __all__ = [
-    "CHARACTERISED_ROLES",
-    "CHARACTERISE_FIT",
     "R_JAW_CT",
     "RobotScene",
     "SampledMotion",
     "SceneConfig",
-    "characterisation_poses",
-    "characterise_scene_markers",
     "phantom_on_jaw",
 ]

@@ -94,21 +94,43 @@ def motion_poses(
     """``n`` TRUE poses (n, 4, 4) of ``role``'s marker turned about its LED centroid by up to
     ``tilt`` [rad] from its working pose, every LED inside both images."""
     T0 = _working_pose(world, role)
-    c = world.markers[role].leds.mean(axis=0)
+
+    def shown(T: Array) -> bool:
+        pl, pr = world.rig.project(world.leds({role: T})[0])
+        return bool(
+            world.rig.left.in_image(pl, 20).all() and world.rig.right.in_image(pr, 20).all()
+        )
+
+    return turned_poses(world.markers[role].leds, T0, n, rng, tilt, shown, role)
+
+
+def turned_poses(
+    leds: Array,
+    T0: Array,
+    n: int,
+    rng: np.random.Generator,
+    tilt: float,
+    shown: Callable[[Array], bool],
+    name: str,
+) -> Array:
+    """``n`` TRUE poses (n, 4, 4) [m, cam] of a marker whose LEDs are ``leds`` (m, 3) [m, its
+    frame], turned by hand about their centroid by up to ``tilt`` [rad] from ``T0``, each drawn
+    until ``shown(T)`` (the operator keeps the marker shown to the camera).  Raises
+    :class:`GeometryError` when 100 draws find no such pose (``name`` names the marker)."""
+    c = leds.mean(axis=0)
     c_cam = se3.apply(T0, c)
     out = np.empty((int(n), 4, 4))
     for k in range(int(n)):
         for _ in range(100):
             R = _random_rotation(rng, tilt) @ T0[:3, :3]
             T = se3.make_transform(R, c_cam - R @ c)
-            pl, pr = world.rig.project(world.leds({role: T})[0])
-            if world.rig.left.in_image(pl, 20).all() and world.rig.right.in_image(pr, 20).all():
+            if shown(T):
                 out[k] = T
                 break
         else:
             raise GeometryError(
                 field="characterise_tilt", value=f"{math.degrees(tilt):.1f}°",
-                expected=f"poses that keep the {role} marker in view",
+                expected=f"poses that keep the {name} marker in view",
             )  # fmt: skip
     return out
 
@@ -197,4 +219,5 @@ __all__ = [
     "characterise_seen",
     "led_points",
     "motion_poses",
+    "turned_poses",
 ]

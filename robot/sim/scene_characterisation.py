@@ -10,17 +10,18 @@ Units: m, s.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from navigation.markers.characterise import Characterisation
 from navigation.markers.geometry import MarkerGeometry
-from navigation.sim.characterisation import CharacterisationMotion, characterise_seen
+from navigation.sim.characterisation import (
+    CharacterisationMotion,
+    characterise_seen,
+    turned_poses,
+)
 from navigation.tracking.tracker import Tracker
-from planning.errors import GeometryError, InputError
-from planning.se3 import Array, apply, make_transform
+from planning.errors import InputError
+from planning.se3 import Array
 from robot.sim.camera import LoopCamera, MarkerScene
 
 #: The roles the scene characterises, in the order they are shown.
@@ -39,33 +40,20 @@ def characterisation_poses(
     its LED centroid by up to ``tilt`` [rad] from ``T_cam_marker0``, every LED drawn in both
     images (inside them by 20 px and inside its emission cone: the operator keeps the marker
     shown to the camera).  Raises :class:`GeometryError` when no such pose is found."""
-    c = marker.leds.mean(axis=0)
-    c_cam = apply(T_cam_marker0, c)
     n0 = np.array([0.0, 0.0, 1.0]) if marker.normal is None else np.asarray(marker.normal)
     rig = camera.rig
-    out = np.empty((int(n), 4, 4))
-    for k in range(int(n)):
-        for _ in range(100):
-            axis = rng.normal(size=3)
-            axis /= np.linalg.norm(axis)
-            dR = Rotation.from_rotvec(axis * tilt * math.sqrt(rng.uniform())).as_matrix()
-            R = dR @ T_cam_marker0[:3, :3]
-            T = make_transform(R, c_cam - R @ c)
-            leds = marker.leds @ R.T + T[:3, 3]
-            sp = camera.render_points(leds, np.broadcast_to(R @ n0, leds.shape))
-            if (
-                sp.visible_left.all() and sp.visible_right.all()
-                and rig.left.in_image(sp.left_px, 20).all()
-                and rig.right.in_image(sp.right_px, 20).all()
-            ):  # fmt: skip
-                out[k] = T
-                break
-        else:
-            raise GeometryError(
-                field="characterise_tilt", value=f"{math.degrees(tilt):.1f}°",
-                expected=f"poses that keep the {marker.name} marker in view",
-            )  # fmt: skip
-    return out
+
+    def shown(T: Array) -> bool:
+        R = T[:3, :3]
+        leds = marker.leds @ R.T + T[:3, 3]
+        sp = camera.render_points(leds, np.broadcast_to(R @ n0, leds.shape))
+        return bool(
+            sp.visible_left.all() and sp.visible_right.all()
+            and rig.left.in_image(sp.left_px, 20).all()
+            and rig.right.in_image(sp.right_px, 20).all()
+        )  # fmt: skip
+
+    return turned_poses(marker.leds, T_cam_marker0, n, rng, tilt, shown, marker.name)
 
 
 def characterise_scene_markers(

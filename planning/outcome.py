@@ -25,7 +25,9 @@ The hole is the swept tip path ``p_k`` (N, 3) [m, ct]:
 * deviations: ``entry = ‖entry − e‖``, ``apex = ‖apex − drill_end‖`` (``drill_end = e +
   D·a``, ``D`` the planned drilling depth), ``depth = (apex − e)·a − D`` (signed: > 0 too
   deep); ``lateral_entry`` / ``lateral_apex`` are the components perpendicular to ``a``.
-* **depth-stop violation**: the true depth ``(apex − e)·a`` beyond ``D + 0.1 mm``.
+* **depth-stop violation**: the true depth ``(apex − e)·a`` beyond ``D + 0.2 mm``
+  (:data:`DEPTH_STOP_TOLERANCE`); :func:`summarize` reports the deepest hole as
+  ``depth_signed_mm_max`` beside the count, so a hole inside the allowance stays visible.
 
 :func:`summarize` turns many deviations into the campaign figures (mm, degrees): mean, SD,
 95th percentile and max of each, and the count of depth-stop violations.
@@ -46,8 +48,12 @@ from planning.errors import GeometryError, InputError, ShapeError, UnitsError
 from planning.plan import Implant
 from planning.se3 import Array, angle_between
 
-#: A true depth beyond the plan by more than this [m] violates the depth stop.
-DEPTH_STOP_TOLERANCE = 0.1e-3
+#: A true depth beyond the plan by more than this [m] violates the depth stop.  Source: the
+#: goals of issues 13 and 14 ("no depth overshoot beyond 0.2 mm"; ``depth_stop_violations``
+#: counts overshoots > 0.2 mm), the one definition for the accuracy and the fault campaigns
+#: (until df0e1b8 the accuracy campaign counted > 0.1 mm while the fault campaign and the
+#: goals used 0.2 mm: one hole of +0.14 mm was a violation in one and not the other).
+DEPTH_STOP_TOLERANCE = 0.2e-3
 #: Default HU at and above which a sample is bone (cancellous bone of the phantom: 350 HU).
 BONE_HU = 300.0
 #: Dips below ``bone_hu`` shorter than this [m] of path are noise, not an exit from bone.
@@ -71,7 +77,7 @@ class HoleDeviation(NamedTuple):
     angle: between the hole axis and the planned axis.
     depth: achieved − planned depth along the planned axis (signed, > 0 = too deep).
     lateral_entry, lateral_apex: the entry / apex offsets perpendicular to the planned axis.
-    depth_stop_violation: the true depth exceeds the plan by more than 0.1 mm.
+    depth_stop_violation: the true depth exceeds the plan by more than ``depth_tolerance``.
     entry_point, apex_point: the hole's entry and apex in ct [m].
     achieved_depth, planned_depth: ``(apex − e)·a`` and ``D`` [m].
     """
@@ -238,7 +244,8 @@ def measure_hole(
     """Deviations of the hole swept by ``tip_path_ct`` (N, 3) [m, ct, in time order] from
     ``implant`` (module docstring).  ``volume``: the CT for the bone surface (without it the
     entry is on the plane of the planned entry); ``bone_hu``: bone threshold [HU];
-    ``depth_tolerance`` [m]: the depth-stop allowance (0.1 mm).
+    ``depth_tolerance`` [m]: the depth-stop allowance
+    (:data:`DEPTH_STOP_TOLERANCE`, 0.2 mm).
 
     Raises :class:`ShapeError` / :class:`UnitsError` for a malformed path and
     :class:`GeometryError` when the path does not enter the bone (or the entry plane), starts
@@ -300,7 +307,8 @@ def _stats(values: Array) -> dict[str, float]:
 def summarize(deviations: Sequence[HoleDeviation]) -> dict[str, Any]:
     """Campaign figures (mm, degrees): ``entry_mm_mean``, ``entry_mm_sd``, ``entry_mm_p95``,
     ``entry_mm_max``, likewise ``apex_mm_*``, ``angle_deg_*``, ``depth_mm_*`` (of |depth|),
-    ``depth_signed_mm_mean``, ``depth_stop_violations`` (count) and ``trials``.  SD is the
+    ``depth_signed_mm_mean``, ``depth_signed_mm_max`` (the deepest hole past the plan: > 0
+    too deep), ``depth_stop_violations`` (count) and ``trials``.  SD is the
     sample SD (0 for one trial); p95 by linear interpolation."""
     devs = list(deviations)
     if not devs:
@@ -321,6 +329,7 @@ def summarize(deviations: Sequence[HoleDeviation]) -> dict[str, Any]:
         for stat, value in _stats(np.asarray(columns[name], dtype=np.float64)).items():
             out[f"{name}_{stat}"] = value
     out["depth_signed_mm_mean"] = float(np.mean([d.depth for d in devs]) * 1e3)
+    out["depth_signed_mm_max"] = float(np.max([d.depth for d in devs]) * 1e3)
     out["depth_stop_violations"] = int(sum(d.depth_stop_violation for d in devs))
     out["trials"] = len(devs)
     return out

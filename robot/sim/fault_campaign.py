@@ -63,6 +63,7 @@ import numpy as np
 
 from navigation.sim.patient_motion import PatientMotion
 from planning.errors import DentnavError
+from planning.outcome import DEPTH_STOP_TOLERANCE
 from planning.plan import Implant
 from planning.se3 import invert
 from planning.trajectory import FeedLimits
@@ -77,7 +78,7 @@ from robot.supervisor import Cause, State, SupervisorLimits
 ONSET_DEPTH = 1.5e-3  # [m] into bone when the fault starts
 DEPTH = 4e-3  # [m] the scenarios' hole
 SIDEWAYS_LIMIT = 0.5e-3  # [m]
-OVERSHOOT_LIMIT = 0.2e-3  # [m]
+OVERSHOOT_LIMIT = DEPTH_STOP_TOLERANCE  # [m] one definition with the accuracy campaign
 #: The simulated operator notices a latched monitor's hold after this long [s] and
 #: re-registers the camera from this many frames of the arm at rest.
 OPERATOR_DELAY = 0.2

@@ -98,8 +98,10 @@ def test_shift_along_the_ridge_with_the_ct(phantom, implant):
     assert dev.angle < math.radians(0.01)
 
 
-@pytest.mark.parametrize(("extra_mm", "violation"), [(0.0, False), (0.09, False), (0.11, True)])
-def test_depth_stop_violation_is_beyond_plan_plus_0_1_mm(implant, extra_mm, violation):
+@pytest.mark.parametrize(
+    ("extra_mm", "violation"), [(0.0, False), (0.14, False), (0.19, False), (0.21, True)]
+)
+def test_depth_stop_violation_is_beyond_plan_plus_0_2_mm(implant, extra_mm, violation):
     D = implant.drill_depth
     dev = measure_hole(_line(implant.entry, implant.axis, -2 * MM, D + extra_mm * MM), implant)
     assert dev.depth == pytest.approx(extra_mm * MM, abs=1e-9)
@@ -166,6 +168,8 @@ def test_summarize_known_values(implant):
 
     out = summarize([dev(1, -0.5), dev(2, 0.5, True), dev(3, 1.5, True)])
     assert out["trials"] == 3 and out["depth_stop_violations"] == 2
+    assert out["depth_signed_mm_max"] == pytest.approx(1.5)
+    assert out["depth_signed_mm_mean"] == pytest.approx(0.5)
     assert out["entry_mm_mean"] == pytest.approx(2.0)
     assert out["entry_mm_sd"] == pytest.approx(1.0)
     assert out["entry_mm_p95"] == pytest.approx(2.9)

@@ -131,7 +131,8 @@ def test_stale_patient_tracking_holds_the_arm_within_one_tick():
 
 def test_depth_stop_holds_under_injected_depth_noise():
     """Gaussian noise (σ 0.04 mm, new each camera frame) on the tracked depth the stop sees:
-    with a margin covering it, the TRUE depth stays within plan + 0.1 mm."""
+    with a margin covering it, the TRUE depth stays within plan + 0.1 mm (half the campaign's
+    0.2 mm allowance: without the error model's other sources the stop holds tighter)."""
     noise = 0.04e-3
     trial = ClosedLoopTrial(
         config(seed=8, tracking=TrackingConfig(depth_noise=noise), depth_margin=4 * noise)
@@ -140,7 +141,7 @@ def test_depth_stop_holds_under_injected_depth_noise():
     assert res.completed, res.transitions
     dev = res.deviation
     assert dev is not None and not dev.depth_stop_violation
-    assert dev.achieved_depth <= DEPTH + DEPTH_STOP_TOLERANCE
+    assert dev.achieved_depth <= DEPTH + DEPTH_STOP_TOLERANCE / 2
     assert dev.achieved_depth > DEPTH - 0.5e-3  # it did drill to the stop
 
 

@@ -50,6 +50,7 @@ Two safeguards and one memory:
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -281,18 +282,39 @@ class Tracker:
         if self.windowed is not None:
             self.windowed.full_done()
 
-    def _remember(self, poses: dict[str, MarkerPose], t: float) -> None:
-        """Each posed marker's pose becomes its last one (the one before kept for velocity)."""
+    def _remember(self, poses: dict[str, MarkerPose], t: float, bounded: bool = False) -> None:
+        """Each posed marker's pose becomes its last one, the one before kept for velocity
+        when the new pose continues it (within the identification's motion bound of it,
+        :mod:`navigation.markers.identify.prior`): a pose beyond that bound is a
+        re-acquisition after a jump — the marker lost and found elsewhere, or a new
+        sequence within ``prior_max_age_s`` — whose velocity is unknown (a constant-velocity
+        prediction from the two would throw the windows off by the whole jump again).
+        ``bounded``: the poses passed that bound already (the windows' gates)."""
         if not self.config.continuity:
             return
         for name, mp in poses.items():
             if mp.has_pose:
                 before = self._last.get(name)
-                if before is not None:
+                if before is not None and (bounded or self._continues(before, mp.T_cam_marker, t)):
                     self._prev[name] = before
                 else:
                     self._prev.pop(name, None)
                 self._last[name] = (mp.T_cam_marker, t)
+
+    def _continues(self, before: tuple[np.ndarray, float], T: np.ndarray, t: float) -> bool:
+        """Whether the pose ``T`` at ``t`` [s] lies within the motion bound of the pose
+        ``before`` = (pose, time) (the prior's, :func:`navigation.markers.identify.prior.consistent`)."""
+        T0, t0 = before
+        age = t - t0
+        if not age >= 0.0:
+            return False
+        icfg = self.identify_config
+        d = T[:3, 3] - T0[:3, 3]
+        if float(d @ d) > (icfg.prior_translation_m + icfg.prior_speed_m_s * age) ** 2:
+            return False
+        cos = (float(np.einsum("ij,ij->", T0[:3, :3], T[:3, :3])) - 1.0) * 0.5
+        ang = icfg.prior_rotation_rad + icfg.prior_angular_speed_rad_s * age
+        return cos >= math.cos(min(ang, math.pi))
 
     def priors(self, timestamp: float) -> dict[str, PosePrior]:
         """The priors a frame at ``timestamp`` [s] uses (see the module docstring); drops
@@ -346,7 +368,7 @@ class Tracker:
                 if out is not None:  # refitted already
                     poses = dict(zip(self._names, out.poses))
                     index = dict(zip(self._names, out.point_index))
-                    self._remember(poses, t)
+                    self._remember(poses, t, bounded=True)
                     return TrackingResult(t, poses, out.points, index, out.blobs, out.windows)
             # a loss, the periodic search or nothing tracked: the full frame
         if wt is not None:

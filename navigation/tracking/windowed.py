@@ -8,7 +8,10 @@ frame (the *tracked* ones, last pose at most ``max_age_s`` old):
 
 1. **Prediction.**  Each marker's pose at the frame's time, at constant velocity from its
    last two poses (translation and rotation, :func:`predict_poses`; its last pose alone
-   when it has no earlier one).  Its LEDs are projected with the rig into both images.
+   when it has no earlier one, or when the last pose was a re-acquisition beyond the
+   motion bound of the one before — a jump, not a velocity:
+   :meth:`~navigation.tracking.tracker.Tracker._remember`).  Its LEDs are projected
+   with the rig into both images.
 2. **Windows.**  Per marker and image, the box of its predicted LED images padded by a
    margin ``blob_px + f·(speed_m_s·Δt + angular_speed_rad_s·Δt·r)/Z`` [px]: the largest
    motion not predicted in the time Δt since its last pose (``r`` its LEDs' largest

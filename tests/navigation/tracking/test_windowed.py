@@ -159,6 +159,34 @@ def test_a_lost_marker_triggers_the_full_search_and_is_reacquired():
     assert res.windows is not None and res.markers["L"].status is MarkerStatus.OK
 
 
+def test_a_jump_is_not_taken_for_a_velocity():
+    """The markers tracked in one scene, then a jump to another (a new sequence within
+    ``prior_max_age_s``, as the bench's): the frame of the jump is searched in full, and
+    the next frame is tracked in windows — the re-acquired pose, beyond the motion bound
+    of the one before it, starts without a velocity instead of predicting the jump again
+    (which put the windows a whole jump away and searched that frame in full too)."""
+    a, b = make_scenes(RIG, MARKERS, 2, seed=11)
+    step = np.eye(4)
+    step[:3, 3] = (0.0005, -0.0003, 0.0002)  # 0.6 mm per frame: 30 mm/s
+    cam = _cam(11)
+    trk = Tracker(RIG, MARKERS)
+    for k in range(4):
+        res = trk.process(_frame(cam, [step @ T for T in a], k))
+        a = [step @ T for T in a]
+    assert res.windows is not None
+    res = trk.process(_frame(cam, b, 4))
+    assert res.windows is None  # the jump: a loss, the full search finds them again
+    assert all(res.markers[m.name].status is MarkerStatus.OK for m in MARKERS)
+    for k in (5, 6, 7):
+        b = [step @ T for T in b]
+        res = trk.process(_frame(cam, b, k))
+        assert res.windows is not None, k
+        for m, T in zip(MARKERS, b):
+            mp = res.markers[m.name]
+            assert mp.status is MarkerStatus.OK, (k, m.name)
+            assert np.linalg.norm(mp.T_cam_marker[:3, 3] - T[:3, 3]) < 1e-3
+
+
 def test_a_marker_whose_spots_fail_in_its_windows_is_missing_without_a_full_search(
     monkeypatch,
 ):

@@ -22,6 +22,9 @@ is applied off the event loop (a worker thread) and answered to that client with
 ``command_result`` holding the supervisor's state after it (:mod:`navigation.station.control`).
 
 The per-client flow control (window, pending slot) is :mod:`navigation.station.clients`.
+Frames stamped with their camera exposure are handed to the clients at exposure +
+``send_delay`` (:mod:`navigation.station.pacing`, a de-jitter buffer: the camera's cadence
+kept, so that no two frames reach a page within one display refresh).
 
 Security (:mod:`navigation.station.access`): :func:`check_bind` refuses a non-loopback address
 without a token; with a token, ``/`` and ``/ws`` require ``?token=...`` (compared in constant
@@ -49,6 +52,7 @@ from navigation.station.access import MIN_TOKEN, check_bind, is_loopback, same_o
 from navigation.station.clients import WINDOW, Client, command_message, decode, is_ack
 from navigation.station.control import RobotControl, check_command
 from navigation.station.operator_events import is_event_message
+from navigation.station.pacing import SEND_DELAY, SendPacer
 from navigation.station.schema import frame_message, hello_message
 from navigation.station.state import StationState
 from navigation.tracking.pose_source import PoseFrame
@@ -96,6 +100,8 @@ class StationServer:
             it, a client's operator events too, and its messages go to every client.
         mode: ``freehand`` or ``robot``.
         control: the robot's controls in robot mode (:mod:`navigation.station.control`).
+        send_delay: frames with an exposure stamp are sent at exposure + this [s]
+            (:data:`~navigation.station.pacing.SEND_DELAY`); ``None``: when ready.
     """
 
     def __init__(
@@ -114,8 +120,10 @@ class StationServer:
         mode: str = "freehand",
         procedure: Any | None = None,
         control: RobotControl | None = None,
+        send_delay: float | None = SEND_DELAY,
     ) -> None:
         check_bind(host, token)
+        self.pacer = SendPacer(send_delay)
         if not (isinstance(port, int) and 0 <= port <= 65535):
             raise InputError(field="--port", value=port, expected="an integer 0–65535")
         self.state, self.source = state, source
@@ -233,15 +241,17 @@ class StationServer:
                 robot = None if self.control is None else self.control.status().to_dict()
                 fs = self.state.process(pf, step=extra.get("step", self.step), robot=robot)
                 msg = frame_message(fs, time.time() * 1000.0)
-                if extra.get("exposure_unix_ms") is not None:  # the camera's stamp (latency)
-                    msg["exposure_unix_ms"] = round(float(extra["exposure_unix_ms"]), 2)
+                exposure = extra.get("exposure_unix_ms")
+                if exposure is not None:  # the camera's stamp (latency, pacing)
+                    msg["exposure_unix_ms"] = round(float(exposure), 2)
                 text = json.dumps(msg)
                 with self._lock:
                     self._recent.append(msg)
                 self.stats.frames += 1
+                due = self.pacer.due(exposure, time.time())
                 loop = self._loop
                 if loop is not None and loop.is_running():
-                    loop.call_soon_threadsafe(self._publish, text)
+                    loop.call_soon_threadsafe(self._publish_at, text, due)
                 if self.procedure is not None:
                     self._post([json.dumps(m) for m in self.procedure.track(pf)])
         except Exception as exc:  # reported by the CLI; the server keeps serving the last frame
@@ -376,6 +386,11 @@ class StationServer:
     def _broadcast(self, text: str) -> None:
         for c in self._clients:
             c.send_message(text)
+
+    def _publish_at(self, text: str, due: float) -> None:
+        """Publish at wall-clock time ``due`` [s]; the loop's timers keep the frames' order."""
+        loop = asyncio.get_running_loop()
+        loop.call_at(loop.time() + max(0.0, due - time.time()), self._publish, text)
 
     def _publish(self, text: str) -> None:
         for c in self._clients:

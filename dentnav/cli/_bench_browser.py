@@ -126,19 +126,3 @@ def pct(v: list[float], q: float) -> float | None:
         return None
     s = sorted(v)
     return float(s[min(len(s) - 1, max(0, math.ceil(q / 100.0 * len(s)) - 1))])
-
-
-def displayed(
-    painted: list[list[float]], t_a: float, t_b: float, offset: float = 0.0
-) -> list[tuple[int, float]]:
-    """(seq, latency) of the frames displayed in [t_a, t_b] [unix ms, Python's clock]: per
-    animation frame (same rAF timestamp) the newest seq.  ``offset`` [ms]: the page's clock
-    minus Python's (:func:`clock_offset`), taken off the page's times so that exposure and
-    paint are on one clock (Chromium's ``timeOrigin`` is fixed at page load, so the page's
-    wall clock can drift from the system's by milliseconds)."""
-    frames: dict[float, tuple[int, float]] = {}
-    for seq, lat, at, ts in painted:
-        at, lat = at - offset, lat - offset
-        if t_a <= at <= t_b and (ts not in frames or seq > frames[ts][0]):
-            frames[ts] = (int(seq), float(lat))
-    return list(frames.values())

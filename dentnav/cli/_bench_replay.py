@@ -55,6 +55,9 @@ class ReplayCamera:
         self.skipped = 0
         self.track_ms: list[float] = []
         self.exposures: list[float] = []
+        #: exposure → ready [ms] of each frame: until the station, done with it (state,
+        #: message, handed to the event loop), reads the next one
+        self.ready_ms: list[float] = []
         self.stop = threading.Event()
 
     def _next_pair(self) -> Any:
@@ -73,6 +76,8 @@ class ReplayCamera:
         if self.stop.is_set():
             return None
         now = time.time()
+        if len(self.ready_ms) < len(self.exposures):
+            self.ready_ms.append((now - self.exposures[-1]) * 1e3)
         if self.t0 is None:
             self.t0 = now
         k = max(self.k + 1, math.ceil((now - self.t0) / self.period))

@@ -11,8 +11,9 @@
    the pair is decoded, tracked (:class:`~navigation.tracking.tracker.Tracker`), run through
    the guidance and its uncertainty (:class:`~navigation.guidance.navigator.Navigator`) and
    the station (:class:`~navigation.station.server.StationServer`: banner, markers,
-   WebSocket with acknowledgement flow control) to ``--clients`` headless Chromium pages
-   (each its own browser, WebGL2 through SwiftShader).  A period the tracking thread is too
+   WebSocket with acknowledgement flow control, each frame sent at its exposure +
+   ``--send-delay-ms``, :mod:`navigation.station.pacing`) to ``--clients`` headless Chromium
+   pages (each its own browser, WebGL2 through SwiftShader).  A period the tracking thread is too
    late for is skipped, as a camera's frame is lost when the host does not take it
    (``source_skipped``).
 3. **In each page** (``static/station.js``) the first ``requestAnimationFrame`` after a
@@ -21,15 +22,27 @@
    its latency, after taking off the page's measured clock offset.  Both are this machine's
    system clock (``clock_offset_ms``: the page's
    clock minus Python's, measured through selenium, with its uncertainty).  Frames painted
-   in the same animation frame count once (the newest is what is displayed).
+   in the same animation frame count once (the newest is what is displayed).  The window is
+   the camera frames *exposed* in it, a whole number of periods
+   (:mod:`dentnav.cli._bench_frames`: a stream that paints every frame reads exactly
+   ``--rate``), and each frame not displayed is given its cause.
 
-JSON keys: ``fps_displayed`` (per client: animation frames that showed a new camera frame,
-per second; the key is the lowest client's, ``fps_displayed_clients`` lists them),
-``latency_ms_p50`` / ``latency_ms_p95`` (all clients' displayed frames), ``dropped_frames``
-(camera frames of the window not displayed, summed over clients; ``source_skipped``:
-periods the tracking thread missed; ``server_replaced``: frames replaced in a slow client's
-slot), ``clients``, ``seconds``, ``rate_hz``, ``loop_hz`` (frames tracked per second),
-``track_ms_p50`` / ``track_ms_p95`` (decode + track + guidance per frame, wall),
+JSON keys: ``fps_displayed`` (per client: the window's camera frames it displayed — each
+the newest of an animation frame — per second of the window; the key is the lowest client's,
+``fps_displayed_clients`` lists them), ``latency_ms_p50`` / ``latency_ms_p95`` (all clients'
+displayed frames), ``dropped_frames`` (camera frames of the window not displayed, summed over
+clients), ``drop_causes`` (per client: ``skipped_at_source`` — the tracking thread was late
+for its period, ``not_received`` — replaced in the server's slot, ``coalesced`` — received but
+a newer one came before the next animation frame, ``not_painted``), ``arrival_ms`` (per
+client: exposure → the page's handler p50 / p95 / std, and ``gaps_under_vsync``: consecutive
+frames arriving less than 16.7 ms apart), ``send_delay_ms`` (the pacing; ``None`` with
+``--no-pacing``) and ``sends`` (the window's frames sent at their slot, ``paced``, or after it,
+``late``), ``ready_ms_p50`` / ``_p95`` / ``_p99`` (exposure → the frame's message handed to the
+event loop: decode, tracking, guidance and its uncertainty, JSON), ``source_skipped``
+(periods the tracking thread missed), ``server_replaced`` (frames replaced in a slow client's
+slot), ``clients``, ``seconds`` (the window: its camera periods × the period), ``rate_hz``,
+``loop_hz`` (frames tracked per second), ``track_ms_p50`` / ``track_ms_p95`` (decode + track
+per frame, wall),
 ``cpu_ms_per_frame`` (CPU time per frame of the server process — tracking, guidance,
 WebSocket — per frame tracked, and of each browser's process tree per frame displayed) and
 ``cpu_cores_used`` (the same over the window, in cores: what the pipeline takes, however
@@ -64,13 +77,14 @@ from dentnav.cli._bench_browser import (
     clock_offset,
     cpu_seconds,
     delta,
-    displayed,
     driver,
     pct,
     views_drawn,
 )
+from dentnav.cli._bench_frames import Periods, client_frames
 from dentnav.cli._bench_replay import ReplayCamera, make_recording
 from dentnav.cli._io import emit_json
+from navigation.station.pacing import MAX_SEND_DELAY, SEND_DELAY
 from planning.errors import DentnavError, InputError
 
 TARGETS = {"fps_displayed": 48.0, "latency_ms_p95": 30.0}
@@ -100,6 +114,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--browser-flag", action="append", default=[], metavar="FLAG",
         help="extra Chromium flag (repeatable), e.g. --browser-flag=--disable-gpu-compositing",
     )  # fmt: skip
+    parser.add_argument(
+        "--send-delay-ms", type=float, default=SEND_DELAY * 1e3,
+        help="the station's de-jitter delay: each frame sent at exposure + this [ms] "
+        f"(default {SEND_DELAY * 1e3:g}, navigation.station.pacing.SEND_DELAY)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-pacing", action="store_true", help="send each frame when ready (no de-jitter)"
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -112,6 +134,12 @@ def _check(args: argparse.Namespace) -> tuple[str, str]:
             raise InputError(field=f"--{name}", value=v, expected="a positive number")
     if not (math.isfinite(args.views_hz) and args.views_hz >= 0):
         raise InputError(field="--views-hz", value=args.views_hz, expected="≥ 0 (0: every frame)")
+    if not (math.isfinite(args.send_delay_ms) and 0 <= args.send_delay_ms <= MAX_SEND_DELAY * 1e3):
+        raise InputError(
+            field="--send-delay-ms",
+            value=args.send_delay_ms,
+            expected=f"0–{MAX_SEND_DELAY * 1e3:g}",
+        )
     if not 10 <= args.frames <= 5000:
         raise InputError(field="--frames", value=args.frames, expected="10–5000")
     chrome = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -160,8 +188,9 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         roles = {r: world.marker_name(r) for r in ("tool", "patient")}
         camera = ReplayCamera(path, tracker, args.rate)
         scene = StationScene(world.phantom.volume, imp).message_body()
+        delay = None if args.no_pacing else args.send_delay_ms * 1e-3
         srv = StationServer(StationState(roles, nav), camera, scene, port=0, paced=False,
-                            source_name="replay (bench)")  # fmt: skip
+                            source_name="replay (bench)", send_delay=delay)  # fmt: skip
         drivers: list[Any] = []
         try:
             host, port = srv.start()
@@ -172,7 +201,8 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
             time.sleep(args.warmup)
             offsets = [clock_offset(d) for d in drivers]
             t_a = time.time() * 1e3
-            st0 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms))
+            st0 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms),
+                   srv.pacer.stats.paced, srv.pacer.stats.late)  # fmt: skip
             pids = [d.service.process.pid for d in drivers]
             cpu0 = [time.process_time(), *(cpu_seconds(p) for p in pids)]
             th0 = [cpu_seconds(p, threads=True) for p in pids]
@@ -182,22 +212,32 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
             th1 = [cpu_seconds(p, threads=True) for p in pids]
             drawn1 = [views_drawn(d) for d in drivers]
             t_b = time.time() * 1e3
-            st1 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms))
+            st1 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms),
+                   srv.pacer.stats.paced, srv.pacer.stats.late)  # fmt: skip
             time.sleep(0.3)  # the window's last paints
-            painted = [d.execute_script("return window.dentnavStation.painted") for d in drivers]
+            js = "const s = window.dentnavStation; return [s.painted, s.received]"
+            painted, received = zip(*(d.execute_script(js) for d in drivers))
             webgl = drivers[0].execute_script("return document.getElementById('webgl').textContent")
         finally:
             for d in drivers:
                 d.quit()
             camera.stop.set()
             srv.close()
-    span = (t_b - t_a) / 1e3
-    shown = [displayed(p, t_a, t_b, o) for p, (o, _) in zip(painted, offsets)]
+    periods = Periods(camera.t0, camera.period)
+    window = periods.window(t_a / 1e3, t_b / 1e3)  # the camera frames exposed in the window
+    span = len(window) * camera.period
+    wall = (t_b - t_a) / 1e3  # what the counters and CPU times were sampled over
+    tracked = {periods.of(e * 1e3) for e in camera.exposures}
+    frames = [
+        client_frames(p, r, periods, window, tracked, o)
+        for p, r, (o, _) in zip(painted, received, offsets)
+    ]
+    shown = [list(f["shown"].values()) for f in frames]
     fps = [len(s) / span for s in shown]
-    lat = [x for s in shown for _, x in s]
-    slots = args.rate * span
-    dropped = [max(0, round(slots - len(s))) for s in shown]
+    lat = [x for s in shown for x, _ in s]
+    dropped = [len(window) - len(s) for s in shown]
     track = camera.track_ms[st0[3] : st1[3]]
+    ready = camera.ready_ms[st0[3] : st1[3]]
     out = {
         "fps_displayed": min(fps) if fps else None,
         "fps_displayed_clients": fps,
@@ -206,12 +246,19 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         "latency_ms_min": min(lat) if lat else None,
         "dropped_frames": sum(dropped),
         "dropped_frames_clients": dropped,
+        "drop_causes": [f["drop_causes"] for f in frames],
+        "arrival_ms": [f["arrival_ms"] for f in frames],
+        "send_delay_ms": None if delay is None else args.send_delay_ms,
+        "sends": {"paced": st1[4] - st0[4], "late": st1[5] - st0[5]},
+        "ready_ms_p50": pct(ready, 50),
+        "ready_ms_p95": pct(ready, 95),
+        "ready_ms_p99": pct(ready, 99),
         "source_skipped": st1[2] - st0[2],
         "server_replaced": st1[1] - st0[1],
         "clients": args.clients,
         "seconds": span,
         "rate_hz": args.rate,
-        "loop_hz": (st1[0] - st0[0]) / span,
+        "loop_hz": (st1[0] - st0[0]) / wall,
         "cpu_ms_per_frame": {
             "server": (cpu1[0] - cpu0[0]) * 1e3 / max(1, st1[0] - st0[0]),
             "browsers": [
@@ -219,10 +266,10 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
             ],
         },
         "cpu_cores_used": {
-            "server": (cpu1[0] - cpu0[0]) / span,
-            "browsers": [delta(a, b) / span for a, b in zip(cpu0[1:], cpu1[1:])],
+            "server": (cpu1[0] - cpu0[0]) / wall,
+            "browsers": [delta(a, b) / wall for a, b in zip(cpu0[1:], cpu1[1:])],
             "browser_processes": {
-                k: sum(b.get(k, 0.0) - a.get(k, 0.0) for a, b in zip(cpu0[1:], cpu1[1:])) / span
+                k: sum(b.get(k, 0.0) - a.get(k, 0.0) for a, b in zip(cpu0[1:], cpu1[1:])) / wall
                 for k in sorted({k for b in cpu1[1:] for k in b})
             },
         },
@@ -241,7 +288,7 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         "views": "off"
         if args.no_views
         else (f"≤ {args.views_hz:g} Hz" if args.views_hz else "every frame"),
-        "views_fps": [(b[0] - a[0]) / span for a, b in zip(drawn0, drawn1)],
+        "views_fps": [(b[0] - a[0]) / wall for a, b in zip(drawn0, drawn1)],
         "views_cpu_ms_per_draw": [
             _per_draw(a, b, t0, t1) for a, b, t0, t1 in zip(drawn0, drawn1, th0, th1)
         ],

@@ -1,6 +1,7 @@
 """``dentnav bench navigate``: input checks (one line, exit 2) and a tiny run's JSON against
-its own accounting (frames displayed + dropped = the camera's frames of the window; the
-exposure → painted latency positive on one clock).  Nothing about speed."""
+its own accounting (frames displayed + dropped = the camera's frames of the window exactly,
+each dropped frame one cause; the exposure → painted latency positive on one clock).  Nothing
+about speed."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import shutil
 import pytest
 
 from dentnav.cli import main
+from navigation.station.pacing import SEND_DELAY
 
 pytest.importorskip("aiohttp", reason="station extra: aiohttp")
 
@@ -23,6 +25,8 @@ pytest.importorskip("aiohttp", reason="station extra: aiohttp")
         (["--seconds", "-1"], "--seconds"),
         (["--rate", "nan"], "--rate"),
         (["--frames", "3"], "--frames"),
+        (["--send-delay-ms", "-1"], "--send-delay-ms"),
+        (["--send-delay-ms", "500"], "--send-delay-ms"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(argv, word, capsys):
@@ -47,9 +51,13 @@ def test_a_tiny_run_accounts_for_every_frame(capsys):
     for key in ("fps_displayed", "latency_ms_p50", "latency_ms_p95", "dropped_frames", "clients"):
         assert key in d, key
     assert d["clients"] == 1 and len(d["fps_displayed_clients"]) == 1
-    slots = d["rate_hz"] * d["seconds"]
+    slots = d["rate_hz"] * d["seconds"]  # the window: a whole number of camera periods
     shown = d["fps_displayed"] * d["seconds"]
-    assert abs(shown + d["dropped_frames"] - slots) <= 1.0, (shown, d["dropped_frames"], slots)
+    assert slots == pytest.approx(round(slots), abs=1e-6) and shown == pytest.approx(round(shown))
+    assert round(shown) + d["dropped_frames"] == round(slots), (shown, d["dropped_frames"], slots)
+    (causes,) = d["drop_causes"]
+    assert sum(causes.values()) == d["dropped_frames"], causes
+    assert d["send_delay_ms"] == SEND_DELAY * 1e3 and d["sends"]["paced"] + d["sends"]["late"] > 0
     if shown > 0:
         assert 0.0 < d["latency_ms_min"] <= d["latency_ms_p50"] <= d["latency_ms_p95"]
     assert d["load"]["cpus"] == os.cpu_count()

@@ -217,9 +217,13 @@ for (const [id, name] of [["btn-hold", "hold"], ["btn-estop", "estop"], ["btn-ab
 // paints it (the views' own rAF draw, registered earlier, has drawn it by then).  Its time on
 // the wall clock, performance.timeOrigin + performance.now(), against the server's
 // time.time() exposure stamp: one clock, this machine's.  [seq, latency ms, painted ms, rAF ts]
+// station.received: [exposure ms, arrived ms] when the message's handler started (the
+// benchmark's drop causes and arrival jitter).
 station.painted = [];
-function notePainted(msg) {
+station.received = [];
+function notePainted(msg, arrived) {
   const seq = msg.seq, exposure = msg.exposure_unix_ms;
+  if (station.received.length < 100000) station.received.push([exposure, arrived]);
   requestAnimationFrame((ts) => {
     const now = performance.timeOrigin + performance.now();
     if (station.painted.length < 100000) station.painted.push([seq, now - exposure, now, ts]);
@@ -237,6 +241,7 @@ function onHello(msg) {
 
 const figures = document.querySelector(".figures");
 function onFrame(msg) {
+  const arrived = performance.timeOrigin + performance.now();
   station.frame = msg;
   station.frames += 1;
   const now = performance.now();
@@ -272,7 +277,7 @@ function onFrame(msg) {
   placeEllipse(g.tip_path_mm ? g.tip_path_mm.slice(0, 2) : null, u);
   updateGauge(g, msg.zone);
   updateRobot(msg.robot);
-  if (msg.exposure_unix_ms !== undefined && msg.exposure_unix_ms !== null) notePainted(msg);
+  if (msg.exposure_unix_ms !== undefined && msg.exposure_unix_ms !== null) notePainted(msg, arrived);
   if (station.views) station.views.setFrame(msg);
 }
 

@@ -31,7 +31,10 @@ frame (the *tracked* ones, last pose at most ``max_age_s`` old):
 
 A tracked marker not found in its windows (fewer than the fewest LEDs paired: it was
 hidden, or moved beyond its margin) is a **loss**: :meth:`WindowedTracking.track`
-returns ``None`` and the tracker searches the full frame, the same frame.  A marker that
+lists it in :attr:`WindowedFrame.lost` (``None`` when no marker is found at all) and the
+tracker searches the full frame, the same frame, for the markers not found — those found
+keep their windowed poses and their spots, and only the rest of the frame's spots are
+matched and identified (:meth:`~navigation.tracking.tracker.Tracker.process`).  A marker that
 *is* there — enough of its LEDs paired in its windows — but whose spots then fail (a
 suspect point: a spot whose shape differs between the images, a stray merged with it; a
 gate) is reported missing in this frame, the others tracked: the full frame has the same
@@ -39,7 +42,8 @@ spots, and searching it for such a marker rarely found it (the benchmark's 12 ma
 among 50 strays: 88.5 % of the markers identified instead of 88.75 %, with 28 % of the
 frames searched in full instead of 65 %).  Markers
 not tracked are not looked for here: a **periodic full search** every ``full_every`` frames
-acquires new markers (and sees every stray), so a marker entering the view is found within
+(after the windows, as on a loss) acquires new markers and sees every stray, so a marker
+entering the view is found within
 ``full_every`` frames (0.25 s at 48 Hz with the default 12).  Results stay those of the
 full-frame path: the same centroids, the same gates, the same refit (the tracker's).
 
@@ -84,6 +88,7 @@ class WindowedFrame(NamedTuple):
     points: StereoPoints
     blobs: tuple[Blobs, Blobs]
     windows: tuple[np.ndarray, np.ndarray]
+    lost: tuple[int, ...] = ()  # tracked markers not found in their windows (missing)
 
 
 class _Set(NamedTuple):
@@ -314,7 +319,8 @@ class WindowedTracking:
         suspect: Callable[[Blobs, Blobs, StereoPoints], np.ndarray],
     ) -> WindowedFrame | None:
         """Track the markers ``hj`` (indices, :meth:`tracked`) of ``frame`` in windows;
-        ``None`` on a loss (the caller searches the full frame).  ``last`` / ``prev``: name →
+        ``None`` when none is found (the caller searches the full frame), the markers lost
+        in ``lost`` (the caller searches the rest of the frame).  ``last`` / ``prev``: name →
         (pose, time) of the last two poses; ``suspect(left, right, points)`` → (K,) bools
         (the tracker's merged-spot test).  The poses returned are refitted already (the
         refit's Gauss–Newton from the prediction) and gated as the identification's."""
@@ -356,8 +362,10 @@ class WindowedTracking:
         used = used.reshape(J, n)
         count = used.sum(axis=1)
         alive = count >= need
-        if not (alive | soft).all() or not alive.any():
+        if not alive.any():
             return None
+        # lost: not found in its windows (hidden, or moved beyond its margin)
+        lost = ~(alive | soft)
         corr = np.zeros(J * n, dtype=np.intp)
         corr[rows] = np.arange(len(rows))
         corr = corr.reshape(J, n)
@@ -371,8 +379,6 @@ class WindowedTracking:
                 break
             # as the identification: a failing fit retried once without its worst LED
             retry = ~ok & alive & (count > need)
-            if (~ok & ~retry & ~soft).any() or (attempt and (~ok & ~soft).any()):
-                return None
             if attempt or not retry.any():
                 break
             worst = chi2.argmax(axis=1)
@@ -419,7 +425,8 @@ class WindowedTracking:
             poses.append(MarkerPose(names[j], status, Tf[k], rms[k], leds, t))
             index.append(tuple([ck[i] for i in leds]))
         self.frames_since_full += 1
-        return WindowedFrame(poses, index, points, (left, right), (wl, wr))
+        lost_j = tuple(st.hj[lost].tolist()) if lost.any() else ()
+        return WindowedFrame(poses, index, points, (left, right), (wl, wr), lost_j)
 
 
 def _compiled_constants(rig: StereoRig, pairs: StereoPairs) -> tuple | None:

@@ -143,6 +143,7 @@ def identify(
     *,
     suspect: ArrayLike | None = None,
     prior: Mapping[str, PosePrior] | None = None,
+    skip: Sequence[int] = (),
 ) -> Identification:
     """Identify every marker of ``tables`` among ``points_cam`` (K, 3) [m] in ``cam``.
 
@@ -164,13 +165,15 @@ def identify(
             passed the gates, those within the motion bound of their marker's prior (see
             :class:`IdentifyConfig`) get ``prior_bonus`` in the global choice, which
             resolves views that the geometry alone leaves ambiguous.
+        skip: indices of markers not to look for (found elsewhere already, e.g. tracked
+            in windows, their points left out): reported ``missing``.
 
     Returns:
         One pose per marker (order of ``tables.markers``), the points of each, and the
         number of hypotheses.
 
     Raises:
-        InputError: malformed ``suspect`` or ``prior``.
+        InputError: malformed ``suspect``, ``prior`` or ``skip``.
         ShapeError: ``points_cam`` not (K, 3) finite.
     """
     if (
@@ -188,21 +191,31 @@ def identify(
         return _missing(tables.markers, timestamp)
     cfg, mt = tables.config, tables.marker_tables
     J = len(tables.markers)
+    skipped = _skip_list(skip, J)
     bad = _suspect_mask(suspect, K)
     priors = check_priors(tables.markers, prior)
+    for j in skipped:
+        priors.pop(j, None)
     frame = frame_noise(P, cfg.noise)
     if tables.cluster_tables.sizes:
         chosen, claimed = claim_clusters(tables.cluster_tables, mt, cfg, frame)
+        for j in skipped:  # not looked for: its claim (and its points) given back
+            c = chosen.pop(j, None)
+            if c is not None:
+                v, h = c
+                claimed[[q for q in v.corr[h].tolist() if q >= 0]] = False
     else:
         chosen, claimed = {}, np.zeros(K + 1, dtype=bool)
     free = (~claimed[:K]).nonzero()[0]
     n_hyp = len(chosen)
+    n_open = J - len(chosen) - len(skipped)
     pri = None
-    if priors and (len(chosen) < J or bad is not None):
+    if priors and (n_open > 0 or bad is not None):
         pri = prior_arrays(priors, J, cfg)
-    if len(chosen) < J and len(free) >= min_points(cfg, pri):
+    if n_open > 0 and len(free) >= min_points(cfg, pri):
         open_markers = np.ones(J, dtype=bool)
         open_markers[list(chosen)] = False
+        open_markers[skipped] = False
         if len(free) == K:
             found = search(cfg, mt, tables.seed_tables, frame, open_markers, pri)
             chosen.update(found.chosen)
@@ -225,6 +238,14 @@ def _missing(markers: Sequence[MarkerGeometry], timestamp: float) -> Identificat
     return Identification(
         [MarkerPose.missing(m.name, timestamp) for m in markers], [() for _ in markers], 0
     )
+
+
+def _skip_list(skip: Sequence[int], J: int) -> list[int]:
+    """``skip`` as a list of distinct marker indices in ``[0, J)``."""
+    out = sorted({int(j) for j in skip}) if len(skip) else []
+    if out and (out[0] < 0 or out[-1] >= J):
+        raise InputError(field="skip", value=list(skip), expected=f"marker indices in [0, {J})")
+    return out
 
 
 def _suspect_mask(suspect: ArrayLike | None, K: int) -> Array | None:
@@ -313,6 +334,7 @@ class Identifier:
         *,
         suspect: ArrayLike | None = None,
         prior: Mapping[str, PosePrior] | None = None,
+        skip: Sequence[int] = (),
     ) -> Identification:
         """Identify every marker among ``points_cam`` (K, 3) [m] in ``cam``.
 
@@ -321,11 +343,12 @@ class Identifier:
             timestamp: the frame's time [s], copied to the poses.
             suspect: (K,) bools, points that may identify a marker but never pose it.
             prior: marker name → :class:`PosePrior` (continuity).
+            skip: indices of markers not to look for (reported ``missing``).
 
         Returns:
             See :func:`identify`.
         """
-        return identify(self.tables, points_cam, timestamp, suspect=suspect, prior=prior)
+        return identify(self.tables, points_cam, timestamp, suspect=suspect, prior=prior, skip=skip)
 
 
 # --- functional entry point ----------------------------------------------------------------

@@ -159,6 +159,53 @@ def test_a_lost_marker_triggers_the_full_search_and_is_reacquired():
     assert res.windows is not None and res.markers["L"].status is MarkerStatus.OK
 
 
+def test_the_full_search_after_a_loss_looks_only_for_the_rest(monkeypatch):
+    """The L hidden (a loss) and the periodic search: the markers found in their windows
+    keep their windowed poses — the full search's, on the same LEDs — and only the others
+    are looked for in the full frame, among the spots the found markers did not use; the
+    result's points and indices are the full frame's (each posed LED's point where the
+    LED is, its spots those of the full frame's blobs at its images)."""
+    cam, poses = _cam(4), _moving(20)
+    trk, full = Tracker(RIG, MARKERS), Tracker(RIG, MARKERS, FULL)
+    skips = []
+    real = trk.identifier.run
+
+    def run(points, t=0.0, **kw):
+        skips.append(tuple(kw.get("skip", ())))
+        return real(points, t, **kw)
+
+    monkeypatch.setattr(trk.identifier, "run", run)
+    periodic = 6 + trk.config.windows.full_every  # counted from the loss's full search
+    stray = np.array([[0.0, 0.0, 0.45]])  # a reflective point far from the markers
+    for k in range(periodic + 1):
+        shown = (0, 2) if k == 6 else None
+        f = _frame(cam, poses[k], k, shown, stray_points_cam=stray)
+        skips.clear()
+        res, ref = trk.process(f), full.process(f)
+        if k not in (0, 6, periodic):
+            assert res.windows is not None and skips == [], k
+            continue
+        assert res.windows is None, k
+        # the first frame: everything; then the markers found in windows are skipped
+        assert skips == [{0: (), 6: (0, 2), periodic: (0, 1, 2)}[k]], k
+        for m, T in zip(MARKERS, poses[k]):
+            mp, mq = res.markers[m.name], ref.markers[m.name]
+            assert mp.status is mq.status, (k, m.name)
+            if not mp.has_pose:
+                assert k == 6 and m.name == "L"
+                continue
+            assert mp.leds_used == mq.leds_used
+            np.testing.assert_allclose(mp.T_cam_marker, mq.T_cam_marker, rtol=0, atol=1e-9)
+            idx = list(res.point_index[m.name])
+            truth = m.leds[list(mp.leds_used)] @ T[:3, :3].T + T[:3, 3]
+            assert np.abs(res.points.points[idx] - truth).max() < 3e-3
+            spot_index = (res.points.left_index, res.points.right_index)
+            for side, which, px in zip(res.blobs, spot_index, RIG.project(truth)):
+                assert np.abs(side.centroids[which[idx]] - px).max() < 1.0
+        n_free = ref.points.count - sum(len(i) for i in ref.point_index.values())
+        assert len(res.unassigned_points()) == n_free >= 1  # the stray, seen as in full
+
+
 def test_a_jump_is_not_taken_for_a_velocity():
     """The markers tracked in one scene, then a jump to another (a new sequence within
     ``prior_max_age_s``, as the bench's): the frame of the jump is searched in full, and

@@ -446,3 +446,38 @@ def test_prior_and_suspect_bad_input():
             IdentifyConfig(**{name: -1.0})
     with pytest.raises(InputError, match=r"IdentifyConfig\.prior_min_leds"):
         IdentifyConfig(prior_min_leds=2)
+
+
+def test_skipped_markers_are_not_looked_for():
+    """``skip``: markers found elsewhere (the tracker's windows) are not looked for —
+    reported missing even when all their LEDs are among the points (the cluster
+    shortcut's claim given back), the others identified as without ``skip``, on the same
+    points; a marker index outside the set raises."""
+    markers = default_markers()
+    scene = make_scenes(RIG, markers, 1, 9)[0]
+    P = np.vstack([leds_cam(m, T) for m, T in zip(markers, scene)])
+    ident = Identifier(markers, CONFIG)
+    full = ident.run(P)
+    assert all(mp.status is MarkerStatus.OK for mp in full.poses)
+    for skip in ([1], [0, 2], (2,)):
+        res = ident.run(P, skip=skip)
+        for j, (mp, idx) in enumerate(zip(res.poses, res.point_index)):
+            if j in skip:
+                assert mp.status is MarkerStatus.MISSING and idx == ()
+            else:
+                assert mp.status is MarkerStatus.OK
+                assert idx == full.point_index[j]
+                np.testing.assert_allclose(mp.T_cam_marker, full.poses[j].T_cam_marker)
+    # the skipped marker's points left out (as the tracker does): the rest as before
+    rest = np.delete(P, list(full.point_index[1]), axis=0)
+    res = ident.run(rest, skip=[1], prior={"L": PosePrior(scene[1], 0.0)})
+    assert [mp.status for mp in res.poses] == [
+        MarkerStatus.OK,
+        MarkerStatus.MISSING,
+        MarkerStatus.OK,
+    ]
+    assert all(mp.status is MarkerStatus.MISSING for mp in ident.run(P, skip=[0, 1, 2]).poses)
+    with pytest.raises(InputError, match="skip"):
+        ident.run(P, skip=[3])
+    with pytest.raises(InputError, match="skip"):
+        ident.run(P, skip=[-1])

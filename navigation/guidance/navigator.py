@@ -16,8 +16,16 @@ patient and tool :class:`~navigation.markers.pose.MarkerPose`:
 2. :class:`~navigation.guidance.guide.Guide` computes eq. 1 and the figures from the
    filtered poses;
 3. :func:`~navigation.guidance.uncertainty.tip_uncertainty` propagates each marker's pose
-   covariance (from its LEDs and the stereo noise, reduced by its filter), the tip
+   covariance (from its LEDs and the stereo noise, reduced by its filter, plus the errors
+   no filter averages: the LEDs as built and the spot centroids' bias), the tip
    calibration and the registration to the tip in ``path``.
+
+The centroid bias (:data:`CENTROID_BIAS_PX`) is the pixel-locking of a thresholded,
+intensity-weighted spot centroid: a spot at a given sub-pixel position is found the same
+few hundredths of a pixel off every frame, so a marker held still has a pose error that is
+constant in time — invisible in the frame-to-frame scatter, not reduced by a filter — and
+that changes once the marker has moved by about a pixel (0.7 mm at 0.55 m).
+:func:`centroid_bias_covariance` carries it to the pose.
 
 Units: m, rad, s.
 """
@@ -50,6 +58,23 @@ from planning.errors import InputError
 from planning.se3 import Array, as_array
 
 ROLES = ("patient", "tool")
+
+#: Per-axis σ [px] of a spot centroid's bias at a fixed sub-pixel position in each image
+#: (pixel-locking; module docstring).  Source: the simulated camera and the tracker's spot
+#: detector measured over random sub-pixel positions of the markers at the working distance
+#: (``python -m navigation.sim.centroid_bias``: 0.0075 px per axis over the three markers'
+#: spots, 0.009 px over the face-on patient marker's, spots of σ ≈ 1.4 px, threshold 30;
+#: it tilts that marker by 0.14° RMS about its short side), rounded up; a real camera's is
+#: measured the same way, its spots held still.
+CENTROID_BIAS_PX = 0.01
+
+
+def centroid_bias_covariance(leds_cam: Array, fit_weights: Array, bias: RayNoise) -> Array:
+    """Pose covariance (6×6, ``(δθ, δt)`` in ``cam``) of a marker fitted with the
+    information matrices ``fit_weights`` (n, 3, 3) to its LEDs ``leds_cam`` (n, 3) [m] when
+    every spot centroid is off by the bias of ``bias`` (its σ per axis per image):
+    :func:`~navigation.tracking.pose_covariance.pose_covariance`'s sandwich."""
+    return pose_covariance(leds_cam, fit_weights, np.linalg.inv(bias.weights(leds_cam)))
 
 
 @dataclass(frozen=True)
@@ -112,6 +137,8 @@ class UncertaintyInputs:
     sigma_px: the tracker's centroid noise per image [px].
     led_tolerance: per-axis σ [m] of each LED's position as built against the design (the
     marker maker's tolerance): a systematic pose error the filters cannot average.
+    centroid_bias_px: per-axis σ [px] of each spot centroid's bias in each image
+    (:data:`CENTROID_BIAS_PX`, the default): the other error a filter cannot average.
     """
 
     fiducials_ct: Array
@@ -120,6 +147,7 @@ class UncertaintyInputs:
     common_ct: Array | None = None
     sigma_px: float = 0.1
     led_tolerance: float = 0.0
+    centroid_bias_px: float = CENTROID_BIAS_PX
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -134,6 +162,9 @@ class UncertaintyInputs:
             )
         if not (math.isfinite(self.sigma_px) and self.sigma_px > 0):
             raise InputError(field="sigma_px", value=self.sigma_px, expected="> 0 px")
+        b = self.centroid_bias_px
+        if not (math.isfinite(b) and 0.0 <= b <= 1.0):
+            raise InputError(field="centroid_bias_px", value=b, expected="0–1 px")
 
 
 class Navigator:
@@ -180,6 +211,8 @@ class Navigator:
         self.noise = RayNoise(rig, sigma)  # the LEDs' random error
         self.fit_noise = RayNoise(rig, sigma, tolerance=tol)  # the tracker's refit weights
         self._centroid_noise = {r: RayNoise(rig, sigma, self.markers[r].n_leds) for r in ROLES}
+        bias = uncertainty.centroid_bias_px if uncertainty is not None else 0.0
+        self.bias_noise = RayNoise(rig, bias) if bias > 0 else None  # the centroids' bias
 
     def reset(self) -> None:
         """Forget the filters' history (a new sequence)."""
@@ -198,18 +231,20 @@ class Navigator:
 
     def _cov(self, role: str, raw: MarkerPose, used: MarkerPose) -> Array:
         s = self.inputs.led_tolerance if self.inputs is not None else 0.0
+        T = np.asarray(raw.T_cam_marker, dtype=float)
+        used_leds = list(raw.leds_used) or list(range(self.markers[role].n_leds))
+        leds = self.markers[role].leds[used_leds] @ T[:3, :3].T + T[:3, 3]
+        W = self.fit_noise.weights(leds)  # the tracker's refit weights
         if s > 0:
             # the tracker's refit weighs for noise + tolerance; the noise part averages out in
             # a filter, the manufacturing part is the same in every frame of a view
-            T = np.asarray(raw.T_cam_marker, dtype=float)
-            used_leds = list(raw.leds_used) or list(range(self.markers[role].n_leds))
-            leds = self.markers[role].leds[used_leds] @ T[:3, :3].T + T[:3, 3]
-            W = self.fit_noise.weights(leds)
             cov = pose_covariance(leds, W, np.linalg.inv(self.noise.weights(leds)))
             sys = pose_covariance(leds, W, np.repeat(np.eye(3)[None] * s**2, len(leds), 0))
         else:
             cov = marker_pose_covariance(raw, self.markers[role], self.noise)
             sys = np.zeros((6, 6))
+        if self.bias_noise is not None:  # the same in every frame while the marker holds still
+            sys = sys + centroid_bias_covariance(leds, W, self.bias_noise)
         f = self.filters.get(role)
         if f is not None:
             T = np.asarray(used.T_cam_marker, dtype=float)
@@ -250,8 +285,10 @@ class Navigator:
 
 
 __all__ = [
+    "CENTROID_BIAS_PX",
     "MarkerFilter",
     "NavigationFrame",
     "Navigator",
     "UncertaintyInputs",
+    "centroid_bias_covariance",
 ]

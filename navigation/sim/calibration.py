@@ -22,7 +22,14 @@ the procedure does, from tracked rendered frames (no ground truth in them):
   stent (:attr:`SimWorld.stent`), while the digitizer seats on the TRUE beads at surgery
   (:meth:`SimWorld.fiducial_truth`: reseated).  The FLE the uncertainty is given adds the CT
   segmentation's own estimate to the digitization's, and the stent's stated reseating
-  repeatability enters the error all fiducials share.
+  repeatability enters the error all fiducials share.  So does the patient marker's pose
+  error from its spot centroids' bias (:data:`~navigation.guidance.navigator.CENTROID_BIAS_PX`,
+  pixel-locking): the jaw holds still against the pixel grid while the fiducials are
+  digitized, so every fiducial is measured through the same patient-pose error, which the
+  registration absorbs whole and carries to the site; the digitizer's own at each fiducial
+  is the same over that fiducial's window and enters its FLE unaveraged.  (In the ideal
+  world this was the display's unexplained constant error: 0.2–0.3 mm at the site from
+  ~0.15° of patient-marker tilt, issue 13.)
 
 :class:`Calibration` also reports how far the estimates are from the world's truth (tip
 error, axis error, target registration error at the planned entry) for error budgets.
@@ -39,6 +46,7 @@ import numpy as np
 from navigation.calibration.digitize import Digitizer, tip_in_patient
 from navigation.calibration.pivot import PivotResult, calibrate_pivot
 from navigation.calibration.registration import Registration
+from navigation.guidance.navigator import CENTROID_BIAS_PX, centroid_bias_covariance
 from navigation.guidance.uncertainty import pivot_covariance
 from navigation.markers.characterise import Characterisation
 from navigation.markers.geometry import MarkerGeometry
@@ -46,6 +54,7 @@ from navigation.markers.pose import MarkerPose
 from navigation.sim.characterisation import ROLES, CharacterisationMotion, characterise_markers
 from navigation.sim.world import SimWorld
 from navigation.tracking.pose_covariance import point_covariance, pose_covariance
+from navigation.tracking.pose_refine import RayNoise
 from planning import se3
 from planning.errors import CalibrationError, InputError
 from planning.se3 import Array
@@ -65,7 +74,11 @@ class CalibrationConfig:
     characterise_markers: characterise every marker before the pivots (module docstring);
     characterise_frames / characterise_tilt [rad]: frames per marker and the largest tilt
     of the motion (:class:`~navigation.sim.characterisation.CharacterisationMotion`, whose
-    defaults and their sources these are)."""
+    defaults and their sources these are).
+    centroid_bias_spec: the per-axis σ [px] of a spot centroid's bias the *estimator*
+    assumes (:data:`~navigation.guidance.navigator.CENTROID_BIAS_PX`, its default and
+    source): the registration's shared and per-fiducial terms (module docstring) and the
+    display's (:class:`~navigation.guidance.navigator.UncertaintyInputs`)."""
 
     camera_fps: float = 48.0
     stray: int = 0
@@ -80,6 +93,7 @@ class CalibrationConfig:
     characterise_markers: bool = True
     characterise_frames: int = CharacterisationMotion.frames
     characterise_tilt: float = CharacterisationMotion.tilt
+    centroid_bias_spec: float = CENTROID_BIAS_PX
 
     def __post_init__(self) -> None:
         if not isinstance(self.characterise_markers, bool):
@@ -96,7 +110,8 @@ class CalibrationConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(field=name, value=v, expected="a finite value > 0")
-        for name in ("digitization_error", "tool_axis_error", "seating_spec"):
+        for name in ("digitization_error", "tool_axis_error", "seating_spec",
+                     "centroid_bias_spec"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(field=name, value=v, expected="a finite value ≥ 0")
@@ -240,6 +255,19 @@ def _pivot(world: SimWorld, tracker: Any, role: str, rng: np.random.Generator,
     return result, cov, t0 + len(poses) / cfg.camera_fps
 
 
+def _bias_at(mp: MarkerPose, geom: MarkerGeometry, tracker: Any, bias: RayNoise,
+             point_marker: Array) -> Array:  # fmt: skip
+    """Covariance (3×3, ``cam``) [m²] of ``point_marker`` [m, marker frame] carried by the
+    tracked pose ``mp`` of ``geom`` when its spot centroids are off by ``bias``
+    (:func:`~navigation.guidance.navigator.centroid_bias_covariance` with the tracker's
+    refit weights)."""
+    T = np.asarray(mp.T_cam_marker, dtype=float)
+    used = list(mp.leds_used) or list(range(geom.n_leds))
+    leds = geom.leds[used] @ T[:3, :3].T + T[:3, 3]
+    cov = centroid_bias_covariance(leds, tracker.refiner.noise.weights(leds), bias)
+    return point_covariance(cov, se3.apply(T, point_marker))
+
+
 def _consistent(
     frames: list[tuple[MarkerPose, MarkerPose]], p_dtip: Array, k: float = 3.0
 ) -> list[tuple[MarkerPose, MarkerPose]]:
@@ -253,6 +281,34 @@ def _consistent(
     r = np.linalg.norm(pts - np.median(pts, axis=0), axis=1)
     limit = k * 1.4826 * float(np.median(r)) + 1e-6
     return [f for f, ri in zip(frames, r) if ri <= limit]
+
+
+def _centroid_bias_terms(
+    holds: list[tuple[MarkerPose, MarkerPose]],
+    T_ct_patient: Array,
+    target_ct: Array,
+    markers: dict[str, MarkerGeometry],
+    tracker: Any,
+    p_dtip: Array,
+    sigma_px: float,
+) -> tuple[Array, float]:
+    """The registration's terms from the spot centroids' bias (module docstring):
+    ``(common [m², 3×3, ct], fle² [m², 3-D])``.  ``common``: the patient pose's bias at the
+    digitizing carried to ``target_ct`` (the registration absorbs it whole), averaged over
+    the fiducials' ``holds``; ``fle²``: the mean 3-D variance of the digitizer tip's bias in
+    the patient frame, independent from one fiducial to the next."""
+    if sigma_px <= 0 or not holds:
+        return np.zeros((3, 3)), 0.0
+    bias = RayNoise(tracker.rig, sigma_px)
+    target_pat = se3.apply(se3.invert(T_ct_patient), target_ct)
+    common = np.zeros((3, 3))
+    fle2 = 0.0
+    for pat, dig in holds:
+        R_ct_cam = T_ct_patient[:3, :3] @ pat.T_cam_marker[:3, :3].T
+        c = _bias_at(pat, markers["patient"], tracker, bias, target_pat)
+        common += R_ct_cam @ c @ R_ct_cam.T
+        fle2 += float(np.trace(_bias_at(dig, markers["digitizer"], tracker, bias, p_dtip)))
+    return common / len(holds), fle2 / len(holds)
 
 
 def calibrate(
@@ -303,6 +359,7 @@ def calibrate(
     measured = []
     jitter2: list[float] = []
     R_patient_dig = np.eye(3)
+    holds: list[tuple[MarkerPose, MarkerPose]] = []  # each fiducial's first kept frame
     for name in names:
         placed = world.fiducial_truth(name) + rng.normal(0.0, cfg.digitization_error, 3)
         frames_seen: list[tuple[MarkerPose, MarkerPose]] = []
@@ -328,6 +385,7 @@ def calibrate(
         measured.append(got.point)
         jitter2.append(got.jitter_rms**2 / got.n_frames)
         pat0, dig0 = kept[0]
+        holds.append((pat0, dig0))
         R_patient_dig = pat0.T_cam_marker[:3, :3].T @ dig0.T_cam_marker[:3, :3]
     reg = Registration.fit(np.stack([plan.fiducials[n] for n in names]), np.stack(measured), names)
     entry = world.implant.entry
@@ -335,11 +393,16 @@ def calibrate(
     target_error = float(np.linalg.norm(se3.apply(reg.T_ct_patient, true_entry_patient) - entry))
     R_common = reg.T_ct_patient[:3, :3] @ R_patient_dig  # the pen's hold, digitizer → ct
     common = R_common @ dig_cov @ R_common.T
+    bias_common, bias_fle2 = _centroid_bias_terms(
+        holds, reg.T_ct_patient, entry, {**world.markers, **(markers or {})}, tracker,
+        dig_pivot.tip_offset, cfg.centroid_bias_spec,
+    )  # fmt: skip
+    common = common + bias_common
     ct_fle = 0.0
     if world.stent is not None:
         common = common + world.stent.reseat_covariance(entry)
         ct_fle = world.stent.fle_rms
-    dig_fle2 = 3.0 * cfg.seating_spec**2 + float(np.mean(jitter2))
+    dig_fle2 = 3.0 * cfg.seating_spec**2 + float(np.mean(jitter2)) + bias_fle2
     return Calibration(
         T_tool_tip=T_tool_tip,
         T_ct_patient=reg.T_ct_patient,

@@ -244,7 +244,11 @@ class ErrorModel:
     def ideal(cls) -> ErrorModel:
         """Every source off: no centroid noise, exact markers and rig, no jitter, exact
         seating and drill axis, the CT's exact bead centres and a stent that reseats exactly
-        (the camera rate and latency stay: they are not errors)."""
+        (the camera rate and latency stay: they are not errors).  The renderer's pixels stay
+        too: its spot centroids' bias (pixel-locking, ≈ 0.008 px per axis,
+        :mod:`navigation.sim.centroid_bias`), the same every frame while a marker holds
+        still, which the display's uncertainty carries as
+        :data:`~navigation.guidance.navigator.CENTROID_BIAS_PX`."""
         return cls(
             centroid_noise_px=0.0, led_position_error_mm=0.0, stereo_calibration="exact",
             board_scale_error=0.0, latency_jitter_ms=0.0, camera_clock_offset_ms=0.0,

@@ -252,6 +252,7 @@ def _navigator(
             cal.fiducial_common_ct, sigma_px=tracker.config.centroid_noise_px,
             led_tolerance=cfg.led_tolerance_spec if cal.led_tolerance is None
             else cal.led_tolerance,
+            centroid_bias_px=cfg.calibration.centroid_bias_spec,
         )  # fmt: skip
     known = {**world.markers, **(cal.markers or {})}  # characterised, if they were
     markers = {"patient": known["patient"], "tool": known["tool"]}

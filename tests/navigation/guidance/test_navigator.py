@@ -6,7 +6,12 @@ import pytest
 
 from navigation.guidance.chain import TransformChain
 from navigation.guidance.guide import Guide
-from navigation.guidance.navigator import MarkerFilter, Navigator, UncertaintyInputs
+from navigation.guidance.navigator import (
+    CENTROID_BIAS_PX,
+    MarkerFilter,
+    Navigator,
+    UncertaintyInputs,
+)
 from navigation.markers.geometry import default_marker
 from navigation.markers.pose import MarkerPose, MarkerStatus
 from navigation.vision.camera import bumblebee2
@@ -86,3 +91,41 @@ def test_bad_inputs_raise():
         UncertaintyInputs(INPUTS.fiducials_ct, -1.0, np.eye(3))
     with pytest.raises(InputError, match="uncertainty"):
         Navigator(CHAIN, 0.01, MARKERS, bumblebee2()).uncertainty({})
+    for bad in (-0.01, 2.0, float("nan")):
+        with pytest.raises(InputError, match="centroid_bias_px"):
+            UncertaintyInputs(INPUTS.fiducials_ct, 0.3e-3, np.eye(3), centroid_bias_px=bad)
+
+
+def test_no_filter_averages_the_centroid_bias():
+    """The spots' bias is the same in every frame of a still marker: its part of the
+    predicted covariance is the same with the filter as without, while the noise's falls."""
+    assert INPUTS.centroid_bias_px == CENTROID_BIAS_PX > 0  # carried by default
+    no_bias = UncertaintyInputs(
+        INPUTS.fiducials_ct, INPUTS.fle_rms, INPUTS.cov_tip, centroid_bias_px=0.0
+    )
+    quiet = {"patient": MarkerFilter(maneuver_threshold=0.0)}
+    navs = {
+        (f, b): Navigator(
+            CHAIN,
+            0.01,
+            MARKERS,
+            bumblebee2(),
+            filters=quiet if f else None,
+            uncertainty=INPUTS if b else no_bias,
+        )
+        for f in (False, True)
+        for b in (False, True)
+    }
+    rng = np.random.default_rng(4)
+    for k in range(300):
+        p = _noisy(rng, T_CAM_PATIENT, "L", k / 48)
+        t = _noisy(rng, T_CAM_TOOL, "T", k / 48, 0, 0)
+        got = {
+            key: nav.update(p, t, k / 48).uncertainty.sources["patient"]
+            for key, nav in navs.items()
+        }
+    bias_raw = np.trace(got[(False, True)] - got[(False, False)])
+    bias_filtered = np.trace(got[(True, True)] - got[(True, False)])
+    assert bias_raw > 0.0
+    assert bias_filtered == pytest.approx(bias_raw, rel=0.02)
+    assert np.trace(got[(True, False)]) < 0.2 * np.trace(got[(False, False)])

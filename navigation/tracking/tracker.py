@@ -63,6 +63,7 @@ import numpy as np
 from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.markers.identify.identifier import Identifier, IdentifyConfig, NoiseModel, PosePrior
 from navigation.markers.pose import MarkerPose
+from navigation.tracking.frame_rest import join, split_points
 from navigation.tracking.pose_refine import PoseRefiner, RayNoise
 from navigation.tracking.windowed import WindowConfig, WindowedFrame, WindowedTracking
 from navigation.vision.blobs import BlobConfig, Blobs, detect_blobs_pair
@@ -406,15 +407,13 @@ class Tracker:
 
     def _rest_of_frame(self, frame: StereoFrame, out: WindowedFrame) -> TrackingResult:
         """The full-frame search for the markers the windows did not find (lost, failed,
-        not tracked), the periodic one included: the full path's spots and stereo points,
-        less the points of the markers found in ``out`` (the same left and right spots:
-        the same centroids, to float rounding), identified among the other markers only
-        and refitted as in the full path; the markers found keep their windowed poses
-        (the full path's, module docstring) — the identification no longer pays for
-        them."""
+        not tracked), the periodic one included (:mod:`navigation.tracking.frame_rest`):
+        the full path's spots and points less the LEDs of the markers found in ``out``,
+        identified among the other markers only and refitted as in the full path; the
+        markers found keep their windowed poses (the full path's, module docstring)."""
         cfg, t = self.config, frame.timestamp
         left, right = detect_blobs_pair(frame.left, frame.right, cfg.blob)
-        allp = match_and_triangulate(
+        points = match_and_triangulate(
             self.rig,
             left,
             right,
@@ -422,56 +421,21 @@ class Tracker:
             depth_range=cfg.depth_range,
             continuity_rel=cfg.continuity_rel,
         )
-        wl, wr = out.blobs
-        found = [j for j, mp in enumerate(out.poses) if mp.has_pose]
-        used = [i for j in found for i in out.point_index[j]]
-        wp = out.points
-        ref_l = _spot_index(left.centroids, wl.centroids[wp.left_index[used]])
-        ref_r = _spot_index(right.centroids, wr.centroids[wp.right_index[used]])
-        # the full path's points that are a found marker's LED (the same two spots)
-        pair = ref_l.astype(np.int64) * (len(right.centroids) + 1) + ref_r
-        key = allp.left_index.astype(np.int64) * (len(right.centroids) + 1) + allp.right_index
-        free = (~np.isin(key, pair[(ref_l >= 0) & (ref_r >= 0)])).nonzero()[0]
-        rest = StereoPoints(
-            allp.points[free],
-            allp.reproj_error_px[free],
-            allp.left_index[free],
-            allp.right_index[free],
-        )
-        names = self._names
-        prior = {n: p for n, p in self.priors(t).items() if not out.poses[names.index(n)].has_pose}
+        split = split_points(left, right, points, out)
+        rest, names = split.rest, self._names
+        new: dict[str, MarkerPose] = {}
+        new_index: dict[str, tuple[int, ...]] = {}
         if rest.count:
+            posed = {names[j] for j in split.found}
+            prior = {n: p for n, p in self.priors(t).items() if n not in posed}
             suspect = self.suspect_points(left, right, rest)
-            ident = self.identifier.run(rest.points, t, suspect=suspect, prior=prior, skip=found)
+            ident = self.identifier.run(
+                rest.points, t, suspect=suspect, prior=prior, skip=split.found
+            )
             new = dict(zip(names, ident.poses))
             new_index = dict(zip(names, ident.point_index))
             new = self._refine(new, new_index, rest)
-        else:
-            new, new_index = {}, {}
-        # the frame's points: the found markers' (windows), then the rest, on the full
-        # frame's spots
-        n_used = len(used)
-        points = StereoPoints(
-            np.concatenate((wp.points[used].reshape(-1, 3), rest.points)),
-            np.concatenate((wp.reproj_error_px[used], rest.reproj_error_px)),
-            np.concatenate((ref_l, rest.left_index)).astype(np.intp),
-            np.concatenate((ref_r, rest.right_index)).astype(np.intp),
-        )
-        poses: dict[str, MarkerPose] = {}
-        index: dict[str, tuple[int, ...]] = {}
-        at = 0
-        for j, name in enumerate(names):
-            if out.poses[j].has_pose:
-                k = len(out.point_index[j])
-                poses[name] = out.poses[j]
-                index[name] = tuple(range(at, at + k))
-                at += k
-            elif name in new:
-                poses[name] = new[name]
-                index[name] = tuple(n_used + i for i in new_index[name])
-            else:
-                poses[name] = out.poses[j]  # missing
-                index[name] = ()
+        poses, index, points = join(names, out, split, new, new_index)
         self._remember(poses, t)
         return TrackingResult(t, poses, points, index, (left, right))
 
@@ -511,23 +475,6 @@ class Tracker:
         return TrackingResult(t, poses, points, index, (left, right))
 
     # --- end of hook ---
-
-
-#: Largest distance [px] between a window's spot and the full frame's same spot (the
-#: same pixels summed in another order: float rounding, ≈ 1e-13 px).
-_SAME_SPOT_PX = 1e-6
-
-
-def _spot_index(centroids: np.ndarray, spots: np.ndarray) -> np.ndarray:
-    """(M,) index among ``centroids`` (N, 2) [px] of each of ``spots`` (M, 2): the same
-    spot (within :data:`_SAME_SPOT_PX`), −1 for none."""
-    if len(spots) == 0 or len(centroids) == 0:
-        return np.full(len(spots), -1, dtype=np.intp)
-    d = spots[:, None, :] - centroids[None]
-    d *= d
-    d2 = d[..., 0] + d[..., 1]
-    near = d2.argmin(axis=1)
-    return np.where(d2[np.arange(len(spots)), near] <= _SAME_SPOT_PX**2, near, -1)
 
 
 __all__ = ["Tracker", "TrackerConfig", "TrackingResult"]

@@ -27,13 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from navigation.sim.ablation import ablation
+from navigation.sim.ablation import AblationRun, ablation
 from navigation.sim.error_model import ABLATABLE, ErrorModel
 from navigation.sim.freehand import FreehandConfig, FreehandResult, run_session
 from navigation.sim.patient_motion import PatientMotion
 from navigation.sim.world import SimWorld
 from planning.errors import DentnavError, InputError, PlanError
-from planning.outcome import HoleDeviation, summarize
+from planning.outcome import summarize
 from planning.phantom import Phantom, PhantomSpec, make_phantom
 from planning.plan import Implant, ImplantPlan
 
@@ -158,9 +158,9 @@ def _ablation(
     """Each ablatable source off alone, then all off (:func:`navigation.sim.ablation.ablation`
     over the same seeds)."""
 
-    def run(model: ErrorModel) -> list[HoleDeviation]:
+    def run(model: ErrorModel) -> AblationRun:
         runs = [run_trial(seed, i, errors=model, **kw) for i in range(trials)]
-        return [r.deviation for r in runs if r.deviation is not None]
+        return AblationRun([r.deviation for r in runs if r.deviation is not None], _trust(runs))
 
     return ablation(run, errors, all_on, ABLATABLE)
 

@@ -300,10 +300,14 @@ def run_campaign(
         ]
         done = run_trials([cfg for _, cfg in jobs], workers)
         holes: dict[str, list[Any]] = {name: [] for name in models}
+        ran: dict[str, list[TrialResult]] = {name: [] for name in models}
         for i, r in done:
-            if not isinstance(r, str) and r.deviation is not None:
-                holes[jobs[i][0]].append(r.deviation)
-        summary["budget"].update(budget_rows(holes, summary))
+            if not isinstance(r, str):
+                ran[jobs[i][0]].append(r)
+                if r.deviation is not None:
+                    holes[jobs[i][0]].append(r.deviation)
+        trust = {name: guidance_summary(rs) for name, rs in ran.items()}
+        summary["budget"].update(budget_rows(holes, summary, trust))
     sim = sum(r.sim_time for r in results)
     loop_wall = sum(r.loop_wall_time for r in results)
     summary["sim_seconds"] = sim

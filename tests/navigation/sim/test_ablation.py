@@ -7,6 +7,8 @@ import pytest
 
 from navigation.sim.ablation import (
     BUDGET_MEANS,
+    BUDGET_TRUST,
+    AblationRun,
     ablation,
     ablation_models,
     budget_rows,
@@ -50,16 +52,36 @@ def test_the_freehand_campaign_ablates_its_sources_on_the_same_seeds(monkeypatch
 
     seen = []
 
+    class Fake:  # a trial whose displayed tip is off by 2 × the centroid noise [mm]
+        def __init__(self, errors: ErrorModel) -> None:
+            self.deviation = _dev(0.1 + 3.0 * errors.digitization_error_mm)
+            self.shown = 1e-3 * (0.1 + 2.0 * errors.centroid_noise_px)
+
+        def tracking_error(self):
+            return np.full(4, self.shown)
+
+        def entry_covered(self):
+            return True
+
+        def coverage_95(self):
+            return 1.0
+
     def fake_trial(seed, trial, *, errors, **kw):
         seen.append((seed, trial))
-        return type("R", (), {"deviation": _dev(0.1 + 3.0 * errors.digitization_error_mm)})()
+        return Fake(errors)
 
     monkeypatch.setattr(campaign, "run_trial", fake_trial)
     real = ErrorModel.realistic()
     on = mean_figures([_dev(0.1 + 3.0 * real.digitization_error_mm)])
+    on |= campaign._trust([Fake(real)])
     out = campaign._ablation(5, 2, real, on, {})
     assert out["digitization"]["entry_mm_mean"] == pytest.approx(0.3)
     assert out["centroid_noise"]["entry_mm_mean"] == pytest.approx(0.0, abs=1e-12)
+    # the display error's share is the centroid noise's alone
+    shown = 2.0 * real.centroid_noise_px
+    assert out["centroid_noise"]["display_error_mm_mean"] == pytest.approx(shown)
+    assert out["digitization"]["display_error_mm_p95"] == pytest.approx(0.0, abs=1e-12)
+    assert out["all_off"]["display_error_mm_mean"] == pytest.approx(0.1)
     assert set(seen) == {(5, 0), (5, 1)} and len(seen) == 2 * (len(ABLATABLE) + 1)
 
 
@@ -74,3 +96,27 @@ def test_the_models_run_at_once_give_the_same_rows():
     assert rows["centroid_noise"]["entry_mm_mean"] == pytest.approx(0.1)
     assert rows["digitization"]["entry_mm_mean"] == pytest.approx(0.0, abs=1e-12)
     assert rows["all_off"]["entry_mm_mean"] == pytest.approx(0.1)
+
+
+def test_trust_rows_only_where_all_on_has_them():
+    holes = {"centroid_noise": [_dev(0.1)], "all_off": [_dev(0.1)]}
+    trust = {"centroid_noise": {"display_error_mm_mean": 0.3}, "all_off": {}}
+    on = mean_figures([_dev(0.2)]) | {"display_error_mm_mean": 0.5}
+    rows = budget_rows(holes, on, trust)
+    assert rows["centroid_noise"]["display_error_mm_mean"] == pytest.approx(0.2)
+    assert "display_error_mm_p95" not in rows["centroid_noise"]  # all_on has no p95
+    assert "display_error_mm_mean" not in rows["all_off"]  # that run gave none
+    assert set(budget_rows(holes, mean_figures([_dev(0.2)]), trust)["all_on"]) == set(BUDGET_MEANS)
+
+
+def test_a_run_may_return_its_trust_figures():
+    real = ErrorModel.realistic()
+
+    def run(model: ErrorModel) -> AblationRun:
+        shown = 0.2 + model.centroid_noise_px
+        return AblationRun([_dev(0.1)], dict.fromkeys(BUDGET_TRUST, shown))
+
+    on = mean_figures([_dev(0.1)]) | dict.fromkeys(BUDGET_TRUST, 0.2 + real.centroid_noise_px)
+    out = ablation(run, real, on, ("centroid_noise", "digitization"))
+    assert out["centroid_noise"]["display_error_mm_p95"] == pytest.approx(real.centroid_noise_px)
+    assert out["digitization"]["display_error_mm_mean"] == pytest.approx(0.0, abs=1e-12)

@@ -18,7 +18,13 @@ adds what holds and the admittance need on top of that target, each tick:
   velocity (feed-forward) added to the target this tick's branch set, after the target's own
   lateral motion under the tip since the last tick is taken off the offset
   (:meth:`robot.lateral_admittance.LateralAdmittance.consume`: a motion the tracker shows as
-  well is followed once); the lateral task's rate limit is raised by the admittance's speed.
+  well is followed once — and fed forward once: the target's velocity along the offset it
+  consumed is left out of the feed-forward, the admittance's own velocity carries it); the
+  lateral task's rate limit is raised by the admittance's speed.  (Before, the last tick's
+  target was kept as the array the offset was then added to, so each tick's motion came out as
+  minus the offset and nothing was ever consumed: the offset ran to its 3 mm bound and the bur
+  followed the tracked jaw on top of it — the fault campaign's jerks 18 of seed 0 and 10 of
+  seed 1 at 30 trials, 0.55 mm sideways, now 0.30 and 0.23 mm.)
 
 Units: m, s.
 """
@@ -37,8 +43,10 @@ from robot.tasks.lateral import LateralTask
 
 #: A change of the QP's target under the tip larger than this in one tick [m] is a
 #: re-anchoring (a new hold, a state's new reference), not a motion the admittance's offset
-#: is consumed by.
-CONSUME_JUMP = 5e-4
+#: is consumed by.  The tracked axis moves in one step per camera frame: a jaw at a jerk's
+#: 80 mm/s peak (issue 14) steps it 1.33 mm at 60 Hz, so 2 mm (1.5× that).  It was 0.5 mm:
+#: a fast jerk's tracked steps were never taken off the offset.
+CONSUME_JUMP = 2e-3
 _V0 = (0.0, 0.0, 0.0)
 #: Holds that must stop, never move: the arm at a joint limit or near a singularity.
 _STOPPING = (Cause.JOINT_LIMIT, Cause.SINGULARITY)
@@ -144,13 +152,17 @@ class HoldTargets:
         T = np.array(tg.T_base_path, dtype=float)
         prev = self._T_ref_prev
         z = T[:3, 2]
+        u = None  # the offset's direction while the target's motion is taken off it
         if prev is not None and state is self._state and adm.active:
             p = self.model.p_tip - adm.offset
             d = T[:3, :3] @ (prev[:3, :3].T @ (p - prev[:3, 3])) + T[:3, 3] - p
             d = d - (d @ z) * z
-            if float(np.linalg.norm(d)) < CONSUME_JUMP:  # a motion, not a re-anchoring
-                adm.consume(d)
-        self._T_ref_prev, self._state = T, state
+            n = float(np.linalg.norm(adm.offset))
+            if float(np.linalg.norm(d)) < CONSUME_JUMP and n > 0.0:  # a motion, not a jump
+                u = adm.offset / n
+                if adm.consume(d) <= 0.0:
+                    u = None
+        self._T_ref_prev, self._state = T.copy(), state  # before the offset is added
         lat = self._lateral
         if lat is not None and self._lateral_rate is not None:
             lat.max_rate = self._lateral_rate + float(np.linalg.norm(adm.velocity))
@@ -158,7 +170,10 @@ class HoldTargets:
             return
         off = adm.offset - (adm.offset @ z) * z
         T[:3, 3] += off
-        v = np.asarray(tg.v_f, dtype=float) + adm.velocity
+        v_t = np.asarray(tg.v_f, dtype=float)
+        if u is not None:  # the target's velocity the offset gave up: not fed forward twice
+            v_t = v_t - max(float(v_t @ u), 0.0) * u
+        v = v_t + adm.velocity
         tg.set(T, velocity=v, depth_estimate=tg.depth_estimate, validate=False)
 
 

@@ -73,8 +73,9 @@ configuration — ``wall_stiffness`` 56 N/mm² × the engaged depth (the loop's,
 N/mm — and τ = ``loop_delay`` 3 ms a stated figure of the sensor's and servo's delays (chosen
 on the fault campaign: 2, 3, 4, 5 ms tried); the true wall is elastic-plastic, its stiffness
 varies with the bone. The history of the bur's travel is counted in ticks of the loop's 1 ms.
-Below the deadband nothing changes (no command, the observer restarts on the next
-engagement): ordinary drilling does not move sideways.
+Below the deadband (alerted and engaged: below ``release_force``, below) nothing changes (no
+command, the observer restarts on the next engagement): ordinary drilling does not move
+sideways.
 
 Defaults and their sources (:class:`AdmittanceParams`).  The baseline takes out the crest's
 skid (the error model's 3 N on the bur entering a sloped crest, built up over the bur's 50 ms
@@ -88,8 +89,15 @@ campaign's accuracy).  The damping (30 N·s/m) makes the bur follow a jerk's 80 
 wall's side-cutting force from 0.7 mm of engagement on (the error model's 7.8 N/mm: 11.7 N at
 the fault campaign's 1.5 mm onset depth): the wall holds, the bur yields; nearer the surface
 the wall is cut before it can drag the bur (what remains, README).  ``max_speed`` 120 mm/s is 1.5× that
-peak; ``max_accel`` 10 m/s² is above the tip acceleration the arm can give (its 10 rad/s²
-joint limits at ~0.5 m reach), so the QP's limits, not this filter, bound the arm.
+peak; ``max_accel`` 20 m/s² is above the lateral tip acceleration the arm can give, so the
+QP's joint limits, not this filter, bound the arm: at the fault campaign's drilling pose the
+joints' sum ``Σ_i |u·J_i| a_max,i`` (:class:`robot.sim.excursion_bound.ArmReach`) is
+10.5–18 m/s² across the drill, and the QP gave the tip 14–27 m/s² sideways under a jerk.  (It
+was 10 m/s², taken from the joints' 10 rad/s² at ~0.5 m reach: the filter then bound the bur's
+start — 10 mm/s more per ms while a 1.7 mm jerk ran at 70 mm/s — and the jerk of the fault
+campaign's scenario 152 of 220 went 0.55 mm sideways, its physics bound 0.18 mm; at 20 m/s²
+0.44 mm.  Measured, not smooth in it: 15 m/s² gave 0.64 mm there, a solver fault's stop
+zeroing the admittance's velocity mid-jerk.)
 
 **Bounded, and confirmed by the tracker** (an independent signal): the force alone cannot tell a
 moving jaw from a lateral force of another origin (a sensor's bias step, a cable tug), and a
@@ -116,8 +124,19 @@ deadband under ~0.4 mm, so a bur being lifted out of a moving jaw would stop fol
 last 0.4 mm and the bone would slide by (the remaining sideways travel of issue 14's jerks).
 ``full_engagement`` 0.8 mm (side-cutting there ~6 N, twice the deadband); ``alert_deadband``
 1 N (2σ of the monitor's filtered noise per axis: noise may move the alerted bur by a few
-µm, and only while it is already escaping).  Ordinary drilling is never alerted: its deadband
-stays 3 N.
+µm, and only while it is already escaping).  Alerted, the observer also has a
+**hysteresis**: once engaged it follows on while the force stays above ``release_force`` (1 N,
+the same 2σ), its excess over the deadband then negative (the bur slows, it does not stop).
+Following a jerk the force settles at the deadband (above), so any overshoot of the bur dipped
+it below, the observer restarted from rest and the bur braked while the jaw ran on — a
+relaxation cycle (the fault campaign's jerk 97 of 220: the bur's speed rang 10 ↔ 120 mm/s
+against the jaw's steady 65 mm/s, 0.51 mm sideways; with the hysteresis 0.27 mm).  Ordinary
+drilling is never alerted: its deadband stays 3 N, both ways.
+
+**A stop brakes the admittance's velocity** within ``max_accel`` as the arm's own stop
+(:func:`robot.safe_motion.stop_velocity`) brakes the arm, and the offset does not grow while
+the arm does not follow (anti-windup).  It was zeroed at once: one tick of a failed solve
+mid-jerk threw the following speed away and the bur re-ramped from rest.
 
 Simplifications (named): the force is taken as the wall's alone (a lateral force of another
 origin — a collision above the bone — is yielded to as well while the tip is below the
@@ -151,12 +170,12 @@ class AdmittanceParams:
     observer's law (off: the plain ``damping`` law), ``wall_stiffness`` [N/m per m engaged],
     ``bur_stiffness`` [N/m], ``stated_depth`` [m], ``loop_delay`` [s], ``observer_time`` [s]
     and ``correction_ratio`` (the correction's (k/b_c)·τ, < π/2): the law (module
-    docstring)."""
+    docstring); ``release_force`` [N]: the alerted observer's hysteresis (module docstring)."""
 
     deadband: float = 3.0
     damping: float = 30.0
     max_speed: float = 0.12
-    max_accel: float = 10.0
+    max_accel: float = 20.0
     release_speed: float = 0.01
     surface_margin: float = 5e-4
     baseline_time: float = 0.2
@@ -173,13 +192,15 @@ class AdmittanceParams:
     loop_delay: float = 3e-3
     observer_time: float = 3e-3
     correction_ratio: float = 1.0
+    release_force: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("deadband", "damping", "max_speed", "max_accel", "release_speed",
                      "surface_margin", "baseline_time", "max_offset", "confirm_offset",
                      "confirm_time", "escape_offset", "alert_deadband",
                      "full_engagement", "wall_stiffness", "bur_stiffness", "stated_depth",
-                     "loop_delay", "observer_time", "correction_ratio"):  # fmt: skip
+                     "loop_delay", "observer_time", "correction_ratio",
+                     "release_force"):  # fmt: skip
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise InputError(field=f"AdmittanceParams.{name}", value=v, expected="a number")
@@ -280,8 +301,9 @@ class LateralAdmittance:
         """One tick: ``force`` the tared lateral force on the bur [N, base] (the sensor's),
         ``z_drill`` the drill's axis (unit, base), ``in_bone`` the tip below the surface,
         ``following``: the arm follows the offset (its last command was the QP's; a plain stop
-        or a failed solve does not: then the velocity is zero and the offset does not grow —
-        anti-windup, or a resume would jump by what the stopped arm never followed),
+        or a failed solve does not: then the velocity brakes within ``max_accel`` and the
+        offset does not grow — anti-windup, or a resume would jump by what the stopped arm
+        never followed),
         ``depth`` the bur's engaged depth [m] as the loop estimates it (the alerted deadband);
         returns the offset [m, base].
 
@@ -302,12 +324,15 @@ class LateralAdmittance:
         fx, fy, fz = across(*np.asarray(force, dtype=float).tolist())
         bx, by, bz = self.baseline.tolist()
         cx = cy = cz = 0.0  # the commanded velocity
-        self.engaged = False
+        was, self.engaged = self.engaged, False
         if in_bone and self.fault is None:
             dx, dy, dz = fx - bx, fy - by, fz - bz
             n = math.sqrt(dx * dx + dy * dy + dz * dz)
             db = self.deadband(depth)
-            if n > db:
+            # alerted (the bone felt moving), the observer once engaged follows on down to
+            # release_force (module docstring)
+            on = min(p.release_force, db) if was and self.alerted and p.observer else db
+            if n > on:
                 self.engaged = True
                 if p.observer:
                     cx, cy, cz = self._observed(dx, dy, dz, n - db, depth, dt, across)
@@ -322,15 +347,16 @@ class LateralAdmittance:
             bx, by, bz = across(bx + (fx - bx) * g, by + (fy - by) * g, bz + (fz - bz) * g)
             self.baseline = np.array((bx, by, bz))
         vx, vy, vz = self.velocity.tolist()
-        if not following:  # the arm is stopped: nothing to integrate (anti-windup)
-            cx = cy = cz = vx = vy = vz = 0.0
+        if not following:  # the arm is stopping: v brakes as it does, the offset holds
+            cx = cy = cz = 0.0
         dx, dy, dz = cx - vx, cy - vy, cz - vz
         step = p.max_accel * dt
         ndv = math.sqrt(dx * dx + dy * dy + dz * dz)
         k = 1.0 if ndv <= step else step / ndv
         vx, vy, vz = across(vx + dx * k, vy + dy * k, vz + dz * k)
         ox, oy, oz = self.offset.tolist()
-        ox, oy, oz = across(ox + vx * dt, oy + vy * dt, oz + vz * dt)
+        if following:  # anti-windup: what the stopped arm does not follow is not added
+            ox, oy, oz = across(ox + vx * dt, oy + vy * dt, oz + vz * dt)
         n = math.sqrt(ox * ox + oy * oy + oz * oz)
         if n > p.max_offset:  # the bound: no farther, and no faster outward
             k = p.max_offset / n

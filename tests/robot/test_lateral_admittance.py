@@ -137,18 +137,60 @@ def test_no_windup_while_the_arm_is_stopped():
     F = np.array([9.0, 0.0, 0.0])
     for _ in range(5):
         adm.update(F, Z, True, DT)
-    held = adm.offset.copy()
-    for _ in range(30):  # 30 ms of a failed solve
+    held, v0 = adm.offset.copy(), float(adm.velocity[0])
+    assert v0 > 0.0
+    step = adm.params.max_accel * DT
+    for i in range(30):  # 30 ms of a failed solve: v brakes as the stopping arm does
         adm.update(F, Z, True, DT, following=False)
-        assert not np.any(adm.velocity)
+        assert float(adm.velocity[0]) == pytest.approx(max(v0 - (i + 1) * step, 0.0), abs=1e-12)
+    assert not np.any(adm.velocity)
     np.testing.assert_array_equal(adm.offset, held)
     adm.update(F, Z, True, DT)
     assert adm.velocity[0] > 0.0 and adm.offset[0] > held[0]
 
 
+def test_one_tick_of_a_failed_solve_does_not_throw_the_following_speed_away():
+    """A solver fault mid-jerk (one plain-stop tick): before, the admittance's velocity was
+    zeroed and re-ramped from rest while the jaw ran on at 70 mm/s (the fault campaign's
+    jerk 152 of 220 at 15 m/s²: 0.64 mm sideways); now it loses one tick's braking."""
+    adm = LateralAdmittance()
+    for _ in range(10):
+        adm.update(np.array([12.0, 0.0, 0.0]), Z, True, DT)
+    v0 = float(np.linalg.norm(adm.velocity))
+    assert v0 > 0.05
+    adm.update(np.array([12.0, 0.0, 0.0]), Z, True, DT, following=False)
+    assert float(np.linalg.norm(adm.velocity)) == pytest.approx(
+        v0 - adm.params.max_accel * DT, abs=1e-12
+    )
+
+
+def test_alerted_the_observer_follows_on_below_the_deadband_down_to_the_release_force():
+    """Following a jerk the force settles at the deadband, so an overshoot of the bur dipped
+    it below and the observer restarted from rest with the jaw still moving (a relaxation
+    cycle: the fault campaign's jerk 97 of 220 rang 10 ↔ 120 mm/s).  Alerted (the bone felt
+    moving), once engaged it stays so down to ``release_force`` (1 N); ordinary drilling,
+    never alerted, keeps the 3 N deadband both ways."""
+    adm = LateralAdmittance()
+    adm.update(np.array([2.0, 0.0, 0.0]), Z, True, DT)
+    assert not adm.engaged  # 2 N < 3 N
+    for _ in range(30):  # 8 N: the bur follows, past escape_offset: alerted
+        adm.update(np.array([8.0, 0.0, 0.0]), Z, True, DT)
+    assert adm.alerted and adm.engaged and adm.velocity[0] > 0.0
+    adm.update(np.array([2.0, 0.0, 0.0]), Z, True, DT)
+    assert adm.engaged and adm.velocity[0] > 0.0  # 2 N: below the deadband, above 1 N
+    adm.update(np.array([0.8, 0.0, 0.0]), Z, True, DT)
+    assert not adm.engaged  # below the release force: the observer starts afresh
+    quiet = LateralAdmittance()  # not alerted: engaged above 3 N, released below it
+    for _ in range(3):
+        quiet.update(np.array([4.0, 0.0, 0.0]), Z, True, DT)
+    assert quiet.engaged and not quiet.alerted
+    quiet.update(np.array([2.0, 0.0, 0.0]), Z, True, DT)
+    assert not quiet.engaged
+
+
 def test_the_bone_felt_moving_the_bur_raises_the_alarm_in_bone_only():
-    """6 N across the drill: the velocity ramps at 10 m/s² toward (6 − 3) / 30 = 0.1 m/s, so
-    the offset passes escape_offset (0.15 mm) after √(2 × 0.15 mm / 10 m/s²) = 5.5 ms; the
+    """6 N across the drill: the velocity ramps at 20 m/s² toward (6 − 3) / 30 = 0.1 m/s, so
+    the offset passes escape_offset (0.15 mm) after √(2 × 0.15 mm / 20 m/s²) = 3.9 ms; the
     alarm is not latched (the loop escapes, the admittance follows on) and off out of bone."""
     p = AdmittanceParams(observer=False)  # the plain law's known ramp
     adm = LateralAdmittance(p)
@@ -226,13 +268,14 @@ def _wall_loop(
 def test_a_moving_wall_with_a_delayed_force_the_old_law_oscillates_the_observer_settles():
     """3 ms of loop delay (the stated ``loop_delay``) against 52.5 kN/m (the wall at 1.5 mm
     engaged in series with the bur): the plain law's (k/b)·τ = 1750 s⁻¹ × 3 ms = 5.25 > π/2 —
-    it rings between the two walls with the force beyond ±40 N; the observer's loop follows
+    it rings between the two walls with the force beyond ±25 N; the observer's loop follows
     the wall within 0.35 mm and, the wall stopped, rests at the deadband (3 N) without
     ringing."""
     old = _wall_loop(AdmittanceParams(observer=False, max_offset=0.02, confirm_time=1.0))
     new = _wall_loop(AdmittanceParams(max_offset=0.02, confirm_time=1.0))
     tail_old, tail_new = old[150:], new[150:]
-    assert tail_old[:, 2].max() > 40.0 and tail_old[:, 2].min() < -40.0  # ringing
+    # ringing (±29 N at the 20 m/s² acceleration bound; ±40 N at the former 10 m/s²)
+    assert tail_old[:, 2].max() > 25.0 and tail_old[:, 2].min() < -25.0
     assert np.ptp(tail_new[:, 2]) < 0.5 and abs(tail_new[-1, 2]) <= 3.0 + 0.05
     assert np.abs(new[:, 0] - new[:, 1]).max() < 0.35e-3
     assert np.abs(tail_new[:, 3]).max() < 1e-6  # at rest (a creep of < 1 µm/s)
@@ -264,7 +307,8 @@ def test_the_stated_wall_stiffness_in_series_with_the_bur():
     [("correction_ratio", 1.6, r"AdmittanceParams\.correction_ratio"),
      ("loop_delay", 0.0, r"AdmittanceParams\.loop_delay"),
      ("wall_stiffness", float("nan"), r"AdmittanceParams\.wall_stiffness"),
-     ("observer", 1, r"AdmittanceParams\.observer")],
+     ("observer", 1, r"AdmittanceParams\.observer"),
+     ("release_force", -1.0, r"AdmittanceParams\.release_force")],
 )  # fmt: skip
 def test_bad_observer_parameters_are_refused(field, value, match):
     with pytest.raises(InputError, match=match):

@@ -280,6 +280,33 @@ def ray_weights_kernel(meas, used, mid, ka, kb, tol2):
     return W
 
 
+@jit
+def refit_kernel(R, t, model, meas, used, mid, ka, kb, tol2, iterations, max_step):
+    """The windowed path's refit in one call: the poses (J, 4, 4) of the SVD fits ``R``
+    (J, 3, 3), ``t`` (J, 3), :func:`ray_weights_kernel`'s information matrices and
+    :func:`gauss_newton_kernel` from them (the same arithmetic as the three steps)."""
+    J = R.shape[0]
+    T0 = np.zeros((J, 4, 4))
+    for j in range(J):
+        for a in range(3):
+            for b in range(3):
+                T0[j, a, b] = R[j, a, b]
+            T0[j, a, 3] = t[j, a]
+        T0[j, 3, 3] = 1.0
+    W = ray_weights_kernel(meas, used, mid, ka, kb, tol2)
+    return gauss_newton_kernel(T0, model, meas, W, iterations, max_step)
+
+
+def refit(noise: Any, R: Any, t: Any, model: Any, meas: Any, used: Any, iterations: int) -> Any:
+    """:func:`refit_kernel` with the constants of ``noise`` (a
+    :class:`~navigation.tracking.pose_refine.RayNoise`) and
+    :data:`~navigation.tracking.pose_refine.MAX_STEP`: ``(poses, residuals)``."""
+    return refit_kernel(
+        R, t, model, meas, used, noise.mid, noise._ka, noise._kb, float(noise.tolerance2),
+        iterations, MAX_STEP,
+    )  # fmt: skip
+
+
 def ray_weights(noise: Any, meas: Any, used: Any) -> Any:
     """:func:`ray_weights_kernel` with the constants of ``noise`` (a
     :class:`~navigation.tracking.pose_refine.RayNoise`; the tests hold the two equal)."""
@@ -307,6 +334,7 @@ def _warm() -> None:
     )  # fmt: skip
     W = ray_weights_kernel(meas, used, np.zeros(3), 1.0, 1.0, 0.0)
     gauss_newton(T, model, meas, W, 2)
+    refit_kernel(R, t, model, meas, used, np.zeros(3), 1.0, 1.0, 0.0, 2, MAX_STEP)
 
 
 __all__ = [
@@ -316,4 +344,6 @@ __all__ = [
     "gauss_newton_kernel",
     "ray_weights",
     "ray_weights_kernel",
+    "refit",
+    "refit_kernel",
 ]

@@ -100,13 +100,8 @@ def gates(
     ``age`` (J,) [s]: the fewest LEDs ``prior_min_leds``), and (J, n) each LED's χ²
     (its residual over its point's total variance; 0 for the LEDs not used)."""
     if kernels.enabled():
-        lims = (
-            icfg.prior_translation_m, icfg.prior_speed_m_s, icfg.prior_rotation_rad,
-            icfg.prior_angular_speed_rad_s, icfg.max_nrms, icfg.max_chi_3, icfg.max_chi,
-            icfg.rms_abs_max_m, icfg.collinear_ratio, icfg.min_facing_cos,
-        )  # fmt: skip
         return gates_kernel(
-            tuple(float(v) for v in lims), bool(icfg.reject_fragile), tab.fragile, tab.bits,
+            _limits(icfg), bool(icfg.reject_fragile), tab.fragile, tab.bits,
             tab.normals, tab.has_normal, tab.any_normal, tab.s2_coef, tab.rig_center,
             f.R, f.t, f.residuals, f.rms, f.sv, f.centroid, meas, used, count, T_last, age,
         )  # fmt: skip
@@ -139,6 +134,28 @@ def gates(
         limit = icfg.min_facing_cos * np.sqrt((f.centroid * f.centroid).sum(axis=1))
         ok &= ~tab.has_normal | (facing > limit)
     return ok, chi2
+
+
+def _limits(icfg: IdentifyConfig) -> tuple[float, ...]:
+    """The gates' limits of ``icfg`` as :func:`~navigation.tracking.fit_kernels.gates_kernel`
+    takes them, built once per configuration (frozen; cached by identity: hashing a
+    dataclass per frame costs more than the tuple)."""
+    hit = _LIMITS.get(id(icfg))
+    if hit is not None and hit[0] is icfg:
+        return hit[1]
+    lims = (
+        icfg.prior_translation_m, icfg.prior_speed_m_s, icfg.prior_rotation_rad,
+        icfg.prior_angular_speed_rad_s, icfg.max_nrms, icfg.max_chi_3, icfg.max_chi,
+        icfg.rms_abs_max_m, icfg.collinear_ratio, icfg.min_facing_cos,
+    )  # fmt: skip
+    out = tuple(float(v) for v in lims)
+    if len(_LIMITS) > 64:
+        _LIMITS.clear()
+    _LIMITS[id(icfg)] = (icfg, out)
+    return out
+
+
+_LIMITS: dict[int, tuple[IdentifyConfig, tuple[float, ...]]] = {}
 
 
 __all__ = ["FitCache", "GateTables", "fit", "gates"]

@@ -387,14 +387,13 @@ class WindowedTracking:
         if not ok.any():
             return None
         # the refit of the full path (PoseRefiner), from the same SVD pose on the same points
-        T0 = np.empty((J, 4, 4))
-        T0[:, :3, :3] = f.R
-        T0[:, :3, 3] = f.t
-        T0[:, 3] = (0.0, 0.0, 0.0, 1.0)
         if kernels.enabled():
-            W = fit_kernels.ray_weights(self.noise, meas, used)
-            Tf, res = fit_kernels.gauss_newton(T0, st.model, meas, W, self.iterations)
+            Tf, res = fit_kernels.refit(self.noise, f.R, f.t, st.model, meas, used, self.iterations)
         else:
+            T0 = np.empty((J, 4, 4))
+            T0[:, :3, :3] = f.R
+            T0[:, :3, 3] = f.t
+            T0[:, 3] = (0.0, 0.0, 0.0, 1.0)
             W = self.noise.weights(meas)
             W *= used[..., None, None]
             Tf, res = gauss_newton(T0, st.model, meas, W, self.iterations, st.jac)

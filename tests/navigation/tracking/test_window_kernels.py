@@ -136,6 +136,23 @@ def test_ray_weights_kernel(tolerance):
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
 
 
+@pytest.mark.parametrize("tolerance", [0.0, 5e-5])
+def test_refit_kernel(tolerance):
+    """The windowed path's refit in one call: the numpy path's pose from the SVD fit,
+    its information matrices (RayNoise.weights times the LEDs used) and its Gauss–Newton."""
+    rng = np.random.default_rng(9)
+    model, meas, used, T = _fit_case(rng, J=4, n=5)
+    used[1, 4] = False
+    T[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.01, (4, 3))).as_matrix() @ T[:, :3, :3]
+    noise = RayNoise(RIG, 0.1, tolerance=tolerance)
+    W = noise.weights(meas) * used[..., None, None]
+    want = gauss_newton(T, model, meas, W, 2)
+    got = fit_kernels.refit(noise, T[:, :3, :3].copy(), T[:, :3, 3].copy(), model, meas, used, 2)
+    np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-12)
+    assert not np.allclose(got[0], T)  # it moved
+
+
 @pytest.mark.parametrize("crowded", [False, True], ids=["3_markers", "12_markers_50_strays"])
 def test_tracker_on_both_paths(backend, crowded):
     """Live sequences (windows, losses, full searches): every frame the same kind of search,

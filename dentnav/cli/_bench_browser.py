@@ -40,10 +40,20 @@ def views_drawn(d: Any) -> tuple[int, float]:
     return int(n), float(ms)
 
 
+#: The clock offset's round trips: at least 5, then until one is within ± this [ms] (at most
+#: :data:`OFFSET_TRIES`).  Best of 5 alone read 40.7 ± 46 ms at load 10 on 2 cores (latencies
+#: of −42 ms): the offset is only as good as its round trip.
+OFFSET_PM_MS = 1.5
+OFFSET_TRIES = 60
+
+
 def clock_offset(d: Any) -> tuple[float, float]:
-    """(page clock − Python clock, ± half the round trip) [ms], best of 5."""
+    """(page clock − Python clock, ± half the round trip) [ms]: the round trip with the
+    smallest half of at least 5, and of more until one is within ± :data:`OFFSET_PM_MS`."""
     best = (math.inf, math.inf)
-    for _ in range(5):
+    for i in range(OFFSET_TRIES):
+        if i >= 5 and best[1] <= OFFSET_PM_MS:
+            break
         a = time.time()
         js = float(d.execute_script("return performance.timeOrigin + performance.now()"))
         b = time.time()

@@ -36,8 +36,8 @@ for its period, ``not_received`` — replaced in the server's slot, ``coalesced`
 a newer one came before the next animation frame, ``not_painted``), ``arrival_ms`` (per
 client: exposure → the page's handler p50 / p95 / std, and ``gaps_under_vsync``: consecutive
 frames arriving less than 16.7 ms apart), ``send_delay_ms`` (the pacing; ``None`` with
-``--no-pacing``) and ``sends`` (the window's frames sent at their slot, ``paced``, or after it,
-``late``), ``ready_ms_p50`` / ``_p95`` / ``_p99`` (exposure → the frame's message handed to the
+``--no-pacing``) and ``sends`` (the window's frames ready for their slot, ``paced``, or after
+it, ``late``, and of them ``spaced``: held to keep one refresh after the frame before), ``ready_ms_p50`` / ``_p95`` / ``_p99`` (exposure → the frame's message handed to the
 event loop: decode, tracking, guidance and its uncertainty, JSON), ``source_skipped``
 (periods the tracking thread missed), ``server_replaced`` (frames replaced in a slow client's
 slot), ``clients``, ``seconds`` (the window: its camera periods × the period), ``rate_hz``,
@@ -202,7 +202,7 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
             offsets = [clock_offset(d) for d in drivers]
             t_a = time.time() * 1e3
             st0 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms),
-                   srv.pacer.stats.paced, srv.pacer.stats.late)  # fmt: skip
+                   srv.pacer.stats.paced, srv.pacer.stats.late, srv.pacer.stats.spaced)  # fmt: skip
             pids = [d.service.process.pid for d in drivers]
             cpu0 = [time.process_time(), *(cpu_seconds(p) for p in pids)]
             th0 = [cpu_seconds(p, threads=True) for p in pids]
@@ -213,7 +213,7 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
             drawn1 = [views_drawn(d) for d in drivers]
             t_b = time.time() * 1e3
             st1 = (srv.stats.frames, srv.stats.dropped, camera.skipped, len(camera.track_ms),
-                   srv.pacer.stats.paced, srv.pacer.stats.late)  # fmt: skip
+                   srv.pacer.stats.paced, srv.pacer.stats.late, srv.pacer.stats.spaced)  # fmt: skip
             time.sleep(0.3)  # the window's last paints
             js = "const s = window.dentnavStation; return [s.painted, s.received]"
             painted, received = zip(*(d.execute_script(js) for d in drivers))
@@ -249,7 +249,7 @@ def run_bench(args: argparse.Namespace, paths: tuple[str, str]) -> dict[str, Any
         "drop_causes": [f["drop_causes"] for f in frames],
         "arrival_ms": [f["arrival_ms"] for f in frames],
         "send_delay_ms": None if delay is None else args.send_delay_ms,
-        "sends": {"paced": st1[4] - st0[4], "late": st1[5] - st0[5]},
+        "sends": {"paced": st1[4] - st0[4], "late": st1[5] - st0[5], "spaced": st1[6] - st0[6]},
         "ready_ms_p50": pct(ready, 50),
         "ready_ms_p95": pct(ready, 95),
         "ready_ms_p99": pct(ready, 99),

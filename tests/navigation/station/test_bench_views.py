@@ -10,7 +10,7 @@ import os
 import pytest
 
 from dentnav.cli import main
-from dentnav.cli._bench_browser import _thread_group
+from dentnav.cli._bench_browser import OFFSET_PM_MS, _thread_group, clock_offset
 from tests.navigation.station.browser import require_browser
 
 pytest.importorskip("aiohttp", reason="station extra: aiohttp")
@@ -29,6 +29,29 @@ pytest.importorskip("aiohttp", reason="station extra: aiohttp")
 )
 def test_thread_groups(kind, name, group):
     assert _thread_group(kind, name) == group
+
+
+class SlowThenFastPage:
+    """A page whose clock reads 3 ms ahead, answering its first ``slow`` calls 40 ms late."""
+
+    def __init__(self, slow: int) -> None:
+        self.calls, self.slow = 0, slow
+
+    def execute_script(self, js: str) -> float:
+        import time
+
+        self.calls += 1
+        if self.calls <= self.slow:
+            time.sleep(0.04)
+            return time.time() * 1e3 + 3.0  # read at the end of a long trip: biased ≈ +20 ms
+        return time.time() * 1e3 + 3.0
+
+
+def test_the_clock_offset_waits_for_a_short_round_trip():
+    page = SlowThenFastPage(slow=8)
+    offset, pm = clock_offset(page)
+    assert page.calls >= 9 and pm <= OFFSET_PM_MS
+    assert abs(offset - 3.0) <= pm + 0.5, (offset, pm)
 
 
 def test_a_tiny_run_with_views_reports_what_a_draw_costs(capsys):

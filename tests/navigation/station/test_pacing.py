@@ -35,6 +35,27 @@ def test_a_late_frame_goes_at_once_and_is_counted():
     assert (p.stats.paced, p.stats.late) == (0, 1)
 
 
+def test_a_frame_is_held_one_refresh_after_the_one_before():
+    p = SendPacer(0.008, min_gap=0.0175)
+    assert p.due(1000.0, now=1.015) == 1.015  # late by 7 ms: sent when ready
+    e = 1000.0 + 1000.0 / 48.0  # the next exposure, ready 1 ms after it: on time...
+    assert p.due(e, now=e * 1e-3 + 0.001) == pytest.approx(1.015 + 0.0175)  # ...but held
+    assert (p.stats.paced, p.stats.late, p.stats.spaced) == (1, 1, 1)
+    e2 = e + 1000.0 / 48.0  # its slot 1.0497 s is still within the gap: 1.05 s
+    assert p.due(e2, now=e2 * 1e-3) == pytest.approx(1.015 + 2 * 0.0175)
+    e3 = e2 + 1000.0 / 48.0  # back on the camera's cadence: its slot
+    assert p.due(e3, now=e3 * 1e-3) == pytest.approx(e3 * 1e-3 + 0.008)
+    assert p.stats.spaced == 2
+
+
+def test_a_camera_faster_than_the_gap_is_not_held():
+    p = SendPacer(0.008, min_gap=0.0175)
+    for k in range(5):  # 100 Hz, each ready 12 ms after its exposure (late)
+        e = 1000.0 + 10.0 * k
+        assert p.due(e, now=e * 1e-3 + 0.012) == pytest.approx(e * 1e-3 + 0.012)
+    assert (p.stats.late, p.stats.spaced) == (5, 0)
+
+
 def test_unstamped_frames_and_no_pacing_go_when_ready():
     p = SendPacer(0.008)
     assert p.due(None, now=5.0) == 5.0
@@ -42,6 +63,11 @@ def test_unstamped_frames_and_no_pacing_go_when_ready():
     off = SendPacer(None)
     assert off.due(1000.0, now=1.001) == 1.001
     assert (off.stats.paced, off.stats.late) == (0, 0)
+
+
+def test_a_bad_gap_is_refused():
+    with pytest.raises(InputError, match=r"min_gap.*0–0\.1 s"):
+        SendPacer(0.008, min_gap=-1.0)
 
 
 def test_the_default_is_within_the_accepted_range():

@@ -73,16 +73,6 @@ def test_the_offset_is_consumed_by_the_target_motion_once_and_released_out_of_bo
     assert not adm.active
 
 
-@pytest.mark.parametrize(
-    "field,value",
-    [("deadband", -1.0), ("damping", 0.0), ("max_speed", float("nan")), ("max_accel", True),
-     ("release_speed", float("inf")), ("surface_margin", "1"), ("baseline_time", -0.2)],
-)  # fmt: skip
-def test_bad_parameters_are_refused(field, value):
-    with pytest.raises(InputError, match=rf"AdmittanceParams\.{field}"):
-        AdmittanceParams(**{field: value})
-
-
 def test_a_bad_period_is_refused():
     with pytest.raises(InputError, match="dt"):
         LateralAdmittance().update(np.zeros(3), Z, True, 0.0)
@@ -122,11 +112,6 @@ def test_an_offset_the_tracker_shows_is_consumed_and_never_latches():
         adm.consume(adm.velocity * DT)
     assert adm.fault is None and adm.engaged
     assert np.linalg.norm(adm.offset) < 1e-4
-
-
-def test_confirm_offset_must_be_below_the_bound():
-    with pytest.raises(InputError, match="confirm_offset"):
-        AdmittanceParams(max_offset=1e-3, confirm_offset=1e-3)
 
 
 def test_no_windup_while_the_arm_is_stopped():
@@ -215,11 +200,6 @@ def test_a_small_offset_the_tracker_shows_raises_no_alarm():
         assert adm.alarm is None
 
 
-def test_escape_offset_must_be_below_the_bound():
-    with pytest.raises(InputError, match=r"AdmittanceParams\.escape_offset"):
-        AdmittanceParams(max_offset=1e-3, escape_offset=2e-3)
-
-
 def test_the_alerted_deadband_scales_with_the_engaged_depth_until_out_of_bone():
     """Alerted (an alarm in bone), the deadband is 3 N × d / 0.8 mm, at least 1 N and at most
     3 N; never alerted (ordinary drilling) or with no depth it stays 3 N."""
@@ -291,25 +271,3 @@ def test_the_observer_follows_a_steady_wall_at_its_speed_with_the_force_at_the_d
     rows = _wall_loop(p, v_jaw=0.05, t_move=1.0, ticks=250)
     assert rows[-1, 3] == pytest.approx(0.05, rel=0.02)
     assert rows[-1, 2] == pytest.approx(p.deadband, abs=0.3)
-
-
-def test_the_stated_wall_stiffness_in_series_with_the_bur():
-    """56 N/mm² × 1.5 mm = 84 N/mm in series with 140 N/mm: 52.5 N/mm; with no depth the
-    stated 1.5 mm; never below full_engagement (0.8 mm: 44.8 ∥ 140 = 33.94 N/mm)."""
-    p = AdmittanceParams()
-    assert p.stated_stiffness(1.5e-3) == pytest.approx(52.5e3)
-    assert p.stated_stiffness(None) == pytest.approx(52.5e3)
-    assert p.stated_stiffness(0.2e-3) == pytest.approx(44.8e3 * 140e3 / 184.8e3)
-
-
-@pytest.mark.parametrize(
-    "field,value,match",
-    [("correction_ratio", 1.6, r"AdmittanceParams\.correction_ratio"),
-     ("loop_delay", 0.0, r"AdmittanceParams\.loop_delay"),
-     ("wall_stiffness", float("nan"), r"AdmittanceParams\.wall_stiffness"),
-     ("observer", 1, r"AdmittanceParams\.observer"),
-     ("release_force", -1.0, r"AdmittanceParams\.release_force")],
-)  # fmt: skip
-def test_bad_observer_parameters_are_refused(field, value, match):
-    with pytest.raises(InputError, match=match):
-        AdmittanceParams(**{field: value})

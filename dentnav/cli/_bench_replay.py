@@ -38,16 +38,37 @@ def make_recording(path: Path, frames: int, rate: float, seed: int) -> tuple[Any
     return world, chain, cal
 
 
+#: The camera's host buffer: the newest whole image is kept until the host takes it, as a
+#: machine-vision driver in its drop-frames grab mode does (FlyCapture2's ``DROP_FRAMES``
+#: for the paper's Bumblebee2, Spinnaker's ``NewestOnly``): a frame exposed while the host
+#: was busy is handed over late — the lateness counts in its latency — and only frames
+#: overwritten by a newer one are lost.  ``False``: no buffer, a frame the host is even
+#: 0.1 ms late for is lost (the bench's model until 2026-12-18, pessimistic).
+NEWEST_FRAME_BUFFER = True
+
+
+def next_period(now: float, t0: float, period: float, last: int, buffered: bool) -> int:
+    """The camera period to hand the host at ``now`` [s] (periods exposed at ``t0 + k·period``;
+    ``last``: the one handed before): with a buffer the newest already exposed, if newer than
+    ``last``, else the next to come; without one the next to come."""
+    elapsed = (now - t0) / period
+    k = math.floor(elapsed + 1e-9) if buffered else math.ceil(elapsed - 1e-9)
+    return max(last + 1, k)
+
+
 class ReplayCamera:
     """The recorded pairs at a camera's pace (module docstring, step 2): one per period of
     the wall clock, looping; each tracked and returned as a pose frame whose ``extra`` holds
     its exposure stamp.  A frame source for :class:`~navigation.station.server.StationServer`
-    with ``paced=False``."""
+    with ``paced=False``.  ``buffered``: :data:`NEWEST_FRAME_BUFFER`."""
 
-    def __init__(self, path: Path, tracker: Any, rate: float) -> None:
+    def __init__(
+        self, path: Path, tracker: Any, rate: float, buffered: bool = NEWEST_FRAME_BUFFER
+    ) -> None:
         from navigation.tracking.replay import RecordingFrameSource
 
         self.path, self.tracker, self.period = path, tracker, 1.0 / rate
+        self.buffered = buffered
         self._open = RecordingFrameSource
         self.frames = RecordingFrameSource(path)
         self.t0: float | None = None
@@ -80,8 +101,8 @@ class ReplayCamera:
             self.ready_ms.append((now - self.exposures[-1]) * 1e3)
         if self.t0 is None:
             self.t0 = now
-        k = max(self.k + 1, math.ceil((now - self.t0) / self.period))
-        if k > self.k + 1:  # periods gone by while the last frame was processed: lost
+        k = next_period(now, self.t0, self.period, self.k, self.buffered)
+        if k > self.k + 1:  # periods overwritten while the last frame was processed: lost
             self.skipped += k - self.k - 1
         self.k = k
         exposure = self.t0 + k * self.period

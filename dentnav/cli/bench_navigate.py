@@ -13,9 +13,10 @@
    the station (:class:`~navigation.station.server.StationServer`: banner, markers,
    WebSocket with acknowledgement flow control, each frame sent at its exposure +
    ``--send-delay-ms``, :mod:`navigation.station.pacing`) to ``--clients`` headless Chromium
-   pages (each its own browser, WebGL2 through SwiftShader).  A period the tracking thread is too
-   late for is skipped, as a camera's frame is lost when the host does not take it
-   (``source_skipped``).
+   pages (each its own browser, WebGL2 through SwiftShader).  A frame exposed while the tracking
+   thread was busy is handed to it when it asks, late (the camera's newest-frame buffer,
+   :data:`dentnav.cli._bench_replay.NEWEST_FRAME_BUFFER`: its lateness counts in the
+   latency); one overwritten by a newer exposure before that is lost (``source_skipped``).
 3. **In each page** (``static/station.js``) the first ``requestAnimationFrame`` after a
    frame's DOM update (the rendering step that paints it, after the views' WebGL draw) takes
    ``performance.timeOrigin + performance.now()``; minus the frame's exposure stamp, that is

@@ -65,3 +65,24 @@ def test_a_tiny_run_accounts_for_every_frame(capsys):
         assert d["meets_targets"] == (d["fps_displayed"] >= 48 and d["latency_ms_p95"] <= 30)
     else:
         assert d["meets_targets"] is False
+
+
+@pytest.mark.parametrize(
+    ("now_periods", "last", "buffered", "expected"),
+    [
+        (0.0, -1, True, 0),  # the first read: the frame exposed now
+        (0.3, 0, True, 1),  # done early: wait for the next exposure
+        (1.2, 0, True, 1),  # 0.2 periods late: frame 1 handed over late, not lost
+        (1.2, 0, False, 2),  # no buffer: frame 1 lost, wait for 2
+        (2.5, 0, True, 2),  # frame 1 overwritten by 2: 1 lost, 2 handed over
+        (1.0, 0, True, 1),  # exactly at the exposure
+        (1.0, 0, False, 1),
+    ],
+)
+def test_the_replay_camera_hands_over_the_newest_exposed_frame(
+    now_periods, last, buffered, expected
+):
+    from dentnav.cli._bench_replay import next_period
+
+    period, t0 = 1.0 / 48.0, 1000.0
+    assert next_period(t0 + now_periods * period, t0, period, last, buffered) == expected

@@ -138,20 +138,22 @@ def _project(X, R, t, K, d, out, s):
 
 
 @jit
-def _merge(r, n):
-    """:func:`navigation.vision.window_merge.merge_windows` of the rows ``r[:n]`` (the
-    same pairs merged in the same order): the number of windows left in ``r``."""
+def _merge(r, n, sep):
+    """:func:`navigation.vision.windows.merge_windows` of the rows ``r[:n]`` (the same
+    pairs merged in the same order): the number of windows left in ``r``."""
     merged = True
     while merged and n > 1:
         merged = False
         for i in range(n):
             for j in range(i + 1, n):
-                box = (min(r[i, 0], r[j, 0]), min(r[i, 1], r[j, 1]),
-                       max(r[i, 2], r[j, 2]), max(r[i, 3], r[j, 3]))  # fmt: skip
-                a_box = (box[2] - box[0]) * (box[3] - box[1])
-                a_i = (r[i, 2] - r[i, 0]) * (r[i, 3] - r[i, 1])
-                a_j = (r[j, 2] - r[j, 0]) * (r[j, 3] - r[j, 1])
-                if a_box <= a_i + a_j:
+                if (
+                    r[i, 0] < r[j, 2] + sep
+                    and r[j, 0] < r[i, 2] + sep
+                    and r[i, 1] < r[j, 3] + sep
+                    and r[j, 1] < r[i, 3] + sep
+                ):
+                    box = (min(r[i, 0], r[j, 0]), min(r[i, 1], r[j, 1]),
+                           max(r[i, 2], r[j, 2]), max(r[i, 3], r[j, 3]))  # fmt: skip
                     m = 0
                     for k in range(n):  # the others in order, then the box
                         if k != i and k != j:
@@ -168,7 +170,7 @@ def _merge(r, n):
 
 @jit
 def predict_windows_kernel(T_last, T_prev, scale, age, box_model, motion, blob_px,
-                           Kl, dl, Rr, tr, Kr, dr, W, H):  # fmt: skip
+                           Kl, dl, Rr, tr, Kr, dr, W, H, sep):  # fmt: skip
     """The prediction and the windows of :meth:`WindowedTracking.track` (steps 1–2): each
     marker's pose at constant velocity (:func:`navigation.tracking.window_predict.extrapolate`),
     its LEDs' images (2, J, n, 2) [px], its margin (J,) [px] and the merged, clipped
@@ -235,7 +237,7 @@ def predict_windows_kernel(T_last, T_prev, scale, age, box_model, motion, blob_p
             if x1 > x0 and y1 > y0:
                 r[m, 0], r[m, 1], r[m, 2], r[m, 3] = x0, y0, x1, y1
                 m += 1
-        counts[s] = _merge(r, m)
+        counts[s] = _merge(r, m, sep)
     return ok, pred, margin, wins, counts
 
 
@@ -336,7 +338,7 @@ def _warm() -> None:
     Tl[:, 2, 3] = 0.5
     p = predict_windows_kernel(
         Tl, Tl, np.zeros(2), np.zeros(2), model, np.ones(2), 8.0, K, d, np.eye(3),
-        np.zeros(3), K, d, 640, 480,
+        np.zeros(3), K, d, 640, 480, 3,
     )[1]  # fmt: skip
     lr = np.zeros((2, 8), np.int64)
     pair_points_kernel(

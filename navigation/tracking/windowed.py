@@ -16,9 +16,8 @@ frame (the *tracked* ones, last pose at most ``max_age_s`` old):
    margin ``blob_px + f·(speed_m_s·Δt + angular_speed_rad_s·Δt·r)/Z`` [px]: the largest
    motion not predicted in the time Δt since its last pose (``r`` its LEDs' largest
    distance from their centroid, ``Z`` its nearest LED's depth) plus a spot's radius.
-   Windows are merged into their box only where that saves pixels, overlapping ones
-   are detected each on its own and a spot seen in two kept once
-   (:func:`navigation.vision.windows.clip_windows`, :mod:`navigation.vision.window_merge`).
+   Windows closer than the morphology's reach are merged
+   (:func:`navigation.vision.windows.clip_windows`).
 3. **Detection** inside the windows only (:func:`navigation.vision.windows.detect_blobs_windows`:
    the full frame's centroids exactly, spots cut by a window edge dropped).
 4. **Association.**  Each predicted LED takes its nearest spot; the marker's shift is the
@@ -76,7 +75,6 @@ from navigation.vision.blob_config import BlobConfig, Blobs
 from navigation.vision.camera import StereoRig
 from navigation.vision.frames import StereoFrame
 from navigation.vision.stereo import StereoPoints, points_from_rectified
-from navigation.vision.window_merge import unique_spots
 from navigation.vision.windows import clip_windows, detect_in_windows
 from planning.se3 import Array
 
@@ -232,8 +230,8 @@ class WindowedTracking:
         margin += cfg.blob_px
         m3 = margin[:, None]
         box = np.concatenate((pred.min(axis=2) - m3, pred.max(axis=2) + m3), axis=2).tolist()
-        wl = clip_windows(box[0], self.image_size)
-        wr = clip_windows(box[1], self.image_size)
+        wl = clip_windows(box[0], self.image_size, self.pad)
+        wr = clip_windows(box[1], self.image_size, self.pad)
         left, right = detect_in_windows(frame.left, frame.right, wl, wr, self.blob)
         if left.count == 0 or right.count == 0:
             return None
@@ -267,7 +265,7 @@ class WindowedTracking:
         W, H = self.image_size
         ok, pred, margin, wins, cnt = window_kernels.predict_windows_kernel(
             T_last, T_prev, scale, age, st.box_model, st.motion, float(cfg.blob_px),
-            *self._compiled[0], W, H,
+            *self._compiled[0], W, H, self.pad,
         )  # fmt: skip
         if not ok:
             return None
@@ -280,9 +278,8 @@ class WindowedTracking:
         )
         if k == 0 or k == len(area):
             return None
-        # a spot inside two overlapping windows is found in both: kept once
-        left = unique_spots(Blobs(cen[:k], area[:k], peak[:k], flux[:k], elong[:k]))
-        right = unique_spots(Blobs(cen[k:], area[k:], peak[k:], flux[k:], elong[k:]))
+        left = Blobs(cen[:k], area[:k], peak[:k], flux[:k], elong[:k])
+        right = Blobs(cen[k:], area[k:], peak[k:], flux[k:], elong[k:])
         m2 = margin * margin
         lr = window_kernels.associate_kernel(
             pred, st.valid_flat, np.repeat(m2, n), left.centroids, right.centroids,

@@ -14,12 +14,9 @@ window's pixels with the outside taken as dark.  A spot whose pixels all lie at 
 :attr:`BlobConfig.reach`) has exactly its full-frame pixels and labels, hence the same
 centroid (to float rounding: the full frame sums in stacked-canvas rows); a spot closer to
 a window edge that is not the image border is *cut* and dropped — its window was too small,
-which the tracker treats as a loss.  Windows may overlap: each is detected on its own, and
-a spot found in two of them (the same pixels, the same sums bit for bit) is kept once;
-windows are merged into their bounding box only where that saves pixels
-(:mod:`navigation.vision.window_merge`, which says why the old merge of all near windows
-went and what changes at the windows' edges).  Spots outside every window are not seen
-at all (stray reflections, markers not tracked).
+which the tracker treats as a loss.  Windows are merged until they are more than ``ρ + 1``
+apart (:func:`merge_windows`), so a spot is never split between two of them.  Spots outside
+every window are not seen at all (stray reflections, markers not tracked).
 
 Speed.  The windows' pixels are thresholded straight into one canvas (the windows side
 by side, ``ρ + 1`` dark columns apart), whose bright pixels are compacted as the full
@@ -47,7 +44,6 @@ from navigation.vision.blob_canvas import (
 )
 from navigation.vision.blob_config import BlobConfig, Blobs, check_image
 from navigation.vision.blob_sums import ComponentSums, component_sums
-from navigation.vision.window_merge import merge_windows, merge_windows_unchecked, unique_spots
 from planning.errors import InputError, ShapeError
 from planning.se3 import Array
 
@@ -60,13 +56,40 @@ _CROWDED = CROWDED
 Rect = tuple[int, int, int, int]
 
 
+def merge_windows(rects: Sequence[Rect], separation: int) -> list[Rect]:
+    """Windows ``[x0, y0, x1, y1)`` [px] merged until any two are more than ``separation``
+    pixels apart: two windows closer than that are replaced by their bounding box
+    (repeatedly).  Plain Python: a frame has a few windows per image."""
+    r = list(rects)
+    merged = True
+    while merged and len(r) > 1:
+        merged = False
+        for i in range(len(r)):
+            a = r[i]
+            for j in range(i + 1, len(r)):
+                b = r[j]
+                if (
+                    a[0] < b[2] + separation
+                    and b[0] < a[2] + separation
+                    and a[1] < b[3] + separation
+                    and b[1] < a[3] + separation
+                ):
+                    box = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                    r = [w for k, w in enumerate(r) if k not in (i, j)] + [box]
+                    merged = True
+                    break
+            if merged:
+                break
+    return r  # type: ignore[return-value]
+
+
 def clip_windows(
-    boxes: Array | Sequence[Sequence[float]], image_size: tuple[int, int]
+    boxes: Array | Sequence[Sequence[float]], image_size: tuple[int, int], separation: int
 ) -> list[Rect]:
     """Float boxes (n, 4) ``[x_min, y_min, x_max, y_max]`` [px, pixel centres at integers]
     → the integer windows ``[x0, y0, x1, y1)`` covering them, clipped to the image
-    ``(W, H)`` (empty ones dropped, non-finite boxes too) and merged where that saves
-    pixels (:func:`~navigation.vision.window_merge.merge_windows`)."""
+    ``(W, H)`` (empty ones dropped, non-finite boxes too) and merged
+    (:func:`merge_windows`)."""
     W, H = image_size
     out = []
     rows = boxes.tolist() if isinstance(boxes, np.ndarray) else boxes
@@ -84,7 +107,7 @@ def clip_windows(
         y1 = min(max(math.ceil(y_max) + 1, 0), H)
         if x1 > x0 and y1 > y0:
             out.append((x0, y0, x1, y1))
-    return merge_windows_unchecked(out)
+    return merge_windows(out, separation)
 
 
 def _check_rects(rects: object, shape: tuple[int, int], name: str) -> list[Rect]:
@@ -116,11 +139,10 @@ def detect_blobs_windows(
     config: BlobConfig | None = None,
 ) -> tuple[Blobs, Blobs]:
     """The spots of a stereo pair inside ``windows`` = (left windows, right windows), each
-    a sequence of ``[x0, y0, x1, y1)`` [px] inside its image, overlapping or not
-    (:func:`clip_windows` makes them).  Same filters and measurements as
+    a sequence of ``[x0, y0, x1, y1)`` [px] inside its image, apart from each other (use
+    :func:`clip_windows`).  Same filters and measurements as
     :func:`navigation.vision.blobs.detect_blobs_pair`; spots cut by a window edge are
-    dropped, spots in two windows kept once (module docstring).  The blobs come in no
-    particular order.
+    dropped (module docstring).  The blobs come in no particular order.
 
     Raises :class:`ShapeError` for a malformed image or window array and
     :class:`InputError` for a window outside its image."""
@@ -144,8 +166,8 @@ def detect_in_windows(
             left, right, np.array(rects, dtype=np.int64), len(rl), cfg
         )
         return (
-            unique_spots(Blobs(cen[:k], area[:k], peak[:k], flux[:k], elong[:k])),
-            unique_spots(Blobs(cen[k:], area[k:], peak[k:], flux[k:], elong[k:])),
+            Blobs(cen[:k], area[:k], peak[:k], flux[:k], elong[:k]),
+            Blobs(cen[k:], area[k:], peak[k:], flux[k:], elong[k:]),
         )
     thr = int(cfg.threshold)
     pad = cfg.reach + 1
@@ -209,8 +231,7 @@ def detect_in_windows(
     split = tab[n_left, 0] if n_left < len(rects) else Wc
     on_right = np.zeros(n_lab, bool)
     on_right[lab] = xs >= split
-    # a spot inside two overlapping windows is found in both (window_merge docstring)
-    return unique_spots(_subset(s, ok & ~on_right)), unique_spots(_subset(s, ok & on_right))
+    return _subset(s, ok & ~on_right), _subset(s, ok & on_right)
 
 
 def _subset(s: ComponentSums, sel: np.ndarray) -> Blobs:

@@ -13,6 +13,7 @@ from planning.errors import InputError, ShapeError
 
 RIG = bumblebee2()
 SIZE = RIG.left.image_size
+PAD = BlobConfig().reach + 1
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +46,7 @@ def test_windows_around_every_spot_give_the_full_frame_spots(
     cfg = BlobConfig(morphology=morphology)
     for f in frames:
         full = detect_blobs_pair(f.left, f.right, cfg)
-        wins = tuple(clip_windows(_boxes(b, 14.0), SIZE) for b in full)
+        wins = tuple(clip_windows(_boxes(b, 14.0), SIZE, PAD) for b in full)
         got = detect_blobs_windows(f.left, f.right, wins, cfg)
         for a, b in zip(full, got):
             assert b.count == a.count > 0
@@ -62,7 +63,7 @@ def test_spots_outside_the_windows_are_not_seen_and_cut_ones_dropped(frames):
     left = detect_blobs_pair(f.left, f.right)[0]
     assert left.count > 10  # 3 markers' LEDs and strays
     keep = left.subset(np.arange(left.count) < 2)  # windows around two left spots only
-    wins = (clip_windows(_boxes(keep, 14.0), SIZE), [])
+    wins = (clip_windows(_boxes(keep, 14.0), SIZE, PAD), [])
     got_l, got_r = detect_blobs_windows(f.left, f.right, wins)
     assert got_r.count == 0
     np.testing.assert_allclose(_sorted(got_l).centroids, _sorted(keep).centroids, atol=1e-9)
@@ -85,37 +86,18 @@ def test_a_spot_on_the_image_border_is_rejected_as_in_the_full_frame():
 
 
 def test_merge_and_clip_windows():
-    # windows merge only where their box saves pixels (test_window_merge has the rule)
-    out = merge_windows([(0, 0, 10, 10), (10, 0, 20, 10), (100, 100, 110, 110)])
+    # two windows closer than the separation merge into their box; a far one stays
+    out = merge_windows([(0, 0, 10, 10), (12, 0, 20, 10), (100, 100, 110, 110)], 3)
     assert sorted(out) == [(0, 0, 20, 10), (100, 100, 110, 110)]
-    near = [(0, 0, 10, 10), (12, 0, 20, 10)]  # 2 px apart: no longer merged
-    assert merge_windows(near) == near
+    assert merge_windows([(0, 0, 10, 10), (14, 0, 20, 10)], 3) == [(0, 0, 10, 10), (14, 0, 20, 10)]
+    # chains merge transitively
+    chain = merge_windows([(0, 0, 10, 10), (11, 0, 21, 10), (22, 0, 30, 10)], 3)
+    assert chain == [(0, 0, 30, 10)]
     # clipped to the image, covering the float box; outside or non-finite boxes dropped
     got = clip_windows(
-        np.array([[-5.2, 3.7, 20.1, 9.0], [700, 10, 720, 20], [np.nan, 0, 5, 5]]), (640, 480)
+        np.array([[-5.2, 3.7, 20.1, 9.0], [700, 10, 720, 20], [np.nan, 0, 5, 5]]), (640, 480), 3
     )
     assert got == [(0, 3, 22, 10)]
-
-
-def test_overlapping_windows_see_a_spot_once():
-    """A spot inside two overlapping windows (not merged: their box would add pixels) is
-    found in both and kept once, with the single window's centroid; a spot across the
-    edges of two windows and in neither's accepted zone is dropped as cut."""
-    img = np.zeros((120, 160), np.uint8)
-    img[50:55, 60:65] = 200  # inside both windows
-    img[60:64, 95:99] = 180  # across the right window's edge: cut
-    full = detect_blobs_pair(img, img)[0]
-    wins = [(20, 10, 80, 70), (50, 40, 100, 100)]
-    assert merge_windows(wins) == wins
-    one = detect_blobs_windows(img, img, ([wins[0]], []))[0]
-    both = detect_blobs_windows(img, img, (wins, wins))
-    for got in both:
-        assert got.count == one.count == 1
-        np.testing.assert_array_equal(got.centroids, one.centroids)
-        np.testing.assert_allclose(
-            got.centroids, full.centroids[full.centroids[:, 0] < 80], atol=1e-12
-        )
-    assert full.count == 2
 
 
 def test_bad_windows_raise():

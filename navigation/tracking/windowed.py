@@ -40,7 +40,14 @@ suspect point: a spot whose shape differs between the images, a stray merged wit
 gate) is reported missing in this frame, the others tracked: the full frame has the same
 spots, and searching it for such a marker rarely found it (the benchmark's 12 markers
 among 50 strays: 88.5 % of the markers identified instead of 88.75 %, with 28 % of the
-frames searched in full instead of 65 %).  Markers
+frames searched in full instead of 65 %).  So is, while every marker is tracked, one
+whose LEDs are given a spot in both images but whose pairs then fail the epipolar
+tolerance (a stray merged into an LED's spot moves its centroid by 1.5–7 px in one
+image; the same 12 markers among 50 strays, 60 frames: 10 of 10 such markers not found
+by the full search either, 10 frames searched in full instead of 16); while a marker is
+not tracked, such a frame is still searched in full, the search that may acquire it
+(without this exception: 9 full frames, but 0.908 of the markers identified instead of
+0.917, the untracked ones acquired later, at the periodic search).  Markers
 not tracked are not looked for here: a **periodic full search** every ``full_every`` frames
 (after the windows, as on a loss) acquires new markers and sees every stray, so a marker
 entering the view is found within
@@ -212,7 +219,8 @@ class WindowedTracking:
         self, frame: StereoFrame, st: _Set, T_last: Array, T_prev: Array, scale: Array, age: Array
     ) -> tuple | None:
         """Steps 1–4 (prediction, windows, detection, association, pairs and points) on the
-        numpy path: ``(windows, blobs, rows, a, b, points, errors)``, ``None`` on a loss."""
+        numpy path: ``(windows, blobs, rows, a, b, points, errors, seen)`` (``seen`` (J·n,):
+        the LEDs given a spot in both images, before the pairs' tests), ``None`` on a loss."""
         cfg = self.config
         J, n = st.valid.shape
         R, tr = extrapolate(T_last, T_prev, scale)
@@ -241,7 +249,8 @@ class WindowedTracking:
             pred, st.valid_flat, np.repeat(m2, n), left.centroids, right.centroids,
             cfg.blob_px, cfg.match_px,
         ).reshape(2, -1)  # fmt: skip
-        rows = ((lr[0] >= 0) & (lr[1] >= 0)).nonzero()[0]
+        seen = (lr[0] >= 0) & (lr[1] >= 0)
+        rows = seen.nonzero()[0]
         if len(rows) < self._need:
             return None
         a = lr[0].take(rows)
@@ -252,7 +261,7 @@ class WindowedTracking:
         if not good.all():
             a, b, rows, rl, rr = a[good], b[good], rows[good], rl[good], rr[good]
         P, err = points_from_rectified(self.rig, rl, rr)
-        return (wl, wr), (left, right), rows, a, b, P, err
+        return (wl, wr), (left, right), rows, a, b, P, err, seen
 
     def _steps_compiled(
         self, frame: StereoFrame, st: _Set, T_last: Array, T_prev: Array, scale: Array, age: Array
@@ -290,7 +299,8 @@ class WindowedTracking:
         )
         if n_both < self._need:
             return None
-        return (wl, wr), (left, right), rows, a, b, P, err
+        seen = (lr[0] >= 0) & (lr[1] >= 0)
+        return (wl, wr), (left, right), rows, a, b, P, err, seen
 
     def due_full(self) -> bool:
         """Whether the periodic full search is due for the next frame."""
@@ -350,13 +360,18 @@ class WindowedTracking:
             got = self._steps_numpy(frame, st, T_last, np.array(T_p), np.array(scale), age)
         if got is None:
             return None
-        (wl, wr), (left, right), rows, a, b, P, err = got
+        (wl, wr), (left, right), rows, a, b, P, err, seen = got
         points = StereoPoints(P, err, a, b)
         used = np.zeros(J * n, dtype=bool)
         used[rows] = True
         # a marker whose LEDs are paired in its windows is there: if its spots then fail
         # (a suspect point, a gate), the full frame has the same spots — it is missing
         soft = used.reshape(J, n).sum(axis=1) >= need
+        if len(hj) == len(self.markers):
+            # every marker tracked (none for a full search to acquire): one whose LEDs are
+            # given a spot in both images is there too when its pairs then fail the
+            # epipolar test (a stray merged into a spot moves its centroid)
+            soft |= seen.reshape(J, n).sum(axis=1) >= need
         # a suspect point (a spot merged with a stray) is its LED's but never poses it
         used[rows.compress(suspect(left, right, points))] = False
         used = used.reshape(J, n)

@@ -346,3 +346,67 @@ def test_a_wrong_prediction_falls_back_to_the_full_search(turn_deg):
         assert res.markers["T"].has_pose and res.markers["Seven"].has_pose, k
     assert kinds[0]  # the frame of the wrong prediction: searched in full
     assert not any(kinds[2:])  # then (once the velocity is clean) tracked in windows
+
+
+def _merge_strays(frame, leds_px, shift_px=4):
+    """``frame`` with a stray spot merged into the spot of each (side, pixel) in
+    ``leds_px``: the spot's own patch copied ``shift_px`` rows away (across the epipolar
+    lines), so the merged centroid moves by about half that in one image only."""
+    images = [frame.left.copy(), frame.right.copy()]
+    for side, (u, v) in leds_px:
+        img = images[side]
+        r, c, h = round(float(v)), round(float(u)), 7
+        patch = img[r - h : r + h + 1, c - h : c + h + 1].copy()
+        dst = img[r - h + shift_px : r + h + 1 + shift_px, c - h : c + h + 1]
+        np.maximum(dst, patch, out=dst)
+    return dataclasses.replace(frame, left=images[0], right=images[1])
+
+
+def _l_spots_merged(poses_k):
+    """The L's LEDs 0 and 1 in the left image and 2 in the right, each with a stray merged
+    into its spot: 3 of its 5 pairs fail the epipolar test, 2 are left (fewer than 3)."""
+    T = poses_k[1]
+    left, right = RIG.project(MARKERS[1].leds @ T[:3, :3].T + T[:3, 3])
+    return [(0, left[0]), (0, left[1]), (1, right[2])]
+
+
+def test_a_marker_whose_pairs_fail_in_its_windows_is_missing_without_a_full_search():
+    """Strays merged into three of the L's spots (one image each: their pairs fail the
+    epipolar tolerance, two pairs left): with every marker tracked, the L — its LEDs all
+    given a spot in both images in its windows — is reported missing in windows (the full
+    frame has the same spots), the others tracked at their poses; the full-path tracker
+    does not find the L either; the next clean frame finds it again in windows."""
+    cam, poses = _cam(7), _moving(10)
+    trk, full = Tracker(RIG, MARKERS), Tracker(RIG, MARKERS, FULL)
+    for k in range(6):
+        assert trk.process(_frame(cam, poses[k], k)).markers["L"].has_pose
+    f = _merge_strays(_frame(cam, poses[6], 6), _l_spots_merged(poses[6]))
+    res, ref = trk.process(f), full.process(f)
+    assert res.windows is not None
+    assert res.markers["L"].status is MarkerStatus.MISSING
+    assert not ref.markers["L"].has_pose  # the full search cannot pose it either
+    for name, T in (("T", poses[6][0]), ("Seven", poses[6][2])):
+        assert res.markers[name].status is MarkerStatus.OK
+        assert np.linalg.norm(res.markers[name].T_cam_marker[:3, 3] - T[:3, 3]) < 1e-3
+    res = trk.process(_frame(cam, poses[7], 7))
+    assert res.windows is not None and res.markers["L"].status is MarkerStatus.OK
+
+
+def test_failed_pairs_still_search_the_full_frame_while_a_marker_is_not_tracked():
+    """The same merged strays while the Seven is hidden longer than ``max_age_s`` (not
+    tracked, for a full search to acquire): the L's failed pairs are a loss, as before —
+    the frame is searched in full, and the Seven, shown again, is acquired there."""
+    cfg = TrackerConfig(windows=WindowConfig(full_every=100))
+    cam, poses = _cam(7), _moving(16)
+    trk = Tracker(RIG, MARKERS, cfg)
+    for k in range(14):
+        shown = (0, 1) if k >= 4 else None  # the Seven hidden from frame 4 (> 0.1 s)
+        res = trk.process(_frame(cam, poses[k], k, shown))
+    assert res.windows is not None and not res.markers["Seven"].has_pose
+    f = _merge_strays(_frame(cam, poses[14], 14), _l_spots_merged(poses[14]))
+    res = trk.process(f)
+    assert res.windows is None
+    assert res.markers["L"].status is MarkerStatus.MISSING
+    for name, T in (("T", poses[14][0]), ("Seven", poses[14][2])):
+        assert res.markers[name].has_pose, name
+        assert np.linalg.norm(res.markers[name].T_cam_marker[:3, 3] - T[:3, 3]) < 1e-3

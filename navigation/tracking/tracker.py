@@ -361,7 +361,6 @@ class Tracker:
                 value=f"shape {frame.left.shape}",
                 expected=f"the rig's image size (H, W) = {self.image_shape}",
             )
-        cfg = self.config
         t = frame.timestamp
         wt = self.windowed
         out = None
@@ -382,15 +381,7 @@ class Tracker:
             wt.full_done()
         if out is not None and any(mp.has_pose for mp in out.poses):
             return self._rest_of_frame(frame, out)
-        left, right = detect_blobs_pair(frame.left, frame.right, cfg.blob)
-        points = match_and_triangulate(
-            self.rig,
-            left,
-            right,
-            cfg.epipolar_tol_px,
-            depth_range=cfg.depth_range,
-            continuity_rel=cfg.continuity_rel,
-        )
+        left, right, points = self._full_points(frame)
         names = self._names
         # --- neural recognizer hook ---
         if self.neural is not None:
@@ -405,13 +396,9 @@ class Tracker:
         self._remember(poses, t)
         return TrackingResult(frame.timestamp, poses, points, index, (left, right))
 
-    def _rest_of_frame(self, frame: StereoFrame, out: WindowedFrame) -> TrackingResult:
-        """The full-frame search for the markers the windows did not find (lost, failed,
-        not tracked), the periodic one included (:mod:`navigation.tracking.frame_rest`):
-        the full path's spots and points less the LEDs of the markers found in ``out``,
-        identified among the other markers only and refitted as in the full path; the
-        markers found keep their windowed poses (the full path's, module docstring)."""
-        cfg, t = self.config, frame.timestamp
+    def _full_points(self, frame: StereoFrame) -> tuple[Blobs, Blobs, StereoPoints]:
+        """The full frame's spots (left, right) and their triangulated points."""
+        cfg = self.config
         left, right = detect_blobs_pair(frame.left, frame.right, cfg.blob)
         points = match_and_triangulate(
             self.rig,
@@ -421,6 +408,16 @@ class Tracker:
             depth_range=cfg.depth_range,
             continuity_rel=cfg.continuity_rel,
         )
+        return left, right, points
+
+    def _rest_of_frame(self, frame: StereoFrame, out: WindowedFrame) -> TrackingResult:
+        """The full-frame search for the markers the windows did not find (lost, failed,
+        not tracked), the periodic one included (:mod:`navigation.tracking.frame_rest`):
+        the full path's spots and points less the LEDs of the markers found in ``out``,
+        identified among the other markers only and refitted as in the full path; the
+        markers found keep their windowed poses (the full path's, module docstring)."""
+        t = frame.timestamp
+        left, right, points = self._full_points(frame)
         split = split_points(left, right, points, out)
         rest, names = split.rest, self._names
         new: dict[str, MarkerPose] = {}

@@ -63,7 +63,7 @@ import numpy as np
 from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.markers.identify.identifier import Identifier, IdentifyConfig, NoiseModel, PosePrior
 from navigation.markers.pose import MarkerPose
-from navigation.tracking.frame_rest import join, split_points
+from navigation.tracking.frame_rest import Split, join, split_points
 from navigation.tracking.pose_refine import PoseRefiner, RayNoise
 from navigation.tracking.windowed import WindowConfig, WindowedFrame, WindowedTracking
 from navigation.vision.blobs import BlobConfig, Blobs, detect_blobs_pair
@@ -379,9 +379,13 @@ class Tracker:
             # markers the windows did not find, when they found some)
         if wt is not None:
             wt.full_done()
-        if out is not None and any(mp.has_pose for mp in out.poses):
-            return self._rest_of_frame(frame, out)
         left, right, points = self._full_points(frame)
+        if out is not None and any(mp.has_pose for mp in out.poses):
+            split = split_points(left, right, points, out)
+            if (split.spot_left >= 0).all() and (split.spot_right >= 0).all():
+                return self._rest_of_frame(frame, out, (left, right, points), split)
+            # a windowed LED's spot not among the full frame's (e.g. cut by a window's
+            # edge): its full-frame point could be claimed again, so the plain full path
         names = self._names
         # --- neural recognizer hook ---
         if self.neural is not None:
@@ -410,15 +414,21 @@ class Tracker:
         )
         return left, right, points
 
-    def _rest_of_frame(self, frame: StereoFrame, out: WindowedFrame) -> TrackingResult:
+    def _rest_of_frame(
+        self,
+        frame: StereoFrame,
+        out: WindowedFrame,
+        full: tuple[Blobs, Blobs, StereoPoints],
+        split: Split,
+    ) -> TrackingResult:
         """The full-frame search for the markers the windows did not find (lost, failed,
         not tracked), the periodic one included (:mod:`navigation.tracking.frame_rest`):
-        the full path's spots and points less the LEDs of the markers found in ``out``,
-        identified among the other markers only and refitted as in the full path; the
-        markers found keep their windowed poses (the full path's, module docstring)."""
+        the full path's spots and points (``full``) less the LEDs of the markers found in
+        ``out`` (``split``, every one of their spots found in the full frame), identified
+        among the other markers only and refitted as in the full path; the markers found
+        keep their windowed poses (the full path's, module docstring)."""
         t = frame.timestamp
-        left, right, points = self._full_points(frame)
-        split = split_points(left, right, points, out)
+        left, right, _ = full
         rest, names = split.rest, self._names
         new: dict[str, MarkerPose] = {}
         new_index: dict[str, tuple[int, ...]] = {}

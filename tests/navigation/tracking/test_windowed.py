@@ -410,3 +410,41 @@ def test_failed_pairs_still_search_the_full_frame_while_a_marker_is_not_tracked(
     for name, T in (("T", poses[14][0]), ("Seven", poses[14][2])):
         assert res.markers[name].has_pose, name
         assert np.linalg.norm(res.markers[name].T_cam_marker[:3, 3] - T[:3, 3]) < 1e-3
+
+
+def test_a_windowed_spot_missing_from_the_full_frame_takes_the_plain_full_path(monkeypatch):
+    """At a loss, a windowed LED whose spot is not among the full frame's (a spot cut by a
+    window's edge: index −1) would leave its full-frame point free to be claimed again: the
+    frame then takes the plain full path — every marker searched, as the full tracker does."""
+    import navigation.tracking.tracker as tracker_mod
+
+    cam, poses = _cam(4), _moving(8)
+    trk, full = Tracker(RIG, MARKERS), Tracker(RIG, MARKERS, FULL)
+    real_split = tracker_mod.split_points
+
+    def split(*args):
+        s = real_split(*args)
+        spot_left = s.spot_left.copy()
+        spot_left[0] = -1
+        return s._replace(spot_left=spot_left)
+
+    skips = []
+    real = trk.identifier.run
+
+    def run(points, t=0.0, **kw):
+        skips.append(tuple(kw.get("skip", ())))
+        return real(points, t, **kw)
+
+    monkeypatch.setattr(tracker_mod, "split_points", split)
+    monkeypatch.setattr(trk.identifier, "run", run)
+    for k in range(7):
+        shown = (0, 2) if k == 6 else None  # the L hidden at frame 6: a loss
+        f = _frame(cam, poses[k], k, shown)
+        skips.clear()
+        res, ref = trk.process(f), full.process(f)
+    assert res.windows is None and skips == [()]  # nothing skipped: the plain full path
+    for m in MARKERS:
+        mp, mq = res.markers[m.name], ref.markers[m.name]
+        assert mp.status is mq.status and mp.has_pose == (m.name != "L")
+        if mp.has_pose:
+            np.testing.assert_allclose(mp.T_cam_marker, mq.T_cam_marker, rtol=0, atol=1e-9)

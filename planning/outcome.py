@@ -51,7 +51,7 @@ from planning.se3 import Array, angle_between
 #: A true depth beyond the plan by more than this [m] violates the depth stop.  Source: the
 #: goals of issues 13 and 14 ("no depth overshoot beyond 0.2 mm"; ``depth_stop_violations``
 #: counts overshoots > 0.2 mm), the one definition for the accuracy and the fault campaigns
-#: (until df0e1b8 the accuracy campaign counted > 0.1 mm while the fault campaign and the
+#: (before 20d60e3 the accuracy campaign counted > 0.1 mm while the fault campaign and the
 #: goals used 0.2 mm: one hole of +0.14 mm was a violation in one and not the other).
 DEPTH_STOP_TOLERANCE = 0.2e-3
 #: Default HU at and above which a sample is bone (cancellous bone of the phantom: 350 HU).

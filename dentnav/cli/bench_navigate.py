@@ -133,6 +133,12 @@ def _check(args: argparse.Namespace) -> tuple[str, str]:
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             raise InputError(field=f"--{name}", value=v, expected="a positive number")
+    if args.seconds < 2.0 / args.rate:
+        raise InputError(
+            field="--seconds",
+            value=args.seconds,
+            expected=f"at least two camera periods (≥ {2.0 / args.rate:.3g} s at --rate {args.rate:g})",
+        )
     if not (math.isfinite(args.views_hz) and args.views_hz >= 0):
         raise InputError(field="--views-hz", value=args.views_hz, expected="≥ 0 (0: every frame)")
     if not (math.isfinite(args.send_delay_ms) and 0 <= args.send_delay_ms <= MAX_SEND_DELAY * 1e3):

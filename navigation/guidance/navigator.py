@@ -25,7 +25,12 @@ intensity-weighted spot centroid: a spot at a given sub-pixel position is found 
 few hundredths of a pixel off every frame, so a marker held still has a pose error that is
 constant in time — invisible in the frame-to-frame scatter, not reduced by a filter — and
 that changes once the marker has moved by about a pixel (0.7 mm at 0.55 m).
-:func:`centroid_bias_covariance` carries it to the pose.
+:func:`centroid_bias_covariance` carries it to the pose.  The patient marker's bias enters
+twice, independently: here, at display, and in the registration's shared error, at
+digitizing (:mod:`navigation.sim.calibration`).  With the jaw moving by less than a pixel
+between the two the biases are positively correlated and partly cancel in eq. 1, so the
+sum is an upper bound: conservative (the freehand campaign's frame coverage rises toward 1
+with it), not a calibrated figure.
 
 Units: m, rad, s.
 """

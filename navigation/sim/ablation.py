@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 from navigation.sim.error_model import ErrorModel
@@ -32,7 +33,7 @@ class AblationRun(NamedTuple):
     (:data:`BUDGET_TRUST` keys; empty when the campaign does not measure them)."""
 
     deviations: Sequence[HoleDeviation]
-    trust: Mapping[str, float] = {}
+    trust: Mapping[str, float] = MappingProxyType({})
 
 
 def mean_figures(deviations: Sequence[HoleDeviation]) -> dict[str, float]:

@@ -9,10 +9,11 @@ jitter is needed at 48 Hz), and the page then paints only the newer: a camera fr
 displayed.  :class:`SendPacer` instead schedules each frame that carries its exposure time on
 the wall clock (``exposure_unix_ms``, a camera that stamps it) at *exposure +*
 :data:`SEND_DELAY`, so the sends keep the camera's cadence; a frame ready after its slot is sent
-at once (counted as ``late``); and no frame is sent less than :data:`MIN_GAP` (one 60 Hz
+at once (counted as ``late``); and no frame is scheduled less than :data:`MIN_GAP` (one 60 Hz
 refresh and a margin) after the frame before it, so that a late frame does not meet its
 neighbour within a refresh either (counted as ``spaced`` when held for that; not for a camera
-faster than the gap, whose frames cannot all be painted anyway).  The price is the delay itself on the latency
+faster than the gap, whose frames cannot all be painted anyway; the event loop keeps the
+scheduled times but a busy loop may still send two back to back).  The price is the delay itself on the latency
 (a few ms, inside the 30 ms p95 budget of ``dentnav bench navigate``); frames without an
 exposure stamp are sent when ready, as before (nothing to pace them against).
 
@@ -30,7 +31,8 @@ from planning.errors import InputError
 #: The de-jitter delay [s] from a frame's exposure to its send: 8 ms.  Source: the station's
 #: exposure → message-ready work on ``dentnav bench navigate``'s replayed 640×480 recording
 #: (decode, tracking, guidance and its uncertainty, JSON) takes p50 3.9 / p95 4.6 / p99 5.0 ms
-#: of CPU (thread time, this project's 2-core machine), and on that machine the two pages'
+#: of CPU (thread time of the tracking thread, measured once by a diagnostic wrapper on this
+#: project's 2-core machine; the bench's ``ready_ms`` is wall time and includes preemption), and on that machine the two pages'
 #: browsers preempt it by up to ≈ 3 ms more (the bench's ``track_ms`` p50 1.2 vs p95 3.4 ms at
 #: a quiet load).  A frame ready up to 8 ms after its exposure keeps its slot exactly; one later
 #: by less than 4.2 ms (a 48 Hz period minus a 60 Hz refresh) still does not meet the next

@@ -52,7 +52,7 @@ from navigation.station.access import MIN_TOKEN, check_bind, is_loopback, same_o
 from navigation.station.clients import WINDOW, Client, command_message, decode, is_ack
 from navigation.station.control import RobotControl, check_command
 from navigation.station.operator_events import is_event_message
-from navigation.station.pacing import SEND_DELAY, SendPacer
+from navigation.station.pacing import MAX_SEND_DELAY, SEND_DELAY, SendPacer
 from navigation.station.schema import frame_message, hello_message
 from navigation.station.state import StationState
 from navigation.tracking.pose_source import PoseFrame
@@ -390,7 +390,10 @@ class StationServer:
     def _publish_at(self, text: str, due: float) -> None:
         """Publish at wall-clock time ``due`` [s]; the loop's timers keep the frames' order."""
         loop = asyncio.get_running_loop()
-        loop.call_at(loop.time() + max(0.0, due - time.time()), self._publish, text)
+        # the wall clock to the loop's monotonic one, bounded: a step of the wall clock (NTP)
+        # never holds a frame longer than the pacing itself can
+        wait = min(max(0.0, due - time.time()), MAX_SEND_DELAY + self.pacer.min_gap)
+        loop.call_at(loop.time() + wait, self._publish, text)
 
     def _publish(self, text: str) -> None:
         for c in self._clients:

@@ -23,6 +23,7 @@ pytest.importorskip("aiohttp", reason="station extra: aiohttp")
         (["--clients", "0"], "--clients"),
         (["--clients", "9"], "--clients"),
         (["--seconds", "-1"], "--seconds"),
+        (["--seconds", "0.03"], "two camera periods"),
         (["--rate", "nan"], "--rate"),
         (["--frames", "3"], "--frames"),
         (["--send-delay-ms", "-1"], "--send-delay-ms"),

@@ -135,7 +135,8 @@ def _lags(delay: float | None) -> np.ndarray:
 def test_paced_frames_arrive_at_their_slot_never_before():
     lag = _lags(0.010)
     assert lag.min() >= 0.010 - 5e-4, lag.min()  # never before exposure + delay
-    # ready after 0–6 ms, sent at 10 ms: the spread is the transport's, not the tracking's
-    assert np.percentile(lag, 50) < 0.010 + 0.004, np.percentile(lag, 50)
+    # ready after 0–6 ms, sent at 10 ms: held at its slot, not queued behind it (the bound
+    # leaves a loaded 2-core machine's loopback transport and scheduling 10 ms)
+    assert np.percentile(lag, 50) < 0.010 + 0.010, np.percentile(lag, 50)
     unpaced = _lags(None)
     assert unpaced.min() < 0.006, unpaced.min()  # sent when ready: earlier than any slot

@@ -46,8 +46,7 @@ class AdmittanceParams:
     observer's law (off: the plain ``damping`` law), ``wall_stiffness`` [N/m per m engaged],
     ``bur_stiffness`` [N/m], ``stated_depth`` [m], ``loop_delay`` [s], ``observer_time`` [s]
     and ``correction_ratio`` (the correction's (k/b_c)·τ, < π/2): the law (module
-    docstring); ``release_force`` [N]: the alerted observer's hysteresis, ``coast``: below it the
-    jaw's estimate coasts on (:mod:`robot.lateral_admittance`'s docstring)."""
+    docstring); ``release_force`` [N]: the alerted observer's hysteresis (module docstring)."""
 
     deadband: float = 3.0
     damping: float = 30.0
@@ -70,7 +69,6 @@ class AdmittanceParams:
     observer_time: float = 3e-3
     correction_ratio: float = 1.0
     release_force: float = 1.0
-    coast: bool = True
 
     def __post_init__(self) -> None:
         for name in ("deadband", "damping", "max_speed", "max_accel", "release_speed",
@@ -93,11 +91,10 @@ class AdmittanceParams:
                     value=getattr(self, name),
                     expected=f"< max_offset ({self.max_offset:g} m)",
                 )
-        for name in ("observer", "coast"):
-            if not isinstance(getattr(self, name), bool):
-                raise InputError(
-                    field=f"AdmittanceParams.{name}", value=getattr(self, name), expected="a bool"
-                )
+        if not isinstance(self.observer, bool):
+            raise InputError(
+                field="AdmittanceParams.observer", value=self.observer, expected="a bool"
+            )
         if self.correction_ratio >= math.pi / 2.0:
             raise InputError(
                 field="AdmittanceParams.correction_ratio",

@@ -73,9 +73,9 @@ configuration — ``wall_stiffness`` 56 N/mm² × the engaged depth (the loop's,
 N/mm — and τ = ``loop_delay`` 3 ms a stated figure of the sensor's and servo's delays (chosen
 on the fault campaign: 2, 3, 4, 5 ms tried); the true wall is elastic-plastic, its stiffness
 varies with the bone. The history of the bur's travel is counted in ticks of the loop's 1 ms.
-Below the deadband (alerted and engaged: below ``release_force``, where the jaw's estimate
-coasts on, below) nothing changes (no command, the observer restarts on the next engagement):
-ordinary drilling does not move sideways.
+Below the deadband (alerted and engaged: below ``release_force``, below) nothing changes (no
+command, the observer restarts on the next engagement): ordinary drilling does not move
+sideways.
 
 Defaults and their sources: :mod:`robot.admittance_params`.
 
@@ -112,20 +112,6 @@ it below, the observer restarted from rest and the bur braked while the jaw ran 
 relaxation cycle (the fault campaign's jerk 97 of 220: the bur's speed rang 10 ↔ 120 mm/s
 against the jaw's steady 65 mm/s, 0.51 mm sideways; with the hysteresis 0.27 mm).  Ordinary
 drilling is never alerted: its deadband stays 3 N, both ways.
-
-**The coast** (``coast``): alerted, once engaged, a force that falls inside the release band
-does not restart the observer: the jaw's velocity estimate is kept and commanded (the
-observer's prediction step without a measurement — the predict of a Kalman filter when no
-update comes, D. Simon, *Optimal State Estimation*, Wiley 2006, ch. 5), the baseline frozen.
-In a hole the wall surrounds the bur: a force under 1 N says the bur sits on the moving wall's
-centre (within ``release_force`` / k, ~0.02 mm at 0.8 mm engaged), not that the wall has gone.
-It ends when the force rises above ``release_force`` again (the observer resumes from the kept
-estimate, its correction then brakes or pushes the bur), or out of bone (not alerted).  It was
-restarted from rest: the fault campaign's jerk 196 of 500 (seed 0, 3.99 mm in 80 ms, 95° off
-the axis) dipped the force to 0.8 N at 0.86 mm engaged during the retract's lift, the bur braked
-from 73 mm/s and the jaw slid 0.6 mm past in 15 ms (0.82 mm sideways, its physics bound 0.04
-mm; 0.41 mm had ``max_accel`` been 10 m/s², where the dip did not occur); with the coast 0.22
-mm.  Jerks 97 and 152 of 220 unchanged (0.18, 0.35 mm).
 
 **A stop brakes the admittance's velocity** within ``max_accel`` as the arm's own stop
 (:func:`robot.safe_motion.stop_velocity`) brakes the arm, and the offset does not grow while
@@ -176,8 +162,6 @@ class LateralAdmittance:
         n = max(1, round(self.params.loop_delay / 1e-3))
         self._history: deque[tuple[float, float, float]] = deque(maxlen=n + 1)
         self._jaw_prev: tuple[float, float, float] | None = None
-        #: alerted, the force fell inside the release band: the jaw's estimate coasts on
-        self.coasting = False
 
     @property
     def active(self) -> bool:
@@ -189,7 +173,7 @@ class LateralAdmittance:
         self.offset[:] = 0.0
         self.velocity[:] = 0.0
         self.baseline[:] = 0.0
-        self.engaged = self.coasting = False
+        self.engaged = False
         self.fault = self.alarm = None
         self.alerted = False
         self._unconfirmed = 0.0
@@ -247,10 +231,9 @@ class LateralAdmittance:
             dx, dy, dz = fx - bx, fy - by, fz - bz
             n = math.sqrt(dx * dx + dy * dy + dz * dz)
             db = self.deadband(depth)
-            # alerted (the bone felt moving), the observer once engaged (or coasting) follows
-            # on down to release_force (module docstring)
-            held = (was or self.coasting) and self.alerted and p.observer
-            on = min(p.release_force, db) if held else db
+            # alerted (the bone felt moving), the observer once engaged follows on down to
+            # release_force (module docstring)
+            on = min(p.release_force, db) if was and self.alerted and p.observer else db
             if n > on:
                 self.engaged = True
                 if p.observer:
@@ -258,18 +241,10 @@ class LateralAdmittance:
                 else:
                     k = min((n - db) / p.damping, p.max_speed) / n
                     cx, cy, cz = dx * k, dy * k, dz * k
-            elif p.coast and held:
-                # the force inside the release band: the bur centred on the moving wall, the
-                # jaw's estimate coasts on (module docstring, the coast)
-                self.coasting = True
-                cx, cy, cz = across(*self.jaw_velocity.tolist())
-        if self.engaged or not (in_bone and self.alerted):
-            self.coasting = False
         if not self.engaged:  # the wall's position unknown: the observer starts afresh
-            if not self.coasting:
-                self.jaw_velocity[:] = 0.0
-            self._jaw_prev = None  # (coasting: the finite difference restarts, w is kept)
-        if not self.engaged and not self.coasting and self.fault is None:  # the slow baseline
+            self.jaw_velocity[:] = 0.0
+            self._jaw_prev = None
+        if not self.engaged and self.fault is None:  # ordinary drilling's: the slow baseline
             g = min(1.0, dt / p.baseline_time)
             bx, by, bz = across(bx + (fx - bx) * g, by + (fy - by) * g, bz + (fz - bz) * g)
             self.baseline = np.array((bx, by, bz))

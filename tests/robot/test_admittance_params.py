@@ -42,7 +42,6 @@ def test_the_stated_wall_stiffness_in_series_with_the_bur():
      ("loop_delay", 0.0, r"AdmittanceParams\.loop_delay"),
      ("wall_stiffness", float("nan"), r"AdmittanceParams\.wall_stiffness"),
      ("observer", 1, r"AdmittanceParams\.observer"),
-     ("coast", 1, r"AdmittanceParams\.coast"),
      ("release_force", -1.0, r"AdmittanceParams\.release_force")],
 )  # fmt: skip
 def test_bad_observer_parameters_are_refused(field, value, match):

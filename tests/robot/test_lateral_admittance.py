@@ -164,49 +164,13 @@ def test_alerted_the_observer_follows_on_below_the_deadband_down_to_the_release_
     adm.update(np.array([2.0, 0.0, 0.0]), Z, True, DT)
     assert adm.engaged and adm.velocity[0] > 0.0  # 2 N: below the deadband, above 1 N
     adm.update(np.array([0.8, 0.0, 0.0]), Z, True, DT)
-    assert not adm.engaged and adm.coasting  # below the release force: the coast (below)
+    assert not adm.engaged  # below the release force: the observer starts afresh
     quiet = LateralAdmittance()  # not alerted: engaged above 3 N, released below it
     for _ in range(3):
         quiet.update(np.array([4.0, 0.0, 0.0]), Z, True, DT)
     assert quiet.engaged and not quiet.alerted
     quiet.update(np.array([2.0, 0.0, 0.0]), Z, True, DT)
     assert not quiet.engaged
-
-
-def test_alerted_a_force_inside_the_release_band_coasts_on_the_jaws_estimate():
-    """The coast: alerted and engaged, a force under ``release_force`` (the bur centred on the
-    moving wall) keeps the jaw's velocity estimate and commands it, the baseline frozen, until
-    the force rises again or the tip leaves the bone (the fault campaign's jerk 196 of 500:
-    the observer restarted from rest at 0.86 mm engaged and the jaw slid 0.6 mm past).  With
-    ``coast`` off the estimate is dropped at once."""
-
-    def alerted(params: AdmittanceParams) -> LateralAdmittance:
-        adm = LateralAdmittance(params)
-        for i in range(15):  # a wall running away: the bur follows, 0.7 mm (< max_offset)
-            adm.update(np.array([8.0 + 0.05 * i, 0.0, 0.0]), Z, True, DT, depth=1e-3)
-        assert adm.alerted and adm.engaged and adm.jaw_velocity[0] > 0.0
-        return adm
-
-    adm = alerted(AdmittanceParams())
-    w, base = adm.jaw_velocity.copy(), adm.baseline.copy()
-    gap = float(np.linalg.norm(adm.velocity - w))
-    for _ in range(5):
-        adm.update(np.array([0.5, 0.0, 0.0]), Z, True, DT, depth=1e-3)
-        assert adm.coasting and not adm.engaged
-    assert np.array_equal(adm.jaw_velocity, w) and np.array_equal(adm.baseline, base)
-    # the bur's velocity goes to the jaw's estimate within max_accel, not to rest
-    step = 5 * adm.params.max_accel * DT
-    assert float(np.linalg.norm(adm.velocity - w)) <= max(gap - step, 0.0) + 1e-12
-    assert adm.velocity[0] > 0.5 * w[0]
-    adm.update(np.array([1.5, 0.0, 0.0]), Z, True, DT, depth=1e-3)  # above 1 N: engaged
-    assert adm.engaged and not adm.coasting
-    adm.update(np.array([0.5, 0.0, 0.0]), Z, True, DT, depth=1e-3)
-    assert adm.coasting
-    adm.update(np.array([0.5, 0.0, 0.0]), Z, False, DT, depth=1e-3)  # out of bone
-    assert not adm.coasting and not adm.alerted and not np.any(adm.jaw_velocity)
-    off = alerted(AdmittanceParams(coast=False))
-    off.update(np.array([0.5, 0.0, 0.0]), Z, True, DT, depth=1e-3)
-    assert not off.coasting and not np.any(off.jaw_velocity)
 
 
 def test_the_bone_felt_moving_the_bur_raises_the_alarm_in_bone_only():

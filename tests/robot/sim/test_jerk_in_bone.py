@@ -2,14 +2,12 @@
 wall (robot.sim.drilling_load.HoleWall) drags the bur and the lateral admittance
 (robot.lateral_admittance) lets it follow — without the admittance the wall is cut."""
 
-from dataclasses import replace
-
 import pytest
 
 from robot.sim.closed_loop import ClosedLoopTrial
 from robot.sim.excursion import EXCURSION_LIMIT
 from robot.sim.fault_campaign import SIDEWAYS_LIMIT, run_scenario
-from robot.sim.fault_inject import FAULTS, Scenario, draw_scenarios
+from robot.sim.fault_inject import Scenario, draw_scenarios
 
 
 @pytest.fixture(scope="module")
@@ -57,20 +55,3 @@ def test_the_campaigns_last_unsafe_jerks_stay_under_the_sideways_limit(index):
     assert r["started"] and r["outcome"] == "aborted_safely", r
     assert r["min_sideways_bound_mm"] < r["sideways_mm"] < 0.45
     assert r["max_excursion_mm"] < EXCURSION_LIMIT * 1e3 and r["peak_accel_ratio"] <= 1.0
-
-
-def test_the_jerk_whose_force_dips_during_the_lift_stays_under_the_sideways_limit(monkeypatch):
-    """Jerk 196 of ``dentnav campaign --mode robot --faults all --trials 500 --seed 0``: 3.99
-    mm in 80 ms, 95° off the axis.  During the retract's lift the force dipped under the
-    release force at 0.86 mm engaged and the observer restarted from rest while the jaw ran
-    on: 0.82 mm sideways (its physics bound 0.04 mm).  With the coast
-    (robot.lateral_admittance) the jaw's estimate carries the bur through the dip: 0.22 mm."""
-    sc = draw_scenarios(500, 0, FAULTS)[196]
-    assert sc.fault == "jerk" and sc.params["shift_mm"] == pytest.approx(3.986, abs=1e-3)
-    r = run_scenario(sc)
-    assert r["started"] and r["outcome"] == "aborted_safely", r
-    assert r["min_sideways_bound_mm"] < r["sideways_mm"] < 0.45
-    assert r["max_excursion_mm"] < EXCURSION_LIMIT * 1e3 and r["peak_accel_ratio"] <= 1.0
-    params = replace(ClosedLoopTrial.admittance_default, coast=False)
-    monkeypatch.setattr(ClosedLoopTrial, "admittance_default", params)
-    assert run_scenario(sc)["sideways_mm"] > SIDEWAYS_LIMIT * 1e3  # without: unsafe

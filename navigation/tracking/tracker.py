@@ -53,7 +53,6 @@ Two safeguards and one memory:
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -62,6 +61,7 @@ import numpy as np
 
 from navigation.markers.geometry import MarkerGeometry, default_markers
 from navigation.markers.identify.identifier import Identifier, IdentifyConfig, NoiseModel, PosePrior
+from navigation.markers.identify.prior import consistent, prior_arrays
 from navigation.markers.pose import MarkerPose
 from navigation.tracking.frame_rest import Split, join, split_points
 from navigation.tracking.pose_refine import PoseRefiner, RayNoise
@@ -312,13 +312,8 @@ class Tracker:
         age = t - t0
         if not age >= 0.0:
             return False
-        icfg = self.identify_config
-        d = T[:3, 3] - T0[:3, 3]
-        if float(d @ d) > (icfg.prior_translation_m + icfg.prior_speed_m_s * age) ** 2:
-            return False
-        cos = (float(np.einsum("ij,ij->", T0[:3, :3], T[:3, :3])) - 1.0) * 0.5
-        ang = icfg.prior_rotation_rad + icfg.prior_angular_speed_rad_s * age
-        return cos >= math.cos(min(ang, math.pi))
+        pri = prior_arrays({0: PosePrior(T0, age)}, 1, self.identify_config)
+        return bool(consistent(pri, np.zeros(1, dtype=np.intp), T[None, :3, :3], T[None, :3, 3])[0])
 
     def priors(self, timestamp: float) -> dict[str, PosePrior]:
         """The priors a frame at ``timestamp`` [s] uses (see the module docstring); drops

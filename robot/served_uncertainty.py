@@ -69,6 +69,7 @@ from navigation.tracking.pose_covariance import (
     point_jacobian,
     pose_covariance,
     scale_about,
+    used_leds_cam,
 )
 from navigation.tracking.pose_refine import RayNoise
 from navigation.vision.camera import StereoRig
@@ -233,9 +234,7 @@ class ServedTipUncertainty:
 
     def _pose_cov(self, role: str, pose: MarkerPose, systematic: bool) -> tuple[Array, Array]:
         """The pose's noise covariance and the LED tolerance's systematic part (6×6)."""
-        T = np.asarray(pose.T_cam_marker, dtype=float)
-        used = list(pose.leds_used) or list(range(self.markers[role].n_leds))
-        leds = self.markers[role].leds[used] @ T[:3, :3].T + T[:3, 3]
+        leds = used_leds_cam(pose, self.markers[role])
         W = self.noise.weights(leds)
         cov = pose_covariance(leds, W)
         if not systematic or self.config.led_tolerance <= 0:

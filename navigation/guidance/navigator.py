@@ -54,6 +54,7 @@ from navigation.tracking.pose_covariance import (
     marker_pose_covariance,
     pose_covariance,
     scale_about,
+    used_leds_cam,
 )
 from navigation.tracking.pose_filter import PoseFilter, benedict_bordner
 from navigation.tracking.pose_refine import RayNoise
@@ -236,9 +237,7 @@ class Navigator:
 
     def _cov(self, role: str, raw: MarkerPose, used: MarkerPose) -> Array:
         s = self.inputs.led_tolerance if self.inputs is not None else 0.0
-        T = np.asarray(raw.T_cam_marker, dtype=float)
-        used_leds = list(raw.leds_used) or list(range(self.markers[role].n_leds))
-        leds = self.markers[role].leds[used_leds] @ T[:3, :3].T + T[:3, 3]
+        leds = used_leds_cam(raw, self.markers[role])
         W = self.fit_noise.weights(leds)  # the tracker's refit weights
         if s > 0:
             # the tracker's refit weighs for noise + tolerance; the noise part averages out in

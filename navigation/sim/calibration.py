@@ -53,7 +53,7 @@ from navigation.markers.geometry import MarkerGeometry
 from navigation.markers.pose import MarkerPose
 from navigation.sim.characterisation import ROLES, CharacterisationMotion, characterise_markers
 from navigation.sim.world import SimWorld
-from navigation.tracking.pose_covariance import point_covariance, pose_covariance
+from navigation.tracking.pose_covariance import point_covariance, pose_covariance, used_leds_cam
 from navigation.tracking.pose_refine import RayNoise
 from planning import se3
 from planning.errors import CalibrationError, InputError
@@ -261,11 +261,9 @@ def _bias_at(mp: MarkerPose, geom: MarkerGeometry, tracker: Any, bias: RayNoise,
     tracked pose ``mp`` of ``geom`` when its spot centroids are off by ``bias``
     (:func:`~navigation.guidance.navigator.centroid_bias_covariance` with the tracker's
     refit weights)."""
-    T = np.asarray(mp.T_cam_marker, dtype=float)
-    used = list(mp.leds_used) or list(range(geom.n_leds))
-    leds = geom.leds[used] @ T[:3, :3].T + T[:3, 3]
+    leds = used_leds_cam(mp, geom)
     cov = centroid_bias_covariance(leds, tracker.refiner.noise.weights(leds), bias)
-    return point_covariance(cov, se3.apply(T, point_marker))
+    return point_covariance(cov, se3.apply(mp.T_cam_marker, point_marker))
 
 
 def _consistent(

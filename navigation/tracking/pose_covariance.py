@@ -94,14 +94,20 @@ def pose_covariance(
     return 0.5 * (cov + cov.T)
 
 
-def marker_pose_covariance(pose: MarkerPose, marker: MarkerGeometry, noise: RayNoise) -> Array:
-    """:func:`pose_covariance` of a tracked ``pose`` of ``marker`` from the LEDs it used,
-    with the stereo noise model ``noise`` (all LEDs when the pose names none)."""
+def used_leds_cam(pose: MarkerPose, marker: MarkerGeometry) -> Array:
+    """(n, 3) [m, ``cam``]: the LEDs of ``marker`` that the tracked ``pose`` used, placed by
+    it (all LEDs when the pose names none)."""
     if not pose.has_pose or pose.T_cam_marker is None:
         raise InputError(field="pose", value=pose.status.value, expected="a pose")
     T = np.asarray(pose.T_cam_marker, dtype=float)
     used = list(pose.leds_used) or list(range(marker.n_leds))
-    leds = marker.leds[used] @ T[:3, :3].T + T[:3, 3]
+    return marker.leds[used] @ T[:3, :3].T + T[:3, 3]
+
+
+def marker_pose_covariance(pose: MarkerPose, marker: MarkerGeometry, noise: RayNoise) -> Array:
+    """:func:`pose_covariance` of a tracked ``pose`` of ``marker`` from the LEDs it used,
+    with the stereo noise model ``noise`` (all LEDs when the pose names none)."""
+    leds = used_leds_cam(pose, marker)
     return pose_covariance(leds, noise.weights(leds))
 
 
@@ -154,4 +160,5 @@ __all__ = [
     "point_jacobian",
     "pose_covariance",
     "scale_about",
+    "used_leds_cam",
 ]

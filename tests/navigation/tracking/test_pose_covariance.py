@@ -12,6 +12,7 @@ from navigation.tracking.pose_covariance import (
     point_jacobian,
     pose_covariance,
     scale_about,
+    used_leds_cam,
 )
 from navigation.tracking.pose_filter import VarianceRatio
 from navigation.tracking.pose_refine import RayNoise, refine_pose
@@ -83,6 +84,16 @@ def test_marker_pose_covariance_uses_the_leds_of_the_pose():
     assert np.trace(part[:3, :3]) > np.trace(full[:3, :3])
     with pytest.raises(InputError, match="pose"):
         marker_pose_covariance(MarkerPose.missing("T"), m, noise)
+
+
+def test_used_leds_cam_places_the_leds_the_pose_used():
+    m, T, _ = _marker_in_cam(4)
+    part = used_leds_cam(MarkerPose("T", MarkerStatus.PARTIAL, T, 0.0, (0, 1, 3)), m)
+    np.testing.assert_allclose(part, se3.apply(T, m.leds[[0, 1, 3]]), rtol=0, atol=1e-15)
+    none_named = used_leds_cam(MarkerPose("T", MarkerStatus.OK, T, 0.0, ()), m)
+    assert none_named.shape == (m.n_leds, 3)
+    with pytest.raises(InputError, match="pose"):
+        used_leds_cam(MarkerPose.missing("T"), m)
 
 
 def test_scale_about_known_cases():

@@ -158,7 +158,8 @@ class LateralAdmittance:
         self.alerted = False
         #: the observer (module docstring): the jaw's lateral velocity estimate [m/s, base]
         self.jaw_velocity = np.zeros(3)
-        self._travel = np.zeros(3)  # ∫ velocity dt: the bur's commanded lateral travel [m]
+        #: ∫ velocity dt: the bur's commanded lateral travel [m, base], as floats (the tick)
+        self._travel: tuple[float, float, float] = (0.0, 0.0, 0.0)
         n = max(1, round(self.params.loop_delay / 1e-3))
         self._history: deque[tuple[float, float, float]] = deque(maxlen=n + 1)
         self._jaw_prev: tuple[float, float, float] | None = None
@@ -178,7 +179,7 @@ class LateralAdmittance:
         self.alerted = False
         self._unconfirmed = 0.0
         self.jaw_velocity[:] = 0.0
-        self._travel[:] = 0.0
+        self._travel = (0.0, 0.0, 0.0)
         self._history.clear()
         self._jaw_prev = None
 
@@ -289,9 +290,9 @@ class LateralAdmittance:
             ox, oy, oz = ox * k, oy * k, oz * k
         self.velocity = np.array((vx, vy, vz))
         self.offset = np.array((ox, oy, oz))
-        tx, ty, tz = self._travel.tolist()
-        self._travel = np.array((tx + vx * dt, ty + vy * dt, tz + vz * dt))
-        self._history.append((tx + vx * dt, ty + vy * dt, tz + vz * dt))
+        tx, ty, tz = self._travel
+        self._travel = (tx + vx * dt, ty + vy * dt, tz + vz * dt)
+        self._history.append(self._travel)
         self.peak_offset = max(self.peak_offset, math.sqrt(ox * ox + oy * oy + oz * oz))
         return self.offset
 
@@ -313,7 +314,7 @@ class LateralAdmittance:
         tau = p.loop_delay
         s = excess / math.sqrt(dx * dx + dy * dy + dz * dz)
         ex, ey, ez = dx * s, dy * s, dz * s  # the force above the deadband [N]
-        tx, ty, tz = self._travel.tolist()  # the bur's commanded travel now
+        tx, ty, tz = self._travel  # the bur's commanded travel now
         hx, hy, hz = self._history[0] if self._history else (tx, ty, tz)  # ~τ ago
         # the wall (the jaw) where the force felt now says it was τ ago
         jx, jy, jz = hx + ex / k, hy + ey / k, hz + ez / k

@@ -44,7 +44,8 @@ from robot.tasks.lateral import LateralTask
 #: A change of the QP's target under the tip larger than this in one tick [m] is a
 #: re-anchoring (a new hold, a state's new reference), not a motion the admittance's offset
 #: is consumed by.  The tracked axis moves in one step per camera frame: a jaw at a jerk's
-#: 80 mm/s peak (issue 14) steps it 1.33 mm at 60 Hz, so 2 mm (1.5× that).  It was 0.5 mm:
+#: 80 mm/s peak (issue 14) steps it 1.67 mm at the error model's 48 FPS (1.33 mm at 60 Hz),
+#: so 2 mm (1.2× the 48 FPS step).  It was 0.5 mm:
 #: a fast jerk's tracked steps were never taken off the offset.
 CONSUME_JUMP = 2e-3
 _V0 = (0.0, 0.0, 0.0)
